@@ -1,0 +1,55 @@
+# PartMotion developer entry points. `make test` is what CI runs (.ci/run).
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := $(CURDIR)/.venv
+PY := $(VENV)/bin/python
+INSTALL := $(CURDIR)/install
+# CMake refuses the venv's numpy include dir inside the package's source tree, so colcon sees the
+# package through a link under build/ (on a robot, with ROS from apt, plain `colcon build` works).
+PKGSRC := $(CURDIR)/build/pkgsrc
+
+# The ROS environment of the venv underlay plus our install/ overlay (what `source install/setup.bash` sets).
+ROS_ENV := PATH=$(VENV)/bin:$$PATH \
+	AMENT_PREFIX_PATH=$(INSTALL)/partmotion:$(VENV) \
+	CMAKE_PREFIX_PATH=$(INSTALL)/partmotion:$(VENV) \
+	PYTHONPATH=$(INSTALL)/partmotion/lib/python3.11/site-packages \
+	LD_LIBRARY_PATH=$(INSTALL)/partmotion/lib \
+	RMW_IMPLEMENTATION=rmw_fastrtps_cpp
+
+REQ_STAMP := $(VENV)/.requirements-installed
+BUILD_STAMP := $(INSTALL)/.partmotion-built
+PKG_SOURCES := package.xml CMakeLists.txt setup.py srv/PredictCloud.srv scripts/partmotion_node \
+	$(wildcard config/*) $(wildcard launch/*)
+
+.PHONY: setup build test demo bench clean
+setup: $(BUILD_STAMP)
+
+$(REQ_STAMP): requirements.txt tools/repair_ros_wheels.py
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
+	$(PY) tools/repair_ros_wheels.py
+	$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $@
+
+# --symlink-install: the installed Python packages are links to the sources, so edits need no rebuild.
+$(BUILD_STAMP): $(REQ_STAMP) $(PKG_SOURCES)
+	mkdir -p $(PKGSRC) && ln -sfn ../.. $(PKGSRC)/partmotion
+	$(ROS_ENV) colcon --log-base build/log build --base-paths $(PKGSRC) --build-base build \
+		--install-base $(INSTALL) --symlink-install \
+		--cmake-args -DPython3_EXECUTABLE=$(PY) -DBUILD_TESTING=OFF
+	touch $@
+
+build: setup
+
+test: setup
+	$(ROS_ENV) $(PY) -m pytest -q test
+
+demo: setup
+	@echo "make demo: the end-to-end node demo needs the trained model and node (issues 4 and 5); not built yet." >&2
+	@exit 1
+
+bench: setup
+	$(ROS_ENV) $(PY) -m partmotion_core.bench
+
+clean:
+	rm -rf build install log

@@ -1,0 +1,1 @@
+"""PartMotion core library (ROS-free)."""

@@ -1,0 +1,1 @@
+"""PartMotion ROS 2 side."""
