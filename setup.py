@@ -18,5 +18,7 @@ setup(
         "tqdm>=4.66",
     ],
     extras_require={"bags": ["rosbags>=0.10", "mcap>=1.1"]},
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "partmotion-data = partmotion_core.data.cli:main",
+    ]},
 )

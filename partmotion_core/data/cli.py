@@ -1,0 +1,83 @@
+"""partmotion-data: generate datasets and look at them.
+
+  partmotion-data generate --out DIR --categories door oven --objects-per-category 20 \\
+      --samples-per-object 10 --points 2048 --seed 0 [--partial] [--urdf PATH ...]
+  partmotion-data render DIR --out sheet.png
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from .dataset import SPLITS, DatasetSpec, generate, load_split, read_manifest
+from .observe import ObservationConfig
+from .procedural import CATEGORIES
+from .render import contact_sheet
+from .samples import POSE_MODES, SampleConfig
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="partmotion-data", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    g = sub.add_parser("generate", help="write a sharded dataset with manifest.json")
+    g.add_argument("--out", required=True, type=Path)
+    g.add_argument("--categories", nargs="+", default=list(CATEGORIES), choices=CATEGORIES, metavar="CATEGORY")
+    g.add_argument("--objects-per-category", type=int, default=20)
+    g.add_argument("--samples-per-object", type=int, default=10)
+    g.add_argument("--points", type=int, default=2048)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--partial", action="store_true", help="single-view clouds, a different camera per frame")
+    g.add_argument("--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent")
+    g.add_argument("--outliers", type=float, default=0.0, help="fraction of outlier points")
+    g.add_argument("--pose-mode", choices=POSE_MODES, default="any", help="where phi3 lies relative to phi1, phi2")
+    g.add_argument("--holdout-categories", nargs="*", default=[], choices=CATEGORIES, metavar="CATEGORY",
+                   help="categories whose objects all go to the test split")
+    g.add_argument("--urdf", nargs="*", default=[], type=Path, help="URDF files to add as objects")
+    g.add_argument("--urdf-split", choices=SPLITS, default="test")
+    g.add_argument("--urdf-scale", type=float, default=1.0)
+    g.add_argument("--workers", type=int, default=None)
+    r = sub.add_parser("render", help="draw a contact sheet of I1, I2, I3 coloured by part")
+    r.add_argument("dataset", type=Path)
+    r.add_argument("--out", required=True, type=Path)
+    r.add_argument("--split", choices=SPLITS, default="train")
+    r.add_argument("--rows", type=int, default=8)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
+    try:
+        if args.command == "generate":
+            for path in args.urdf:
+                if not path.is_file():
+                    raise FileNotFoundError(f"URDF {path} does not exist")
+            if min(args.objects_per_category, args.samples_per_object, args.points) < 1:
+                raise ValueError("object, sample and point counts must be positive")
+            spec = DatasetSpec(
+                categories=args.categories, objects_per_category=args.objects_per_category,
+                samples_per_object=args.samples_per_object, seed=args.seed,
+                sample=SampleConfig(ObservationConfig(points=args.points, partial=args.partial, noise=args.noise,
+                                                      outliers=args.outliers), pose_mode=args.pose_mode),
+                holdout_categories=args.holdout_categories, urdf=[str(p) for p in args.urdf],
+                urdf_split=args.urdf_split, urdf_scale=args.urdf_scale,
+            )
+            manifest = generate(args.out, spec, workers=args.workers)
+            counts = ", ".join(f"{s} {manifest['splits'][s]['samples']}" for s in SPLITS)
+            print(f"wrote {args.out}: {counts} samples of {args.points} points, J = {manifest['n_joints']}")
+        else:
+            read_manifest(args.dataset)
+            data = load_split(args.dataset, args.split)
+            if not data:
+                raise ValueError(f"split '{args.split}' of {args.dataset} is empty")
+            print(f"wrote {contact_sheet(data, args.out, rows=args.rows)}")
+    except (ValueError, FileNotFoundError, RuntimeError) as e:
+        print(f"partmotion-data: error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""Observations of a posed object: placement in the sensor frame, full or single-view clouds, noise.
+
+The sensor frame has +z up (gravity along -z). Every observation keeps, for each point, the
+surface draw it came from (link and link-frame position), so the generator knows where any
+observed point goes at another joint vector.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .articulated import ArticulatedObject, SurfaceDraw, rotation_about
+
+OUTLIER = -2  # label of points that belong to no link
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    points: int = 2048
+    partial: bool = False  # single view from a camera per frame, by ray casting
+    noise: float = 0.0  # Gaussian sigma as a fraction of the object's largest extent
+    outliers: float = 0.0  # fraction of points replaced by uniform outliers around the object
+    max_tilt_deg: float = 5.0
+
+
+def random_placement(rng: np.random.Generator, max_tilt_deg: float = 5.0) -> np.ndarray:
+    """Object -> sensor transform: any yaw about +z, a small tilt, an offset from the sensor."""
+    yaw = rotation_about(np.array([0.0, 0.0, 1.0]), rng.uniform(0, 2 * np.pi))
+    tilt_axis = np.array([*rng.normal(size=2), 0.0])
+    tilt_axis /= np.linalg.norm(tilt_axis)
+    tilt = rotation_about(tilt_axis, np.deg2rad(rng.uniform(0, max_tilt_deg)))
+    t = np.eye(4)
+    t[:3, :3] = tilt @ yaw
+    t[:3, 3] = [rng.uniform(1.0, 3.0), rng.uniform(-1.0, 1.0), rng.uniform(-0.8, 0.2)]
+    return t
+
+
+def random_camera(rng: np.random.Generator, placement: np.ndarray, center: np.ndarray, extent: float) -> np.ndarray:
+    """A camera position looking at the object's front hemisphere (object front is -y)."""
+    azimuth = -np.pi / 2 + rng.uniform(-1.2, 1.2)
+    elevation = rng.uniform(0.15, 0.8)
+    r = extent * rng.uniform(1.5, 3.0)
+    local = r * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    return center + placement[:3, :3] @ local
+
+
+@dataclass
+class Observation:
+    points: np.ndarray  # (N, 3) sensor frame, noise and outliers included
+    draw: SurfaceDraw  # where each point came from (outliers: link of the root, flagged below)
+    outlier: np.ndarray  # (N,) bool
+    camera: np.ndarray | None  # (3,) for single views
+
+
+def _visible(obj: ArticulatedObject, q, placement: np.ndarray, draw: SurfaceDraw, camera: np.ndarray) -> np.ndarray:
+    points, normals = obj.pose_points(draw, q)
+    points = points @ placement[:3, :3].T + placement[:3, 3]
+    normals = normals @ placement[:3, :3].T
+    to_cam = camera - points
+    dist = np.linalg.norm(to_cam, axis=1)
+    facing = np.einsum("ij,ij->i", normals, to_cam) > 0
+    mesh = obj.mesh_at(q)
+    mesh.apply_transform(placement)
+    idx = np.flatnonzero(facing)
+    visible = np.zeros(len(points), dtype=bool)
+    if idx.size == 0:
+        return visible
+    directions = -to_cam[idx] / dist[idx, None]
+    origins = np.repeat(camera[None], idx.size, axis=0)
+    hits, ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=False)
+    first = np.full(idx.size, np.inf)
+    first[ray] = np.linalg.norm(hits - camera, axis=1)
+    tol = 1e-3 * float(mesh.scale)
+    visible[idx] = first >= dist[idx] - tol
+    return visible
+
+
+def observe(obj: ArticulatedObject, q, placement: np.ndarray, cfg: ObservationConfig,
+            rng: np.random.Generator, camera: np.ndarray | None = None) -> Observation:
+    """One cloud of cfg.points points of the object at q, in the sensor frame."""
+    n = cfg.points
+    if cfg.partial:
+        if camera is None:
+            raise ValueError("a single-view observation needs a camera position")
+        kept_local, kept_link, kept_normal, tries = [], [], [], 0
+        while sum(len(k) for k in kept_link) < n:
+            tries += 1
+            if tries > 8:
+                raise RuntimeError(f"{obj.name}: too few surface points visible from camera {camera}")
+            draw = obj.sample_surface(4 * n, rng)
+            vis = _visible(obj, q, placement, draw, camera)
+            kept_local.append(draw.local[vis])
+            kept_link.append(draw.link[vis])
+            kept_normal.append(draw.normal[vis])
+        draw = SurfaceDraw(np.concatenate(kept_local)[:n], np.concatenate(kept_link)[:n], np.concatenate(kept_normal)[:n])
+    else:
+        draw = obj.sample_surface(n, rng)
+    points, _ = obj.pose_points(draw, q)
+    points = points @ placement[:3, :3].T + placement[:3, 3]
+    outlier = np.zeros(n, dtype=bool)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    extent = float((hi - lo).max())
+    if cfg.noise > 0:
+        points = points + rng.normal(scale=cfg.noise * extent, size=points.shape)
+    if cfg.outliers > 0:
+        outlier = rng.random(n) < cfg.outliers
+        margin = 0.1 * extent
+        points[outlier] = rng.uniform(lo - margin, hi + margin, size=(int(outlier.sum()), 3))
+    return Observation(points, draw, outlier, camera)
+
+
+def moved_positions(obj: ArticulatedObject, obs: Observation, q_from, q_to, placement: np.ndarray) -> np.ndarray:
+    """Where each observed point is at q_to: its link's rigid motion applied to the observed point
+    (noise moves with the surface it sits on; outliers stay where they are)."""
+    before, after = obj.link_poses(q_from), obj.link_poses(q_to)
+    rel = after @ np.linalg.inv(before)  # (L, 4, 4) motion of each link, object frame
+    rel = placement @ rel @ np.linalg.inv(placement)  # the same motion in the sensor frame
+    m = rel[obs.draw.link]
+    moved = np.einsum("nij,nj->ni", m[:, :3, :3], obs.points) + m[:, :3, 3]
+    moved[obs.outlier] = obs.points[obs.outlier]
+    return moved
+
+
+def point_labels(obj: ArticulatedObject, obs: Observation) -> np.ndarray:
+    """Per point: index of the movable joint that moves it, -1 static, OUTLIER for outliers."""
+    labels = obj.link_mover[obs.draw.link].astype(np.int8)
+    labels[obs.outlier] = OUTLIER
+    return labels
+

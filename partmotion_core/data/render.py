@@ -1,0 +1,61 @@
+"""Pictures of samples: a contact sheet of I1, I2, I3 coloured by moving part."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+# Static part grey, outliers black, movable joints 0.. in distinct colours.
+_PART_COLOURS = np.array([[0.1, 0.45, 0.85], [0.9, 0.35, 0.1], [0.2, 0.7, 0.3], [0.7, 0.2, 0.7], [0.9, 0.75, 0.1]])
+
+
+def part_colours(labels: np.ndarray) -> np.ndarray:
+    colours = np.tile([0.65, 0.65, 0.65], (len(labels), 1))
+    moving = labels >= 0
+    colours[moving] = _PART_COLOURS[labels[moving] % len(_PART_COLOURS)]
+    colours[labels == -2] = 0.0
+    return colours
+
+
+def draw_cloud(ax, points: np.ndarray, labels: np.ndarray | None, title: str, max_points: int = 1500) -> None:
+    """A 3D scatter on a fixed, equal-aspect canonical cube (the canonical frame spans ~[-0.5, 0.5])."""
+    step = max(1, len(points) // max_points)
+    p = points[::step]
+    c = part_colours(labels[::step]) if labels is not None else "tab:blue"
+    ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=c, s=1.5, depthshade=False)
+    for set_lim in (ax.set_xlim, ax.set_ylim, ax.set_zlim):
+        set_lim(-0.55, 0.55)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_title(title, fontsize=7)
+    ax.set_xticks([]), ax.set_yticks([]), ax.set_zticks([])
+
+
+def contact_sheet(data: dict[str, np.ndarray], out: str | Path, rows: int = 8, per_category: bool = True) -> Path:
+    """Rows of (I1, I2, I3) for up to `rows` samples, one per category first when asked."""
+    n = len(data["points1"])
+    if n == 0:
+        raise ValueError("no samples to draw")
+    if per_category:
+        _, first = np.unique(data["category"], return_index=True)
+        rest = [i for i in range(n) if i not in set(first)]
+        chosen = (list(np.sort(first)) + rest)[:rows]
+    else:
+        chosen = list(range(min(rows, n)))
+    fig = plt.figure(figsize=(7.5, 2.5 * len(chosen)))
+    for r, i in enumerate(chosen):
+        mask = data["joint_mask"][i]
+        for c, k in enumerate("123"):
+            pose = np.array2string(data[f"pose{k}"][i][mask], precision=2)
+            ax = fig.add_subplot(len(chosen), 3, 3 * r + c + 1, projection="3d")
+            ax.view_init(elev=25, azim=-60)
+            draw_cloud(ax, data[f"points{k}"][i], data[f"labels{k}"][i], f"{data['object_id'][i]}  I{k}  φ{k}={pose}")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

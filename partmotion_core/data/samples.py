@@ -1,0 +1,128 @@
+"""Training/test samples ((I1, φ1), (I2, φ2), φ3, I3) in a canonical frame.
+
+I1, I2 and I3 are independent surface draws (no point correspondences). The canonical frame
+centres the bounding box of I1 ∪ I2 and divides by its largest extent; prismatic positions are
+divided by the same factor, revolute ones stay in radians. `center` and `scale` map back:
+sensor = canonical * scale + center.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from .articulated import PRISMATIC, ArticulatedObject
+from .observe import ObservationConfig, moved_positions, observe, point_labels, random_camera, random_placement
+
+POSE_MODES = ("any", "interpolate", "extrapolate")
+
+
+@dataclass
+class Sample:
+    points1: np.ndarray  # (N, 3) canonical frame
+    points2: np.ndarray
+    points3: np.ndarray
+    pose1: np.ndarray  # (J,) joint units, prismatic scaled like the points
+    pose2: np.ndarray
+    pose3: np.ndarray
+    target1: np.ndarray  # (N, 3) where each point of I1 is at φ3 (for the end-point error)
+    labels1: np.ndarray  # (N,) movable joint moving the point, -1 static, -2 outlier (evaluation only)
+    labels2: np.ndarray
+    labels3: np.ndarray
+    joint_type: np.ndarray  # (J,) 0 revolute/continuous, 1 prismatic
+    joint_axis: np.ndarray  # (J, 3) unit axis, canonical frame, at φ1
+    joint_point: np.ndarray  # (J, 3) a point on the axis at φ1 (prismatic: the joint origin)
+    joint_limits: np.ndarray  # (J, 2) canonical units
+    center: np.ndarray  # (3,) sensor-frame position of the canonical origin
+    scale: float  # sensor metres per canonical unit
+    placement: np.ndarray  # (4, 4) object -> sensor
+    up: np.ndarray  # (3,) gravity-up direction in the canonical frame
+    category: str
+    object_id: str
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: np.asarray(getattr(self, f.name)) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    observation: ObservationConfig = ObservationConfig()
+    pose_mode: str = "any"  # where φ3 lies relative to φ1, φ2
+    min_delta: float = 0.15  # least |φ2 - φ1| as a fraction of each joint's range
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> "SampleConfig":
+        return SampleConfig(ObservationConfig(**d["observation"]), d["pose_mode"], d["min_delta"])
+
+
+def sample_poses(limits: np.ndarray, mode: str, min_delta: float, rng: np.random.Generator):
+    """φ1, φ2, φ3 per joint within its limits; |φ2 - φ1| ≥ min_delta of the range."""
+    if mode not in POSE_MODES:
+        raise ValueError(f"pose mode must be one of {POSE_MODES}, got '{mode}'")
+    lo, hi = limits[:, 0], limits[:, 1]
+    span = hi - lo
+    if mode == "extrapolate":
+        # φ1, φ2 bound an interval that leaves room on at least one side for φ3.
+        width = rng.uniform(min_delta, 0.6, size=len(lo)) * span
+        start = lo + rng.uniform(0, 1, size=len(lo)) * (span - width)
+        a, b = start, start + width
+        room_low, room_high = a - lo, hi - b
+        go_high = rng.random(len(lo)) * (room_low + room_high) < room_high
+        p3 = np.where(go_high, b + rng.random(len(lo)) * room_high, lo + rng.random(len(lo)) * room_low)
+        swap = rng.random(len(lo)) < 0.5
+        return np.where(swap, b, a), np.where(swap, a, b), p3
+    gap = rng.uniform(min_delta, 1.0, size=len(lo)) * span
+    p1 = lo + rng.random(len(lo)) * (span - gap)
+    p2 = p1 + gap
+    swap = rng.random(len(lo)) < 0.5
+    p1, p2 = np.where(swap, p2, p1), np.where(swap, p1, p2)
+    if mode == "interpolate":
+        p3 = p1 + rng.random(len(lo)) * (p2 - p1)
+    else:
+        p3 = lo + rng.random(len(lo)) * span
+    return p1, p2, p3
+
+
+def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Generator,
+                poses: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Sample:
+    """One sample of `obj` at a random placement (poses drawn unless given, joint units)."""
+    limits = obj.limits
+    p1, p2, p3 = poses if poses is not None else sample_poses(limits, cfg.pose_mode, cfg.min_delta, rng)
+    placement = random_placement(rng, cfg.observation.max_tilt_deg)
+    ocfg = cfg.observation
+    cams = [None] * 3
+    if ocfg.partial:
+        b = obj.bounds(p1)
+        center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
+        cams = [random_camera(rng, placement, center, float((b[1] - b[0]).max())) for _ in range(3)]
+    obs = [observe(obj, q, placement, ocfg, rng, cam) for q, cam in zip((p1, p2, p3), cams)]
+    target = moved_positions(obj, obs[0], p1, p3, placement)
+
+    both = np.concatenate([obs[0].points, obs[1].points])
+    lo, hi = both.min(axis=0), both.max(axis=0)
+    center, scale = (lo + hi) / 2, float((hi - lo).max())
+    prismatic = np.array([j.type == PRISMATIC for j in obj.movable_joints])
+    unit = np.where(prismatic, scale, 1.0)
+
+    axis, point = obj.joint_frames(p1)
+    axis = axis @ placement[:3, :3].T
+    point = point @ placement[:3, :3].T + placement[:3, 3]
+
+    def canon(x):
+        return ((x - center) / scale).astype(np.float32)
+
+    return Sample(
+        points1=canon(obs[0].points), points2=canon(obs[1].points), points3=canon(obs[2].points),
+        pose1=(p1 / unit).astype(np.float32), pose2=(p2 / unit).astype(np.float32), pose3=(p3 / unit).astype(np.float32),
+        target1=canon(target),
+        labels1=point_labels(obj, obs[0]), labels2=point_labels(obj, obs[1]), labels3=point_labels(obj, obs[2]),
+        joint_type=prismatic.astype(np.int8),
+        joint_axis=axis.astype(np.float32), joint_point=canon(point),
+        joint_limits=(limits / unit[:, None]).astype(np.float32),
+        center=center, scale=scale, placement=placement,
+        up=np.array([0.0, 0.0, 1.0], np.float32),  # canonical frame is not rotated: sensor +z
+        category=obj.category, object_id=obj.name,
+    )
