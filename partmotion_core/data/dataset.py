@@ -156,8 +156,9 @@ def generate(out: str | Path, spec: DatasetSpec, workers: int | None = None, pro
         "splits": {s: {"samples": len(by_split[s]), "shards": shards[s],
                        "objects": [f"{e.source}:{e.ref}" for e in entries if e.split == s]} for s in SPLITS},
     }
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
-    return manifest
+    text = json.dumps(manifest, indent=2)
+    (out / "manifest.json").write_text(text)
+    return json.loads(text)  # exactly what read_manifest gives (tuples become lists)
 
 
 def read_manifest(root: str | Path) -> dict:
