@@ -20,5 +20,7 @@ setup(
     extras_require={"bags": ["rosbags>=0.10", "mcap>=1.1"]},
     entry_points={"console_scripts": [
         "partmotion-data = partmotion_core.data.cli:main",
+        "partmotion-train = partmotion_core.train:main",
+        "partmotion-eval = partmotion_core.evaluate:main",
     ]},
 )

@@ -1,0 +1,133 @@
+"""Losses and metrics. Metrics are in the canonical frame (largest extent 1); reports show ×100.
+
+EMD  mean distance under the exact optimal bijection (scipy's linear_sum_assignment)
+CD   mean of the two directions' mean nearest-neighbour distances
+EPE  mean distance between each predicted point and the true position of the same point of I1
+PAE  angle (degrees) between the true rotation of a moving part from φ1 to φ3 and the rotation
+     fitted (Kabsch) to the predicted motion of its points; prismatic parts: translation error
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
+
+from .data.articulated import rotation_about
+
+
+# ---------------------------------------------------------------------------------------------
+# metrics (numpy)
+# ---------------------------------------------------------------------------------------------
+def emd_assignment(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """perm such that a[i] <-> b[perm[i]] is the optimal bijection (equal sizes)."""
+    if len(a) != len(b):
+        raise ValueError(f"EMD needs clouds of equal size, got {len(a)} and {len(b)}")
+    rows, cols = linear_sum_assignment(cdist(a, b))
+    perm = np.empty(len(a), dtype=np.int64)
+    perm[rows] = cols
+    return perm
+
+
+def emd(a: np.ndarray, b: np.ndarray) -> float:
+    perm = emd_assignment(a, b)
+    return float(np.linalg.norm(a - b[perm], axis=1).mean())
+
+
+def chamfer(a: np.ndarray, b: np.ndarray) -> float:
+    ab = cKDTree(b).query(a)[0].mean()
+    ba = cKDTree(a).query(b)[0].mean()
+    return float((ab + ba) / 2)
+
+
+def epe(pred: np.ndarray, target: np.ndarray, mask: np.ndarray | None = None) -> float:
+    d = np.linalg.norm(pred - target, axis=1)
+    if mask is not None:
+        if not mask.any():
+            return float("nan")
+        d = d[mask]
+    return float(d.mean())
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid (R, t) minimising |R src + t - dst|²."""
+    cs, cd = src.mean(0), dst.mean(0)
+    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return r, cd - r @ cs
+
+
+def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    c = (np.trace(a @ b.T) - 1) / 2
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def part_pose_error(points1: np.ndarray, pred: np.ndarray, prismatic: bool, axis: np.ndarray,
+                    delta: float) -> float:
+    """PAE for a revolute part (degrees) or the translation error for a prismatic one (canonical
+    units): the predicted motion of the part's points against the true motion by `delta`."""
+    r_fit, t_fit = kabsch(points1, pred)
+    if prismatic:
+        return float(np.linalg.norm((pred - points1).mean(0) - axis * delta))
+    return rotation_angle_deg(r_fit, rotation_about(axis, delta))
+
+
+def sample_metrics(points1, pred, points3, target1, labels1, joint_type, joint_axis, pose1, pose3,
+                   joint_mask, with_emd: bool = True) -> dict[str, float]:
+    """All metrics of one prediction (canonical units, not yet ×100)."""
+    moving = labels1 >= 0
+    out = {"epe": epe(pred, target1), "epe_moving": epe(pred, target1, moving), "cd": chamfer(pred, points3)}
+    if with_emd:
+        out["emd"] = emd(pred, points3)
+    rot, trans = [], []
+    for k in np.flatnonzero(joint_mask):
+        sel = labels1 == k
+        if sel.sum() < 3:
+            continue
+        err = part_pose_error(points1[sel], pred[sel], bool(joint_type[k]), joint_axis[k], float(pose3[k] - pose1[k]))
+        (trans if joint_type[k] else rot).append(err)
+    out["pae"] = float(np.mean(rot)) if rot else float("nan")
+    out["pte"] = float(np.mean(trans)) if trans else float("nan")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# losses (torch)
+# ---------------------------------------------------------------------------------------------
+def emd_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor, weight_target: torch.Tensor) -> torch.Tensor:
+    """Mean distance over the exact optimal bijection of each sample (no gradient through the
+    matching); each matched pair weighs max(weight of its two points)."""
+    b = pred.shape[0]
+    with torch.no_grad():
+        cost = torch.cdist(pred.detach().float(), target.float()).cpu().numpy()
+        perms = np.stack([linear_sum_assignment(cost[i])[1] for i in range(b)])
+    perm = torch.from_numpy(perms).to(pred.device)
+    matched = torch.gather(target, 1, perm.unsqueeze(-1).expand(-1, -1, 3))
+    w = torch.maximum(weight_pred, torch.gather(weight_target, 1, perm))
+    d = (pred - matched).norm(dim=-1)
+    return (w * d).sum() / w.sum()
+
+
+def sinkhorn_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor, eps: float = 0.01,
+                  iters: int = 50) -> torch.Tensor:
+    """Entropic optimal transport (log-domain Sinkhorn), for large GPU batches where exact
+    assignment on the CPU is the bottleneck. Uniform marginals; pairs weighted by the moving mask."""
+    cost = torch.cdist(pred, target)
+    n = pred.shape[1]
+    log_mu = torch.full(pred.shape[:2], -np.log(n), device=pred.device, dtype=pred.dtype)
+    f = torch.zeros_like(log_mu)
+    g = torch.zeros_like(log_mu)
+    for _ in range(iters):
+        f = -eps * torch.logsumexp((g.unsqueeze(1) - cost) / eps + log_mu.unsqueeze(1), dim=2)
+        g = -eps * torch.logsumexp((f.unsqueeze(2) - cost) / eps + log_mu.unsqueeze(2), dim=1)
+    plan = torch.exp((f.unsqueeze(2) + g.unsqueeze(1) - cost) / eps + log_mu.unsqueeze(2) + log_mu.unsqueeze(1))
+    per_point = (plan * cost).sum(-1) * n  # transport cost of each predicted point
+    return (weight_pred * per_point).sum() / weight_pred.sum()
+
+
+def epe_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """Weighted mean end-point distance (needs the generator's point correspondences)."""
+    d = (pred - target).norm(dim=-1)
+    return (weight * d).sum() / weight.sum()

@@ -1,0 +1,333 @@
+"""The part-motion model of Du et al. (BMVC 2023) in plain PyTorch.
+
+Reads top to bottom like the paper:
+  1. geometry encoder   PointNet++ set abstraction on I1 and I2 (shared weights), N' centres
+  2. cross attention    h = [h1, softmax(h1 h2ᵀ / √d) h2]
+  3. propagation        features back to the points of I1
+  4. grid               scatter-mean into a K×K×K grid, z_art = [μ1, μ2] joins, 3D U-Net → G
+  5. query              trilinear interpolation of G at any point (F.grid_sample)
+  6. motion decoder     MLP([G(p), μ3]) → a rigid (or free affine) transform per point;  Î3 = T·I1
+
+No part masks go in. Clouds are in the canonical frame of the data (centred, largest extent 1).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+@dataclass
+class ModelConfig:
+    n_joints: int = 3  # φ is padded to this many joints, with a mask
+    points: int = 1024  # points per frame the encoder sees (the Predictor resamples to this)
+    sa1_points: int = 256
+    sa1_radius: float = 0.1
+    sa1_k: int = 32
+    sa1_mlp: tuple[int, ...] = (32, 32, 64)
+    sa2_points: int = 128  # N' in the paper
+    sa2_radius: float = 0.25
+    sa2_k: int = 32
+    sa2_mlp: tuple[int, ...] = (64, 64, 128)  # the last width is d of the attention
+    point_dim: int = 32  # per-point feature after propagation
+    pose_dim: int = 32  # width of μ
+    art_channels: int = 8  # z_art enters the grid as this many constant channels
+    grid: int = 16  # K
+    grid_extent: float = 0.6  # the grid spans [-extent, extent]³ of the canonical frame
+    unet_channels: tuple[int, ...] = (24, 48, 96)
+    decoder_hidden: tuple[int, ...] = (128, 128)
+    transform: str = "rigid"  # "rigid": 6D rotation + t; "affine": the paper's free 3×3 + t
+    use_grid: bool = True  # False: the "w/o NIR" ablation, decoding per-point features directly
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> "ModelConfig":
+        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return ModelConfig(**d)
+
+
+PRESETS = {
+    # CPU-friendly: meets the latency goals of `make bench` on two cores.
+    "default": ModelConfig(),
+    # The paper's sizes (K = 32, wider encoder and U-Net), for GPUs.
+    "paper": ModelConfig(points=2048, sa1_points=512, sa1_radius=0.08, sa1_mlp=(64, 64, 128), sa2_mlp=(128, 128, 256), point_dim=128, pose_dim=64, grid=32,
+                         unet_channels=(64, 128, 256), decoder_hidden=(256, 256, 256)),
+}
+
+
+def mlp(widths: list[int], last_act: bool = True) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(widths) - 1):
+        layers.append(nn.Linear(widths[i], widths[i + 1]))
+        if i < len(widths) - 2 or last_act:
+            layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
+
+
+def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """x (B, N, C), idx (B, ...) -> (B, ..., C)."""
+    b = x.shape[0]
+    flat = idx.reshape(b, -1)
+    out = torch.gather(x, 1, flat.unsqueeze(-1).expand(-1, -1, x.shape[-1]))
+    return out.reshape(*idx.shape, x.shape[-1])
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. Geometry encoder: PointNet++ set abstraction (farthest point sampling, ball query, MLPs)
+# ---------------------------------------------------------------------------------------------
+def farthest_point_sample(xyz: torch.Tensor, m: int) -> torch.Tensor:
+    """Indices (B, m) of m points spread over each cloud, starting from point 0."""
+    b, n, _ = xyz.shape
+    idx = torch.zeros(b, m, dtype=torch.long, device=xyz.device)
+    dist = torch.full((b, n), float("inf"), device=xyz.device)
+    farthest = torch.zeros(b, dtype=torch.long, device=xyz.device)
+    rows = torch.arange(b, device=xyz.device)
+    for i in range(m):
+        idx[:, i] = farthest
+        d = ((xyz - xyz[rows, farthest].unsqueeze(1)) ** 2).sum(-1)
+        dist = torch.minimum(dist, d)
+        farthest = dist.argmax(-1)
+    return idx
+
+
+def ball_query(xyz: torch.Tensor, centres: torch.Tensor, radius: float, k: int) -> torch.Tensor:
+    """For each centre, k indices of points within radius (the nearest point repeats when fewer)."""
+    d2 = torch.cdist(centres, xyz).square_()  # (B, M, N)
+    k = min(k, xyz.shape[1])
+    near_d, near = d2.topk(k, dim=-1, largest=False)
+    inside = near_d <= radius * radius
+    return torch.where(inside, near, near[..., :1])  # the nearest is the centre itself: always inside
+
+
+class SetAbstraction(nn.Module):
+    def __init__(self, points: int, radius: float, k: int, in_dim: int, widths: tuple[int, ...]):
+        super().__init__()
+        self.points, self.radius, self.k = points, radius, k
+        self.mlp = mlp([in_dim + 3, *widths])
+
+    def forward(self, xyz: torch.Tensor, feats: torch.Tensor | None):
+        centres = gather(xyz, farthest_point_sample(xyz, min(self.points, xyz.shape[1])))
+        group = ball_query(xyz, centres, self.radius, self.k)  # (B, M, k)
+        local = (gather(xyz, group) - centres.unsqueeze(2)) / self.radius
+        if feats is not None:
+            local = torch.cat([local, gather(feats, group)], dim=-1)
+        return centres, self.mlp(local).max(dim=2).values
+
+
+class GeometryEncoder(nn.Module):
+    """Two set-abstraction levels; the same weights encode I1 and I2."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.sa1 = SetAbstraction(cfg.sa1_points, cfg.sa1_radius, cfg.sa1_k, 0, cfg.sa1_mlp)
+        self.sa2 = SetAbstraction(cfg.sa2_points, cfg.sa2_radius, cfg.sa2_k, cfg.sa1_mlp[-1], cfg.sa2_mlp)
+
+    def forward(self, xyz: torch.Tensor):
+        l1_xyz, l1_f = self.sa1(xyz, None)
+        l2_xyz, l2_f = self.sa2(l1_xyz, l1_f)
+        return l1_xyz, l1_f, l2_xyz, l2_f
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. Cross attention between the two frames' N' features
+# ---------------------------------------------------------------------------------------------
+def cross_attention(h1: torch.Tensor, h2: torch.Tensor) -> torch.Tensor:
+    """h = [h1, softmax(h1 h2ᵀ / √d) h2]."""
+    attn = torch.softmax(h1 @ h2.transpose(1, 2) / math.sqrt(h1.shape[-1]), dim=-1)
+    return torch.cat([h1, attn @ h2], dim=-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. Feature propagation back to the points of I1 (inverse-distance 3-NN interpolation)
+# ---------------------------------------------------------------------------------------------
+def interpolate(xyz_from: torch.Tensor, f_from: torch.Tensor, xyz_to: torch.Tensor) -> torch.Tensor:
+    d, idx = torch.cdist(xyz_to, xyz_from).topk(min(3, xyz_from.shape[1]), dim=-1, largest=False)
+    w = 1.0 / (d + 1e-8)
+    w = w / w.sum(-1, keepdim=True)
+    return (gather(f_from, idx) * w.unsqueeze(-1)).sum(2)
+
+
+class FeaturePropagation(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        attended = 2 * cfg.sa2_mlp[-1]
+        self.fp2 = mlp([attended + cfg.sa1_mlp[-1], 128, 128])
+        self.fp1 = mlp([128 + 3, cfg.point_dim, cfg.point_dim])
+
+    def forward(self, l1_xyz, l1_f, l2_xyz, h, query_xyz):
+        f1 = self.fp2(torch.cat([interpolate(l2_xyz, h, l1_xyz), l1_f], dim=-1))
+        return self.fp1(torch.cat([interpolate(l1_xyz, f1, query_xyz), query_xyz], dim=-1))
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. The grid: voxel binning, scatter-mean, 3D U-Net
+# ---------------------------------------------------------------------------------------------
+# Grid nodes sit at -e + i·2e/(K-1), i = 0..K-1 (align_corners=True), and each point is binned
+# to its nearest node. Trilinear interpolation between nodes then returns a linear field exactly
+# anywhere in [-e, e]³; beyond it, queries clamp to the border.
+def voxel_index(xyz: torch.Tensor, k: int, extent: float) -> torch.Tensor:
+    ijk = torch.round((xyz / extent + 1) * 0.5 * (k - 1)).long().clamp_(0, k - 1)
+    return (ijk[..., 2] * k + ijk[..., 1]) * k + ijk[..., 0]  # (z, y, x) = (D, H, W) order
+
+
+def scatter_to_grid(xyz: torch.Tensor, feats: torch.Tensor, k: int, extent: float) -> torch.Tensor:
+    """Mean of the features binned to each node, plus an occupancy channel: (B, C+1, K, K, K)."""
+    b, n, c = feats.shape
+    idx = voxel_index(xyz, k, extent).unsqueeze(-1)
+    values = torch.cat([feats, torch.ones(b, n, 1, dtype=feats.dtype, device=feats.device)], -1)
+    grid = torch.zeros(b, k ** 3, c + 1, dtype=feats.dtype, device=feats.device)
+    grid = grid.scatter_reduce(1, idx.expand(-1, -1, c + 1), values, reduce="mean", include_self=False)
+    return grid.transpose(1, 2).reshape(b, c + 1, k, k, k)
+
+
+def query_grid(grid: torch.Tensor, xyz: torch.Tensor, extent: float) -> torch.Tensor:
+    """Trilinear interpolation of grid (B, C, K, K, K) at points (B, M, 3) -> (B, M, C)."""
+    coords = (xyz / extent).view(xyz.shape[0], 1, 1, -1, 3)  # grid_sample wants (x, y, z) = (W, H, D)
+    out = F.grid_sample(grid, coords, mode="bilinear", padding_mode="border", align_corners=True)
+    return out.view(grid.shape[0], grid.shape[1], -1).transpose(1, 2)
+
+
+def conv_block(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv3d(cin, cout, 3, padding=1), nn.GroupNorm(8, cout), nn.ReLU(inplace=True),
+        nn.Conv3d(cout, cout, 3, padding=1), nn.GroupNorm(8, cout), nn.ReLU(inplace=True),
+    )
+
+
+class UNet3D(nn.Module):
+    def __init__(self, cin: int, channels: tuple[int, ...]):
+        super().__init__()
+        self.down = nn.ModuleList()
+        c = cin
+        for ch in channels:
+            self.down.append(conv_block(c, ch))
+            c = ch
+        self.up = nn.ModuleList(conv_block(channels[i + 1] + channels[i], channels[i]) for i in reversed(range(len(channels) - 1)))
+        self.out_dim = channels[0]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        skips = []
+        for i, block in enumerate(self.down):
+            x = block(x if i == 0 else F.max_pool3d(x, 2))
+            skips.append(x)
+        for block, skip in zip(self.up, reversed(skips[:-1])):
+            x = block(torch.cat([F.interpolate(x, size=skip.shape[2:], mode="trilinear", align_corners=False), skip], 1))
+        return x
+
+
+# ---------------------------------------------------------------------------------------------
+# Pose encoder and motion decoder
+# ---------------------------------------------------------------------------------------------
+class PoseEncoder(nn.Module):
+    """μ = MLP([φ ⊙ mask, mask]): a vector of J joint positions, padded joints masked."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.net = mlp([2 * cfg.n_joints, 64, cfg.pose_dim], last_act=False)
+
+    def forward(self, phi: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        m = mask.to(phi.dtype)
+        return self.net(torch.cat([phi * m, m], dim=-1))
+
+
+def rotation_from_6d(x: torch.Tensor) -> torch.Tensor:
+    """Gram–Schmidt on two 3-vectors (Zhou et al. 2019): (..., 6) -> (..., 3, 3) in SO(3)."""
+    a1, a2 = x[..., :3], x[..., 3:]
+    b1 = F.normalize(a1, dim=-1)
+    b2 = F.normalize(a2 - (b1 * a2).sum(-1, keepdim=True) * b1, dim=-1)
+    return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
+
+
+class MotionDecoder(nn.Module):
+    """MLP([feature, μ3]) -> per-point (A, t), starting at the identity transform."""
+
+    def __init__(self, cfg: ModelConfig, feat_dim: int):
+        super().__init__()
+        self.rigid = cfg.transform == "rigid"
+        if cfg.transform not in ("rigid", "affine"):
+            raise ValueError(f"transform must be 'rigid' or 'affine', got '{cfg.transform}'")
+        out = (6 if self.rigid else 9) + 3
+        self.net = mlp([feat_dim + cfg.pose_dim, *cfg.decoder_hidden, out], last_act=False)
+        nn.init.zeros_(self.net[-1].weight)
+        nn.init.zeros_(self.net[-1].bias)
+        identity = torch.tensor([1.0, 0, 0, 0, 1, 0]) if self.rigid else torch.eye(3).T.reshape(-1)
+        self.register_buffer("identity", identity, persistent=False)
+
+    def forward(self, feat: torch.Tensor, mu3: torch.Tensor):
+        y = self.net(torch.cat([feat, mu3.unsqueeze(1).expand(-1, feat.shape[1], -1)], dim=-1))
+        a = y[..., :-3] + self.identity
+        rot = rotation_from_6d(a) if self.rigid else a.reshape(*a.shape[:-1], 3, 3).transpose(-1, -2)
+        return rot, y[..., -3:]
+
+
+# ---------------------------------------------------------------------------------------------
+# The whole model
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class Encoding:
+    """What encoding a frame pair yields; decoding any number of points and poses reuses it."""
+
+    grid: torch.Tensor | None  # (B, C, K, K, K) G, when the model uses the grid
+    point_xyz: torch.Tensor  # (B, M, 3) level-1 centres of I1 (for the w/o-NIR decoder)
+    point_f: torch.Tensor  # (B, M, C) their features
+    l2_xyz: torch.Tensor
+    h: torch.Tensor  # cross-attended features at the N' centres of I1
+    z_art: torch.Tensor  # (B, 2·pose_dim)
+    mask: torch.Tensor  # (B, J)
+    extra: dict = field(default_factory=dict)
+
+
+class PartMotionModel(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = GeometryEncoder(cfg)
+        self.propagate = FeaturePropagation(cfg)
+        self.pose = PoseEncoder(cfg)
+        z = 2 * cfg.pose_dim
+        if cfg.use_grid:
+            self.art = nn.Linear(z, cfg.art_channels)
+            self.unet = UNet3D(cfg.point_dim + 1 + cfg.art_channels, cfg.unet_channels)
+            feat_dim = self.unet.out_dim
+        else:
+            self.point_head = mlp([cfg.point_dim + z, cfg.point_dim, cfg.point_dim])
+            feat_dim = cfg.point_dim
+        self.decoder = MotionDecoder(cfg, feat_dim)
+
+    def encode(self, points1, pose1, points2, pose2, mask) -> Encoding:
+        l1_xyz, l1_f, c1, h1 = self.encoder(points1)
+        _, _, _, h2 = self.encoder(points2)
+        h = cross_attention(h1, h2)
+        z_art = torch.cat([self.pose(pose1, mask), self.pose(pose2, mask)], dim=-1)
+        enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask)
+        if self.cfg.use_grid:
+            k, e = self.cfg.grid, self.cfg.grid_extent
+            feats = self.propagate(l1_xyz, l1_f, c1, h, points1)
+            grid = scatter_to_grid(points1, feats, k, e)
+            z = self.art(z_art).view(z_art.shape[0], -1, 1, 1, 1).expand(-1, -1, k, k, k)
+            enc.grid = self.unet(torch.cat([grid, z], dim=1))
+        return enc
+
+    def query(self, enc: Encoding, xyz: torch.Tensor) -> torch.Tensor:
+        """Decoder input features at any points (B, M, 3)."""
+        if self.cfg.use_grid:
+            return query_grid(enc.grid, xyz, self.cfg.grid_extent)
+        f = self.propagate(enc.point_xyz, enc.point_f, enc.l2_xyz, enc.h, xyz)
+        return self.point_head(torch.cat([f, enc.z_art.unsqueeze(1).expand(-1, f.shape[1], -1)], -1))
+
+    def transforms(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor):
+        """Per-point (R, t) moving each point from φ1 to φ3."""
+        return self.decoder(self.query(enc, xyz), self.pose(pose3, enc.mask))
+
+    def decode(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor) -> torch.Tensor:
+        """Î3 = T·xyz for points (B, M, 3) at target poses (B, J)."""
+        rot, t = self.transforms(enc, xyz, pose3)
+        return torch.einsum("bmij,bmj->bmi", rot, xyz) + t
+
+    def forward(self, points1, pose1, points2, pose2, pose3, mask) -> torch.Tensor:
+        return self.decode(self.encode(points1, pose1, points2, pose2, mask), points1, pose3)

@@ -1,0 +1,161 @@
+"""The public Predictor API: encode a frame pair once, predict the object at any poses.
+
+    from partmotion_core import Predictor
+    p = Predictor.load()                              # the shipped default checkpoint
+    state = p.encode(cloud1, pose1, cloud2, pose2)    # (N, 3) clouds in any metric frame
+    clouds = p.predict(state, poses)                  # (Q,) or (Q, J) -> (Q, N1, 3)
+
+Clouds of any size are resampled for the encoder; every point of cloud1 is moved, and outputs
+are in the input frame. Poses are joint positions in joint units: radians, or metres for the
+joints named prismatic in `encode`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from .checkpoint import load_checkpoint
+from .model import Encoding, PartMotionModel
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.pt"
+MIN_POINTS = 64
+_CHUNK = 32768  # decoder points per forward pass, bounds memory for dense clouds
+
+
+@dataclass
+class PairState:
+    """An encoded frame pair: the cached grid plus what maps predictions back to the input frame."""
+
+    encoding: Encoding
+    cloud1: np.ndarray  # (N1, 3) input frame: the points every prediction moves
+    center: np.ndarray  # canonical = (x - center) / scale
+    scale: float
+    pose1: np.ndarray  # (J,) joint units
+    pose2: np.ndarray
+    unit: np.ndarray  # (J,) joint units per canonical unit (scale for prismatic, 1 for revolute)
+    features: torch.Tensor | None = None  # decoder inputs of cloud1's points, computed once
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.pose1)
+
+
+def _cloud(x, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"{name} must be an (N, 3) array of points, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name} contains NaN or infinite coordinates")
+    if len(a) < MIN_POINTS:
+        raise ValueError(f"{name} has {len(a)} points; at least {MIN_POINTS} are needed")
+    return a
+
+
+def _pose(x, name: str) -> np.ndarray:
+    a = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    if a.ndim != 1 or a.size == 0:
+        raise ValueError(f"{name} must be a number or a 1-D vector of joint positions, got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name} is not finite")
+    return a
+
+
+class Predictor:
+    def __init__(self, model: PartMotionModel, checkpoint: dict | None = None, device: str = "cpu"):
+        self.model = model.eval().to(device)
+        self.device = device
+        self.checkpoint = checkpoint or {}
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, device: str = "cpu") -> "Predictor":
+        """Load a checkpoint (default: the one shipped with the package). device: cpu, cuda or auto."""
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
+            raise ValueError(f"device must be 'cpu', 'cuda' or 'auto', got '{device}'")
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError("device 'cuda' was asked for but CUDA is not available")
+        model, ckpt = load_checkpoint(path or DEFAULT_CHECKPOINT, device)
+        return cls(model, ckpt, device)
+
+    @property
+    def max_joints(self) -> int:
+        return self.model.cfg.n_joints
+
+    def _pad(self, pose: np.ndarray) -> torch.Tensor:
+        out = torch.zeros(self.max_joints, dtype=torch.float32)
+        out[: len(pose)] = torch.as_tensor(pose, dtype=torch.float32)
+        return out.to(self.device)
+
+    def _resample(self, cloud: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        n = self.model.cfg.points
+        idx = rng.permutation(len(cloud))[:n] if len(cloud) >= n else rng.integers(0, len(cloud), n)
+        return cloud[idx]
+
+    @torch.no_grad()
+    def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None,
+               seed: int = 0) -> PairState:
+        """Encode the two observed frames once. prismatic[j] marks joints measured in metres."""
+        c1, c2 = _cloud(cloud1, "cloud1"), _cloud(cloud2, "cloud2")
+        p1, p2 = _pose(pose1, "pose1"), _pose(pose2, "pose2")
+        if p1.shape != p2.shape:
+            raise ValueError(f"pose1 has {p1.size} joints but pose2 has {p2.size}")
+        if p1.size > self.max_joints:
+            raise ValueError(f"the model takes at most {self.max_joints} joints, got {p1.size}")
+        if np.allclose(p1, p2, rtol=0, atol=1e-9):
+            raise ValueError("pose1 equals pose2: the two frames must be taken at different part poses")
+        prism = np.zeros(p1.size, bool) if prismatic is None else np.asarray(prismatic, bool).reshape(-1)
+        if prism.size != p1.size:
+            raise ValueError(f"prismatic has {prism.size} entries for {p1.size} joints")
+
+        both = np.concatenate([c1, c2])
+        lo, hi = both.min(0), both.max(0)
+        center, scale = (lo + hi) / 2, float((hi - lo).max())
+        if scale <= 0:
+            raise ValueError("the clouds have zero extent")
+        unit = np.where(prism, scale, 1.0)
+        rng = np.random.default_rng(seed)
+
+        def canon(x):
+            return torch.as_tensor((x - center) / scale, dtype=torch.float32, device=self.device).unsqueeze(0)
+
+        mask = torch.zeros(self.max_joints, dtype=torch.bool, device=self.device)
+        mask[: p1.size] = True
+        enc = self.model.encode(canon(self._resample(c1, rng)), self._pad(p1 / unit)[None],
+                                canon(self._resample(c2, rng)), self._pad(p2 / unit)[None], mask[None])
+        state = PairState(enc, c1, center, scale, p1, p2, unit)
+        state.features = torch.cat([self.model.query(enc, chunk) for chunk in canon(c1).split(_CHUNK, dim=1)], dim=1)
+        return state
+
+    def check_poses(self, state: PairState, poses) -> np.ndarray:
+        """Target poses as a (Q, J) array; ValueError when they do not fit the pair's joints."""
+        q = np.asarray(poses, dtype=np.float64)
+        if q.ndim == 0:
+            q = q.reshape(1, 1)
+        elif q.ndim == 1:
+            q = q.reshape(-1, 1) if state.n_joints == 1 else q.reshape(1, -1)
+        if q.ndim != 2 or q.shape[1] != state.n_joints or q.shape[0] == 0:
+            raise ValueError(f"poses must be (Q, {state.n_joints}) for this pair's {state.n_joints} joint(s), got shape {np.shape(poses)}")
+        if not np.isfinite(q).all():
+            raise ValueError("poses contain NaN or infinite values")
+        return q
+
+    @torch.no_grad()
+    def predict(self, state: PairState, poses) -> np.ndarray:
+        """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
+        q = self.check_poses(state, poses)
+        targets = torch.stack([self._pad(row / state.unit) for row in q])
+        mu3 = self.model.pose(targets, state.encoding.mask.expand(len(q), -1))
+        x = torch.as_tensor((state.cloud1 - state.center) / state.scale, dtype=torch.float32, device=self.device)
+        out = np.empty((len(q), len(x), 3))
+        step = max(1024, _CHUNK // len(q))  # all poses of a chunk in one pass
+        for start in range(0, len(x), step):
+            f = state.features[:, start:start + step].expand(len(q), -1, -1)
+            rot, t = self.model.decoder(f, mu3)
+            moved = torch.einsum("qmij,mj->qmi", rot, x[start:start + step]) + t
+            out[:, start:start + step] = moved.double().cpu().numpy() * state.scale + state.center
+        return out

@@ -1,0 +1,291 @@
+"""partmotion-train: train the model on a generated dataset, one process or `torchrun` DDP.
+
+  partmotion-train --data DIR --out RUN [--preset default|paper] [--steps S] [--resume]
+  torchrun --nproc_per_node=2 -m partmotion_core.train --data DIR --out RUN
+
+Every rank runs the same loop on its own batches (DDP averages gradients; gloo on the CPU,
+nccl on GPUs); rank 0 validates, logs (log.csv, log.json, curves.png) and writes checkpoints
+(last.pt, best.pt by validation moving-part EPE).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from tqdm import tqdm
+
+from .data.dataset import load_split, read_manifest
+from .checkpoint import load_checkpoint, save_checkpoint
+from .metrics import emd_loss, epe_loss, sinkhorn_loss
+from .model import PRESETS, ModelConfig, PartMotionModel
+
+LOSSES = ("emd", "epe", "emd+epe", "sinkhorn")
+
+
+@dataclass
+class TrainConfig:
+    steps: int = 3000
+    batch_size: int = 16
+    lr: float = 1e-3
+    weight_decay: float = 1e-5
+    loss: str = "emd+epe"  # "emd": the paper's loss alone; "+epe" adds the generator's correspondences
+    moving_weight: float = 3.0  # extra weight of moving-part points in the loss
+    emd_points: int = 512  # points per cloud in the exact matching (a random subset each step)
+    eval_every: int = 250
+    eval_samples: int = 128
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.loss not in LOSSES:
+            raise ValueError(f"loss must be one of {LOSSES}, got '{self.loss}'")
+
+
+class Batches:
+    """A split held in memory; batches subsample each cloud to the model's point count."""
+
+    def __init__(self, data: dict[str, np.ndarray], n_joints: int):
+        if not data:
+            raise ValueError("the split is empty")
+        j = data["pose1"].shape[1]
+        if j > n_joints:
+            raise ValueError(f"the data has {j} joints, the model takes {n_joints}")
+        pad = n_joints - j
+
+        def joints(x, fill=0):
+            return np.pad(x, [(0, 0), (0, pad)] + [(0, 0)] * (x.ndim - 2), constant_values=fill)
+
+        self.t = {k: torch.from_numpy(np.ascontiguousarray(data[k])) for k in ("points1", "points2", "points3", "target1", "labels1", "labels3")}
+        for k in ("pose1", "pose2", "pose3"):
+            self.t[k] = torch.from_numpy(joints(data[k]).astype(np.float32))
+        self.t["mask"] = torch.from_numpy(joints(data["joint_mask"], False))
+        self.size = len(data["points1"])
+        self.n_points = data["points1"].shape[1]
+
+    def get(self, idx: torch.Tensor, points: int, gen: torch.Generator) -> dict[str, torch.Tensor]:
+        b = len(idx)
+        take = min(points, self.n_points)
+
+        def subset():
+            return torch.argsort(torch.rand(b, self.n_points, generator=gen), dim=1)[:, :take]
+
+        s1, s2, s3 = subset(), subset(), subset()
+        pick = lambda x, s: torch.gather(x[idx], 1, s.unsqueeze(-1).expand(-1, -1, 3) if x.ndim == 3 else s)  # noqa: E731
+        return {
+            "points1": pick(self.t["points1"], s1), "target1": pick(self.t["target1"], s1),
+            "labels1": pick(self.t["labels1"], s1).long(),
+            "points2": pick(self.t["points2"], s2),
+            "points3": pick(self.t["points3"], s3), "labels3": pick(self.t["labels3"], s3).long(),
+            "pose1": self.t["pose1"][idx], "pose2": self.t["pose2"][idx], "pose3": self.t["pose3"][idx],
+            "mask": self.t["mask"][idx],
+        }
+
+
+def compute_loss(pred: torch.Tensor, batch: dict, tcfg: TrainConfig, gen: torch.Generator) -> torch.Tensor:
+    w1 = 1.0 + (tcfg.moving_weight - 1.0) * (batch["labels1"] >= 0).float()
+    w3 = 1.0 + (tcfg.moving_weight - 1.0) * (batch["labels3"] >= 0).float()
+    loss = pred.new_zeros(())
+    if tcfg.loss in ("emd", "emd+epe", "sinkhorn"):
+        m = min(tcfg.emd_points, pred.shape[1], batch["points3"].shape[1])
+        sel = torch.randperm(pred.shape[1], generator=gen)[:m]
+        sel3 = torch.randperm(batch["points3"].shape[1], generator=gen)[:m]
+        if tcfg.loss == "sinkhorn":
+            loss = loss + sinkhorn_loss(pred[:, sel], batch["points3"][:, sel3], w1[:, sel])
+        else:
+            loss = loss + emd_loss(pred[:, sel], batch["points3"][:, sel3], w1[:, sel], w3[:, sel3])
+    if tcfg.loss in ("epe", "emd+epe"):
+        loss = loss + epe_loss(pred, batch["target1"], w1)
+    return loss
+
+
+@torch.no_grad()
+def validate(model: PartMotionModel, batches: Batches, n: int, device: str) -> dict[str, float]:
+    """Moving-part and overall EPE, and EMD on 512-point subsets, over the first n samples."""
+    model.eval()
+    gen = torch.Generator().manual_seed(1234)
+    idx = torch.arange(min(n, batches.size))
+    epe_all, epe_mov, id_mov, emd_vals = [], [], [], []
+    for chunk in idx.split(16):
+        b = {k: v.to(device) for k, v in batches.get(chunk, model.cfg.points, gen).items()}
+        pred = model(b["points1"], b["pose1"], b["points2"], b["pose2"], b["pose3"], b["mask"])
+        d = (pred - b["target1"]).norm(dim=-1)
+        d0 = (b["points1"] - b["target1"]).norm(dim=-1)
+        mov = b["labels1"] >= 0
+        epe_all.append(d.mean(1))
+        epe_mov.append((d * mov).sum(1) / mov.sum(1).clamp(min=1))
+        id_mov.append((d0 * mov).sum(1) / mov.sum(1).clamp(min=1))
+        w = torch.ones_like(d[:, :512])
+        emd_vals.append(torch.stack([emd_loss(pred[i:i + 1, :512], b["points3"][i:i + 1, :512], w[i:i + 1], w[i:i + 1]) for i in range(len(chunk))]))
+    model.train()
+    cat = lambda xs: float(torch.cat(xs).mean()) * 100  # noqa: E731
+    return {"val_epe": cat(epe_all), "val_epe_moving": cat(epe_mov), "val_identity_epe_moving": cat(id_mov), "val_emd512": cat(emd_vals)}
+
+
+def plot_curves(rows: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
+    a.plot([r["step"] for r in rows], [r["loss"] for r in rows], lw=0.8)
+    a.set(xlabel="step", ylabel="training loss", yscale="log")
+    val = [r for r in rows if "val_epe_moving" in r]
+    if val:
+        s = [r["step"] for r in val]
+        b.plot(s, [r["val_epe_moving"] for r in val], "o-", label="model, moving part")
+        b.plot(s, [r["val_identity_epe_moving"] for r in val], "--", label="identity, moving part")
+        b.plot(s, [r["val_epe"] for r in val], "o-", label="model, all points")
+        b.set(xlabel="step", ylabel="validation EPE ×100")
+        b.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def setup_distributed() -> tuple[int, int, str]:
+    """(rank, world size, device); initialises the process group under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device == "cuda" else "gloo")
+    rank = dist.get_rank() if world > 1 else 0
+    if device == "cuda":
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        device = f"cuda:{local}"
+    return rank, world, device
+
+
+def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainConfig, resume: bool = False,
+          init_from: str | Path | None = None, progress: bool = True) -> Path:
+    rank, world, device = setup_distributed()
+    out = Path(out)
+    manifest = read_manifest(data_dir)
+    if manifest["n_joints"] > mcfg.n_joints:
+        raise ValueError(f"the dataset has objects with {manifest['n_joints']} joints; the model takes {mcfg.n_joints}")
+    train_b = Batches(load_split(data_dir, "train"), mcfg.n_joints)
+    val_data = load_split(data_dir, "val")
+    val_b = Batches(val_data, mcfg.n_joints) if val_data else None
+
+    torch.manual_seed(tcfg.seed)
+    model = PartMotionModel(mcfg).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+    start, rows, best, wall0 = 0, [], float("inf"), 0.0
+    if init_from is not None:  # fine-tuning: weights only, a fresh optimiser and schedule
+        model.load_state_dict(load_checkpoint(init_from, device)[1]["model"])
+    if resume and (out / "last.pt").is_file():
+        _, ckpt = load_checkpoint(out / "last.pt", device)
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        start, wall0 = ckpt["step"], ckpt["wall_s"]
+        if (out / "log.json").is_file():
+            rows = [r for r in json.loads((out / "log.json").read_text()) if r["step"] <= start]
+        best = min([r["val_epe_moving"] for r in rows if "val_epe_moving" in r], default=float("inf"))
+    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tcfg.lr, total_steps=tcfg.steps,
+                                                pct_start=max(0.05, 3.0 / tcfg.steps))
+    for _ in range(start):  # replay the schedule when resuming (cheap, and exact)
+        sched.step()
+    gen = torch.Generator().manual_seed(tcfg.seed * 1000 + rank + start)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter() - wall0
+    bar = tqdm(range(start, tcfg.steps), initial=start, total=tcfg.steps, desc="train", disable=rank != 0 or not progress)
+    for step in bar:
+        idx = torch.randint(0, train_b.size, (tcfg.batch_size,), generator=gen)
+        batch = {k: v.to(device) for k, v in train_b.get(idx, mcfg.points, gen).items()}
+        pred = net(batch["points1"], batch["pose1"], batch["points2"], batch["pose2"], batch["pose3"], batch["mask"])
+        loss = compute_loss(pred, batch, tcfg, gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        sched.step()
+        if rank != 0:
+            continue
+        row = {"step": step + 1, "loss": float(loss), "lr": sched.get_last_lr()[0], "wall_s": time.perf_counter() - t0}
+        done = step + 1 == tcfg.steps
+        if val_b is not None and ((step + 1) % tcfg.eval_every == 0 or done):
+            row.update(validate(model, val_b, tcfg.eval_samples, device))
+            bar.set_postfix(val_epe_moving=f"{row['val_epe_moving']:.2f}")
+        rows.append(row)
+        if "val_epe_moving" in row or done:
+            metrics = {k: v for k, v in row.items() if k.startswith("val_")}
+            save_checkpoint(out / "last.pt", model, tcfg, manifest, step + 1, opt, metrics, row["wall_s"])
+            if row.get("val_epe_moving", float("inf")) < best or (val_b is None and done):
+                best = row.get("val_epe_moving", best)
+                save_checkpoint(out / "best.pt", model, tcfg, manifest, step + 1, None, metrics, row["wall_s"])
+            write_logs(out, rows)
+    bar.close()
+    if world > 1:
+        # DDP keeps replicas identical; check it rather than trust it.
+        checksum = torch.stack([p.detach().double().sum() for p in model.parameters()]).sum().reshape(1).cpu()
+        gathered = [torch.zeros_like(checksum) for _ in range(world)]
+        dist.all_gather(gathered, checksum)
+        agree = all(torch.equal(g, gathered[0]) for g in gathered)
+        if rank == 0:
+            rows[-1]["ranks_agree"] = agree
+            rows[-1]["world_size"] = world
+            write_logs(out, rows)
+        if not agree:
+            raise RuntimeError(f"DDP ranks ended with different weights: {[float(g) for g in gathered]}")
+    return out / "best.pt"
+
+
+def write_logs(out: Path, rows: list[dict]) -> None:
+    (out / "log.json").write_text(json.dumps(rows))
+    keys = sorted({k for r in rows for k in r}, key=lambda k: (k != "step", k))
+    with open(out / "log.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    plot_curves(rows, out / "curves.png")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="partmotion-train", description=__doc__.splitlines()[0])
+    p.add_argument("--data", required=True, type=Path)
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--preset", choices=sorted(PRESETS), default="default")
+    p.add_argument("--no-grid", action="store_true", help="the w/o-NIR ablation: decode per-point features")
+    p.add_argument("--transform", choices=["rigid", "affine"], default=None)
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--init-from", type=Path, default=None, help="start from this checkpoint's weights (fine-tuning)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads per process")
+    defaults = TrainConfig()
+    for name in asdict(defaults):
+        value = getattr(defaults, name)
+        kw = {"choices": LOSSES} if name == "loss" else {}
+        p.add_argument(f"--{name.replace('_', '-')}", type=type(value), default=value, **kw)
+    args = p.parse_args(argv)
+    try:
+        if args.threads:
+            torch.set_num_threads(args.threads)
+        mcfg = PRESETS[args.preset]
+        manifest = read_manifest(args.data)
+        mcfg = replace(mcfg, n_joints=max(mcfg.n_joints, manifest["n_joints"]),
+                       use_grid=not args.no_grid, transform=args.transform or mcfg.transform)
+        tcfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
+        best = train(args.data, args.out, mcfg, tcfg, resume=args.resume, init_from=args.init_from)
+        if int(os.environ.get("RANK", "0")) == 0:
+            print(f"best checkpoint: {best}")
+    except (ValueError, FileNotFoundError, RuntimeError) as e:
+        print(f"partmotion-train: error: {e}", file=sys.stderr)
+        return 1
+    finally:
+        if dist.is_initialized():
+            dist.destroy_process_group()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
