@@ -2,8 +2,15 @@
 from __future__ import annotations
 
 import argparse
+import json
+import resource
+import subprocess
+import sys
 import tempfile
 import time
+
+import numpy as np
+import torch
 
 from .data.dataset import DatasetSpec, generate
 from .data.observe import ObservationConfig
@@ -37,13 +44,94 @@ def bench_data(samples: int = 1000, points: int = 2048) -> None:
     ])
 
 
+def _latency_child(checkpoint: str | None) -> None:
+    """Runs in a fresh process so that its peak RSS is the model's alone; prints JSON."""
+    from .predictor import DEFAULT_CHECKPOINT, Predictor
+
+    torch.set_num_threads(2)
+    path = checkpoint or (str(DEFAULT_CHECKPOINT) if DEFAULT_CHECKPOINT.is_file() else None)
+    if path is None:  # no trained weights yet: latency does not depend on their values
+        from .checkpoint import save_checkpoint
+        from .model import PRESETS, PartMotionModel
+        from .train import TrainConfig
+
+        path = tempfile.mktemp(suffix=".pt")
+        save_checkpoint(path, PartMotionModel(PRESETS["default"]), TrainConfig(), {"spec": {}, "categories": [], "n_joints": 3}, 0, None, {}, 0.0)
+    p = Predictor.load(path)
+    rng = np.random.default_rng(0)
+    c1, c2 = rng.random((2048, 3)), rng.random((2048, 3))
+    enc, one, many = [], [], []
+    for i in range(23):
+        t = time.perf_counter()
+        state = p.encode(c1, 0.2, c2, 0.9, seed=i)
+        enc.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        p.predict(state, 0.5)
+        one.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        p.predict(state, np.linspace(0, 1, 16))
+        many.append(time.perf_counter() - t)
+    warm = slice(3, None)  # the first calls pay for lazy initialisation
+    print(json.dumps({"checkpoint": path, "encode": enc[warm], "one": one[warm], "many": many[warm],
+                      "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+
+
+def bench_model(checkpoint: str | None = None) -> None:
+    cmd = [sys.executable, "-m", "partmotion_core.bench", "--latency-child"] + (["--checkpoint", checkpoint] if checkpoint else [])
+    r = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
+    ms = lambda xs, q=50: f"{np.percentile(xs, q) * 1000:.1f} ms"  # noqa: E731
+    table("Predictor latency (default preset, 2048 points per frame, 2 threads)", [
+        ("encode p50 / p95", f"{ms(r['encode'])} / {ms(r['encode'], 95)}", "p50 ≤ 250 ms"),
+        ("predict, 1 pose, p50 / p95", f"{ms(r['one'])} / {ms(r['one'], 95)}", "p50 ≤ 15 ms"),
+        ("predict, 16 poses in one call, p50 / p95", f"{ms(r['many'])} / {ms(r['many'], 95)}", "≤ 80 ms"),
+        ("peak RSS of that process", f"{r['rss_mb']:.0f} MB", "≤ 1536 MB"),
+    ])
+    bench_training()
+
+
+def bench_training(steps: int = 6, batch_size: int = 16) -> None:
+    from .model import PRESETS, PartMotionModel
+    from .train import TrainConfig, compute_loss
+
+    rows = []
+    for name, use_grid in (("default", True), ("w/o NIR", False)):
+        cfg = PRESETS["default"] if use_grid else PRESETS["default"].__class__(**{**PRESETS["default"].to_dict(), "use_grid": False})
+        model = PartMotionModel(cfg)
+        opt = torch.optim.AdamW(model.parameters(), 1e-3)
+        gen = torch.Generator().manual_seed(0)
+        n = cfg.points
+        batch = {"points1": torch.rand(batch_size, n, 3) - 0.5, "points2": torch.rand(batch_size, n, 3) - 0.5,
+                 "points3": torch.rand(batch_size, n, 3) - 0.5, "target1": torch.rand(batch_size, n, 3) - 0.5,
+                 "labels1": torch.randint(-1, 1, (batch_size, n)), "labels3": torch.randint(-1, 1, (batch_size, n)),
+                 "pose1": torch.rand(batch_size, 3), "pose2": torch.rand(batch_size, 3), "pose3": torch.rand(batch_size, 3),
+                 "mask": torch.ones(batch_size, 3, dtype=torch.bool)}
+        times = []
+        for _ in range(steps):
+            t = time.perf_counter()
+            pred = model(batch["points1"], batch["pose1"], batch["points2"], batch["pose2"], batch["pose3"], batch["mask"])
+            loss = compute_loss(pred, batch, TrainConfig(), gen)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            times.append(time.perf_counter() - t)
+        rows.append((f"training, {name}, batch {batch_size} × {n} points", f"{batch_size / np.median(times[1:]):.1f} samples/s", "-"))
+    table("Training throughput (this machine, all threads)", rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-bench", description=__doc__)
-    p.add_argument("--only", choices=["data"], nargs="*", default=None)
+    p.add_argument("--only", choices=["data", "model"], nargs="*", default=None)
+    p.add_argument("--checkpoint", default=None, help="checkpoint for the latency table (default: the shipped one)")
+    p.add_argument("--latency-child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    only = set(args.only or ["data"])
+    if args.latency_child:
+        _latency_child(args.checkpoint)
+        return 0
+    only = set(args.only or ["data", "model"])
     if "data" in only:
         bench_data()
+    if "model" in only:
+        bench_model(args.checkpoint)
     return 0
 
 

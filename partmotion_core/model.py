@@ -9,6 +9,12 @@ Reads top to bottom like the paper:
   6. motion decoder     MLP([G(p), μ3]) → a rigid (or free affine) transform per point;  Î3 = T·I1
 
 No part masks go in. Clouds are in the canonical frame of the data (centred, largest extent 1).
+
+One addition to the paper (`motion_cues`, on by default): each point enters the encoder with its
+displacement to the nearest point of the other frame. Static surface has near-zero cues, a moving
+part large ones, and a rotating part's cues grow with the distance from its hinge; the network
+otherwise has to discover this from the cross attention alone, which did not happen within a CPU
+training budget (validation EPE stayed at the identity's after 500 steps without the cues).
 """
 from __future__ import annotations
 
@@ -39,8 +45,11 @@ class ModelConfig:
     grid_extent: float = 0.6  # the grid spans [-extent, extent]³ of the canonical frame
     unet_channels: tuple[int, ...] = (24, 48, 96)
     decoder_hidden: tuple[int, ...] = (128, 128)
-    transform: str = "rigid"  # "rigid": 6D rotation + t; "affine": the paper's free 3×3 + t
+    # "screw" (see MotionDecoder) learned within the CPU budget where "rigid" (6D rotation + t, read
+    # from μ3) stayed at the identity; "affine" is the paper's free 3×3 + t.
+    transform: str = "screw"
     use_grid: bool = True  # False: the "w/o NIR" ablation, decoding per-point features directly
+    motion_cues: bool = True  # nearest-neighbour displacement to the other frame as point features
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -119,16 +128,24 @@ class SetAbstraction(nn.Module):
         return centres, self.mlp(local).max(dim=2).values
 
 
+def motion_cues(xyz: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+    """(B, N, 4): displacement from each point to its nearest neighbour in the other frame, and its length."""
+    nearest = torch.cdist(xyz, other).argmin(dim=-1)
+    d = gather(other, nearest) - xyz
+    return torch.cat([d, d.norm(dim=-1, keepdim=True)], dim=-1)
+
+
 class GeometryEncoder(nn.Module):
     """Two set-abstraction levels; the same weights encode I1 and I2."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        self.sa1 = SetAbstraction(cfg.sa1_points, cfg.sa1_radius, cfg.sa1_k, 0, cfg.sa1_mlp)
+        cues = 4 if cfg.motion_cues else 0
+        self.sa1 = SetAbstraction(cfg.sa1_points, cfg.sa1_radius, cfg.sa1_k, cues, cfg.sa1_mlp)
         self.sa2 = SetAbstraction(cfg.sa2_points, cfg.sa2_radius, cfg.sa2_k, cfg.sa1_mlp[-1], cfg.sa2_mlp)
 
-    def forward(self, xyz: torch.Tensor):
-        l1_xyz, l1_f = self.sa1(xyz, None)
+    def forward(self, xyz: torch.Tensor, cues: torch.Tensor | None = None):
+        l1_xyz, l1_f = self.sa1(xyz, cues)
         l2_xyz, l2_f = self.sa2(l1_xyz, l1_f)
         return l1_xyz, l1_f, l2_xyz, l2_f
 
@@ -243,25 +260,60 @@ def rotation_from_6d(x: torch.Tensor) -> torch.Tensor:
     return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
 
 
+def skew(w: torch.Tensor) -> torch.Tensor:
+    zero = torch.zeros_like(w[..., 0])
+    return torch.stack([zero, -w[..., 2], w[..., 1], w[..., 2], zero, -w[..., 0], -w[..., 1], w[..., 0], zero], -1).reshape(*w.shape, 3)
+
+
+def exp_so3(w: torch.Tensor) -> torch.Tensor:
+    """Rodrigues: rotation by |w| about w/|w|, smooth at w = 0."""
+    theta2 = (w * w).sum(-1, keepdim=True).unsqueeze(-1)
+    theta = theta2.clamp(min=1e-12).sqrt()
+    small = theta2 < 1e-8
+    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / theta2.clamp(min=1e-12))
+    k = skew(w)
+    return torch.eye(3, dtype=w.dtype, device=w.device) + a * k + b * (k @ k)
+
+
 class MotionDecoder(nn.Module):
-    """MLP([feature, μ3]) -> per-point (A, t), starting at the identity transform."""
+    """MLP([feature, μ3]) -> per-point (A, t), starting at the identity transform.
+
+    "screw": instead of reading μ3, the MLP gives each point, per joint j, a rotation rate w_j,
+    a pivot c_j and a slide rate v_j per unit of joint motion, and the transform for Δφ = φ3 - φ1
+    composes x -> exp(Δφ_j [w_j]×)(x - c_j) + c_j + Δφ_j v_j over the joints: a 1-DoF joint's
+    motion in closed form, so the field to learn does not depend on the target pose.
+    """
 
     def __init__(self, cfg: ModelConfig, feat_dim: int):
         super().__init__()
-        self.rigid = cfg.transform == "rigid"
-        if cfg.transform not in ("rigid", "affine"):
-            raise ValueError(f"transform must be 'rigid' or 'affine', got '{cfg.transform}'")
-        out = (6 if self.rigid else 9) + 3
-        self.net = mlp([feat_dim + cfg.pose_dim, *cfg.decoder_hidden, out], last_act=False)
+        if cfg.transform not in ("rigid", "affine", "screw"):
+            raise ValueError(f"transform must be 'rigid', 'affine' or 'screw', got '{cfg.transform}'")
+        self.kind, self.n_joints = cfg.transform, cfg.n_joints
+        out = {"rigid": 6 + 3, "affine": 9 + 3, "screw": 9 * cfg.n_joints}[self.kind]
+        cond = 0 if self.kind == "screw" else cfg.pose_dim
+        self.net = mlp([feat_dim + cond, *cfg.decoder_hidden, out], last_act=False)
         nn.init.zeros_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
-        identity = torch.tensor([1.0, 0, 0, 0, 1, 0]) if self.rigid else torch.eye(3).T.reshape(-1)
+        identity = {"rigid": torch.tensor([1.0, 0, 0, 0, 1, 0]), "affine": torch.eye(3).T.reshape(-1), "screw": torch.zeros(0)}[self.kind]
         self.register_buffer("identity", identity, persistent=False)
 
-    def forward(self, feat: torch.Tensor, mu3: torch.Tensor):
+    def forward(self, feat: torch.Tensor, mu3: torch.Tensor, delta: torch.Tensor):
+        """feat (B, M, C), mu3 (B, P), delta = φ3 - φ1 masked (B, J) -> R (B, M, 3, 3), t (B, M, 3)."""
+        if self.kind == "screw":
+            y = self.net(feat).view(*feat.shape[:2], self.n_joints, 9)
+            rot = torch.eye(3, dtype=feat.dtype, device=feat.device).expand(*feat.shape[:2], 3, 3)
+            t = feat.new_zeros(*feat.shape[:2], 3)
+            for j in range(self.n_joints):
+                d = delta[:, j].view(-1, 1, 1)
+                r = exp_so3(y[..., j, :3] * d)
+                c = y[..., j, 3:6]
+                tj = c - (r @ c.unsqueeze(-1)).squeeze(-1) + y[..., j, 6:] * d
+                rot, t = r @ rot, (r @ t.unsqueeze(-1)).squeeze(-1) + tj
+            return rot, t
         y = self.net(torch.cat([feat, mu3.unsqueeze(1).expand(-1, feat.shape[1], -1)], dim=-1))
         a = y[..., :-3] + self.identity
-        rot = rotation_from_6d(a) if self.rigid else a.reshape(*a.shape[:-1], 3, 3).transpose(-1, -2)
+        rot = rotation_from_6d(a) if self.kind == "rigid" else a.reshape(*a.shape[:-1], 3, 3).transpose(-1, -2)
         return rot, y[..., -3:]
 
 
@@ -279,6 +331,7 @@ class Encoding:
     h: torch.Tensor  # cross-attended features at the N' centres of I1
     z_art: torch.Tensor  # (B, 2·pose_dim)
     mask: torch.Tensor  # (B, J)
+    pose1: torch.Tensor  # (B, J)
     extra: dict = field(default_factory=dict)
 
 
@@ -300,11 +353,13 @@ class PartMotionModel(nn.Module):
         self.decoder = MotionDecoder(cfg, feat_dim)
 
     def encode(self, points1, pose1, points2, pose2, mask) -> Encoding:
-        l1_xyz, l1_f, c1, h1 = self.encoder(points1)
-        _, _, _, h2 = self.encoder(points2)
+        cues1 = motion_cues(points1, points2) if self.cfg.motion_cues else None
+        cues2 = motion_cues(points2, points1) if self.cfg.motion_cues else None
+        l1_xyz, l1_f, c1, h1 = self.encoder(points1, cues1)
+        _, _, _, h2 = self.encoder(points2, cues2)
         h = cross_attention(h1, h2)
         z_art = torch.cat([self.pose(pose1, mask), self.pose(pose2, mask)], dim=-1)
-        enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask)
+        enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask, pose1)
         if self.cfg.use_grid:
             k, e = self.cfg.grid, self.cfg.grid_extent
             feats = self.propagate(l1_xyz, l1_f, c1, h, points1)
@@ -322,7 +377,13 @@ class PartMotionModel(nn.Module):
 
     def transforms(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor):
         """Per-point (R, t) moving each point from φ1 to φ3."""
-        return self.decoder(self.query(enc, xyz), self.pose(pose3, enc.mask))
+        return self.transforms_of(enc, self.query(enc, xyz), pose3)
+
+    def transforms_of(self, enc: Encoding, feat: torch.Tensor, pose3: torch.Tensor):
+        """(R, t) from decoder features already queried; pose3 (B, J), B may broadcast enc's 1."""
+        mask = enc.mask.expand(len(pose3), -1)
+        delta = (pose3 - enc.pose1) * mask.to(pose3.dtype)
+        return self.decoder(feat.expand(len(pose3), -1, -1), self.pose(pose3, mask), delta)
 
     def decode(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor) -> torch.Tensor:
         """Î3 = T·xyz for points (B, M, 3) at target poses (B, J)."""

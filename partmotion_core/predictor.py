@@ -149,13 +149,11 @@ class Predictor:
         """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
         q = self.check_poses(state, poses)
         targets = torch.stack([self._pad(row / state.unit) for row in q])
-        mu3 = self.model.pose(targets, state.encoding.mask.expand(len(q), -1))
         x = torch.as_tensor((state.cloud1 - state.center) / state.scale, dtype=torch.float32, device=self.device)
         out = np.empty((len(q), len(x), 3))
         step = max(1024, _CHUNK // len(q))  # all poses of a chunk in one pass
         for start in range(0, len(x), step):
-            f = state.features[:, start:start + step].expand(len(q), -1, -1)
-            rot, t = self.model.decoder(f, mu3)
+            rot, t = self.model.transforms_of(state.encoding, state.features[:, start:start + step], targets)
             moved = torch.einsum("qmij,mj->qmi", rot, x[start:start + step]) + t
             out[:, start:start + step] = moved.double().cpu().numpy() * state.scale + state.center
         return out

@@ -191,8 +191,11 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
             rows = [r for r in json.loads((out / "log.json").read_text()) if r["step"] <= start]
         best = min([r["val_epe_moving"] for r in rows if "val_epe_moving" in r], default=float("inf"))
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tcfg.lr, total_steps=tcfg.steps,
-                                                pct_start=max(0.05, 3.0 / tcfg.steps))
+    if tcfg.steps >= 20:
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tcfg.lr, total_steps=tcfg.steps,
+                                                    pct_start=max(0.05, 3.0 / tcfg.steps))
+    else:  # smoke-test runs: too short for a one-cycle schedule
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
     for _ in range(start):  # replay the schedule when resuming (cheap, and exact)
         sched.step()
     gen = torch.Generator().manual_seed(tcfg.seed * 1000 + rank + start)
