@@ -96,9 +96,20 @@ def sample_metrics(points1, pred, points3, target1, labels1, joint_type, joint_a
 # ---------------------------------------------------------------------------------------------
 # losses (torch)
 # ---------------------------------------------------------------------------------------------
+# Distances enter the losses through a Huber function: quadratic below `delta`, linear above.
+# A plain distance (L1-like) has unit gradients at any error, so while the network cannot yet tell
+# static from moving points, the static majority pins every prediction at the identity (the
+# median); the quadratic zone lets it move off the identity first. delta is in canonical units.
+HUBER_DELTA = 0.1
+
+
+def huber(d: torch.Tensor, delta: float = HUBER_DELTA) -> torch.Tensor:
+    return torch.where(d < delta, 0.5 * d * d / delta, d - 0.5 * delta)
+
+
 def emd_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor, weight_target: torch.Tensor) -> torch.Tensor:
-    """Mean distance over the exact optimal bijection of each sample (no gradient through the
-    matching); each matched pair weighs max(weight of its two points)."""
+    """Mean (Huber) distance over the exact optimal bijection of each sample (no gradient through
+    the matching); each matched pair weighs max(weight of its two points)."""
     b = pred.shape[0]
     with torch.no_grad():
         cost = torch.cdist(pred.detach().float(), target.float()).cpu().numpy()
@@ -107,7 +118,7 @@ def emd_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor
     matched = torch.gather(target, 1, perm.unsqueeze(-1).expand(-1, -1, 3))
     w = torch.maximum(weight_pred, torch.gather(weight_target, 1, perm))
     d = (pred - matched).norm(dim=-1)
-    return (w * d).sum() / w.sum()
+    return (w * huber(d)).sum() / w.sum()
 
 
 def sinkhorn_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor, eps: float = 0.01,
@@ -128,6 +139,6 @@ def sinkhorn_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.T
 
 
 def epe_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """Weighted mean end-point distance (needs the generator's point correspondences)."""
+    """Weighted mean (Huber) end-point distance (needs the generator's point correspondences)."""
     d = (pred - target).norm(dim=-1)
-    return (weight * d).sum() / weight.sum()
+    return (weight * huber(d)).sum() / weight.sum()

@@ -312,3 +312,17 @@ def test_cli_generate_render_and_errors(tmp_path):
     assert r.returncode == 1 and "no manifest.json" in r.stderr and "Traceback" not in r.stderr
     r = run_cli("generate", "--out", str(tmp_path / "e"), "--urdf", str(tmp_path / "missing.urdf"))
     assert r.returncode == 1 and "does not exist" in r.stderr
+
+
+def test_move_one_joint_holds_the_others_still():
+    obj = chain()  # hinge moves arm and slider; slide moves slider only
+    rng = np.random.default_rng(5)
+    seen = set()
+    for _ in range(20):
+        s = make_sample(obj, SampleConfig(ObservationConfig(points=300), move="one"), rng)
+        assert s.pose1.shape == (1,) and s.joint_limits.shape == (1, 2)
+        moving = s.labels1 == 0
+        np.testing.assert_allclose(s.target1[~moving], s.points1[~moving], atol=1e-6)  # the rest holds still
+        assert (np.linalg.norm(s.target1[moving] - s.points1[moving], axis=1) > 1e-6).all()
+        seen.add(int(s.joint_type[0]))
+    assert seen == {0, 1}  # both the revolute and the prismatic joint were picked

@@ -16,7 +16,7 @@ from partmotion_core.data.articulated import rotation_about
 from partmotion_core.data.dataset import DatasetSpec, generate
 from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.samples import SampleConfig
-from partmotion_core.metrics import chamfer, emd, emd_loss, part_pose_error, sinkhorn_loss
+from partmotion_core.metrics import chamfer, emd, emd_loss, huber, part_pose_error, sinkhorn_loss
 from partmotion_core.model import (
     ModelConfig,
     PartMotionModel,
@@ -185,7 +185,9 @@ def test_emd_loss_uses_the_exact_matching():
     a, b = rng.random((1, 6, 3)), rng.random((1, 6, 3))
     w = torch.ones(1, 6)
     got = emd_loss(torch.tensor(a), torch.tensor(b), w, w)
-    assert float(got) == pytest.approx(brute_emd(a[0], b[0]))
+    best = min(itertools.permutations(range(6)), key=lambda p: np.linalg.norm(a[0] - b[0][list(p)], axis=1).mean())
+    d = torch.tensor(np.linalg.norm(a[0] - b[0][list(best)], axis=1))
+    assert float(got) == pytest.approx(float(huber(d).mean()))  # Huber of the exact EMD matching
     # the moving-part weight shifts the loss towards the weighted points' matched distances
     heavy = torch.tensor([[10.0, 1, 1, 1, 1, 1]])
     assert float(emd_loss(torch.tensor(a), torch.tensor(b), heavy, w)) != pytest.approx(float(got))

@@ -23,7 +23,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     g = sub.add_parser("generate", help="write a sharded dataset with manifest.json")
     g.add_argument("--out", required=True, type=Path)
-    g.add_argument("--categories", nargs="+", default=list(CATEGORIES), choices=CATEGORIES, metavar="CATEGORY")
+    g.add_argument("--categories", nargs="*", default=list(CATEGORIES), choices=CATEGORIES, metavar="CATEGORY",
+                   help="procedural categories (none: URDF objects only)")
     g.add_argument("--objects-per-category", type=int, default=20)
     g.add_argument("--samples-per-object", type=int, default=10)
     g.add_argument("--points", type=int, default=2048)
@@ -32,6 +33,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent")
     g.add_argument("--outliers", type=float, default=0.0, help="fraction of outlier points")
     g.add_argument("--pose-mode", choices=POSE_MODES, default="any", help="where phi3 lies relative to phi1, phi2")
+    g.add_argument("--move", choices=["all", "one"], default="all",
+                   help="all joints are phi, or one random joint moves per sample (objects with many joints)")
     g.add_argument("--holdout-categories", nargs="*", default=[], choices=CATEGORIES, metavar="CATEGORY",
                    help="categories whose objects all go to the test split")
     g.add_argument("--urdf", nargs="*", default=[], type=Path, help="URDF files to add as objects")
@@ -56,11 +59,13 @@ def main(argv: list[str] | None = None) -> int:
                     raise FileNotFoundError(f"URDF {path} does not exist")
             if min(args.objects_per_category, args.samples_per_object, args.points) < 1:
                 raise ValueError("object, sample and point counts must be positive")
+            if not args.categories and not args.urdf:
+                raise ValueError("give procedural --categories or --urdf objects")
             spec = DatasetSpec(
                 categories=args.categories, objects_per_category=args.objects_per_category,
                 samples_per_object=args.samples_per_object, seed=args.seed,
                 sample=SampleConfig(ObservationConfig(points=args.points, partial=args.partial, noise=args.noise,
-                                                      outliers=args.outliers), pose_mode=args.pose_mode),
+                                                      outliers=args.outliers), pose_mode=args.pose_mode, move=args.move),
                 holdout_categories=args.holdout_categories, urdf=[str(p) for p in args.urdf],
                 urdf_split=args.urdf_split, urdf_scale=args.urdf_scale,
             )

@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from .articulated import PRISMATIC, ArticulatedObject
-from .observe import ObservationConfig, moved_positions, observe, point_labels, random_camera, random_placement
+from .observe import OUTLIER, ObservationConfig, moved_positions, observe, point_labels, random_camera, random_placement
 
 POSE_MODES = ("any", "interpolate", "extrapolate")
 
@@ -49,13 +49,14 @@ class SampleConfig:
     observation: ObservationConfig = ObservationConfig()
     pose_mode: str = "any"  # where φ3 lies relative to φ1, φ2
     min_delta: float = 0.15  # least |φ2 - φ1| as a fraction of each joint's range
+    move: str = "all"  # "all": every movable joint is φ; "one": one random joint moves, the rest hold still
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @staticmethod
     def from_dict(d: dict) -> "SampleConfig":
-        return SampleConfig(ObservationConfig(**d["observation"]), d["pose_mode"], d["min_delta"])
+        return SampleConfig(ObservationConfig(**d["observation"]), d["pose_mode"], d["min_delta"], d.get("move", "all"))
 
 
 def sample_poses(limits: np.ndarray, mode: str, min_delta: float, rng: np.random.Generator):
@@ -88,40 +89,67 @@ def sample_poses(limits: np.ndarray, mode: str, min_delta: float, rng: np.random
 
 def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Generator,
                 poses: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Sample:
-    """One sample of `obj` at a random placement (poses drawn unless given, joint units)."""
+    """One sample of `obj` at a random placement (poses drawn unless given, joint units).
+
+    With cfg.move == "one" (objects with many joints, e.g. real cabinets), one random joint k moves
+    between the frames, the others keep one random position; φ is then the 1-vector of joint k and
+    labels mark the points joint k moves (its whole subtree)."""
+    if cfg.move not in ("all", "one"):
+        raise ValueError(f"move must be 'all' or 'one', got '{cfg.move}'")
     limits = obj.limits
-    p1, p2, p3 = poses if poses is not None else sample_poses(limits, cfg.pose_mode, cfg.min_delta, rng)
+    active = np.arange(len(limits))
+    if cfg.move == "one" and poses is None:
+        active = np.array([rng.integers(len(limits))])
+    p1, p2, p3 = poses if poses is not None else sample_poses(limits[active], cfg.pose_mode, cfg.min_delta, rng)
+    if len(active) < len(limits):
+        rest = limits[:, 0] + rng.random(len(limits)) * (limits[:, 1] - limits[:, 0])
+        full = []
+        for p in (p1, p2, p3):
+            q = rest.copy()
+            q[active] = p
+            full.append(q)
+        q1, q2, q3 = full
+    else:
+        q1, q2, q3 = p1, p2, p3
     placement = random_placement(rng, cfg.observation.max_tilt_deg)
     ocfg = cfg.observation
     cams = [None] * 3
     if ocfg.partial:
-        b = obj.bounds(p1)
+        b = obj.bounds(q1)
         center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
         cams = [random_camera(rng, placement, center, float((b[1] - b[0]).max())) for _ in range(3)]
-    obs = [observe(obj, q, placement, ocfg, rng, cam) for q, cam in zip((p1, p2, p3), cams)]
-    target = moved_positions(obj, obs[0], p1, p3, placement)
+    obs = [observe(obj, q, placement, ocfg, rng, cam) for q, cam in zip((q1, q2, q3), cams)]
+    target = moved_positions(obj, obs[0], q1, q3, placement)
 
     both = np.concatenate([obs[0].points, obs[1].points])
     lo, hi = both.min(axis=0), both.max(axis=0)
     center, scale = (lo + hi) / 2, float((hi - lo).max())
-    prismatic = np.array([j.type == PRISMATIC for j in obj.movable_joints])
+    prismatic = np.array([obj.movable_joints[k].type == PRISMATIC for k in active])
     unit = np.where(prismatic, scale, 1.0)
 
-    axis, point = obj.joint_frames(p1)
+    axis, point = obj.joint_frames(q1)
+    axis, point = axis[active], point[active]
     axis = axis @ placement[:3, :3].T
     point = point @ placement[:3, :3].T + placement[:3, 3]
 
     def canon(x):
         return ((x - center) / scale).astype(np.float32)
 
+    def labels(o):
+        if len(active) == len(limits):
+            return point_labels(obj, o)
+        lab = np.where(obj.moved_by(int(active[0]))[o.draw.link], 0, -1).astype(np.int8)
+        lab[o.outlier] = OUTLIER
+        return lab
+
     return Sample(
         points1=canon(obs[0].points), points2=canon(obs[1].points), points3=canon(obs[2].points),
         pose1=(p1 / unit).astype(np.float32), pose2=(p2 / unit).astype(np.float32), pose3=(p3 / unit).astype(np.float32),
         target1=canon(target),
-        labels1=point_labels(obj, obs[0]), labels2=point_labels(obj, obs[1]), labels3=point_labels(obj, obs[2]),
+        labels1=labels(obs[0]), labels2=labels(obs[1]), labels3=labels(obs[2]),
         joint_type=prismatic.astype(np.int8),
         joint_axis=axis.astype(np.float32), joint_point=canon(point),
-        joint_limits=(limits / unit[:, None]).astype(np.float32),
+        joint_limits=(limits[active] / unit[:, None]).astype(np.float32),
         center=center, scale=scale, placement=placement,
         up=np.array([0.0, 0.0, 1.0], np.float32),  # canonical frame is not rotated: sensor +z
         category=obj.category, object_id=obj.name,
