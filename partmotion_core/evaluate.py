@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from .baselines import screw_fit_predict
 from .checkpoint import load_checkpoint
 from .data.dataset import load_split, read_manifest
 from .metrics import emd, sample_metrics
@@ -64,6 +65,13 @@ def model_method(model: PartMotionModel, device: str = "cpu", seed: int = 0) -> 
 
 def identity_method(data, i) -> np.ndarray:
     return data["points1"][i]
+
+
+def screw_fit_method(data, i) -> np.ndarray:
+    """The classical baseline (partmotion_core.baselines) on the sample's two frames."""
+    j = int(data["joint_mask"][i].sum())
+    return screw_fit_predict(data["points1"][i], data["pose1"][i][:j], data["points2"][i], data["pose2"][i][:j],
+                             data["pose3"][i][None, :j], prismatic=data["joint_type"][i][:j] == 1)[0]
 
 
 def evaluate(data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: bool = True,
@@ -123,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--per-category", type=int, default=None, help="evaluate at most this many samples per category")
     p.add_argument("--no-emd", action="store_true", help="skip the exact EMD (slow for large clouds)")
+    p.add_argument("--no-baseline", action="store_true", help="skip the classical screw-fit baseline")
     args = p.parse_args(argv)
     try:
         read_manifest(args.data)
@@ -133,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         methods: dict[str, Method] = {"model": model_method(model)}
         if args.ablation is not None:
             methods["w/o NIR"] = model_method(load_checkpoint(args.ablation)[0])
+        if not args.no_baseline:
+            methods["screw-fit"] = screw_fit_method
         methods["identity"] = identity_method
         report = evaluate(data, methods, with_emd=not args.no_emd)
     except (ValueError, FileNotFoundError) as e:

@@ -298,19 +298,28 @@ class MotionDecoder(nn.Module):
         identity = {"rigid": torch.tensor([1.0, 0, 0, 0, 1, 0]), "affine": torch.eye(3).T.reshape(-1), "screw": torch.zeros(0)}[self.kind]
         self.register_buffer("identity", identity, persistent=False)
 
+    def screw(self, feat: torch.Tensor) -> torch.Tensor:
+        """(B, M, J, 9): per point and joint the rotation rate w, pivot c and slide rate v."""
+        return self.net(feat).view(*feat.shape[:2], self.n_joints, 9)
+
+    @staticmethod
+    def apply_screw(y: torch.Tensor, delta: torch.Tensor):
+        """Compose x -> exp(Δφ_j [w_j]×)(x - c_j) + c_j + Δφ_j v_j over the joints: (R, t)."""
+        b, m = y.shape[:2]
+        rot = torch.eye(3, dtype=y.dtype, device=y.device).expand(b, m, 3, 3)
+        t = y.new_zeros(b, m, 3)
+        for j in range(y.shape[2]):
+            d = delta[:, j].view(-1, 1, 1)
+            r = exp_so3(y[..., j, :3] * d)
+            c = y[..., j, 3:6]
+            tj = c - (r @ c.unsqueeze(-1)).squeeze(-1) + y[..., j, 6:] * d
+            rot, t = r @ rot, (r @ t.unsqueeze(-1)).squeeze(-1) + tj
+        return rot, t
+
     def forward(self, feat: torch.Tensor, mu3: torch.Tensor, delta: torch.Tensor):
         """feat (B, M, C), mu3 (B, P), delta = φ3 - φ1 masked (B, J) -> R (B, M, 3, 3), t (B, M, 3)."""
         if self.kind == "screw":
-            y = self.net(feat).view(*feat.shape[:2], self.n_joints, 9)
-            rot = torch.eye(3, dtype=feat.dtype, device=feat.device).expand(*feat.shape[:2], 3, 3)
-            t = feat.new_zeros(*feat.shape[:2], 3)
-            for j in range(self.n_joints):
-                d = delta[:, j].view(-1, 1, 1)
-                r = exp_so3(y[..., j, :3] * d)
-                c = y[..., j, 3:6]
-                tj = c - (r @ c.unsqueeze(-1)).squeeze(-1) + y[..., j, 6:] * d
-                rot, t = r @ rot, (r @ t.unsqueeze(-1)).squeeze(-1) + tj
-            return rot, t
+            return self.apply_screw(self.screw(feat), delta)
         y = self.net(torch.cat([feat, mu3.unsqueeze(1).expand(-1, feat.shape[1], -1)], dim=-1))
         a = y[..., :-3] + self.identity
         rot = rotation_from_6d(a) if self.kind == "rigid" else a.reshape(*a.shape[:-1], 3, 3).transpose(-1, -2)
@@ -390,5 +399,13 @@ class PartMotionModel(nn.Module):
         rot, t = self.transforms(enc, xyz, pose3)
         return torch.einsum("bmij,bmj->bmi", rot, xyz) + t
 
-    def forward(self, points1, pose1, points2, pose2, pose3, mask) -> torch.Tensor:
-        return self.decode(self.encode(points1, pose1, points2, pose2, mask), points1, pose3)
+    def forward(self, points1, pose1, points2, pose2, pose3, mask, return_screw: bool = False):
+        """Î3 for the points of I1; with return_screw (screw decoder) also its (B, N, J, 9) outputs."""
+        enc = self.encode(points1, pose1, points2, pose2, mask)
+        if not return_screw:
+            return self.decode(enc, points1, pose3)
+        if self.decoder.kind != "screw":
+            raise ValueError("return_screw needs the screw decoder")
+        y = self.decoder.screw(self.query(enc, points1))
+        rot, t = self.decoder.apply_screw(y, (pose3 - pose1) * mask.to(pose3.dtype))
+        return torch.einsum("bmij,bmj->bmi", rot, points1) + t, y

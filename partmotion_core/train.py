@@ -28,7 +28,7 @@ from .checkpoint import load_checkpoint, save_checkpoint
 from .metrics import emd_loss, epe_loss, sinkhorn_loss
 from .model import PRESETS, ModelConfig, PartMotionModel
 
-LOSSES = ("emd", "epe", "emd+epe", "sinkhorn")
+LOSSES = ("emd", "epe", "emd+epe", "epe+screw", "sinkhorn")
 
 
 @dataclass
@@ -37,7 +37,9 @@ class TrainConfig:
     batch_size: int = 16
     lr: float = 1e-3
     weight_decay: float = 1e-5
-    loss: str = "emd+epe"  # "emd": the paper's loss alone; "+epe" adds the generator's correspondences
+    # "emd": the paper's loss alone; "epe" uses the generator's point correspondences; "+screw" also
+    # regresses the screw decoder's outputs onto the generator's joint axes (see screw_targets)
+    loss: str = "epe+screw"
     moving_weight: float = 3.0  # extra weight of moving-part points in the loss
     emd_points: int = 512  # points per cloud in the exact matching (a random subset each step)
     eval_every: int = 250
@@ -67,6 +69,9 @@ class Batches:
         for k in ("pose1", "pose2", "pose3"):
             self.t[k] = torch.from_numpy(joints(data[k]).astype(np.float32))
         self.t["mask"] = torch.from_numpy(joints(data["joint_mask"], False))
+        self.t["joint_type"] = torch.from_numpy(joints(data["joint_type"], -1).astype(np.int64))
+        self.t["joint_axis"] = torch.from_numpy(joints(data["joint_axis"]).astype(np.float32))
+        self.t["joint_point"] = torch.from_numpy(joints(data["joint_point"]).astype(np.float32))
         self.size = len(data["points1"])
         self.n_points = data["points1"].shape[1]
 
@@ -85,11 +90,41 @@ class Batches:
             "points2": pick(self.t["points2"], s2),
             "points3": pick(self.t["points3"], s3), "labels3": pick(self.t["labels3"], s3).long(),
             "pose1": self.t["pose1"][idx], "pose2": self.t["pose2"][idx], "pose3": self.t["pose3"][idx],
-            "mask": self.t["mask"][idx],
+            "mask": self.t["mask"][idx], "joint_type": self.t["joint_type"][idx],
+            "joint_axis": self.t["joint_axis"][idx], "joint_point": self.t["joint_point"][idx],
         }
 
 
-def compute_loss(pred: torch.Tensor, batch: dict, tcfg: TrainConfig, gen: torch.Generator) -> torch.Tensor:
+def screw_targets(batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per point and joint, the screw the generator knows: (target (B, N, J, 9), weight (B, N, J, 9)).
+
+    A point moved by revolute joint j has w_j = axis, c_j = its foot on the axis, v_j = 0; by
+    prismatic joint j, w_j = 0, v_j = axis (c free); for every other joint w = v = 0 (c free).
+    Rates are per unit of joint motion, so they match φ's units (radians, canonical lengths)."""
+    x, labels = batch["points1"], batch["labels1"]
+    axis, point, jtype = batch["joint_axis"], batch["joint_point"], batch["joint_type"]
+    b, n = labels.shape
+    j = axis.shape[1]
+    mine = labels.unsqueeze(-1) == torch.arange(j, device=labels.device)  # (B, N, J)
+    revolute = mine & (jtype == 0).unsqueeze(1)
+    prismatic = mine & (jtype == 1).unsqueeze(1)
+    a = axis.unsqueeze(1).expand(b, n, j, 3)
+    rel = x.unsqueeze(2) - point.unsqueeze(1)
+    foot = point.unsqueeze(1) + (rel * a).sum(-1, keepdim=True) * a
+    target = torch.cat([a * revolute.unsqueeze(-1), foot * revolute.unsqueeze(-1), a * prismatic.unsqueeze(-1)], -1)
+    weight = torch.ones_like(target)
+    weight[..., 3:6] = revolute.unsqueeze(-1).float()
+    return target, weight
+
+
+def compute_loss(pred, batch: dict, tcfg: TrainConfig, gen: torch.Generator) -> torch.Tensor:
+    """The training loss; `pred` is Î3, or (Î3, screw outputs) for the "+screw" losses."""
+    if tcfg.loss == "epe+screw":
+        pred, screw = pred
+        target, weight = screw_targets(batch)
+        w1 = 1.0 + (tcfg.moving_weight - 1.0) * (batch["labels1"] >= 0).float()
+        per_point = (weight * (screw - target) ** 2).sum((-1, -2))
+        return epe_loss(pred, batch["target1"], w1) + (w1 * per_point).sum() / w1.sum()
     w1 = 1.0 + (tcfg.moving_weight - 1.0) * (batch["labels1"] >= 0).float()
     w3 = 1.0 + (tcfg.moving_weight - 1.0) * (batch["labels3"] >= 0).float()
     loss = pred.new_zeros(())
@@ -206,7 +241,8 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
     for step in bar:
         idx = torch.randint(0, train_b.size, (tcfg.batch_size,), generator=gen)
         batch = {k: v.to(device) for k, v in train_b.get(idx, mcfg.points, gen).items()}
-        pred = net(batch["points1"], batch["pose1"], batch["points2"], batch["pose2"], batch["pose3"], batch["mask"])
+        pred = net(batch["points1"], batch["pose1"], batch["points2"], batch["pose2"], batch["pose3"], batch["mask"],
+                   return_screw=tcfg.loss.endswith("+screw"))
         loss = compute_loss(pred, batch, tcfg, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()

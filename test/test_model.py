@@ -217,13 +217,33 @@ def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data):
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
     for _ in range(40):
-        pred = model(fixed["points1"], fixed["pose1"], fixed["points2"], fixed["pose2"], fixed["pose3"], fixed["mask"])
+        pred = model(fixed["points1"], fixed["pose1"], fixed["points2"], fixed["pose2"], fixed["pose3"], fixed["mask"],
+                     return_screw=True)
         loss = compute_loss(pred, fixed, tcfg, torch.Generator().manual_seed(1))
         opt.zero_grad()
         loss.backward()
         opt.step()
         losses.append(loss.item())
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:3])
+
+
+@pytest.mark.parametrize("categories", [["laptop", "door"], ["table", "refrigerator"]])
+def test_screw_targets_reproduce_the_true_motion(tmp_path, categories):
+    """The generator's screw for every point, applied by the decoder's own formula, moves I1 onto
+    the true positions at φ3: data, targets and decoder agree."""
+    from partmotion_core.data.dataset import load_split
+    from partmotion_core.model import MotionDecoder
+    from partmotion_core.train import Batches, screw_targets
+
+    spec = DatasetSpec(categories=categories, objects_per_category=3, samples_per_object=3, seed=9,
+                       sample=SampleConfig(ObservationConfig(points=256)))
+    generate(tmp_path / "d", spec, workers=1, progress=False)
+    b = Batches(load_split(tmp_path / "d", "train"), 3)
+    x = b.get(torch.arange(b.size), 256, torch.Generator().manual_seed(0))
+    target, _ = screw_targets(x)
+    rot, t = MotionDecoder.apply_screw(target, (x["pose3"] - x["pose1"]) * x["mask"])
+    moved = torch.einsum("bmij,bmj->bmi", rot, x["points1"]) + t
+    assert torch.allclose(moved, x["target1"], atol=2e-5)
 
 
 def test_train_writes_logs_and_checkpoints_and_resumes(tiny_data, tmp_path):
@@ -296,3 +316,16 @@ def test_predictor_api_and_errors(tmp_path):
     for call, match in errors:
         with pytest.raises((ValueError, FileNotFoundError), match=match):
             call()
+
+
+def test_paper_preset_builds_and_runs():
+    from partmotion_core.model import PRESETS
+
+    cfg = PRESETS["paper"]
+    assert cfg.grid == 32 and cfg.sa2_points == 128
+    model = PartMotionModel(cfg).eval()
+    p1, ph1, p2, ph2, ph3, mask = batch(b=1, n=512)
+    with torch.no_grad():
+        enc = model.encode(p1, ph1, p2, ph2, mask)
+        assert enc.grid.shape[2:] == (32, 32, 32)
+        assert model.decode(enc, p1, ph3).shape == (1, 512, 3)
