@@ -22,6 +22,7 @@ from tqdm import tqdm
 from .baselines import screw_fit_predict
 from .checkpoint import load_checkpoint
 from .data.dataset import load_split, read_manifest
+from .data.render import prediction_sheet
 from .metrics import emd, sample_metrics
 from .model import PartMotionModel
 
@@ -132,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--per-category", type=int, default=None, help="evaluate at most this many samples per category")
     p.add_argument("--no-emd", action="store_true", help="skip the exact EMD (slow for large clouds)")
     p.add_argument("--no-baseline", action="store_true", help="skip the classical screw-fit baseline")
+    p.add_argument("--figure", type=Path, default=None, help="PNG of one sample per category: inputs, predictions, truth")
     args = p.parse_args(argv)
     try:
         read_manifest(args.data)
@@ -149,6 +151,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as e:
         print(f"partmotion-eval: error: {e}", file=sys.stderr)
         return 1
+    if args.figure is not None:
+        _, first = np.unique(data["category"], return_index=True)
+        rows = sorted(first.tolist())
+        preds = {name: np.stack([m(data, i) for i in rows]) for name, m in methods.items() if name != "identity"}
+        prediction_sheet(data, preds, args.figure, rows)
     print(format_report(report))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -59,3 +59,27 @@ def contact_sheet(data: dict[str, np.ndarray], out: str | Path, rows: int = 8, p
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def prediction_sheet(data: dict[str, np.ndarray], predictions: dict[str, np.ndarray], out: str | Path,
+                     indices: list[int]) -> Path:
+    """Rows of I1, I2, each method's prediction at φ3 and the truth (I1's points at φ3)."""
+    cols = 3 + len(predictions)
+    fig = plt.figure(figsize=(2.5 * cols, 2.5 * len(indices)))
+    for r, i in enumerate(indices):
+        mask = data["joint_mask"][i]
+        pose = lambda k: np.array2string(data[f"pose{k}"][i][mask], precision=2)  # noqa: E731
+        panels = [(data["points1"][i], f"I1 φ1={pose(1)}"), (data["points2"][i], f"I2 φ2={pose(2)}")]
+        panels += [(pred[r], f"{name} at φ3={pose(3)}") for name, pred in predictions.items()]
+        panels += [(data["target1"][i], "truth at φ3")]
+        for c, (pts, title) in enumerate(panels):
+            ax = fig.add_subplot(len(indices), cols, r * cols + c + 1, projection="3d")
+            ax.view_init(elev=25, azim=-60)
+            labels = data["labels2"][i] if c == 1 else data["labels1"][i]
+            draw_cloud(ax, pts, labels, f"{data['object_id'][i]}\n{title}" if c == 0 else title)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
