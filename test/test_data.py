@@ -186,20 +186,20 @@ def test_partial_views_contain_only_visible_points():
         obs = observe(obj, q, placement, ObservationConfig(points=400, partial=True), rng, cam)
         mesh = obj.mesh_at(q)
         mesh.apply_transform(placement)
-        d = obs.points - cam
-        dist = np.linalg.norm(d, axis=1)
-        hits, ray, _ = RayMeshIntersector(mesh).intersects_location(np.repeat(cam[None], len(d), 0), d / dist[:, None], multiple_hits=False)
-        first = np.full(len(d), np.inf)
-        first[ray] = np.linalg.norm(hits - cam, axis=1)
-        assert np.all(first >= dist - 2e-3 * mesh.scale), category
+        intersector = RayMeshIntersector(mesh)
+
+        def occluded(points):
+            d = points - cam
+            dist = np.linalg.norm(d, axis=1)
+            hits, ray, _ = intersector.intersects_location(np.repeat(cam[None], len(d), 0), d / dist[:, None], multiple_hits=False)
+            first = np.full(len(d), np.inf)
+            first[ray] = np.linalg.norm(hits - cam, axis=1)
+            return first < dist - 2e-3 * mesh.scale
+
+        assert not occluded(obs.points).any(), category
         # and a full-surface cloud of the same object is not all visible (the view really is partial)
         full = observe(obj, q, placement, ObservationConfig(points=400), rng)
-        d = full.points - cam
-        dist = np.linalg.norm(d, axis=1)
-        hits, ray, _ = RayMeshIntersector(mesh).intersects_location(np.repeat(cam[None], len(d), 0), d / dist[:, None], multiple_hits=False)
-        first = np.full(len(d), np.inf)
-        first[ray] = np.linalg.norm(hits - cam, axis=1)
-        assert np.mean(first < dist - 2e-3 * mesh.scale) > 0.2
+        assert occluded(full.points).mean() > 0.2
 
 
 def test_noise_and_outliers():

@@ -50,13 +50,22 @@ def contact_sheet(data: dict[str, np.ndarray], out: str | Path, rows: int = 8, p
         mask = data["joint_mask"][i]
         for c, k in enumerate("123"):
             pose = np.array2string(data[f"pose{k}"][i][mask], precision=2)
-            ax = fig.add_subplot(len(chosen), 3, 3 * r + c + 1, projection="3d")
-            ax.view_init(elev=25, azim=-60)
-            draw_cloud(ax, data[f"points{k}"][i], data[f"labels{k}"][i], f"{data['object_id'][i]}  I{k}  φ{k}={pose}")
+            draw_cloud(_axes(fig, len(chosen), 3, 3 * r + c), data[f"points{k}"][i], data[f"labels{k}"][i],
+                       f"{data['object_id'][i]}  I{k}  φ{k}={pose}")
+    return _save(fig, out, dpi=110)
+
+
+def _axes(fig, rows: int, cols: int, k: int):
+    ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+    ax.view_init(elev=25, azim=-60)
+    return ax
+
+
+def _save(fig, out: str | Path, dpi: int) -> Path:
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=dpi)
     plt.close(fig)
     return out
 
@@ -73,13 +82,7 @@ def prediction_sheet(data: dict[str, np.ndarray], predictions: dict[str, np.ndar
         panels += [(pred[r], f"{name} at φ3={pose(3)}") for name, pred in predictions.items()]
         panels += [(data["target1"][i], "truth at φ3")]
         for c, (pts, title) in enumerate(panels):
-            ax = fig.add_subplot(len(indices), cols, r * cols + c + 1, projection="3d")
-            ax.view_init(elev=25, azim=-60)
             labels = data["labels2"][i] if c == 1 else data["labels1"][i]
-            draw_cloud(ax, pts, labels, f"{data['object_id'][i]}\n{title}" if c == 0 else title)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+            draw_cloud(_axes(fig, len(indices), cols, r * cols + c), pts, labels,
+                       f"{data['object_id'][i]}\n{title}" if c == 0 else title)
+    return _save(fig, out, dpi=100)
