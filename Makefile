@@ -18,8 +18,10 @@ ROS_ENV := PATH=$(VENV)/bin:$$PATH \
 
 REQ_STAMP := $(VENV)/.requirements-installed
 BUILD_STAMP := $(INSTALL)/.partmotion-built
+# Every file of the Python packages: a new module or checkpoint must be linked into install/.
 PKG_SOURCES := package.xml CMakeLists.txt setup.py srv/PredictCloud.srv scripts/partmotion_node \
-	$(wildcard config/*) $(wildcard launch/*)
+	$(wildcard config/*) $(wildcard launch/*) \
+	$(shell find partmotion_core partmotion_ros -type f -not -path '*/__pycache__/*' -not -name '*.pyc')
 
 .PHONY: setup build test demo bench clean
 setup: $(BUILD_STAMP)
@@ -44,9 +46,9 @@ build: setup
 test: setup
 	$(ROS_ENV) $(PY) -m pytest -q test
 
+# ROS_DOMAIN_ID: a domain of its own, so the demo does not meet other graphs on this machine.
 demo: setup
-	@echo "make demo: the end-to-end node demo needs the trained model and node (issues 4 and 5); not built yet." >&2
-	@exit 1
+	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-77} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.demo --out out/demo
 
 bench: setup
 	$(ROS_ENV) $(PY) -m partmotion_core.bench

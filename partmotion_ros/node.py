@@ -1,30 +1,287 @@
-"""The partmotion node: serves ~/predict (partmotion/srv/PredictCloud).
+"""The partmotion node: an online two-frame buffer, a cached transformation grid, ~/predict.
 
-At this stage the node carries the interface only: it answers every request with
-success: false until a model and a frame pair are wired in.
+Subscribes to a PointCloud2 topic and a JointState topic, pairs each cloud with the joint state
+nearest in time, keeps a reference frame and the newest frame whose pose differs from it by at
+least `min_pose_delta`, encodes each new pair once in a worker thread, and answers
+partmotion/srv/PredictCloud from the cached encoding.
 """
 from __future__ import annotations
 
+import queue
+import threading
+import time
+
+import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState, PointCloud2
+from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
+from partmotion_core.predictor import PairState, Predictor
+from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer
+from partmotion_ros.pointcloud2 import CloudFormatError, create_cloud, read_xyz
+
+MIN_POINTS = 64
+
+
+def _ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 class PartMotionNode(Node):
     def __init__(self, **kwargs):
         super().__init__("partmotion_node", **kwargs)
-        self.declare_parameter(
-            "model_path", "", ParameterDescriptor(description="checkpoint to load; empty: none")
-        )
-        self.create_service(PredictCloud, "~/predict", self._on_predict)
+        d = self._declare
+        d("model_path", "", "checkpoint to load; empty: the shipped default model")
+        d("device", "cpu", "cpu, cuda or auto")
+        d("num_points", 0, "points per predicted cloud (a subset of the first frame); 0: all of them", integer_range=(0, 10_000_000))
+        d("min_pose_delta", 0.1, "least joint change (joint units) between the two frames of a pair", float_range=(1e-6, 1e3))
+        d("sync_tolerance", 0.05, "largest time gap (s) between a cloud and its joint state", float_range=(0.0, 10.0))
+        d("joint_names", [""], "joints that make up the part pose; empty: all joints of the first JointState")
+        d("prismatic_joints", [""], "names of joints measured in metres (others are radians)")
+        d("cloud_topic", "points", "PointCloud2 input topic")
+        d("joint_state_topic", "joint_states", "JointState input topic")
+        d("publish_predictions", True, "publish the latest prediction on ~/predicted_points")
+        d("max_extrapolation", 1.0, "refuse targets farther outside the pair's poses than this many times |φ2 - φ1|", float_range=(0.0, 100.0))
+        self.add_on_set_parameters_callback(self._check_parameters)
+
+        self._lock = threading.Lock()
+        names = [n for n in self.get_parameter("joint_names").value if n]
+        self.pairer = JointPairer(self.get_parameter("sync_tolerance").value, names or None)
+        self.buffer = TwoFrameBuffer(self.get_parameter("min_pose_delta").value)
+        self.state: PairState | None = None
+        self.state_pair: tuple[Frame, Frame] | None = None
+        self.counts = {"clouds": 0, "dropped_unsynced": 0, "dropped_bad": 0, "encodes": 0, "encode_errors": 0}
+        self.last_error = ""
+        self.encode_ms = float("nan")
+        self.predictor: Predictor | None = None
+        try:
+            self.predictor = Predictor.load(self.get_parameter("model_path").value or None,
+                                            device=self.get_parameter("device").value)
+        except (ValueError, FileNotFoundError) as e:
+            self.last_error = f"no model loaded: {e}"
+            self.get_logger().error(self.last_error)
+
+        self._jobs: queue.Queue[tuple[Frame, Frame] | None] = queue.Queue(maxsize=1)
+        self._worker = threading.Thread(target=self._encode_loop, name="partmotion-encode", daemon=True)
+        self._worker.start()
+
+        inputs = MutuallyExclusiveCallbackGroup()
+        services = ReentrantCallbackGroup()
+        self.create_subscription(PointCloud2, self.get_parameter("cloud_topic").value, self._on_cloud,
+                                 qos_profile_sensor_data, callback_group=inputs)
+        self.create_subscription(JointState, self.get_parameter("joint_state_topic").value, self._on_joints, 50,
+                                 callback_group=inputs)
+        # A deep request queue: the default (10) drops requests when many clients call at once.
+        service_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.create_service(PredictCloud, "~/predict", self._on_predict, qos_profile=service_qos, callback_group=services)
+        self.create_service(Trigger, "~/reset", self._on_reset, callback_group=services)
+        self.pred_pub = self.create_publisher(PointCloud2, "~/predicted_points", 1)
+        self.status_pub = self.create_publisher(DiagnosticArray, "~/status", 10)
+        self.create_timer(1.0, self.publish_status, callback_group=inputs)
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _declare(self, name, default, description, float_range=None, integer_range=None):
+        desc = ParameterDescriptor(description=description)
+        if float_range:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]))]
+        if integer_range:
+            desc.integer_range = [IntegerRange(from_value=integer_range[0], to_value=integer_range[1])]
+        if isinstance(default, list):
+            desc.type = ParameterType.PARAMETER_STRING_ARRAY
+        self.declare_parameter(name, default, desc)
+
+    def _check_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "device" and p.value not in ("cpu", "cuda", "auto"):
+                return SetParametersResult(successful=False, reason="device must be cpu, cuda or auto")
+            if p.name in ("model_path", "device", "cloud_topic", "joint_state_topic", "joint_names"):
+                if self.get_parameter(p.name).value != p.value:
+                    return SetParametersResult(successful=False, reason=f"{p.name} is read at start-up; restart the node to change it")
+            if p.name == "min_pose_delta":
+                self.buffer.min_pose_delta = float(p.value)
+            if p.name == "sync_tolerance":
+                self.pairer.tolerance_ns = int(float(p.value) * 1e9)
+        return SetParametersResult(successful=True)
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _on_joints(self, msg: JointState) -> None:
+        try:
+            with self._lock:
+                self.pairer.add_joint_state(_ns(msg.header.stamp), list(msg.name), list(msg.position))
+        except ValueError as e:
+            self._warn(f"joint state ignored: {e}")
+
+    def _on_cloud(self, msg: PointCloud2) -> None:
+        self.counts["clouds"] += 1
+        try:
+            xyz = read_xyz(msg)
+        except CloudFormatError as e:
+            self.counts["dropped_bad"] += 1
+            self._warn(f"cloud dropped: {e}")
+            return
+        if len(xyz.points) < MIN_POINTS:
+            self.counts["dropped_bad"] += 1
+            self._warn(f"cloud dropped: {len(xyz.points)} finite points, fewer than {MIN_POINTS}")
+            return
+        stamp = _ns(msg.header.stamp)
+        with self._lock:
+            pose = self.pairer.pose_at(stamp)
+            if pose is None:
+                self.counts["dropped_unsynced"] += 1
+                return
+            frame = Frame(stamp, msg.header.frame_id, xyz.points.astype(np.float64), pose)
+            try:
+                renewed = self.buffer.offer(frame)
+            except ValueError as e:
+                self._warn(f"cloud dropped: {e}")
+                return
+            pair = (self.buffer.reference, self.buffer.second) if renewed else None
+        if pair is not None:
+            try:  # the worker takes the newest pair; an older waiting one is replaced
+                self._jobs.get_nowait()
+            except queue.Empty:
+                pass
+            self._jobs.put(pair)
+
+    def _encode_loop(self) -> None:
+        while True:
+            pair = self._jobs.get()
+            if pair is None:
+                return
+            if self.predictor is None:
+                continue
+            first, second = pair
+            names = self.pairer.joint_names or []
+            prismatic = [n in set(self.get_parameter("prismatic_joints").value) for n in names]
+            t = time.perf_counter()
+            try:
+                state = self.predictor.encode(first.points, first.pose, second.points, second.pose, prismatic=prismatic)
+            except Exception as e:  # a failed encode must not kill the worker
+                self.counts["encode_errors"] += 1
+                self.last_error = f"encoding failed: {e}"
+                self.get_logger().error(self.last_error)
+                continue
+            with self._lock:
+                self.state, self.state_pair = state, pair
+                self.encode_ms = (time.perf_counter() - t) * 1000
+                self.counts["encodes"] += 1
+            self.publish_status()
+
+    # -- services -----------------------------------------------------------------------------
+    def _on_reset(self, request, response):
+        with self._lock:
+            self.buffer.clear()
+            self.state = self.state_pair = None
+        response.success, response.message = True, "frame buffer cleared"
+        self.publish_status()
+        return response
 
     def _on_predict(self, request: PredictCloud.Request, response: PredictCloud.Response):
-        response.success = False
-        response.message = "no model loaded"
+        try:
+            response = self._predict(request, response)
+        except Exception as e:  # the service must answer, whatever happened
+            response.success, response.message = False, f"prediction failed: {e}"
+            response.clouds = []
+        if not response.success:
+            self.get_logger().warn(f"predict refused: {response.message}")
         return response
+
+    def _predict(self, request, response):
+        response.success = False
+        if self.predictor is None:
+            response.message = self.last_error or "no model loaded"
+            return response
+        with self._lock:
+            state, pair, names = self.state, self.state_pair, self.pairer.joint_names
+        if state is None or pair is None:
+            response.message = "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
+            return response
+        order = list(request.joint_names) or list(names)
+        if sorted(order) != sorted(names) or len(set(order)) != len(order):
+            response.message = f"joint_names {order} do not match the observed joints {names}"
+            return response
+        values = np.asarray(request.positions, dtype=np.float64)
+        j = len(names)
+        if values.size == 0 or values.size % j:
+            response.message = f"positions must hold n_queries x {j} values, got {values.size}"
+            return response
+        poses = values.reshape(-1, j)[:, [order.index(n) for n in names]]
+        if not np.isfinite(poses).all():
+            response.message = "positions contain NaN or infinite values"
+            return response
+        first, second = pair
+        lo, hi = np.minimum(first.pose, second.pose), np.maximum(first.pose, second.pose)
+        reach = self.get_parameter("max_extrapolation").value * (hi - lo)
+        outside = (poses < lo - 1e-9) | (poses > hi + 1e-9)
+        too_far = (poses < lo - reach - 1e-9) | (poses > hi + reach + 1e-9)
+        if too_far.any():
+            q = int(np.flatnonzero(too_far.any(axis=1))[0])
+            response.message = (f"query {q} lies farther outside the observed poses [{lo}, {hi}] than "
+                                f"max_extrapolation x |φ2 - φ1|; refused")
+            return response
+        clouds = self.predictor.predict(state, poses)
+        n = self.get_parameter("num_points").value
+        keep = slice(None) if n <= 0 or n >= clouds.shape[1] else np.linspace(0, clouds.shape[1] - 1, n).astype(int)
+        stamp = self._stamp_msg(first.stamp_ns)
+        response.clouds = [create_cloud(c[keep].astype(np.float32), first.frame_id, stamp) for c in clouds]
+        response.joint_names = list(names)
+        response.first_stamp, response.second_stamp = stamp, self._stamp_msg(second.stamp_ns)
+        response.first_positions, response.second_positions = first.pose.tolist(), second.pose.tolist()
+        response.extrapolated = outside.any(axis=1).tolist()
+        response.success = True
+        response.message = "ok" if not outside.any() else f"ok; {int(outside.any(axis=1).sum())} query(ies) extrapolated"
+        if self.get_parameter("publish_predictions").value:
+            self.pred_pub.publish(response.clouds[-1])
+        return response
+
+    @staticmethod
+    def _stamp_msg(ns: int) -> Time:
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    # -- status -------------------------------------------------------------------------------
+    def _warn(self, text: str) -> None:
+        self.last_error = text
+        self.get_logger().warn(text, throttle_duration_sec=2.0)
+
+    def publish_status(self) -> None:
+        with self._lock:
+            pair = self.state_pair
+            ready = self.state is not None
+            values = {
+                "pair ready": str(ready),
+                "joint names": ",".join(self.pairer.joint_names or []),
+                "first pose": str(pair[0].pose.tolist()) if pair else "",
+                "second pose": str(pair[1].pose.tolist()) if pair else "",
+                "frame id": pair[0].frame_id if pair else "",
+                "frame changes": str(self.buffer.frame_changes),
+                "encode ms": f"{self.encode_ms:.1f}",
+                **{k.replace("_", " "): str(v) for k, v in self.counts.items()},
+                "last error": self.last_error,
+            }
+        status = DiagnosticStatus(name="partmotion", hardware_id="partmotion_node",
+                                  level=DiagnosticStatus.OK if ready else DiagnosticStatus.WARN,
+                                  message="pair ready" if ready else "waiting for a frame pair",
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.status_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        try:
+            self._jobs.get_nowait()
+        except queue.Empty:
+            pass
+        self._jobs.put(None)  # the worker's stop signal
+        self._worker.join(timeout=5)
+        super().destroy_node()
 
 
 def main(args=None) -> None:

@@ -54,7 +54,9 @@ def test_pointcloud2_over_dds_is_bit_exact(ros):
 
 def test_predict_cloud_service_roundtrip(ros):
     context, executor = ros
-    server = PartMotionNode(context=context)
+    from rclpy.parameter import Parameter
+
+    server = PartMotionNode(context=context, parameter_overrides=[Parameter("model_path", value="/nonexistent/model.pt")])
     client_node = Node("client", context=context)
     executor.add_node(server)
     executor.add_node(client_node)
@@ -65,5 +67,5 @@ def test_predict_cloud_service_roundtrip(ros):
     assert wait_for(future.done)
     response = future.result()
     assert response.success is False
-    assert response.message == "no model loaded"
+    assert response.message.startswith("no model loaded") and "does not exist" in response.message
     assert list(response.clouds) == []

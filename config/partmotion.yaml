@@ -1,0 +1,14 @@
+# Parameters of partmotion_node; use with: --ros-args --params-file config/partmotion.yaml
+partmotion_node:
+  ros__parameters:
+    model_path: ""              # empty: the checkpoint shipped with the package
+    device: cpu                 # cpu | cuda | auto
+    num_points: 0               # points per predicted cloud; 0: every point of the first frame
+    min_pose_delta: 0.1         # joint units between the two frames of a pair
+    sync_tolerance: 0.05        # seconds between a cloud and its joint state
+    joint_names: [""]           # empty: all joints of the first JointState
+    prismatic_joints: [""]      # joints measured in metres
+    cloud_topic: points
+    joint_state_topic: joint_states
+    publish_predictions: true
+    max_extrapolation: 1.0      # refuse targets beyond this many |phi2 - phi1| outside the pair

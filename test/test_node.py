@@ -1,0 +1,174 @@
+"""The partmotion node over real DDS: pairing, encoding, ~/predict, errors, concurrency, parameters."""
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState, PointCloud2
+from std_srvs.srv import Trigger
+
+from partmotion.srv import PredictCloud
+from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
+from partmotion_core.data.procedural import make_object
+from partmotion_core.metrics import emd
+from partmotion_core.predictor import DEFAULT_CHECKPOINT
+from partmotion_ros.node import PartMotionNode
+from partmotion_ros.pointcloud2 import create_cloud, read_xyz
+
+pytestmark = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
+
+POSES = (0.3, 1.1)
+QUERIES = [0.1, 0.7, 1.3]
+
+
+def wait_for(predicate, timeout=30.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """A door seen twice in a sensor frame, and where the first frame's points go at each query."""
+    obj = make_object("door", 12)
+    rng = np.random.default_rng(3)
+    placement = random_placement(rng)
+    cfg = ObservationConfig(points=2048)
+    o1 = observe(obj, [POSES[0]], placement, cfg, rng)
+    o2 = observe(obj, [POSES[1]], placement, cfg, rng)
+    truth = [moved_positions(obj, o1, [POSES[0]], [q], placement) for q in QUERIES]
+    samples = [observe(obj, [q], placement, cfg, rng).points for q in QUERIES]
+    moving = obj.link_mover[o1.draw.link] >= 0
+    return {"clouds": (o1.points, o2.points), "truth": truth, "samples": samples, "moving": moving,
+            "scale": float(np.ptp(np.concatenate([o1.points, o2.points]), axis=0).max())}
+
+
+class Rig:
+    def __init__(self, ros, **params):
+        context, self.executor = ros
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        self.node = PartMotionNode(context=context, parameter_overrides=overrides)
+        self.client_node = Node("partmotion_test_client", context=context)
+        self.cloud_pub = self.client_node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
+        self.joint_pub = self.client_node.create_publisher(JointState, "joint_states", 50)
+        deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.predict = self.client_node.create_client(PredictCloud, "/partmotion_node/predict", qos_profile=deep)
+        self.reset = self.client_node.create_client(Trigger, "/partmotion_node/reset")
+        self.status: list[DiagnosticArray] = []
+        self.client_node.create_subscription(DiagnosticArray, "/partmotion_node/status", self.status.append, 10)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.client_node)
+        assert self.predict.wait_for_service(timeout_sec=20)
+        assert wait_for(lambda: self.cloud_pub.get_subscription_count() > 0 and self.joint_pub.get_subscription_count() > 0)
+        self.t = 1_000
+
+    def send(self, points, pose, names=("door_hinge",), frame="camera", cloud=None):
+        self.t += 1
+        stamp = self.client_node.get_clock().now().to_msg()
+        stamp.sec, stamp.nanosec = self.t, 0
+        js = JointState(name=list(names), position=[float(p) for p in np.atleast_1d(pose)])
+        js.header.stamp = stamp
+        self.joint_pub.publish(js)
+        time.sleep(0.05)
+        msg = cloud if cloud is not None else create_cloud(np.asarray(points, np.float32), frame, stamp)
+        msg.header.stamp = stamp
+        self.cloud_pub.publish(msg)
+
+    def call(self, client, request, timeout=60):
+        future = client.call_async(request)
+        assert wait_for(future.done, timeout)
+        return future.result()
+
+    def ready(self):
+        return any(s.status and s.status[0].values and dict((v.key, v.value) for v in s.status[0].values)["pair ready"] == "True"
+                   for s in list(self.status))
+
+    def send_pair(self, scene):
+        self.status.clear()
+        for points, pose in zip(scene["clouds"], POSES):
+            self.send(points, pose)
+        assert wait_for(self.ready, 60), "the pair never became ready"
+
+
+def test_full_flow_predicts_the_door(ros, scene):
+    rig = Rig(ros)
+    rig.send_pair(scene)
+    r = rig.call(rig.predict, PredictCloud.Request(joint_names=["door_hinge"], positions=QUERIES))
+    assert r.success, r.message
+    assert len(r.clouds) == 3 and list(r.joint_names) == ["door_hinge"]
+    assert list(r.first_positions) == [POSES[0]] and list(r.second_positions) == [POSES[1]]
+    assert list(r.extrapolated) == [True, False, True] and "extrapolated" in r.message
+    moving = scene["moving"]
+    for cloud, truth, sample, q in zip(r.clouds, scene["truth"], scene["samples"], QUERIES):
+        assert cloud.header.frame_id == "camera" and cloud.width == 2048
+        pred = read_xyz(cloud).points.astype(np.float64)
+        epe = np.linalg.norm(pred - truth, axis=1)[moving].mean()
+        identity = np.linalg.norm(scene["clouds"][0] - truth, axis=1)[moving].mean()
+        assert epe < 0.6 * identity, f"query {q}: moving-part EPE {epe:.3f} m vs identity {identity:.3f} m"
+        sub = slice(0, 2048, 4)  # EMD on 512 points beside its sampling floor, reported in the log
+        print(f"φ3={q}: EPE moving {epe / scene['scale'] * 100:.2f} (identity {identity / scene['scale'] * 100:.2f}), "
+              f"EMD {emd(pred[sub], sample[sub]) / scene['scale'] * 100:.2f}, floor {emd(truth[sub], sample[sub]) / scene['scale'] * 100:.2f}")
+
+    # reset clears the buffer: no pair any more
+    assert rig.call(rig.reset, Trigger.Request()).success
+    r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
+    assert not r.success and "no frame pair" in r.message
+
+
+def test_bad_inputs_are_refused_and_the_node_keeps_serving(ros, scene):
+    rig = Rig(ros, max_extrapolation=0.5)
+    c1, _ = scene["clouds"]
+    # φ1 == φ2: no pair forms
+    rig.send(c1, POSES[0])
+    rig.send(c1 + 0.001, POSES[0])
+    time.sleep(0.5)
+    r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
+    assert not r.success and "no frame pair" in r.message
+    # NaN-only, empty and xyz-less clouds are dropped and counted, not fatal
+    before = rig.node.counts["dropped_bad"]
+    rig.send(np.full((500, 3), np.nan), 0.9)
+    rig.send(np.zeros((0, 3)), 0.9)
+    no_z = create_cloud(c1.astype(np.float32), "camera")
+    no_z.fields = [f for f in no_z.fields if f.name != "z"]
+    rig.send(None, 0.9, cloud=no_z)
+    assert wait_for(lambda: rig.node.counts["dropped_bad"] >= before + 3, 10)
+    # a cloud whose joint state names other joints is not paired
+    rig.send(c1, 0.9, names=("other_joint",))
+    rig.send_pair(scene)
+    bad_requests = [
+        (PredictCloud.Request(joint_names=["wrong"], positions=[0.5]), "do not match"),
+        (PredictCloud.Request(positions=[float("nan")]), "NaN"),
+        (PredictCloud.Request(positions=[]), "n_queries"),
+        (PredictCloud.Request(positions=[5.0]), "refused"),
+    ]
+    for request, text in bad_requests:
+        r = rig.call(rig.predict, request)
+        assert not r.success and text in r.message, r.message
+    assert rig.call(rig.predict, PredictCloud.Request(positions=[0.6])).success  # still serving
+
+
+def test_concurrent_calls_are_all_answered(ros, scene):
+    rig = Rig(ros)
+    rig.send_pair(scene)
+    with ThreadPoolExecutor(20) as pool:
+        results = list(pool.map(lambda q: rig.call(rig.predict, PredictCloud.Request(positions=[q]), timeout=120),
+                                np.linspace(0.3, 1.1, 20)))
+    assert all(r.success for r in results) and len(results) == 20
+
+
+def test_parameter_validation(ros):
+    rig = Rig(ros)
+    node = rig.node
+    assert not node.set_parameters([Parameter("min_pose_delta", value=-1.0)])[0].successful
+    assert not node.set_parameters([Parameter("device", value="gpu")])[0].successful
+    assert not node.set_parameters([Parameter("cloud_topic", value="elsewhere")])[0].successful
+    assert node.set_parameters([Parameter("min_pose_delta", value=0.2)])[0].successful
+    assert node.buffer.min_pose_delta == 0.2
