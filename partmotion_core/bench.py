@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 import resource
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch

@@ -136,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--figure", type=Path, default=None, help="PNG of one sample per category: inputs, predictions, truth")
     args = p.parse_args(argv)
     try:
+        if args.per_category is not None and args.per_category < 1:
+            raise ValueError("--per-category must be positive")
         read_manifest(args.data)
         data = select(load_split(args.data, args.split), args.per_category)
         if not data:

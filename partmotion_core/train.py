@@ -15,6 +15,7 @@ import json
 import os
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -231,8 +232,10 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
                                                     pct_start=max(0.05, 3.0 / tcfg.steps))
     else:  # smoke-test runs: too short for a one-cycle schedule
         sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
-    for _ in range(start):  # replay the schedule when resuming (cheap, and exact)
-        sched.step()
+    with warnings.catch_warnings():  # replaying the schedule without optimiser steps is intended
+        warnings.simplefilter("ignore", UserWarning)
+        for _ in range(start):  # replay the schedule when resuming (cheap, and exact)
+            sched.step()
     gen = torch.Generator().manual_seed(tcfg.seed * 1000 + rank + start)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
