@@ -11,4 +11,7 @@ partmotion_node:
     cloud_topic: points
     joint_state_topic: joint_states
     publish_predictions: true
+    target_frame: ""            # if set, clouds in other frames are dropped
+    crop_min: [0.0]             # crop box corners x, y, z; one value: no crop
+    crop_max: [0.0]
     max_extrapolation: 1.0      # refuse targets beyond this many |phi2 - phi1| outside the pair

@@ -49,6 +49,9 @@ class PartMotionNode(Node):
         d("cloud_topic", "points", "PointCloud2 input topic")
         d("joint_state_topic", "joint_states", "JointState input topic")
         d("publish_predictions", True, "publish the latest prediction on ~/predicted_points")
+        d("target_frame", "", "if set, clouds in any other frame are dropped (no tf lookup: the node works in the cloud's frame)")
+        d("crop_min", [0.0], "crop box lower corner x, y, z in the cloud frame; one value: no crop")
+        d("crop_max", [0.0], "crop box upper corner x, y, z in the cloud frame; one value: no crop")
         d("max_extrapolation", 1.0, "refuse targets farther outside the pair's poses than this many times |φ2 - φ1|", float_range=(0.0, 100.0))
         self.add_on_set_parameters_callback(self._check_parameters)
 
@@ -95,11 +98,13 @@ class PartMotionNode(Node):
         if integer_range:
             desc.integer_range = [IntegerRange(from_value=integer_range[0], to_value=integer_range[1])]
         if isinstance(default, list):
-            desc.type = ParameterType.PARAMETER_STRING_ARRAY
+            desc.type = ParameterType.PARAMETER_STRING_ARRAY if isinstance(default[0], str) else ParameterType.PARAMETER_DOUBLE_ARRAY
         self.declare_parameter(name, default, desc)
 
     def _check_parameters(self, params) -> SetParametersResult:
         for p in params:
+            if p.name in ("crop_min", "crop_max") and len(p.value) not in (1, 3):
+                return SetParametersResult(successful=False, reason=f"{p.name} takes x, y, z (or one value for no crop)")
             if p.name == "device" and p.value not in ("cpu", "cuda", "auto"):
                 return SetParametersResult(successful=False, reason="device must be cpu, cuda or auto")
             if p.name in ("model_path", "device", "cloud_topic", "joint_state_topic", "joint_names"):
@@ -127,9 +132,19 @@ class PartMotionNode(Node):
             self.counts["dropped_bad"] += 1
             self._warn(f"cloud dropped: {e}")
             return
-        if len(xyz.points) < MIN_POINTS:
+        target = self.get_parameter("target_frame").value
+        if target and msg.header.frame_id != target:
             self.counts["dropped_bad"] += 1
-            self._warn(f"cloud dropped: {len(xyz.points)} finite points, fewer than {MIN_POINTS}")
+            self._warn(f"cloud dropped: frame '{msg.header.frame_id}' is not target_frame '{target}'")
+            return
+        points = xyz.points
+        lo, hi = self.get_parameter("crop_min").value, self.get_parameter("crop_max").value
+        if len(lo) == 3 and len(hi) == 3:
+            inside = np.all((points >= np.asarray(lo)) & (points <= np.asarray(hi)), axis=1)
+            points = points[inside]
+        if len(points) < MIN_POINTS:
+            self.counts["dropped_bad"] += 1
+            self._warn(f"cloud dropped: {len(points)} finite points (after cropping), fewer than {MIN_POINTS}")
             return
         stamp = _ns(msg.header.stamp)
         with self._lock:
@@ -137,7 +152,7 @@ class PartMotionNode(Node):
             if pose is None:
                 self.counts["dropped_unsynced"] += 1
                 return
-            frame = Frame(stamp, msg.header.frame_id, xyz.points.astype(np.float64), pose)
+            frame = Frame(stamp, msg.header.frame_id, points.astype(np.float64), pose)
             try:
                 renewed = self.buffer.offer(frame)
             except ValueError as e:

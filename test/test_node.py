@@ -91,11 +91,22 @@ class Rig:
         return any(s.status and s.status[0].values and dict((v.key, v.value) for v in s.status[0].values)["pair ready"] == "True"
                    for s in list(self.status))
 
+    def send_until(self, predicate, *args, tries=5, **kwargs):
+        """Clouds go best effort (sensor QoS): send again until the node has taken it."""
+        for _ in range(tries):
+            self.send(*args, **kwargs)
+            if wait_for(predicate, 10):
+                return True
+        return False
+
     def send_pair(self, scene):
         self.status.clear()
-        for points, pose in zip(scene["clouds"], POSES):
-            self.send(points, pose)
-        assert wait_for(self.ready, 60), "the pair never became ready"
+        for _ in range(5):
+            for points, pose in zip(scene["clouds"], POSES):
+                self.send(points, pose)
+            if wait_for(self.ready, 15):
+                return
+        raise AssertionError("the pair never became ready")
 
 
 def test_full_flow_predicts_the_door(ros, scene):
@@ -133,13 +144,11 @@ def test_bad_inputs_are_refused_and_the_node_keeps_serving(ros, scene):
     r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
     assert not r.success and "no frame pair" in r.message
     # NaN-only, empty and xyz-less clouds are dropped and counted, not fatal
-    before = rig.node.counts["dropped_bad"]
-    rig.send(np.full((500, 3), np.nan), 0.9)
-    rig.send(np.zeros((0, 3)), 0.9)
     no_z = create_cloud(c1.astype(np.float32), "camera")
     no_z.fields = [f for f in no_z.fields if f.name != "z"]
-    rig.send(None, 0.9, cloud=no_z)
-    assert wait_for(lambda: rig.node.counts["dropped_bad"] >= before + 3, 10)
+    for points, cloud in ((np.full((500, 3), np.nan), None), (np.zeros((0, 3)), None), (None, no_z)):
+        before = rig.node.counts["dropped_bad"]
+        assert rig.send_until(lambda: rig.node.counts["dropped_bad"] > before, points, 0.9, cloud=cloud)
     # a cloud whose joint state names other joints is not paired
     rig.send(c1, 0.9, names=("other_joint",))
     rig.send_pair(scene)
@@ -170,5 +179,18 @@ def test_parameter_validation(ros):
     assert not node.set_parameters([Parameter("min_pose_delta", value=-1.0)])[0].successful
     assert not node.set_parameters([Parameter("device", value="gpu")])[0].successful
     assert not node.set_parameters([Parameter("cloud_topic", value="elsewhere")])[0].successful
+    assert not node.set_parameters([Parameter("crop_min", value=[0.0, 1.0])])[0].successful
     assert node.set_parameters([Parameter("min_pose_delta", value=0.2)])[0].successful
     assert node.buffer.min_pose_delta == 0.2
+
+
+def test_target_frame_and_crop_box(ros, scene):
+    c1, c2 = scene["clouds"]
+    lo, hi = np.minimum(c1.min(0), c2.min(0)) - 0.05, np.maximum(c1.max(0), c2.max(0)) + 0.05
+    rig = Rig(ros, target_frame="camera", crop_min=lo.tolist(), crop_max=hi.tolist())
+    before = rig.node.counts["dropped_bad"]
+    assert rig.send_until(lambda: rig.node.counts["dropped_bad"] > before, c1, POSES[0], frame="elsewhere")
+    far = np.concatenate([c1, c1 + 50.0])  # the copy far away lies outside the crop box
+    assert rig.send_until(lambda: rig.node.buffer.reference is not None, far, POSES[0])
+    assert rig.send_until(rig.ready, c2, POSES[1])
+    assert len(rig.node.state_pair[0].points) == len(c1)
