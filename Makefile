@@ -26,7 +26,7 @@ PKG_SOURCES := package.xml CMakeLists.txt setup.py srv/PredictCloud.srv scripts/
 .PHONY: setup build test demo bench clean
 setup: $(BUILD_STAMP)
 
-$(REQ_STAMP): requirements.txt tools/repair_ros_wheels.py
+$(REQ_STAMP): requirements.txt setup.py tools/repair_ros_wheels.py
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
 	$(PY) tools/repair_ros_wheels.py

@@ -1,6 +1,6 @@
 """`make demo`: the main job end to end over DDS.
 
-Starts the installed partmotion_node in its own process, publishes two frames of a door being
+Starts the installed partmotion_node in its own process, publishes two frames of a laptop lid being
 opened (synthesised by our generator, with joint states at the same stamps), waits for the pair,
 calls ~/predict for several poses, and writes the predicted clouds (.ply) and a PNG of inputs,
 predictions and ground truth; prints the end-point error and EMD beside the identity baseline's.
@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-demo", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("out/demo"))
     p.add_argument("--node", default=str(Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"))
-    p.add_argument("--category", default="door")
+    p.add_argument("--category", default="laptop", help="a procedural category (the shipped model is best on laptop, stapler, scissors)")
     p.add_argument("--seed", type=int, default=7)
     args = p.parse_args(argv)
     if not Path(args.node).is_file():

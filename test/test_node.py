@@ -37,8 +37,8 @@ def wait_for(predicate, timeout=30.0):
 
 @pytest.fixture(scope="module")
 def scene():
-    """A door seen twice in a sensor frame, and where the first frame's points go at each query."""
-    obj = make_object("door", 12)
+    """A laptop seen twice in a sensor frame, and where the first frame's points go at each query."""
+    obj = make_object("laptop", 12)
     rng = np.random.default_rng(3)
     placement = random_placement(rng)
     cfg = ObservationConfig(points=2048)
@@ -70,7 +70,7 @@ class Rig:
         assert wait_for(lambda: self.cloud_pub.get_subscription_count() > 0 and self.joint_pub.get_subscription_count() > 0)
         self.t = 1_000
 
-    def send(self, points, pose, names=("door_hinge",), frame="camera", cloud=None):
+    def send(self, points, pose, names=("lid_hinge",), frame="camera", cloud=None):
         self.t += 1
         stamp = self.client_node.get_clock().now().to_msg()
         stamp.sec, stamp.nanosec = self.t, 0
@@ -109,12 +109,12 @@ class Rig:
         raise AssertionError("the pair never became ready")
 
 
-def test_full_flow_predicts_the_door(ros, scene):
+def test_full_flow_predicts_the_laptop(ros, scene):
     rig = Rig(ros)
     rig.send_pair(scene)
-    r = rig.call(rig.predict, PredictCloud.Request(joint_names=["door_hinge"], positions=QUERIES))
+    r = rig.call(rig.predict, PredictCloud.Request(joint_names=["lid_hinge"], positions=QUERIES))
     assert r.success, r.message
-    assert len(r.clouds) == 3 and list(r.joint_names) == ["door_hinge"]
+    assert len(r.clouds) == 3 and list(r.joint_names) == ["lid_hinge"]
     assert list(r.first_positions) == [POSES[0]] and list(r.second_positions) == [POSES[1]]
     assert list(r.extrapolated) == [True, False, True] and "extrapolated" in r.message
     moving = scene["moving"]
