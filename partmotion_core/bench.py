@@ -41,7 +41,7 @@ def bench_data(samples: int = 1000, points: int = 2048) -> None:
         partial = (time.perf_counter() - t) / (len(spec.categories) * 20)
     table("Data generation", [
         (f"{n} samples × 3 × {points} points, full surface (write included)", f"{full:.1f} s", "< 60 s"),
-        (f"partial single view, per sample", f"{partial * 1000:.0f} ms", "-"),
+        ("partial single view, per sample", f"{partial * 1000:.0f} ms", "-"),
     ])
 
 

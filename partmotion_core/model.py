@@ -19,7 +19,7 @@ training budget (validation EPE stayed at the identity's after 500 steps without
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn as nn
@@ -341,7 +341,6 @@ class Encoding:
     z_art: torch.Tensor  # (B, 2·pose_dim)
     mask: torch.Tensor  # (B, J)
     pose1: torch.Tensor  # (B, J)
-    extra: dict = field(default_factory=dict)
 
 
 class PartMotionModel(nn.Module):

@@ -24,11 +24,10 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
-from partmotion_core.predictor import PairState, Predictor
+from partmotion_core.predictor import MIN_POINTS, PairState, Predictor
 from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer
 from partmotion_ros.pointcloud2 import CloudFormatError, create_cloud, read_xyz
 
-MIN_POINTS = 64
 
 
 def _ns(stamp) -> int:

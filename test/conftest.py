@@ -1,6 +1,7 @@
 """Shared fixtures. ROS tests get their own DDS domain, discovery limited to this host."""
 import os
 import threading
+import time
 
 import pytest
 
@@ -32,3 +33,13 @@ def ros():
             node.destroy_node()
         rclpy.shutdown(context=context)
         thread.join(timeout=10)
+
+
+def wait_for(predicate, timeout: float = 30.0) -> bool:
+    """Poll until predicate() is true or the timeout passes."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False

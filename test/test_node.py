@@ -1,11 +1,11 @@
 """The partmotion node over real DDS: pairing, encoding, ~/predict, errors, concurrency, parameters."""
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from conftest import wait_for
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -25,14 +25,6 @@ pytestmark = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the sh
 POSES = (0.3, 1.1)
 QUERIES = [0.1, 0.7, 1.3]
 
-
-def wait_for(predicate, timeout=30.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,8 @@
 """Real rclpy over real DDS: PointCloud2 through a topic, PredictCloud through a service."""
 import threading
-import time
 
 import numpy as np
+from conftest import wait_for
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
@@ -11,14 +11,6 @@ from partmotion.srv import PredictCloud
 from partmotion_ros.node import PartMotionNode
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
 
-
-def wait_for(predicate, timeout=15.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def test_pointcloud2_over_dds_is_bit_exact(ros):

@@ -56,7 +56,7 @@ def main() -> None:
         *a.command,
         "```",
         "",
-        f"## Test split (unseen instances, φ3 over each joint's range; ×100, canonical frame)",
+        "## Test split (unseen instances, φ3 over each joint's range; ×100, canonical frame)",
         "",
         *table(test, ["model", "w/o NIR", "screw-fit", "identity"]),
     ]
