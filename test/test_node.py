@@ -186,3 +186,28 @@ def test_target_frame_and_crop_box(ros, scene):
     assert rig.send_until(lambda: rig.node.buffer.reference is not None, far, POSES[0])
     assert rig.send_until(rig.ready, c2, POSES[1])
     assert len(rig.node.state_pair[0].points) == len(c1)
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_installed_executable_shuts_down_cleanly(ros, sig):
+    """The executable `ros2 run partmotion partmotion_node` starts comes up and exits 0 on a signal."""
+    import os
+    import signal
+    import subprocess
+    from pathlib import Path
+
+    exe = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
+    proc = subprocess.Popen([str(exe)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+    try:
+        context, executor = ros
+        client_node = Node("shutdown_probe", context=context)
+        executor.add_node(client_node)
+        client = client_node.create_client(Trigger, "/partmotion_node/reset")
+        assert client.wait_for_service(timeout_sec=60), "the node did not come up"
+        proc.send_signal(getattr(signal, sig))
+        out, _ = proc.communicate(timeout=30)
+        assert proc.returncode == 0, out[-2000:]
+        assert "Traceback" not in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
