@@ -21,8 +21,7 @@
   <exec_depend>rosidl_default_runtime</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-trimesh-pip</exec_depend>
-  <exec_depend>python3-torch-pip</exec_depend>
+  <!-- torch, trimesh and yourdfpy have no rosdep keys for Jazzy: pip install them (README). -->
 
   <test_depend>python3-pytest</test_depend>
 
