@@ -254,7 +254,7 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
         sched.step()
         if rank != 0:
             continue
-        row = {"step": step + 1, "loss": float(loss), "lr": sched.get_last_lr()[0], "wall_s": time.perf_counter() - t0}
+        row = {"step": step + 1, "loss": loss.item(), "lr": sched.get_last_lr()[0], "wall_s": time.perf_counter() - t0}
         done = step + 1 == tcfg.steps
         if val_b is not None and ((step + 1) % tcfg.eval_every == 0 or done):
             row.update(validate(model, val_b, tcfg.eval_samples, device))
