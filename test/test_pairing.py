@@ -1,0 +1,45 @@
+"""Frame pairing without ROS: nearest joint state within tolerance, the two-frame buffer."""
+import numpy as np
+import pytest
+
+from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer
+
+S = 1_000_000_000
+
+
+def test_nearest_joint_state_within_tolerance_even_out_of_order():
+    p = JointPairer(tolerance_s=0.05, history=4)
+    for t, q in [(3, 0.3), (1, 0.1), (2, 0.2)]:  # out of order
+        p.add_joint_state(t * S, ["b", "a"], [q, -q])
+    assert p.joint_names == ["b", "a"]
+    np.testing.assert_allclose(p.pose_at(2 * S + 40_000_000), [0.2, -0.2])
+    assert p.pose_at(2 * S + 60_000_000) is None  # beyond the tolerance: not guessed
+    for t in range(4, 8):
+        p.add_joint_state(t * S, ["a", "b"], [-t / 10, t / 10])  # other order, same joints
+    assert p.pose_at(1 * S) is None  # trimmed from the history
+    np.testing.assert_allclose(p.pose_at(7 * S), [0.7, -0.7])
+
+
+def test_selected_joints_and_bad_joint_states():
+    p = JointPairer(0.1, joint_names=["hinge"])
+    p.add_joint_state(0, ["other", "hinge"], [5.0, 0.4])
+    np.testing.assert_allclose(p.pose_at(0), [0.4])
+    with pytest.raises(ValueError, match="lacks joint"):
+        p.add_joint_state(1, ["other"], [1.0])
+    with pytest.raises(ValueError, match="positions"):
+        p.add_joint_state(1, ["hinge"], [])
+    with pytest.raises(ValueError, match="not finite"):
+        p.add_joint_state(1, ["hinge"], [float("nan")])
+
+
+def test_two_frame_buffer():
+    b = TwoFrameBuffer(min_pose_delta=0.2)
+    frame = lambda t, q, fid="cam": Frame(t, fid, np.zeros((64, 3)), np.array([q]))  # noqa: E731
+    assert not b.offer(frame(0, 0.0)) and not b.ready
+    assert not b.offer(frame(1, 0.1))  # too close to the reference
+    assert b.offer(frame(2, 0.5)) and b.ready and b.second.stamp_ns == 2
+    assert b.offer(frame(3, 0.7, "other")) and b.second.stamp_ns == 3 and b.frame_changes == 1
+    with pytest.raises(ValueError, match="joint count"):
+        b.offer(Frame(4, "cam", np.zeros((64, 3)), np.array([0.1, 0.2])))
+    b.clear()
+    assert b.reference is None and not b.ready
