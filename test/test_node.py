@@ -197,12 +197,14 @@ def test_installed_executable_shuts_down_cleanly(ros, sig):
     from pathlib import Path
 
     exe = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
-    proc = subprocess.Popen([str(exe)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+    name = f"partmotion_shutdown_{sig.lower()}_{os.getpid()}"  # not a name earlier tests' nodes used
+    proc = subprocess.Popen([str(exe), "--ros-args", "-r", f"__node:={name}"], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
     try:
         context, executor = ros
         client_node = Node("shutdown_probe", context=context)
         executor.add_node(client_node)
-        client = client_node.create_client(Trigger, "/partmotion_node/reset")
+        client = client_node.create_client(Trigger, f"/{name}/reset")
         assert client.wait_for_service(timeout_sec=60), "the node did not come up"
         proc.send_signal(getattr(signal, sig))
         out, _ = proc.communicate(timeout=30)
