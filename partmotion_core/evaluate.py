@@ -84,12 +84,9 @@ def evaluate(data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: 
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
         args = {k: data[k][i] for k in ("points1", "points3", "target1", "labels1", "joint_type", "joint_axis", "pose1", "pose3", "joint_mask")}
         for name, method in methods.items():
-            pred = method(data, i)
-            rows[name].append(sample_metrics(args["points1"], pred, args["points3"], args["target1"], args["labels1"],
-                                             args["joint_type"], args["joint_axis"], args["pose1"], args["pose3"],
-                                             args["joint_mask"], with_emd=with_emd))
+            rows[name].append(sample_metrics(pred=method(data, i), with_emd=with_emd, **args))
         if with_emd:
-            floor.append(emd(data["target1"][i], data["points3"][i]))
+            floor.append(emd(args["target1"], args["points3"]))
     categories = data["category"]
 
     def summarise(select_rows):

@@ -387,11 +387,15 @@ class PartMotionModel(nn.Module):
         """Per-point (R, t) moving each point from φ1 to φ3."""
         return self.transforms_of(enc, self.query(enc, xyz), pose3)
 
+    @staticmethod
+    def delta(enc: Encoding, pose3: torch.Tensor) -> torch.Tensor:
+        """Δφ = φ3 - φ1 with padded joints zeroed: (B, J), B may broadcast enc's 1."""
+        return (pose3 - enc.pose1) * enc.mask.expand(len(pose3), -1).to(pose3.dtype)
+
     def transforms_of(self, enc: Encoding, feat: torch.Tensor, pose3: torch.Tensor):
         """(R, t) from decoder features already queried; pose3 (B, J), B may broadcast enc's 1."""
-        mask = enc.mask.expand(len(pose3), -1)
-        delta = (pose3 - enc.pose1) * mask.to(pose3.dtype)
-        return self.decoder(feat.expand(len(pose3), -1, -1), self.pose(pose3, mask), delta)
+        mu3 = self.pose(pose3, enc.mask.expand(len(pose3), -1))
+        return self.decoder(feat.expand(len(pose3), -1, -1), mu3, self.delta(enc, pose3))
 
     def decode(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor) -> torch.Tensor:
         """Î3 = T·xyz for points (B, M, 3) at target poses (B, J)."""
@@ -406,5 +410,5 @@ class PartMotionModel(nn.Module):
         if self.decoder.kind != "screw":
             raise ValueError("return_screw needs the screw decoder")
         y = self.decoder.screw(self.query(enc, points1))
-        rot, t = self.decoder.apply_screw(y, (pose3 - pose1) * mask.to(pose3.dtype))
+        rot, t = self.decoder.apply_screw(y, self.delta(enc, pose3))
         return torch.einsum("bmij,bmj->bmi", rot, points1) + t, y

@@ -37,7 +37,7 @@ class PairState:
     pose1: np.ndarray  # (J,) joint units
     pose2: np.ndarray
     unit: np.ndarray  # (J,) joint units per canonical unit (scale for prismatic, 1 for revolute)
-    features: torch.Tensor | None = None  # decoder inputs of cloud1's points, computed once
+    features: torch.Tensor  # (1, N1, C) decoder inputs of cloud1's points, computed once
 
     @property
     def n_joints(self) -> int:
@@ -127,9 +127,8 @@ class Predictor:
         mask[: p1.size] = True
         enc = self.model.encode(canon(self._resample(c1, rng)), self._pad(p1 / unit)[None],
                                 canon(self._resample(c2, rng)), self._pad(p2 / unit)[None], mask[None])
-        state = PairState(enc, c1, center, scale, p1, p2, unit)
-        state.features = torch.cat([self.model.query(enc, chunk) for chunk in canon(c1).split(_CHUNK, dim=1)], dim=1)
-        return state
+        features = torch.cat([self.model.query(enc, chunk) for chunk in canon(c1).split(_CHUNK, dim=1)], dim=1)
+        return PairState(enc, c1, center, scale, p1, p2, unit, features)
 
     def check_poses(self, state: PairState, poses) -> np.ndarray:
         """Target poses as a (Q, J) array; ValueError when they do not fit the pair's joints."""
