@@ -23,7 +23,7 @@ PKG_SOURCES := package.xml CMakeLists.txt setup.py srv/PredictCloud.srv scripts/
 	$(wildcard config/*) $(wildcard launch/*) \
 	$(shell find partmotion_core partmotion_ros -type f -not -path '*/__pycache__/*' -not -name '*.pyc')
 
-.PHONY: setup build test demo bench clean
+.PHONY: setup build test demo bench bags clean
 setup: $(BUILD_STAMP)
 
 $(REQ_STAMP): requirements.txt setup.py tools/repair_ros_wheels.py
@@ -55,3 +55,13 @@ bench: setup
 
 clean:
 	rm -rf build install log
+
+# The committed bags (bags/README.md lists them); regenerating gives the same files' contents.
+BAG := $(ROS_ENV) $(PY) -m partmotion_ros.bag_cli record-synthetic --overwrite
+bags: setup
+	$(BAG) --out bags/door --category door --seed 0
+	$(BAG) --out bags/drawer --category table --seed 0 --joints 1
+	$(BAG) --out bags/laptop_partial --category laptop --seed 1 --partial --noise 0.003
+	$(BAG) --out bags/fridge_two_doors --category refrigerator --seed 0 --joints 2
+	$(BAG) --out bags/microwave_joint_rate --category microwave --seed 2 --joint-rate 30
+	$(BAG) --out bags/oven_noisy --category oven --seed 3 --noise 0.005 --outliers 0.02

@@ -22,5 +22,6 @@ setup(
         "partmotion-data = partmotion_core.data.cli:main",
         "partmotion-train = partmotion_core.train:main",
         "partmotion-eval = partmotion_core.evaluate:main",
+        "partmotion-bag = partmotion_ros.bag_cli:main",
     ]},
 )

@@ -1,10 +1,11 @@
 # Parameters of partmotion_node; use with: --ros-args --params-file config/partmotion.yaml
 partmotion_node:
   ros__parameters:
+    method: model               # model (learned) | screw-fit (classical baseline, no learning)
     model_path: ""              # empty: the checkpoint shipped with the package
     device: cpu                 # cpu | cuda | auto
     num_points: 0               # points per predicted cloud; 0: every point of the first frame
-    min_pose_delta: 0.1         # joint units between the two frames of a pair
+    min_pose_delta: 0.05        # joint units between the two frames of a pair
     sync_tolerance: 0.05        # seconds between a cloud and its joint state
     joint_names: [""]           # empty: all joints of the first JointState
     prismatic_joints: [""]      # joints measured in metres

@@ -1,15 +1,19 @@
 """The classical baseline: a screw motion fitted to the two frames, scaled to φ3.
 
-No learning. Points of I1 farther than the sampling spacing from I2 are the moving part; its
+No learning. Points of I1 farther than three point spacings from I2 seed the moving part; its
 rigid motion from φ1 to φ2 is fitted by searching hinge axes (the rotation angle taken from φ in
-radians) and a pure slide, refined by trimmed ICP; the motion becomes a screw (axis, angle, pitch)
-and is scaled by s = (φ3 - φ1) / (φ2 - φ1). With several joints, the moving points are clustered,
-one screw is fitted per cluster and each cluster takes the joint whose Δφ fits its motion best.
+radians) and a pure slide, refined by trimmed ICP. With several joints the fits run one after
+another on the seeds still unexplained. Every point of I1 then joins the fitted motion that
+carries it closest onto I2 (or stays static), each motion becomes a screw (axis, angle, pitch)
+and is scaled by s = (φ3 - φ1) / (φ2 - φ1) of its joint.
+Known weak spots: a drawer sliding along its own walls leaves few seeds, and two doors on one
+hinge line with similar Δφ are hard to tell apart.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
-from scipy.cluster.vq import kmeans2
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
@@ -28,33 +32,50 @@ def _trimmed(d: np.ndarray, keep: float = 0.8) -> float:
     return float(np.sort(d)[: max(1, int(keep * len(d)))].mean())
 
 
-def _fit_translation(src: np.ndarray, tree: cKDTree, target: np.ndarray, rot: np.ndarray, iters: int = 6):
+def _fit_translation(src: np.ndarray, tree: cKDTree, target: np.ndarray, rot: np.ndarray, iters: int = 6,
+                     keep: float = 0.8):
     """Best translation for a fixed rotation by nearest-neighbour iterations; returns (t, score)."""
     moved = src @ rot.T
     t = target.mean(0) - moved.mean(0)
     for _ in range(iters):
         d, j = tree.query(moved + t)
         t = t + (target[j] - (moved + t)).mean(0)
-    return t, _trimmed(tree.query(moved + t)[0])
+    return t, _trimmed(tree.query(moved + t)[0], keep)
 
 
-def fit_rigid(src: np.ndarray, dst: np.ndarray, angles: list[float], directions: int = 256) -> tuple[np.ndarray, np.ndarray]:
+def fit_rigid(src: np.ndarray, dst: np.ndarray, angles: list[float], directions: int = 256,
+              keep: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
     """(R, t) moving the point set src onto dst (no correspondences) by a search over rotation
-    axes at the given angles (0 included: a slide), then trimmed ICP."""
+    axes at the given angles (0 included: a slide), scored on the best `keep` share of the
+    points, then trimmed ICP."""
     tree = cKDTree(dst)
     best = (np.inf, np.eye(3), dst.mean(0) - src.mean(0))
     candidates = [np.eye(3)] + [Rotation.from_rotvec(a * ang).as_matrix() for ang in angles if abs(ang) > 1e-6
                                 for a in fibonacci_directions(directions)]
     for rot in candidates:
-        t, score = _fit_translation(src, tree, dst, rot)
+        t, score = _fit_translation(src, tree, dst, rot, keep=keep)
         if score < best[0]:
             best = (score, rot, t)
     _, rot, t = best
-    for _ in range(15):  # trimmed ICP refinement
-        moved = src @ rot.T + t
-        d, j = tree.query(moved)
-        keep = d <= np.quantile(d, 0.8)
-        rot, t = kabsch(src[keep], dst[j[keep]])
+    return refine_rigid(src, tree, dst, rot, t, keep)
+
+
+def fit_slide(src: np.ndarray, dst: np.ndarray, length: float, directions: int = 1024,
+              keep: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+    """(I, t) with |t| = length (a prismatic joint's Δφ in metres) moving src onto dst: a search
+    over slide directions. No ICP after it, which would pull t towards the seeds' mean shift."""
+    tree = cKDTree(dst)
+    scores = [_trimmed(tree.query(src + length * a)[0], keep) for a in fibonacci_directions(directions)]
+    return np.eye(3), length * fibonacci_directions(directions)[int(np.argmin(scores))]
+
+
+def refine_rigid(src: np.ndarray, tree: cKDTree, dst: np.ndarray, rot: np.ndarray, t: np.ndarray,
+                 keep: float = 0.8, iters: int = 15) -> tuple[np.ndarray, np.ndarray]:
+    """Trimmed ICP from (rot, t): each step fits Kabsch to the closest `keep` share of the pairs."""
+    for _ in range(iters):
+        d, j = tree.query(src @ rot.T + t)
+        inlier = d <= np.quantile(d, keep)
+        rot, t = kabsch(src[inlier], dst[j[inlier]])
     return rot, t
 
 
@@ -74,61 +95,89 @@ def screw_power(rot: np.ndarray, t: np.ndarray, s: float) -> tuple[np.ndarray, n
 
 def moving_mask(points1: np.ndarray, points2: np.ndarray, factor: float = 3.0) -> np.ndarray:
     """Points of I1 farther from I2 than `factor` times I1's own median point spacing."""
-    spacing = np.median(cKDTree(points1).query(points1, k=2)[0][:, 1])
-    return cKDTree(points2).query(points1)[0] > factor * spacing
+    return cKDTree(points2).query(points1)[0] > factor * spacing(points1)
+
+
+def spacing(points: np.ndarray) -> float:
+    """Median distance from a point to its nearest neighbour."""
+    return float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+
+
+@dataclass
+class ScrewFit:
+    """Rigid motions fitted between the two frames, one per moving joint, and I1's segmentation.
+
+    part[i] is the index into `motions` of the part point i of I1 belongs to, -1 for static."""
+
+    pose1: np.ndarray
+    pose2: np.ndarray
+    motions: list[tuple[int, np.ndarray, np.ndarray]]  # (joint, R, t) from φ1 to φ2
+    part: np.ndarray
+
+    def predict(self, points1: np.ndarray, poses3: np.ndarray) -> np.ndarray:
+        """I1 moved to each row of poses3 (Q, J): (Q, N, 3); each part's screw scaled by
+        s = (φ3 - φ1) / (φ2 - φ1) of its joint."""
+        poses3 = np.atleast_2d(poses3).astype(float)
+        out = np.repeat(points1[None].astype(float), len(poses3), axis=0)
+        for k, (j, rot, t) in enumerate(self.motions):
+            sel = self.part == k
+            for q, p3 in enumerate(poses3):
+                r, tt = screw_power(rot, t, (p3[j] - self.pose1[j]) / (self.pose2[j] - self.pose1[j]))
+                out[q, sel] = points1[sel] @ r.T + tt
+        return out
+
+
+def fit_screws(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose2: np.ndarray,
+               prismatic: np.ndarray | None = None, angles_known: bool = True) -> ScrewFit:
+    """Fit one rigid motion per moving joint between the frames and segment I1 by them.
+
+    Seeds are the points of I1 far from I2. Joints are fitted one after another, each on the seeds
+    the earlier fits do not explain (the largest |Δφ| first), and each fit is assigned the joint whose
+    Δφ matches its angle (revolute) or length (prismatic). Then every point of I1 joins the motion
+    that carries it closest onto I2, or stays static unless a motion beats staying by a spacing:
+    points near a hinge, which barely move, are thereby no longer left behind."""
+    pose1, pose2 = np.atleast_1d(pose1).astype(float), np.atleast_1d(pose2).astype(float)
+    prismatic = np.zeros(len(pose1), bool) if prismatic is None else np.asarray(prismatic, bool)
+    none = ScrewFit(pose1, pose2, [], np.full(len(points1), -1))
+    joints = np.flatnonzero(np.abs(pose2 - pose1) > 1e-9)
+    seeds, targets = points1[moving_mask(points1, points2)], points2[moving_mask(points2, points1)]
+    if len(joints) == 0 or len(seeds) < 10 or len(targets) < 10:
+        return none
+    tree2, tree_t = cKDTree(points2), cKDTree(targets)
+    gap = spacing(points1)
+    search = [-2.0, -1.5, -1.0, -0.6, -0.3, 0.3, 0.6, 1.0, 1.5, 2.0]
+    # joints one after another, largest |Δφ| first, each on the seeds the earlier fits leave
+    # unexplained and scored on the share of them its part could be
+    fits, remaining = [], seeds
+    order = sorted(joints, key=lambda j: -abs(pose2[j] - pose1[j]))
+    for n, j in enumerate(order):
+        if len(remaining) < 10:
+            break
+        delta, share = abs(pose2[j] - pose1[j]), 0.8 / (len(order) - n)
+        if prismatic[j] and angles_known:
+            rot, t = fit_slide(remaining, targets, delta, keep=share)
+        else:
+            rot, t = fit_rigid(remaining, targets, [delta, -delta] if angles_known else search, keep=share)
+        fits.append((rot, t))
+        remaining = remaining[tree_t.query(remaining @ rot.T + t)[0] > 2 * gap]
+    # each fit takes the joint whose Δφ best explains its motion (free search: fits may swap)
+    cost = np.zeros((len(fits), len(joints)))
+    for f, (rot, t) in enumerate(fits):
+        angle = np.linalg.norm(Rotation.from_matrix(rot).as_rotvec())
+        for i, j in enumerate(joints):
+            delta = abs(pose2[j] - pose1[j])
+            cost[f, i] = abs(np.linalg.norm(t) - delta) if prismatic[j] else abs(angle - delta)
+    rows, cols = linear_sum_assignment(cost)
+    motions = [(int(joints[c]), fits[r][0], fits[r][1]) for r, c in zip(rows, cols)]
+    stay = tree2.query(points1)[0]
+    moved = np.stack([tree2.query(points1 @ rot.T + t)[0] for _, rot, t in motions])
+    best = moved.argmin(0)
+    part = np.where(moved[best, np.arange(len(points1))] < stay - gap, best, -1)
+    return ScrewFit(pose1, pose2, motions, part)
 
 
 def screw_fit_predict(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose2: np.ndarray,
                       poses3: np.ndarray, prismatic: np.ndarray | None = None, angles_known: bool = True) -> np.ndarray:
     """I1 moved to each row of poses3 (Q, J): (Q, N, 3). Revolute Δφ in radians sets the search
     angle; with angles_known=False (φ as a fraction of the range, say) angles are searched."""
-    pose1, pose2 = np.atleast_1d(pose1).astype(float), np.atleast_1d(pose2).astype(float)
-    poses3 = np.atleast_2d(poses3).astype(float)
-    prismatic = np.zeros(len(pose1), bool) if prismatic is None else np.asarray(prismatic, bool)
-    out = np.repeat(points1[None].astype(float), len(poses3), axis=0)
-    mov1 = moving_mask(points1, points2)
-    mov2 = moving_mask(points2, points1)
-    if mov1.sum() < 10 or mov2.sum() < 10:
-        return out
-    moving_joints = np.flatnonzero(np.abs(pose2 - pose1) > 1e-9)
-    k = max(1, len(moving_joints))
-    src_all, dst_all = points1[mov1], points2[mov2]
-    if k > 1:
-        _, lab1 = kmeans2(src_all, k, seed=0, minit="++")
-        _, lab2 = kmeans2(dst_all, k, seed=0, minit="++")
-    else:
-        lab1, lab2 = np.zeros(len(src_all), int), np.zeros(len(dst_all), int)
-    search = [-2.0, -1.5, -1.0, -0.6, -0.3, 0.3, 0.6, 1.0, 1.5, 2.0]
-    fits = []
-    for c in range(k):
-        src = src_all[lab1 == c]
-        if len(src) < 5:
-            fits.append(None)
-            continue
-        # the cluster of I2 nearest to this one (cluster labels of the two frames are unrelated)
-        centres2 = [dst_all[lab2 == c2].mean(0) if (lab2 == c2).any() else np.full(3, np.inf) for c2 in range(k)]
-        dst = dst_all[lab2 == int(np.argmin([np.linalg.norm(src.mean(0) - m) for m in centres2]))]
-        angles = sorted({float(abs(pose2[j] - pose1[j])) for j in moving_joints if not prismatic[j]}) if angles_known else search
-        angles = [sgn * a for a in angles for sgn in (1, -1)] if angles_known else angles
-        fits.append(fit_rigid(src, dst, angles))
-    # each cluster takes the joint whose Δφ best explains its fitted motion
-    cost = np.zeros((k, k))
-    for c, fit in enumerate(fits):
-        for i, j in enumerate(moving_joints[:k] if len(moving_joints) else [0]):
-            if fit is None:
-                continue
-            angle = np.linalg.norm(Rotation.from_matrix(fit[0]).as_rotvec())
-            delta = abs(pose2[j] - pose1[j]) if len(moving_joints) else 0.0
-            cost[c, i] = abs(np.linalg.norm(fit[1]) - delta) if prismatic[j] else abs(angle - delta)
-    rows, cols = linear_sum_assignment(cost)
-    idx_moving = np.flatnonzero(mov1)
-    for c, i in zip(rows, cols):
-        if fits[c] is None or not len(moving_joints):
-            continue
-        j = moving_joints[i]
-        sel = idx_moving[lab1 == c]
-        for q, p3 in enumerate(poses3):
-            s = (p3[j] - pose1[j]) / (pose2[j] - pose1[j])
-            rot, t = screw_power(*fits[c], s)
-            out[q, sel] = points1[sel] @ rot.T + t
-    return out
+    return fit_screws(points1, pose1, points2, pose2, prismatic, angles_known).predict(points1, poses3)

@@ -50,6 +50,7 @@ class ModelConfig:
     transform: str = "screw"
     use_grid: bool = True  # False: the "w/o NIR" ablation, decoding per-point features directly
     motion_cues: bool = True  # nearest-neighbour displacement to the other frame as point features
+    signed_cues: bool = True  # also each displacement times sign(Δφ12) per joint (see motion_cues)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -57,6 +58,7 @@ class ModelConfig:
     @staticmethod
     def from_dict(d: dict) -> "ModelConfig":
         d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        d.setdefault("signed_cues", False)  # checkpoints from before the option
         return ModelConfig(**d)
 
 
@@ -128,11 +130,20 @@ class SetAbstraction(nn.Module):
         return centres, self.mlp(local).max(dim=2).values
 
 
-def motion_cues(xyz: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
-    """(B, N, 4): displacement from each point to its nearest neighbour in the other frame, and its length."""
+def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | None = None) -> torch.Tensor:
+    """Displacement d from each point to its nearest neighbour in the other frame, and |d|: (B, N, 4).
+
+    With sign (B, J), the sign of the other frame's joint motion, also d·sign_j per joint (B, N, 4 + 3J):
+    the direction a point moves per unit of positive joint motion. Where the shape alone does not
+    tell which way a part turns (a door hinged left or right), the screw's axis sign is this
+    product, which a ReLU network otherwise has to learn from φ entering far downstream (doors and
+    refrigerators stayed at the identity for 1800 CPU steps without it)."""
     nearest = torch.cdist(xyz, other).argmin(dim=-1)
     d = gather(other, nearest) - xyz
-    return torch.cat([d, d.norm(dim=-1, keepdim=True)], dim=-1)
+    cues = [d, d.norm(dim=-1, keepdim=True)]
+    if sign is not None:
+        cues.append((d.unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2))
+    return torch.cat(cues, dim=-1)
 
 
 class GeometryEncoder(nn.Module):
@@ -140,7 +151,7 @@ class GeometryEncoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        cues = 4 if cfg.motion_cues else 0
+        cues = (4 + 3 * cfg.n_joints * cfg.signed_cues) if cfg.motion_cues else 0
         self.sa1 = SetAbstraction(cfg.sa1_points, cfg.sa1_radius, cfg.sa1_k, cues, cfg.sa1_mlp)
         self.sa2 = SetAbstraction(cfg.sa2_points, cfg.sa2_radius, cfg.sa2_k, cfg.sa1_mlp[-1], cfg.sa2_mlp)
 
@@ -361,8 +372,9 @@ class PartMotionModel(nn.Module):
         self.decoder = MotionDecoder(cfg, feat_dim)
 
     def encode(self, points1, pose1, points2, pose2, mask) -> Encoding:
-        cues1 = motion_cues(points1, points2) if self.cfg.motion_cues else None
-        cues2 = motion_cues(points2, points1) if self.cfg.motion_cues else None
+        sign = torch.sign(pose2 - pose1) * mask.to(pose1.dtype) if self.cfg.signed_cues else None
+        cues1 = motion_cues(points1, points2, sign) if self.cfg.motion_cues else None
+        cues2 = motion_cues(points2, points1, None if sign is None else -sign) if self.cfg.motion_cues else None
         l1_xyz, l1_f, c1, h1 = self.encoder(points1, cues1)
         _, _, _, h2 = self.encoder(points2, cues2)
         h = cross_attention(h1, h2)

@@ -7,7 +7,8 @@
 
 Clouds of any size are resampled for the encoder; every point of cloud1 is moved, and outputs
 are in the input frame. Poses are joint positions in joint units: radians, or metres for the
-joints named prismatic in `encode`.
+joints named prismatic in `encode`. `ScrewFitPredictor()` offers the same encode/predict calls
+for the classical baseline (no learning).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from .baselines import ScrewFit, fit_screws
 from .checkpoint import load_checkpoint
 from .model import Encoding, PartMotionModel
 
@@ -64,6 +66,36 @@ def _pose(x, name: str) -> np.ndarray:
     return a
 
 
+def check_poses(n_joints: int, poses) -> np.ndarray:
+    """Target poses as a (Q, J) array; ValueError when they do not fit the pair's joints."""
+    q = np.asarray(poses, dtype=np.float64)
+    if q.ndim == 0:
+        q = q.reshape(1, 1)
+    elif q.ndim == 1:
+        q = q.reshape(-1, 1) if n_joints == 1 else q.reshape(1, -1)
+    if q.ndim != 2 or q.shape[1] != n_joints or q.shape[0] == 0:
+        raise ValueError(f"poses must be (Q, {n_joints}) for this pair's {n_joints} joint(s), got shape {np.shape(poses)}")
+    if not np.isfinite(q).all():
+        raise ValueError("poses contain NaN or infinite values")
+    return q
+
+
+def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int | None = None):
+    """Validated (cloud1, pose1, cloud2, pose2, prismatic) as arrays; ValueError with one sentence."""
+    c1, c2 = _cloud(cloud1, "cloud1"), _cloud(cloud2, "cloud2")
+    p1, p2 = _pose(pose1, "pose1"), _pose(pose2, "pose2")
+    if p1.shape != p2.shape:
+        raise ValueError(f"pose1 has {p1.size} joints but pose2 has {p2.size}")
+    if max_joints is not None and p1.size > max_joints:
+        raise ValueError(f"the model takes at most {max_joints} joints, got {p1.size}")
+    if np.allclose(p1, p2, rtol=0, atol=1e-9):
+        raise ValueError("pose1 equals pose2: the two frames must be taken at different part poses")
+    prism = np.zeros(p1.size, bool) if prismatic is None else np.asarray(prismatic, bool).reshape(-1)
+    if prism.size != p1.size:
+        raise ValueError(f"prismatic has {prism.size} entries for {p1.size} joints")
+    return c1, p1, c2, p2, prism
+
+
 class Predictor:
     def __init__(self, model: PartMotionModel, checkpoint: dict | None = None, device: str = "cpu"):
         self.model = model.eval().to(device)
@@ -100,17 +132,7 @@ class Predictor:
     def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None,
                seed: int = 0) -> PairState:
         """Encode the two observed frames once. prismatic[j] marks joints measured in metres."""
-        c1, c2 = _cloud(cloud1, "cloud1"), _cloud(cloud2, "cloud2")
-        p1, p2 = _pose(pose1, "pose1"), _pose(pose2, "pose2")
-        if p1.shape != p2.shape:
-            raise ValueError(f"pose1 has {p1.size} joints but pose2 has {p2.size}")
-        if p1.size > self.max_joints:
-            raise ValueError(f"the model takes at most {self.max_joints} joints, got {p1.size}")
-        if np.allclose(p1, p2, rtol=0, atol=1e-9):
-            raise ValueError("pose1 equals pose2: the two frames must be taken at different part poses")
-        prism = np.zeros(p1.size, bool) if prismatic is None else np.asarray(prismatic, bool).reshape(-1)
-        if prism.size != p1.size:
-            raise ValueError(f"prismatic has {prism.size} entries for {p1.size} joints")
+        c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
 
         both = np.concatenate([c1, c2])
         lo, hi = both.min(0), both.max(0)
@@ -130,23 +152,10 @@ class Predictor:
         features = torch.cat([self.model.query(enc, chunk) for chunk in canon(c1).split(_CHUNK, dim=1)], dim=1)
         return PairState(enc, c1, center, scale, p1, p2, unit, features)
 
-    def check_poses(self, state: PairState, poses) -> np.ndarray:
-        """Target poses as a (Q, J) array; ValueError when they do not fit the pair's joints."""
-        q = np.asarray(poses, dtype=np.float64)
-        if q.ndim == 0:
-            q = q.reshape(1, 1)
-        elif q.ndim == 1:
-            q = q.reshape(-1, 1) if state.n_joints == 1 else q.reshape(1, -1)
-        if q.ndim != 2 or q.shape[1] != state.n_joints or q.shape[0] == 0:
-            raise ValueError(f"poses must be (Q, {state.n_joints}) for this pair's {state.n_joints} joint(s), got shape {np.shape(poses)}")
-        if not np.isfinite(q).all():
-            raise ValueError("poses contain NaN or infinite values")
-        return q
-
     @torch.no_grad()
     def predict(self, state: PairState, poses) -> np.ndarray:
         """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
-        q = self.check_poses(state, poses)
+        q = check_poses(state.n_joints, poses)
         targets = torch.stack([self._pad(row / state.unit) for row in q])
         x = torch.as_tensor((state.cloud1 - state.center) / state.scale, dtype=torch.float32, device=self.device)
         out = np.empty((len(q), len(x), 3))
@@ -156,3 +165,31 @@ class Predictor:
             moved = torch.einsum("qmij,mj->qmi", rot, x[start:start + step]) + t
             out[:, start:start + step] = moved.double().cpu().numpy() * state.scale + state.center
         return out
+
+
+@dataclass
+class ScrewFitState:
+    """A frame pair encoded by the classical baseline: its fitted screws and I1's segmentation."""
+
+    fit: ScrewFit
+    cloud1: np.ndarray
+    pose1: np.ndarray
+    pose2: np.ndarray
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.pose1)
+
+
+class ScrewFitPredictor:
+    """The classical baseline (partmotion_core.baselines) behind the Predictor's encode/predict API.
+
+    No learning and no checkpoint; revolute joints must be in radians (the fit searches hinges at
+    the angle Δφ gives) and prismatic ones in metres."""
+
+    def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> ScrewFitState:
+        c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
+        return ScrewFitState(fit_screws(c1, p1, c2, p2, prism), c1, p1, p2)
+
+    def predict(self, state: ScrewFitState, poses) -> np.ndarray:
+        return state.fit.predict(state.cloud1, check_poses(state.n_joints, poses))

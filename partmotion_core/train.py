@@ -300,6 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--preset", choices=sorted(PRESETS), default="default")
     p.add_argument("--no-grid", action="store_true", help="the w/o-NIR ablation: decode per-point features")
     p.add_argument("--transform", choices=["rigid", "affine"], default=None)
+    p.add_argument("--no-signed-cues", action="store_true", help="motion cues without the sign of Δφ12 (for ablations)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--init-from", type=Path, default=None, help="start from this checkpoint's weights (fine-tuning)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads per process")
@@ -315,7 +316,8 @@ def main(argv: list[str] | None = None) -> int:
         mcfg = PRESETS[args.preset]
         manifest = read_manifest(args.data)
         mcfg = replace(mcfg, n_joints=max(mcfg.n_joints, manifest["n_joints"]),
-                       use_grid=not args.no_grid, transform=args.transform or mcfg.transform)
+                       use_grid=not args.no_grid, transform=args.transform or mcfg.transform,
+                       signed_cues=mcfg.signed_cues and not args.no_signed_cues)
         tcfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
         best = train(args.data, args.out, mcfg, tcfg, resume=args.resume, init_from=args.init_from)
         if int(os.environ.get("RANK", "0")) == 0:

@@ -80,6 +80,7 @@ class BagMessage:
 class TopicSummary:
     msgtype: str
     count: int
+    qos: Qos | None = None  # the QoS the recorder offered, when the metadata has it
 
 
 @dataclass(frozen=True)
@@ -168,7 +169,8 @@ def bag_info(path: str | Path) -> BagInfo:
     """Topics, message counts and time span of a bag, from its metadata."""
     reader = _open(path)
     try:
-        topics = {t: TopicSummary(i.msgtype or "", i.msgcount) for t, i in reader.topics.items()}
+        offered = {c.topic: (getattr(c.ext, "offered_qos_profiles", None) or [None])[0] for c in reader.connections}
+        topics = {t: TopicSummary(i.msgtype or "", i.msgcount, offered.get(t)) for t, i in reader.topics.items()}
         return BagInfo(Path(path), topics, reader.start_time, reader.end_time)
     finally:
         reader.close()

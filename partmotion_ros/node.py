@@ -24,25 +24,22 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
-from partmotion_core.predictor import MIN_POINTS, PairState, Predictor
-from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer
-from partmotion_ros.pointcloud2 import CloudFormatError, create_cloud, read_xyz
-
-
-
-def _ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+from partmotion_core.predictor import PairState, Predictor, ScrewFitPredictor, ScrewFitState
+from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake
+from partmotion_ros.pairing import Frame
+from partmotion_ros.pointcloud2 import create_cloud
 
 
 class PartMotionNode(Node):
     def __init__(self, **kwargs):
         super().__init__("partmotion_node", **kwargs)
         d = self._declare
+        d("method", "model", "model: the learned model; screw-fit: the classical baseline (no learning, joints in radians/metres)")
         d("model_path", "", "checkpoint to load; empty: the shipped default model")
         d("device", "cpu", "cpu, cuda or auto")
         d("num_points", 0, "points per predicted cloud (a subset of the first frame); 0: all of them", integer_range=(0, 10_000_000))
-        d("min_pose_delta", 0.1, "least joint change (joint units) between the two frames of a pair", float_range=(1e-6, 1e3))
-        d("sync_tolerance", 0.05, "largest time gap (s) between a cloud and its joint state", float_range=(0.0, 10.0))
+        d("min_pose_delta", MIN_POSE_DELTA, "least joint change (joint units) between the two frames of a pair", float_range=(1e-6, 1e3))
+        d("sync_tolerance", SYNC_TOLERANCE, "largest time gap (s) between a cloud and its joint state", float_range=(0.0, 10.0))
         d("joint_names", [""], "joints that make up the part pose; empty: all joints of the first JointState")
         d("prismatic_joints", [""], "names of joints measured in metres (others are radians)")
         d("cloud_topic", "points", "PointCloud2 input topic")
@@ -56,17 +53,25 @@ class PartMotionNode(Node):
 
         self._lock = threading.Lock()
         names = [n for n in self.get_parameter("joint_names").value if n]
-        self.pairer = JointPairer(self.get_parameter("sync_tolerance").value, names or None)
-        self.buffer = TwoFrameBuffer(self.get_parameter("min_pose_delta").value)
-        self.state: PairState | None = None
+        self.intake = FrameIntake(self.get_parameter("sync_tolerance").value, self.get_parameter("min_pose_delta").value,
+                                  names, self.get_parameter("target_frame").value,
+                                  self._crop(self.get_parameter("crop_min").value, self.get_parameter("crop_max").value))
+        self.state: PairState | ScrewFitState | None = None
         self.state_pair: tuple[Frame, Frame] | None = None
-        self.counts = {"clouds": 0, "dropped_unsynced": 0, "dropped_bad": 0, "encodes": 0, "encode_errors": 0}
+        self.counts = self.intake.counts
+        self.counts.update(encodes=0, encode_errors=0)
         self.last_error = ""
         self.encode_ms = float("nan")
-        self.predictor: Predictor | None = None
+        self.predictor: Predictor | ScrewFitPredictor | None = None
+        method = self.get_parameter("method").value
         try:
-            self.predictor = Predictor.load(self.get_parameter("model_path").value or None,
-                                            device=self.get_parameter("device").value)
+            if method == "screw-fit":
+                self.predictor = ScrewFitPredictor()
+            elif method == "model":
+                self.predictor = Predictor.load(self.get_parameter("model_path").value or None,
+                                                device=self.get_parameter("device").value)
+            else:
+                raise ValueError(f"method must be 'model' or 'screw-fit', got '{method}'")
         except (ValueError, FileNotFoundError) as e:
             self.last_error = f"no model loaded: {e}"
             self.get_logger().error(self.last_error)
@@ -100,64 +105,48 @@ class PartMotionNode(Node):
             desc.type = ParameterType.PARAMETER_STRING_ARRAY if isinstance(default[0], str) else ParameterType.PARAMETER_DOUBLE_ARRAY
         self.declare_parameter(name, default, desc)
 
+    @staticmethod
+    def _crop(lo, hi) -> tuple[np.ndarray, np.ndarray] | None:
+        return (np.asarray(lo, float), np.asarray(hi, float)) if len(lo) == 3 and len(hi) == 3 else None
+
     def _check_parameters(self, params) -> SetParametersResult:
         for p in params:
             if p.name in ("crop_min", "crop_max") and len(p.value) not in (1, 3):
                 return SetParametersResult(successful=False, reason=f"{p.name} takes x, y, z (or one value for no crop)")
             if p.name == "device" and p.value not in ("cpu", "cuda", "auto"):
                 return SetParametersResult(successful=False, reason="device must be cpu, cuda or auto")
-            if p.name in ("model_path", "device", "cloud_topic", "joint_state_topic", "joint_names"):
+            if p.name in ("method", "model_path", "device", "cloud_topic", "joint_state_topic", "joint_names"):
                 if self.get_parameter(p.name).value != p.value:
                     return SetParametersResult(successful=False, reason=f"{p.name} is read at start-up; restart the node to change it")
-            if p.name == "min_pose_delta":
-                self.buffer.min_pose_delta = float(p.value)
-            if p.name == "sync_tolerance":
-                self.pairer.tolerance_ns = int(float(p.value) * 1e9)
+        # All checks passed: apply the values the intake reads on every message.
+        values = {p.name: p.value for p in params}
+        with self._lock:
+            if "min_pose_delta" in values:
+                self.intake.buffer.min_pose_delta = float(values["min_pose_delta"])
+            if "sync_tolerance" in values:
+                self.intake.pairer.tolerance_ns = int(float(values["sync_tolerance"]) * 1e9)
+            if "target_frame" in values:
+                self.intake.target_frame = values["target_frame"]
+            if "crop_min" in values or "crop_max" in values:
+                self.intake.crop = self._crop(values.get("crop_min", self.get_parameter("crop_min").value),
+                                              values.get("crop_max", self.get_parameter("crop_max").value))
         return SetParametersResult(successful=True)
 
     # -- inputs -------------------------------------------------------------------------------
     def _on_joints(self, msg: JointState) -> None:
         try:
             with self._lock:
-                self.pairer.add_joint_state(_ns(msg.header.stamp), list(msg.name), list(msg.position))
+                self.intake.joint_state(msg)
         except ValueError as e:
             self._warn(f"joint state ignored: {e}")
 
     def _on_cloud(self, msg: PointCloud2) -> None:
-        self.counts["clouds"] += 1
         try:
-            xyz = read_xyz(msg)
-        except CloudFormatError as e:
-            self.counts["dropped_bad"] += 1
+            with self._lock:
+                pair = self.intake.cloud(msg)
+        except CloudDropped as e:
             self._warn(f"cloud dropped: {e}")
             return
-        target = self.get_parameter("target_frame").value
-        if target and msg.header.frame_id != target:
-            self.counts["dropped_bad"] += 1
-            self._warn(f"cloud dropped: frame '{msg.header.frame_id}' is not target_frame '{target}'")
-            return
-        points = xyz.points
-        lo, hi = self.get_parameter("crop_min").value, self.get_parameter("crop_max").value
-        if len(lo) == 3 and len(hi) == 3:
-            inside = np.all((points >= np.asarray(lo)) & (points <= np.asarray(hi)), axis=1)
-            points = points[inside]
-        if len(points) < MIN_POINTS:
-            self.counts["dropped_bad"] += 1
-            self._warn(f"cloud dropped: {len(points)} finite points (after cropping), fewer than {MIN_POINTS}")
-            return
-        stamp = _ns(msg.header.stamp)
-        with self._lock:
-            pose = self.pairer.pose_at(stamp)
-            if pose is None:
-                self.counts["dropped_unsynced"] += 1
-                return
-            frame = Frame(stamp, msg.header.frame_id, points.astype(np.float64), pose)
-            try:
-                renewed = self.buffer.offer(frame)
-            except ValueError as e:
-                self._warn(f"cloud dropped: {e}")
-                return
-            pair = (self.buffer.reference, self.buffer.second) if renewed else None
         if pair is not None:
             try:  # the worker takes the newest pair; an older waiting one is replaced
                 self._jobs.get_nowait()
@@ -173,7 +162,7 @@ class PartMotionNode(Node):
             if self.predictor is None:
                 continue
             first, second = pair
-            names = self.pairer.joint_names or []
+            names = self.intake.pairer.joint_names or []
             prismatic = [n in set(self.get_parameter("prismatic_joints").value) for n in names]
             t = time.perf_counter()
             try:
@@ -192,7 +181,7 @@ class PartMotionNode(Node):
     # -- services -----------------------------------------------------------------------------
     def _on_reset(self, request, response):
         with self._lock:
-            self.buffer.clear()
+            self.intake.reset()
             self.state = self.state_pair = None
         response.success, response.message = True, "frame buffer cleared"
         self.publish_status()
@@ -214,7 +203,7 @@ class PartMotionNode(Node):
             response.message = self.last_error or "no model loaded"
             return response
         with self._lock:
-            state, pair, names = self.state, self.state_pair, self.pairer.joint_names
+            state, pair, names = self.state, self.state_pair, self.intake.pairer.joint_names
         if state is None or pair is None:
             response.message = "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
             return response
@@ -271,11 +260,11 @@ class PartMotionNode(Node):
             ready = self.state is not None
             values = {
                 "pair ready": str(ready),
-                "joint names": ",".join(self.pairer.joint_names or []),
+                "joint names": ",".join(self.intake.pairer.joint_names or []),
                 "first pose": str(pair[0].pose.tolist()) if pair else "",
                 "second pose": str(pair[1].pose.tolist()) if pair else "",
                 "frame id": pair[0].frame_id if pair else "",
-                "frame changes": str(self.buffer.frame_changes),
+                "frame changes": str(self.intake.buffer.frame_changes),
                 "encode ms": f"{self.encode_ms:.1f}",
                 **{k.replace("_", " "): str(v) for k, v in self.counts.items()},
                 "last error": self.last_error,

@@ -173,7 +173,7 @@ def test_parameter_validation(ros):
     assert not node.set_parameters([Parameter("cloud_topic", value="elsewhere")])[0].successful
     assert not node.set_parameters([Parameter("crop_min", value=[0.0, 1.0])])[0].successful
     assert node.set_parameters([Parameter("min_pose_delta", value=0.2)])[0].successful
-    assert node.buffer.min_pose_delta == 0.2
+    assert node.intake.buffer.min_pose_delta == 0.2
 
 
 def test_target_frame_and_crop_box(ros, scene):
@@ -183,7 +183,7 @@ def test_target_frame_and_crop_box(ros, scene):
     before = rig.node.counts["dropped_bad"]
     assert rig.send_until(lambda: rig.node.counts["dropped_bad"] > before, c1, POSES[0], frame="elsewhere")
     far = np.concatenate([c1, c1 + 50.0])  # the copy far away lies outside the crop box
-    assert rig.send_until(lambda: rig.node.buffer.reference is not None, far, POSES[0])
+    assert rig.send_until(lambda: rig.node.intake.buffer.reference is not None, far, POSES[0])
     assert rig.send_until(rig.ready, c2, POSES[1])
     assert len(rig.node.state_pair[0].points) == len(c1)
 

@@ -1,0 +1,162 @@
+"""Synthetic recordings: a robot watching an articulated object open, written as a rosbag2 MCAP bag.
+
+Topics (the defaults; clouds in the sensor frame `camera_link`, which is not the object's frame):
+  /camera/points                 sensor_msgs/PointCloud2, best-effort: the observed frames
+  /joint_states                  sensor_msgs/JointState: the object's joints, at the cloud stamps
+                                 or at a rate of their own
+  /ground_truth/description      std_msgs/String (latched JSON): object, joints, query poses
+  /ground_truth/query_poses      sensor_msgs/JointState: the query poses, in order
+  /ground_truth/clouds           PointCloud2 per query: an independent sample of the object at it
+  /ground_truth/reference_targets  PointCloud2 per query: the points of the first cloud (the
+                                 reference frame a node pairs first) moved to that pose, in the
+                                 same order, with a `label` field (joint index, -1 static, -2 outlier)
+
+Every ground-truth message carries the reference cloud's stamp; the k-th message of each
+ground-truth topic belongs to the k-th query pose.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import Header, String
+
+from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
+from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, point_labels, random_camera, random_placement
+from partmotion_core.data.procedural import CATEGORIES, make_object
+from partmotion_ros.bag import BagWriter
+from partmotion_ros.pointcloud2 import create_cloud
+
+CLOUD_TOPIC = "/camera/points"
+JOINT_TOPIC = "/joint_states"
+GT_DESCRIPTION = "/ground_truth/description"
+GT_POSES = "/ground_truth/query_poses"
+GT_CLOUDS = "/ground_truth/clouds"
+GT_TARGETS = "/ground_truth/reference_targets"
+SENSOR_FRAME = "camera_link"
+
+# Query poses as fractions of each joint's range: three between the first and last frame, two beyond.
+OPEN_FROM, OPEN_TO = 0.1, 0.6
+QUERY_FRACTIONS = (0.2, 0.35, 0.5, 0.75, 0.9)
+
+
+@dataclass(frozen=True)
+class Recording:
+    category: str
+    seed: int = 0
+    joints: int | None = None  # pick the first instance (seed, seed + 1, ...) with this many joints
+    frames: int = 8
+    rate_hz: float = 5.0  # clouds per second
+    joint_rate_hz: float | None = None  # None: one joint state per cloud, at its stamp
+    points: int = 2048
+    partial: bool = False  # single view from one camera (the robot's head)
+    noise: float = 0.0  # Gaussian sigma as a fraction of the object's extent
+    outliers: float = 0.0
+    latency_s: float = 0.03  # a cloud reaches the recorder this long after its stamp
+    start_s: float = 1_700_000_000.0  # stamp of the first cloud
+
+
+def find_object(category: str, seed: int, joints: int | None, tries: int = 200) -> tuple[ArticulatedObject, int]:
+    """The instance of `category` at `seed`, or the first after it with exactly `joints` movable joints."""
+    if category not in CATEGORIES:
+        raise ValueError(f"unknown category '{category}'; choose from {', '.join(CATEGORIES)}")
+    for s in range(seed, seed + tries):
+        obj = make_object(category, s)
+        if joints is None or len(obj.movable_joints) == joints:
+            return obj, s
+    raise ValueError(f"no {category} with {joints} movable joint(s) among instances {seed}..{seed + tries - 1}")
+
+
+def _header(ns: int, frame: str = SENSOR_FRAME) -> Header:
+    h = Header(frame_id=frame)
+    h.stamp.sec, h.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+    return h
+
+
+def _joint_state(ns: int, names: list[str], q: np.ndarray) -> JointState:
+    return JointState(header=_header(ns, ""), name=names, position=[float(v) for v in q])
+
+
+def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -> dict:
+    """Simulate the recording and write the bag; returns the ground-truth description."""
+    if rec.frames < 2:
+        raise ValueError("a recording needs at least 2 frames")
+    if rec.rate_hz <= 0 or (rec.joint_rate_hz is not None and rec.joint_rate_hz <= 0):
+        raise ValueError("rates must be positive")
+    obj, instance = find_object(rec.category, rec.seed, rec.joints)
+    rng = np.random.default_rng([rec.seed, 7])
+    joints = obj.movable_joints
+    names = [j.name for j in joints]
+    lo, hi = obj.limits[:, 0], obj.limits[:, 1]
+
+    def pose_at(fraction):  # every joint opens together, each over its own range
+        return lo + np.asarray(fraction)[..., None] * (hi - lo)
+
+    placement = random_placement(rng)
+    ocfg = ObservationConfig(points=rec.points, partial=rec.partial, noise=rec.noise, outliers=rec.outliers)
+    camera = None
+    if rec.partial:
+        b = obj.bounds(pose_at(OPEN_FROM))
+        center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
+        camera = random_camera(rng, placement, center, float((b[1] - b[0]).max()))
+
+    period = 1.0 / rec.rate_hz
+    duration = (rec.frames - 1) * period
+    t0 = int(rec.start_s * 1e9)
+
+    def fraction_at(t_s):  # the opening, linear in time
+        return OPEN_FROM + (OPEN_TO - OPEN_FROM) * np.clip(t_s / duration, 0.0, 1.0)
+
+    frame_t = np.arange(rec.frames) * period
+    frames = [observe(obj, pose_at(fraction_at(t)), placement, ocfg, rng, camera) for t in frame_t]
+    if rec.joint_rate_hz is None:
+        joint_t = frame_t
+    else:  # a joint-state stream of its own, starting before the first cloud and ending after the last
+        joint_t = np.arange(-0.2, duration + 0.2, 1.0 / rec.joint_rate_hz)
+
+    queries = pose_at(np.array(QUERY_FRACTIONS))
+    ref, q_ref = frames[0], pose_at(fraction_at(0.0))
+    axis, point = obj.joint_frames(q_ref)
+    description = {
+        "category": rec.category, "instance": instance, "recording": asdict(rec),
+        "sensor_frame": SENSOR_FRAME, "joint_names": names,
+        "joint_types": ["prismatic" if j.type == PRISMATIC else "revolute" for j in joints],
+        "joint_limits": obj.limits.tolist(),
+        # axes and points on them at the reference pose, in the sensor frame
+        "joint_axes": (axis @ placement[:3, :3].T).tolist(),
+        "joint_points": (point @ placement[:3, :3].T + placement[:3, 3]).tolist(),
+        "reference_stamp_ns": t0, "reference_pose": q_ref.tolist(), "query_poses": queries.tolist(),
+        "frame_poses": [pose_at(fraction_at(t)).tolist() for t in frame_t],
+    }
+
+    messages: list[tuple[int, str, object]] = []  # (log time, topic, message)
+    for t, obs in zip(frame_t, frames):
+        ns = t0 + int(round(t * 1e9))
+        messages.append((ns + int(rec.latency_s * 1e9), CLOUD_TOPIC, create_cloud(obs.points.astype(np.float32), header=_header(ns))))
+    for t in joint_t:
+        ns = t0 + int(round(t * 1e9))
+        messages.append((ns + 2_000_000, JOINT_TOPIC, _joint_state(ns, names, pose_at(fraction_at(t)))))
+    end = max(m[0] for m in messages) + 100_000_000
+    labels = point_labels(obj, ref).astype(np.int8)
+    for k, q in enumerate(queries):
+        log = end + k * 10_000_000
+        truth = observe(obj, q, placement, ObservationConfig(points=rec.points), rng)
+        targets = moved_positions(obj, ref, q_ref, q, placement)
+        messages.append((log, GT_POSES, _joint_state(t0, names, q)))
+        messages.append((log + 1, GT_CLOUDS, create_cloud(truth.points.astype(np.float32), header=_header(t0))))
+        messages.append((log + 2, GT_TARGETS, create_cloud(targets.astype(np.float32), header=_header(t0), extra={"label": labels})))
+    messages.sort(key=lambda m: m[0])
+
+    with BagWriter(out, overwrite=overwrite) as bag:
+        bag.add_topic(CLOUD_TOPIC, PointCloud2, "sensor")
+        bag.add_topic(JOINT_TOPIC, JointState, "reliable")
+        for topic in (GT_POSES, GT_CLOUDS, GT_TARGETS):
+            bag.add_topic(topic, JointState if topic == GT_POSES else PointCloud2, "reliable")
+        bag.add_topic(GT_DESCRIPTION, String, "latched")
+        bag.write(GT_DESCRIPTION, messages[0][0] - 1, String(data=json.dumps(description)))
+        for log, topic, msg in messages:
+            bag.write(topic, log, msg)
+    return description

@@ -1,0 +1,170 @@
+"""Offline replay of a bag: frames paired exactly as the node pairs them, predictions scored
+against the bag's ground truth (see partmotion_ros.record for the topics). No DDS involved."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from sensor_msgs.msg import JointState, PointCloud2
+
+from partmotion_core.baselines import screw_fit_predict
+from partmotion_core.metrics import emd, sample_metrics
+from partmotion_core.predictor import Predictor
+from partmotion_ros.bag import BagError, bag_info, read_bag
+from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake
+from partmotion_ros.pairing import Frame
+from partmotion_ros.pointcloud2 import CloudFormatError, read_field, read_xyz
+from partmotion_ros.record import CLOUD_TOPIC, GT_CLOUDS, GT_DESCRIPTION, GT_POSES, GT_TARGETS, JOINT_TOPIC
+
+METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte")
+
+
+@dataclass
+class GroundTruth:
+    description: dict
+    poses: np.ndarray  # (K, J) query poses, joint units
+    clouds: list[np.ndarray]  # K independent samples of the object at the query poses
+    targets: np.ndarray  # (K, N, 3) the reference frame's points at the query poses
+    labels: np.ndarray  # (N,) joint index moving each reference point, -1 static, -2 outlier
+
+
+@dataclass
+class ReplayResult:
+    pair: tuple[Frame, Frame] | None
+    joint_names: list[str]
+    counts: dict[str, int]
+    problems: list[str]  # one line per dropped cloud or ignored joint state
+
+
+def replay_pairs(path: str | Path, cloud_topic: str = CLOUD_TOPIC, joint_topic: str = JOINT_TOPIC,
+                 sync_tolerance: float = SYNC_TOLERANCE, min_pose_delta: float = MIN_POSE_DELTA,
+                 joint_names: list[str] | None = None) -> ReplayResult:
+    """Feed the bag's clouds and joint states, in recorded order, through the node's FrameIntake."""
+    topics = bag_info(path).topics
+    for topic, kind in ((cloud_topic, "sensor_msgs/msg/PointCloud2"), (joint_topic, "sensor_msgs/msg/JointState")):
+        if topic not in topics:
+            raise BagError(f"bag {path} has no topic {topic}; its topics are {', '.join(sorted(topics))}")
+        if topics[topic].msgtype != kind:
+            raise BagError(f"topic {topic} in bag {path} holds {topics[topic].msgtype}, not {kind}")
+    intake = FrameIntake(sync_tolerance, min_pose_delta, joint_names)
+    problems: list[str] = []
+    for m in read_bag(path, [cloud_topic, joint_topic]):
+        try:
+            if m.topic == joint_topic:
+                intake.joint_state(m.msg)
+            else:
+                intake.cloud(m.msg)
+        except (CloudDropped, ValueError) as e:
+            problems.append(f"{m.topic} at {m.stamp_ns / 1e9:.3f} s: {e}")
+    return ReplayResult(intake.pair, list(intake.pairer.joint_names or []), dict(intake.counts), problems)
+
+
+def _points(msg: PointCloud2, what: str) -> np.ndarray:
+    try:
+        return read_xyz(msg).points.astype(np.float64)
+    except CloudFormatError as e:
+        raise BagError(f"{what}: {e}") from None
+
+
+def read_ground_truth(path: str | Path) -> GroundTruth:
+    """The ground-truth topics of a bag written by `partmotion-bag record-synthetic`."""
+    topics = bag_info(path).topics
+    missing = [t for t in (GT_DESCRIPTION, GT_POSES, GT_CLOUDS, GT_TARGETS) if t not in topics]
+    if missing:
+        raise BagError(f"bag {path} has no ground truth (missing {', '.join(missing)}); "
+                       "only bags from `partmotion-bag record-synthetic` can be scored")
+    description, poses, clouds, targets, labels = None, [], [], [], None
+    for m in read_bag(path, [GT_DESCRIPTION, GT_POSES, GT_CLOUDS, GT_TARGETS]):
+        if m.topic == GT_DESCRIPTION:
+            description = json.loads(m.msg.data)
+        elif m.topic == GT_POSES:
+            poses.append(np.asarray(m.msg.position, dtype=np.float64))
+        elif m.topic == GT_CLOUDS:
+            clouds.append(_points(m.msg, GT_CLOUDS))
+        else:
+            targets.append(_points(m.msg, GT_TARGETS))
+            labels = read_field(m.msg, "label").astype(np.int64).reshape(-1)
+    if description is None or not poses or len({len(poses), len(clouds), len(targets)}) != 1:
+        raise BagError(f"bag {path} has incomplete ground truth ({len(poses)} poses, {len(clouds)} clouds, {len(targets)} targets)")
+    return GroundTruth(description, np.stack(poses), clouds, np.stack(targets), labels)
+
+
+def evaluate_bag(path: str | Path, predictor: Predictor, sync_tolerance: float = SYNC_TOLERANCE, min_pose_delta: float = MIN_POSE_DELTA,
+                 baseline: bool = True, with_emd: bool = True) -> dict:
+    """Pair the bag's frames as the node does, predict the query poses, score against the truth.
+
+    Metrics ×100 in the canonical frame of the pair (centred, largest extent 1), as partmotion-eval
+    reports them; PAE in degrees."""
+    gt = read_ground_truth(path)
+    d = gt.description
+    replay = replay_pairs(path, sync_tolerance=sync_tolerance, min_pose_delta=min_pose_delta, joint_names=d["joint_names"])
+    if replay.pair is None:
+        raise BagError(f"bag {path} never yields a frame pair ({replay.counts['clouds']} clouds, "
+                       f"{replay.counts['dropped_unsynced']} without a joint state within {sync_tolerance} s, "
+                       f"{replay.counts['dropped_bad']} unusable" + (f"; first problem: {replay.problems[0]}" if replay.problems else "") + ")")
+    first, second = replay.pair
+    if first.stamp_ns != d["reference_stamp_ns"] or len(first.points) != gt.targets.shape[1]:
+        raise BagError(f"the pairing's reference frame (stamp {first.stamp_ns}) is not the frame the ground truth "
+                       f"describes (stamp {d['reference_stamp_ns']}); was the first cloud dropped?")
+    prismatic = np.array([t == "prismatic" for t in d["joint_types"]])
+    state = predictor.encode(first.points, first.pose, second.points, second.pose, prismatic=prismatic)
+    preds = {"model": predictor.predict(state, gt.poses)}
+    if baseline:
+        preds["screw-fit"] = screw_fit_predict(first.points, first.pose, second.points, second.pose, gt.poses, prismatic=prismatic)
+    preds["identity"] = np.repeat(first.points[None], len(gt.poses), axis=0)
+
+    both = np.concatenate([first.points, second.points])
+    center = (both.min(0) + both.max(0)) / 2
+    scale = float((both.max(0) - both.min(0)).max())
+    unit = np.where(prismatic, scale, 1.0)
+
+    def canon(x):
+        return (x - center) / scale
+
+    axes = np.asarray(d["joint_axes"], dtype=np.float64)
+    true_ref = np.asarray(d["reference_pose"], dtype=np.float64)
+    rows: dict[str, list[dict]] = {name: [] for name in preds}
+    floors = []
+    for k, q in enumerate(gt.poses):
+        args = dict(points1=canon(first.points), points3=canon(gt.clouds[k]), target1=canon(gt.targets[k]), labels1=gt.labels,
+                    joint_type=prismatic.astype(int), joint_axis=axes, pose1=true_ref / unit, pose3=q / unit,
+                    joint_mask=np.ones(len(q), bool), with_emd=with_emd)
+        for name, p in preds.items():
+            rows[name].append(sample_metrics(pred=canon(p[k]), **args))
+        if with_emd:
+            floors.append(emd(args["target1"], args["points3"]))
+
+    def mean(name, metric):
+        vals = np.array([r.get(metric, np.nan) for r in rows[name]], dtype=float)
+        return None if not np.isfinite(vals).any() else float(np.nanmean(vals) * (1 if metric == "pae" else 100))
+
+    lo, hi = np.minimum(first.pose, second.pose), np.maximum(first.pose, second.pose)
+    return {
+        "bag": str(path), "category": d["category"], "joint_names": d["joint_names"],
+        "pair": {"first_stamp_ns": first.stamp_ns, "second_stamp_ns": second.stamp_ns,
+                 "first_pose": first.pose.tolist(), "second_pose": second.pose.tolist()},
+        "counts": replay.counts, "problems": replay.problems,
+        "queries": gt.poses.tolist(),
+        "extrapolated": (((gt.poses < lo) | (gt.poses > hi)).any(axis=1)).tolist(),
+        "methods": {name: {m: mean(name, m) for m in METRICS} for name in preds},
+        "per_query": {name: [{m: (v * (1 if m == "pae" else 100)) for m, v in r.items()} for r in rows[name]] for name in preds},
+        "emd_floor": float(np.mean(floors) * 100) if floors else None,
+    }
+
+
+def format_bag_report(report: dict) -> str:
+    floor = report["emd_floor"]
+    pair = report["pair"]
+    lines = [f"{report['bag']} ({report['category']}, joints {', '.join(report['joint_names'])})",
+             f"pair: {np.round(pair['first_pose'], 3).tolist()} -> {np.round(pair['second_pose'], 3).tolist()}, "
+             f"{len(report['queries'])} queries ({sum(report['extrapolated'])} extrapolated)"
+             + (f"; EMD floor {floor:.2f}" if floor is not None else ""),
+             "| method | EMD | CD | EPE | EPE moving | ×identity | PAE ° | PTE |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    ident = report["methods"]["identity"]["epe_moving"]
+    for name, m in report["methods"].items():
+        cell = lambda k: "-" if m.get(k) is None else f"{m[k]:.2f}"  # noqa: E731
+        ratio = "-" if not ident or m["epe_moving"] is None else f"{m['epe_moving'] / ident:.2f}"
+        lines.append(f"| {name} | {cell('emd')} | {cell('cd')} | {cell('epe')} | {cell('epe_moving')} | {ratio} | {cell('pae')} | {cell('pte')} |")
+    return "\n".join(lines)

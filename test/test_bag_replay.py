@@ -1,0 +1,196 @@
+"""The committed bags: offline replay with accuracy floors, live replay over DDS, bad bags."""
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import wait_for
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2, PointField
+from std_srvs.srv import Trigger
+
+from partmotion.srv import PredictCloud
+from partmotion_core.predictor import DEFAULT_CHECKPOINT, Predictor, ScrewFitPredictor
+from partmotion_ros import bag_cli
+from partmotion_ros.bag import BagMessage, bag_info, read_bag, write_bag
+from partmotion_ros.node import PartMotionNode
+from partmotion_ros.player import play, rclpy_qos
+from partmotion_ros.pointcloud2 import read_xyz
+from partmotion_ros.record import CLOUD_TOPIC, GT_TARGETS, JOINT_TOPIC, Recording, record_synthetic
+from partmotion_ros.replay import evaluate_bag, read_ground_truth, replay_pairs
+
+BAGS = Path(__file__).resolve().parent.parent / "bags"
+BUNDLED = sorted(p.name for p in BAGS.iterdir() if (p / "metadata.yaml").is_file())
+
+# Moving-part EPE as a fraction of the identity's, averaged over each bag's five queries, for the
+# learned model and the classical screw fit: bags/README.md gives the measured values; each floor
+# here is that value plus a margin of 0.05 (0.1 for the model on clouds unlike its training data).
+FLOORS = {
+    "door": {"model": 1.05, "screw-fit": 0.15},
+    "drawer": {"model": 1.05, "screw-fit": 1.05},
+    "fridge_two_doors": {"model": 1.06, "screw-fit": 1.05},
+    "laptop_partial": {"model": 0.85, "screw-fit": 0.35},
+    "microwave_joint_rate": {"model": 1.02, "screw-fit": 0.15},
+    "oven_noisy": {"model": 0.82, "screw-fit": 0.35},
+}
+
+needs_model = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
+
+
+@pytest.fixture(scope="module")
+def predictor():
+    return Predictor.load()
+
+
+def test_bundled_bags_are_listed_small_and_cover_the_cases():
+    assert set(BUNDLED) == set(FLOORS)
+    readme = (BAGS / "README.md").read_text()
+    assert all(f"`{name}`" in readme for name in BUNDLED)
+    assert sum(f.stat().st_size for f in BAGS.rglob("*") if f.is_file()) <= 10 * 2**20
+    kinds = {name: json.loads(next(read_bag(BAGS / name, ["/ground_truth/description"])).msg.data) for name in BUNDLED}
+    assert {"door", "table", "laptop", "refrigerator"} <= {k["category"] for k in kinds.values()}
+    assert "prismatic" in kinds["drawer"]["joint_types"]
+    assert len(kinds["fridge_two_doors"]["joint_names"]) == 2
+    joint_counts = {n: bag_info(BAGS / n).topics[JOINT_TOPIC].count for n in BUNDLED}
+    cloud_counts = {n: bag_info(BAGS / n).topics[CLOUD_TOPIC].count for n in BUNDLED}
+    assert any(joint_counts[n] != cloud_counts[n] for n in BUNDLED)  # a bag with its own joint-state rate
+
+
+def test_recording_is_reproducible(tmp_path):
+    rec = Recording("laptop", seed=5, frames=3, points=256)
+    record_synthetic(tmp_path / "a", rec)
+    record_synthetic(tmp_path / "b", rec)
+    a, b = list(read_bag(tmp_path / "a")), list(read_bag(tmp_path / "b"))
+    assert [(m.topic, m.stamp_ns) for m in a] == [(m.topic, m.stamp_ns) for m in b]
+    for x, y in zip(a, b):
+        if isinstance(x.msg, PointCloud2):
+            assert bytes(x.msg.data) == bytes(y.msg.data)
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_offline_replay_pairs_the_recorded_frames(name):
+    truth = read_ground_truth(BAGS / name).description
+    result = replay_pairs(BAGS / name)
+    assert result.problems == [] and result.counts["dropped_bad"] == 0
+    first, second = result.pair
+    assert first.stamp_ns == truth["reference_stamp_ns"]
+    # joint states at their own rate are the nearest ones, not the cloud's exact pose
+    tol = 1e-9 if truth["recording"]["joint_rate_hz"] is None else 0.02
+    np.testing.assert_allclose(first.pose, truth["frame_poses"][0], atol=tol)
+    np.testing.assert_allclose(second.pose, truth["frame_poses"][-1], atol=tol)
+
+
+@needs_model
+@pytest.mark.parametrize("name", BUNDLED)
+def test_offline_replay_meets_the_floors(name, predictor):
+    report = evaluate_bag(BAGS / name, predictor, with_emd=False)
+    m = report["methods"]
+    for method, floor in FLOORS[name].items():
+        ratio = m[method]["epe_moving"] / m["identity"]["epe_moving"]
+        assert ratio <= floor, f"{name}, {method}: moving-part EPE {ratio:.2f} x identity, floor {floor}"
+    assert sum(report["extrapolated"]) == 2
+
+
+def test_player_keeps_the_recorded_qos():
+    topics = bag_info(BAGS / "door").topics
+    assert rclpy_qos(topics[CLOUD_TOPIC].qos).reliability == ReliabilityPolicy.BEST_EFFORT
+    assert rclpy_qos(topics["/ground_truth/description"].qos).durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert rclpy_qos(topics[JOINT_TOPIC].qos).reliability == ReliabilityPolicy.RELIABLE
+
+
+@needs_model
+@pytest.mark.parametrize("name,method", [("laptop_partial", "model"), ("door", "screw-fit")])
+def test_live_replay_matches_offline(ros, predictor, name, method):
+    """Play a bag into a running node, ask ~/predict for the ground-truth poses: the answer is the
+    offline replay's prediction, and as accurate against the truth."""
+    context, executor = ros
+    node = PartMotionNode(context=context, parameter_overrides=[
+        Parameter("cloud_topic", value=CLOUD_TOPIC), Parameter("joint_state_topic", value=JOINT_TOPIC),
+        Parameter("method", value=method)])
+    player = Node("partmotion_test_player", context=context)
+    client = player.create_client(PredictCloud, "/partmotion_node/predict")
+    reset = player.create_client(Trigger, "/partmotion_node/reset")
+    executor.add_node(node)
+    executor.add_node(player)
+    assert client.wait_for_service(timeout_sec=20)
+    gt = read_ground_truth(BAGS / name)
+    last_stamp = gt.description["reference_stamp_ns"] + int((len(gt.description["frame_poses"]) - 1) / gt.description["recording"]["rate_hz"] * 1e9)
+    for _ in range(3):  # best-effort clouds: replay if one was lost
+        play(BAGS / name, player, rate=4.0, topics=[CLOUD_TOPIC, JOINT_TOPIC], wait_for_subscribers_s=10)
+        stamps = (gt.description["reference_stamp_ns"], last_stamp)
+        if wait_for(lambda: node.state_pair is not None and (node.state_pair[0].stamp_ns, node.state_pair[1].stamp_ns) == stamps, 20):
+            break
+        done = reset.call_async(Trigger.Request())  # a cloud was lost: start over
+        assert wait_for(done.done, 20)
+    first, second = node.state_pair
+    assert first.stamp_ns == gt.description["reference_stamp_ns"] and second.stamp_ns == last_stamp
+
+    request = PredictCloud.Request(joint_names=gt.description["joint_names"], positions=gt.poses.reshape(-1).tolist())
+    future = client.call_async(request)
+    assert wait_for(future.done, 60)
+    response = future.result()
+    assert response.success, response.message
+    assert response.extrapolated == [False, False, False, True, True]
+    live = np.stack([read_xyz(c).points for c in response.clouds])
+
+    offline_predictor = predictor if method == "model" else ScrewFitPredictor()
+    offline = offline_predictor.predict(offline_predictor.encode(first.points, first.pose, second.points, second.pose), gt.poses)
+    np.testing.assert_allclose(live, offline, atol=1e-4)
+    moving = gt.labels >= 0
+    epe = np.linalg.norm(live - gt.targets, axis=-1)[:, moving].mean()
+    identity = np.linalg.norm(first.points[None] - gt.targets, axis=-1)[:, moving].mean()
+    assert epe <= FLOORS[name][method] * identity
+
+
+# -- bad bags: one clear sentence, exit status 1, no traceback ---------------------------------
+def run_cli(capsys, *args) -> str:
+    assert bag_cli.main([str(a) for a in args]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("partmotion-bag: error: ") and "Traceback" not in err and len(err.splitlines()) == 1
+    return err
+
+
+def test_truncated_bag(tmp_path, capsys):
+    bag = tmp_path / "cut"
+    shutil.copytree(BAGS / "door", bag)
+    mcap = next(bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    err = run_cli(capsys, "eval", bag, "--no-emd")
+    assert "damaged" in err or "cannot open" in err
+
+
+def test_bag_without_joint_states(tmp_path, capsys):
+    keep = [m for m in read_bag(BAGS / "door") if m.topic != JOINT_TOPIC]
+    topics = {t: (type(next(m.msg for m in keep if m.topic == t)), "reliable") for t in {m.topic for m in keep}}
+    write_bag(tmp_path / "nojoints", topics, keep)
+    assert JOINT_TOPIC in run_cli(capsys, "eval", tmp_path / "nojoints", "--no-emd")
+
+
+def test_bag_with_clouds_in_an_unexpected_layout(tmp_path, capsys):
+    def relabel(m: BagMessage) -> BagMessage:
+        if m.topic != CLOUD_TOPIC:
+            return m
+        msg = m.msg
+        msg.fields = [PointField(name=n, offset=f.offset, datatype=f.datatype, count=f.count) for n, f in zip("abc", msg.fields)]
+        return BagMessage(m.topic, m.stamp_ns, msg)
+
+    messages = [relabel(m) for m in read_bag(BAGS / "door")]
+    kinds = {m.topic: type(m.msg) for m in messages}
+    write_bag(tmp_path / "layout", {t: (k, "reliable") for t, k in kinds.items()}, messages)
+    err = run_cli(capsys, "eval", tmp_path / "layout", "--no-emd")
+    assert "never yields a frame pair" in err and "has no x/y/z field" in err
+
+
+def test_not_a_bag(tmp_path, capsys):
+    assert "not a rosbag2 directory" in run_cli(capsys, "info", tmp_path)
+    assert "not a rosbag2 directory" in run_cli(capsys, "play", tmp_path / "missing")
+
+
+def test_info_prints_topics_and_counts(capsys):
+    assert bag_cli.main(["info", str(BAGS / "microwave_joint_rate")]) == 0
+    out = capsys.readouterr().out
+    assert "/camera/points" in out and "best_effort" in out and "duration" in out
+    assert f" {bag_info(BAGS / 'microwave_joint_rate').topics[JOINT_TOPIC].count} " in out
