@@ -23,7 +23,7 @@ PKG_SOURCES := package.xml CMakeLists.txt setup.py srv/PredictCloud.srv scripts/
 	$(wildcard config/*) $(wildcard launch/*) \
 	$(shell find partmotion_core partmotion_ros -type f -not -path '*/__pycache__/*' -not -name '*.pyc')
 
-.PHONY: setup build test demo bench bags clean
+.PHONY: setup build test demo bench bags experiments clean
 setup: $(BUILD_STAMP)
 
 $(REQ_STAMP): requirements.txt setup.py tools/repair_ros_wheels.py
@@ -65,3 +65,7 @@ bags: setup
 	$(BAG) --out bags/fridge_two_doors --category refrigerator --seed 0 --joints 2
 	$(BAG) --out bags/microwave_joint_rate --category microwave --seed 2 --joint-rate 30
 	$(BAG) --out bags/oven_noisy --category oven --seed 3 --noise 0.005 --outliers 0.02
+
+# The paper's experiments (docs/results/ holds the committed full run). QUICK=1: minutes.
+experiments: setup
+	$(ROS_ENV) $(PY) -m partmotion_core.experiments --out $(if $(QUICK),out/experiments-quick --quick,out/experiments)

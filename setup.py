@@ -23,5 +23,6 @@ setup(
         "partmotion-train = partmotion_core.train:main",
         "partmotion-eval = partmotion_core.evaluate:main",
         "partmotion-bag = partmotion_ros.bag_cli:main",
+        "partmotion-experiments = partmotion_core.experiments:main",
     ]},
 )

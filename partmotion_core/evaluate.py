@@ -68,11 +68,17 @@ def identity_method(data, i) -> np.ndarray:
     return data["points1"][i]
 
 
-def screw_fit_method(data, i) -> np.ndarray:
-    """The classical baseline (partmotion_core.baselines) on the sample's two frames."""
-    j = int(data["joint_mask"][i].sum())
-    return screw_fit_predict(data["points1"][i], data["pose1"][i][:j], data["points2"][i], data["pose2"][i][:j],
-                             data["pose3"][i][None, :j], prismatic=data["joint_type"][i][:j] == 1)[0]
+def screw_fit_method(angles_known: bool = True) -> Method:
+    """The classical baseline (partmotion_core.baselines) on the sample's two frames; without
+    angles_known (φ as a fraction of the range) it searches the rotation angle."""
+
+    def predict(data, i):
+        j = int(data["joint_mask"][i].sum())
+        return screw_fit_predict(data["points1"][i], data["pose1"][i][:j], data["points2"][i], data["pose2"][i][:j],
+                                 data["pose3"][i][None, :j], prismatic=data["joint_type"][i][:j] == 1,
+                                 angles_known=angles_known)[0]
+
+    return predict
 
 
 def evaluate(data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: bool = True,
@@ -82,7 +88,8 @@ def evaluate(data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: 
     rows: dict[str, list[dict]] = {m: [] for m in methods}
     floor = []
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
-        args = {k: data[k][i] for k in ("points1", "points3", "target1", "labels1", "joint_type", "joint_axis", "pose1", "pose3", "joint_mask")}
+        keys = ("points1", "points3", "target1", "labels1", "joint_type", "joint_axis", "pose1", "pose3", "joint_mask", "joint_rate")
+        args = {k: data[k][i] for k in keys if k in data}
         for name, method in methods.items():
             rows[name].append(sample_metrics(pred=method(data, i), with_emd=with_emd, **args))
         if with_emd:
@@ -144,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.ablation is not None:
             methods["w/o NIR"] = model_method(load_checkpoint(args.ablation)[0])
         if not args.no_baseline:
-            methods["screw-fit"] = screw_fit_method
+            spec = read_manifest(args.data)["spec"]["sample"]
+            methods["screw-fit"] = screw_fit_method(angles_known=spec.get("pose_units", "joint") == "joint")
         methods["identity"] = identity_method
         report = evaluate(data, methods, with_emd=not args.no_emd)
     except (ValueError, FileNotFoundError) as e:

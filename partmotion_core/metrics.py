@@ -75,8 +75,10 @@ def part_pose_error(points1: np.ndarray, pred: np.ndarray, prismatic: bool, axis
 
 
 def sample_metrics(points1, pred, points3, target1, labels1, joint_type, joint_axis, pose1, pose3,
-                   joint_mask, with_emd: bool = True) -> dict[str, float]:
-    """All metrics of one prediction (canonical units, not yet ×100)."""
+                   joint_mask, with_emd: bool = True, joint_rate=None) -> dict[str, float]:
+    """All metrics of one prediction (canonical units, not yet ×100); joint_rate: joint motion per
+    unit of φ (default 1: φ in radians and canonical lengths)."""
+    rate = np.ones(len(pose1)) if joint_rate is None else np.asarray(joint_rate)
     moving = labels1 >= 0
     out = {"epe": epe(pred, target1), "epe_moving": epe(pred, target1, moving), "cd": chamfer(pred, points3)}
     if with_emd:
@@ -86,7 +88,7 @@ def sample_metrics(points1, pred, points3, target1, labels1, joint_type, joint_a
         sel = labels1 == k
         if sel.sum() < 3:
             continue
-        err = part_pose_error(points1[sel], pred[sel], bool(joint_type[k]), joint_axis[k], float(pose3[k] - pose1[k]))
+        err = part_pose_error(points1[sel], pred[sel], bool(joint_type[k]), joint_axis[k], float((pose3[k] - pose1[k]) * rate[k]))
         (trans if joint_type[k] else rot).append(err)
     out["pae"] = float(np.mean(rot)) if rot else float("nan")
     out["pte"] = float(np.mean(trans)) if trans else float("nan")

@@ -73,6 +73,8 @@ class Batches:
         self.t["joint_type"] = torch.from_numpy(joints(data["joint_type"], -1).astype(np.int64))
         self.t["joint_axis"] = torch.from_numpy(joints(data["joint_axis"]).astype(np.float32))
         self.t["joint_point"] = torch.from_numpy(joints(data["joint_point"]).astype(np.float32))
+        rate = data.get("joint_rate", np.ones(data["pose1"].shape, np.float32))  # datasets from before pose units
+        self.t["joint_rate"] = torch.from_numpy(joints(rate, 1).astype(np.float32))
         self.size = len(data["points1"])
         self.n_points = data["points1"].shape[1]
 
@@ -93,6 +95,7 @@ class Batches:
             "pose1": self.t["pose1"][idx], "pose2": self.t["pose2"][idx], "pose3": self.t["pose3"][idx],
             "mask": self.t["mask"][idx], "joint_type": self.t["joint_type"][idx],
             "joint_axis": self.t["joint_axis"][idx], "joint_point": self.t["joint_point"][idx],
+            "joint_rate": self.t["joint_rate"][idx],
         }
 
 
@@ -101,7 +104,8 @@ def screw_targets(batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
 
     A point moved by revolute joint j has w_j = axis, c_j = its foot on the axis, v_j = 0; by
     prismatic joint j, w_j = 0, v_j = axis (c free); for every other joint w = v = 0 (c free).
-    Rates are per unit of joint motion, so they match φ's units (radians, canonical lengths)."""
+    Rates are per unit of φ: times joint_rate, the joint motion one unit of φ makes (1 for φ in
+    radians and canonical lengths, the joint's range for φ as a fraction of it)."""
     x, labels = batch["points1"], batch["labels1"]
     axis, point, jtype = batch["joint_axis"], batch["joint_point"], batch["joint_type"]
     b, n = labels.shape
@@ -112,7 +116,8 @@ def screw_targets(batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
     a = axis.unsqueeze(1).expand(b, n, j, 3)
     rel = x.unsqueeze(2) - point.unsqueeze(1)
     foot = point.unsqueeze(1) + (rel * a).sum(-1, keepdim=True) * a
-    target = torch.cat([a * revolute.unsqueeze(-1), foot * revolute.unsqueeze(-1), a * prismatic.unsqueeze(-1)], -1)
+    rate = a * batch["joint_rate"].view(b, 1, j, 1)
+    target = torch.cat([rate * revolute.unsqueeze(-1), foot * revolute.unsqueeze(-1), rate * prismatic.unsqueeze(-1)], -1)
     weight = torch.ones_like(target)
     weight[..., 3:6] = revolute.unsqueeze(-1).float()
     return target, weight
@@ -213,11 +218,16 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
     val_b = Batches(val_data, mcfg.n_joints) if val_data else None
 
     torch.manual_seed(tcfg.seed)
+    init = load_checkpoint(init_from, device)[0] if init_from is not None else None
+    if init is not None:  # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule
+        mcfg = init.cfg
+        if manifest["n_joints"] > mcfg.n_joints:
+            raise ValueError(f"the dataset has objects with {manifest['n_joints']} joints; {init_from} takes {mcfg.n_joints}")
     model = PartMotionModel(mcfg).to(device)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
     opt = torch.optim.AdamW(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
     start, rows, best, wall0 = 0, [], float("inf"), 0.0
-    if init_from is not None:  # fine-tuning: weights only, a fresh optimiser and schedule
-        model.load_state_dict(load_checkpoint(init_from, device)[1]["model"])
     if resume and (out / "last.pt").is_file():
         _, ckpt = load_checkpoint(out / "last.pt", device)
         model.load_state_dict(ckpt["model"])
@@ -304,6 +314,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--init-from", type=Path, default=None, help="start from this checkpoint's weights (fine-tuning)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads per process")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     defaults = TrainConfig()
     for name in asdict(defaults):
         value = getattr(defaults, name)
@@ -319,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
                        use_grid=not args.no_grid, transform=args.transform or mcfg.transform,
                        signed_cues=mcfg.signed_cues and not args.no_signed_cues)
         tcfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
-        best = train(args.data, args.out, mcfg, tcfg, resume=args.resume, init_from=args.init_from)
+        best = train(args.data, args.out, mcfg, tcfg, resume=args.resume, init_from=args.init_from, progress=not args.quiet)
         if int(os.environ.get("RANK", "0")) == 0:
             print(f"best checkpoint: {best}")
     except (ValueError, FileNotFoundError, RuntimeError) as e:

@@ -227,8 +227,9 @@ def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data):
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:3])
 
 
-@pytest.mark.parametrize("categories", [["laptop", "door"], ["table", "refrigerator"]])
-def test_screw_targets_reproduce_the_true_motion(tmp_path, categories):
+@pytest.mark.parametrize("categories,units", [(["laptop", "door"], "joint"), (["table", "refrigerator"], "joint"),
+                                             (["table", "oven"], "fraction")])
+def test_screw_targets_reproduce_the_true_motion(tmp_path, categories, units):
     """The generator's screw for every point, applied by the decoder's own formula, moves I1 onto
     the true positions at φ3: data, targets and decoder agree."""
     from partmotion_core.data.dataset import load_split
@@ -236,9 +237,12 @@ def test_screw_targets_reproduce_the_true_motion(tmp_path, categories):
     from partmotion_core.train import Batches, screw_targets
 
     spec = DatasetSpec(categories=categories, objects_per_category=3, samples_per_object=3, seed=9,
-                       sample=SampleConfig(ObservationConfig(points=256)))
+                       sample=SampleConfig(ObservationConfig(points=256), pose_units=units))
     generate(tmp_path / "d", spec, workers=1, progress=False)
-    b = Batches(load_split(tmp_path / "d", "train"), 3)
+    data = load_split(tmp_path / "d", "train")
+    if units == "fraction":
+        assert data["pose1"].min() >= 0 and data["pose1"].max() <= 1 and (data["joint_rate"][data["joint_mask"]] != 1).all()
+    b = Batches(data, 3)
     x = b.get(torch.arange(b.size), 256, torch.Generator().manual_seed(0))
     target, _ = screw_targets(x)
     rot, t = MotionDecoder.apply_screw(target, (x["pose3"] - x["pose1"]) * x["mask"])

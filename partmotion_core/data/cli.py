@@ -15,7 +15,7 @@ from .dataset import SPLITS, DatasetSpec, generate, load_split, read_manifest
 from .observe import ObservationConfig
 from .procedural import CATEGORIES
 from .render import contact_sheet
-from .samples import POSE_MODES, SampleConfig
+from .samples import POSE_MODES, POSE_UNITS, SampleConfig
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -33,6 +33,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent")
     g.add_argument("--outliers", type=float, default=0.0, help="fraction of outlier points")
     g.add_argument("--pose-mode", choices=POSE_MODES, default="any", help="where phi3 lies relative to phi1, phi2")
+    g.add_argument("--pose-units", choices=POSE_UNITS, default="joint",
+                   help="phi in joint units (radians, metres scaled like the points) or as a fraction of each joint's range")
     g.add_argument("--move", choices=["all", "one"], default="all",
                    help="all joints are phi, or one random joint moves per sample (objects with many joints)")
     g.add_argument("--holdout-categories", nargs="*", default=[], choices=CATEGORIES, metavar="CATEGORY",
@@ -65,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
                 categories=args.categories, objects_per_category=args.objects_per_category,
                 samples_per_object=args.samples_per_object, seed=args.seed,
                 sample=SampleConfig(ObservationConfig(points=args.points, partial=args.partial, noise=args.noise,
-                                                      outliers=args.outliers), pose_mode=args.pose_mode, move=args.move),
+                                                      outliers=args.outliers), pose_mode=args.pose_mode, move=args.move,
+                                    pose_units=args.pose_units),
                 holdout_categories=args.holdout_categories, urdf=[str(p) for p in args.urdf],
                 urdf_split=args.urdf_split, urdf_scale=args.urdf_scale,
             )

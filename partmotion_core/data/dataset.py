@@ -24,7 +24,7 @@ SPLITS = ("train", "val", "test")
 FORMAT_VERSION = 1
 # Per-joint arrays padded along their first axis (after the sample axis) to the dataset's J.
 _JOINT_FIELDS = {"pose1": 0.0, "pose2": 0.0, "pose3": 0.0, "joint_type": -1, "joint_axis": 0.0,
-                 "joint_point": 0.0, "joint_limits": 0.0}
+                 "joint_point": 0.0, "joint_limits": 0.0, "joint_rate": 1.0}
 
 
 @dataclass

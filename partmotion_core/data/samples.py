@@ -3,7 +3,8 @@
 I1, I2 and I3 are independent surface draws (no point correspondences). The canonical frame
 centres the bounding box of I1 ∪ I2 and divides by its largest extent; prismatic positions are
 divided by the same factor, revolute ones stay in radians. `center` and `scale` map back:
-sensor = canonical * scale + center.
+sensor = canonical * scale + center. With pose_units "fraction", φ is (q - lo) / (hi - lo) of each
+joint's range instead, and `joint_rate` is the joint motion one unit of φ makes.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from .articulated import PRISMATIC, ArticulatedObject
 from .observe import OUTLIER, ObservationConfig, moved_positions, observe, point_labels, random_camera, random_placement
 
 POSE_MODES = ("any", "interpolate", "extrapolate")
+POSE_UNITS = ("joint", "fraction")
 
 
 @dataclass
@@ -22,7 +24,7 @@ class Sample:
     points1: np.ndarray  # (N, 3) canonical frame
     points2: np.ndarray
     points3: np.ndarray
-    pose1: np.ndarray  # (J,) joint units, prismatic scaled like the points
+    pose1: np.ndarray  # (J,) joint units (prismatic scaled like the points), or fractions of the range
     pose2: np.ndarray
     pose3: np.ndarray
     target1: np.ndarray  # (N, 3) where each point of I1 is at φ3 (for the end-point error)
@@ -32,7 +34,8 @@ class Sample:
     joint_type: np.ndarray  # (J,) 0 revolute/continuous, 1 prismatic
     joint_axis: np.ndarray  # (J, 3) unit axis, canonical frame, at φ1
     joint_point: np.ndarray  # (J, 3) a point on the axis at φ1 (prismatic: the joint origin)
-    joint_limits: np.ndarray  # (J, 2) canonical units
+    joint_limits: np.ndarray  # (J, 2) in φ's units
+    joint_rate: np.ndarray  # (J,) joint motion (rad, canonical length) per unit of φ: 1, or the range for fractions
     center: np.ndarray  # (3,) sensor-frame position of the canonical origin
     scale: float  # sensor metres per canonical unit
     placement: np.ndarray  # (4, 4) object -> sensor
@@ -50,13 +53,17 @@ class SampleConfig:
     pose_mode: str = "any"  # where φ3 lies relative to φ1, φ2
     min_delta: float = 0.15  # least |φ2 - φ1| as a fraction of each joint's range
     move: str = "all"  # "all": every movable joint is φ; "one": one random joint moves, the rest hold still
+    # "joint": φ in radians / canonical lengths; "fraction": φ as a fraction of each joint's range
+    # (0..1), as a robot that only knows "how far open" reports it
+    pose_units: str = "joint"
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @staticmethod
     def from_dict(d: dict) -> "SampleConfig":
-        return SampleConfig(ObservationConfig(**d["observation"]), d["pose_mode"], d["min_delta"], d.get("move", "all"))
+        return SampleConfig(ObservationConfig(**d["observation"]), d["pose_mode"], d["min_delta"], d.get("move", "all"),
+                            d.get("pose_units", "joint"))
 
 
 def sample_poses(limits: np.ndarray, mode: str, min_delta: float, rng: np.random.Generator):
@@ -96,6 +103,8 @@ def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Genera
     labels mark the points joint k moves (its whole subtree)."""
     if cfg.move not in ("all", "one"):
         raise ValueError(f"move must be 'all' or 'one', got '{cfg.move}'")
+    if cfg.pose_units not in POSE_UNITS:
+        raise ValueError(f"pose_units must be one of {POSE_UNITS}, got '{cfg.pose_units}'")
     limits = obj.limits
     active = np.arange(len(limits))
     if cfg.move == "one" and poses is None:
@@ -125,7 +134,11 @@ def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Genera
     lo, hi = both.min(axis=0), both.max(axis=0)
     center, scale = (lo + hi) / 2, float((hi - lo).max())
     prismatic = np.array([obj.movable_joints[k].type == PRISMATIC for k in active])
-    unit = np.where(prismatic, scale, 1.0)
+    unit = np.where(prismatic, scale, 1.0)  # joint units per canonical unit
+    if cfg.pose_units == "fraction":  # joint units per unit of φ
+        offset, per_phi = limits[active, 0], limits[active, 1] - limits[active, 0]
+    else:
+        offset, per_phi = np.zeros(len(active)), unit
 
     axis, point = obj.joint_frames(q1)
     axis, point = axis[active], point[active]
@@ -144,12 +157,14 @@ def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Genera
 
     return Sample(
         points1=canon(obs[0].points), points2=canon(obs[1].points), points3=canon(obs[2].points),
-        pose1=(p1 / unit).astype(np.float32), pose2=(p2 / unit).astype(np.float32), pose3=(p3 / unit).astype(np.float32),
+        pose1=((p1 - offset) / per_phi).astype(np.float32), pose2=((p2 - offset) / per_phi).astype(np.float32),
+        pose3=((p3 - offset) / per_phi).astype(np.float32),
         target1=canon(target),
         labels1=labels(obs[0]), labels2=labels(obs[1]), labels3=labels(obs[2]),
         joint_type=prismatic.astype(np.int8),
         joint_axis=axis.astype(np.float32), joint_point=canon(point),
-        joint_limits=(limits[active] / unit[:, None]).astype(np.float32),
+        joint_limits=((limits[active] - offset[:, None]) / per_phi[:, None]).astype(np.float32),
+        joint_rate=(per_phi / unit).astype(np.float32),
         center=center, scale=scale, placement=placement,
         up=np.array([0.0, 0.0, 1.0], np.float32),  # canonical frame is not rotated: sensor +z
         category=obj.category, object_id=obj.name,

@@ -1,0 +1,403 @@
+"""partmotion-experiments: the paper's experiments on our data, beside a classical baseline.
+
+  partmotion-experiments --out DIR [--quick] [--checkpoint CKPT --ablation CKPT] [--jobs N]
+
+Every table runs under four observation conditions: clean full surfaces; a partial single view
+(a different camera per frame); noise (Gaussian σ = 0.5% of the extent plus 2% outliers); and φ
+as a fraction of the joint range, which takes the angle away from the classical baseline.
+The clean-condition models are the given checkpoints (the shipped ones by default); for every other
+condition they are fine-tuned on that condition's data. Tables (EPE beside the paper's metric):
+  1 unseen objects of the training categories       4 interpolation and extrapolation of φ
+  2 few-shot transfer to a new category              5 multi-part objects (φ a 2-vector)
+  3 CD and PAE summary                               6 real PartNet-Mobility objects, zero-shot
+Writes DIR/report.md, DIR/report.json and the figures beside them.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .data.dataset import DatasetSpec, generate, load_split
+from .data.observe import ObservationConfig
+from .data.procedural import CATEGORIES
+from .data.samples import SampleConfig
+
+CONDITIONS = {
+    "clean": {},
+    "partial": {"partial": True},
+    "noise": {"noise": 0.005, "outliers": 0.02},
+    "fraction": {"pose_units": "fraction"},
+}
+DESCRIPTIONS = {
+    "clean": "full surface, exact",
+    "partial": "single view, a different camera per frame",
+    "noise": "Gaussian noise σ = 0.5% of the extent plus 2% outliers",
+    "fraction": "φ as a fraction of the joint range (0..1): the screw fit must search the angle",
+}
+FEW_SHOT = (("oven", "refrigerator"), ("refrigerator", "oven"), ("door", "laptop"))
+RANGE_CATEGORIES = ("refrigerator", "oven", "door", "table")
+MULTI_PART = ("refrigerator", "table")
+SHIPPED = Path(__file__).resolve().parent / "checkpoints"
+
+
+@dataclass(frozen=True)
+class Budget:
+    objects: int  # objects per category in each condition's training data
+    samples: int  # samples per object
+    points: int  # points per cloud
+    test_objects: int  # objects per category of the interpolation, extrapolation and multi-part sets
+    test_per_category: int  # samples evaluated per category
+    finetune_steps: int  # clean model -> each other condition
+    pretrain_steps: int  # few-shot pretraining on one category; fine-tuning gets 1/20 of it
+    batch_size: int
+    fewshot_objects: int = 20  # of the new category: 8 to fine-tune on, the rest to test (and 2 to validate)
+
+
+QUICK = Budget(objects=10, samples=2, points=512, test_objects=2, test_per_category=2, finetune_steps=20,
+               pretrain_steps=40, batch_size=4)
+FULL = Budget(objects=30, samples=6, points=1024, test_objects=4, test_per_category=6, finetune_steps=150,
+              pretrain_steps=200, batch_size=8)
+
+
+# ---------------------------------------------------------------------------------------------
+# data
+# ---------------------------------------------------------------------------------------------
+def sample_config(condition: str, points: int, pose_mode: str = "any") -> SampleConfig:
+    c = dict(CONDITIONS[condition])
+    units = c.pop("pose_units", "joint")
+    return SampleConfig(ObservationConfig(points=points, **c), pose_mode=pose_mode, pose_units=units)
+
+
+def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpec]:
+    """Every dataset of one condition. Test-only sets use seeds of their own, so their objects are
+    instances no training set has."""
+    s = lambda mode="any": sample_config(condition, b.points, mode)  # noqa: E731
+    out = {
+        "main": DatasetSpec(categories=list(CATEGORIES), objects_per_category=b.objects, samples_per_object=b.samples, seed=0, sample=s()),
+        "interpolate": DatasetSpec(categories=[], holdout_categories=list(RANGE_CATEGORIES), objects_per_category=b.test_objects,
+                                   samples_per_object=b.samples, seed=2, sample=s("interpolate")),
+        "extrapolate": DatasetSpec(categories=[], holdout_categories=list(RANGE_CATEGORIES), objects_per_category=b.test_objects,
+                                   samples_per_object=b.samples, seed=2, sample=s("extrapolate")),
+        # two-door refrigerators and two-drawer tables are drawn from more objects, then kept
+        "multipart": DatasetSpec(categories=[], holdout_categories=list(MULTI_PART), objects_per_category=4 * b.test_objects,
+                                 samples_per_object=b.samples, seed=1, sample=s()),
+    }
+    for a in sorted({a for a, _ in FEW_SHOT}):
+        out[f"pretrain_{a}"] = DatasetSpec(categories=[a], objects_per_category=b.objects, samples_per_object=b.samples, seed=4, sample=s())
+    for new in sorted({n for _, n in FEW_SHOT}):
+        n = b.fewshot_objects
+        out[f"fewshot_{new}"] = DatasetSpec(categories=[new], objects_per_category=n, samples_per_object=b.samples, seed=3, sample=s(),
+                                            fractions=((n - 12) / n, 2 / n, 10 / n))  # 8 train, 2 val, 10 test objects
+    if real:
+        out["real"] = DatasetSpec(categories=[], urdf=real, samples_per_object=max(2, b.samples // 2), seed=5,
+                                  sample=replace(s(), move="one"))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# training
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrainJob:
+    data: Path
+    out: Path
+    steps: int
+    batch_size: int
+    init_from: Path | None = None
+    no_grid: bool = False
+
+    def args(self) -> list[str]:
+        a = ["--data", str(self.data), "--out", str(self.out), "--steps", str(self.steps), "--batch-size", str(self.batch_size),
+             "--eval-every", str(self.steps), "--eval-samples", "16", "--threads", "1"]
+        if self.init_from is not None:
+            a += ["--init-from", str(self.init_from)]
+        return a + (["--no-grid"] if self.no_grid else [])
+
+
+def run_training(jobs: list[TrainJob], workers: int, log: Path) -> None:
+    """Each job once (a finished one, with its best.pt, is kept), `workers` at a time."""
+    from .train import main as train_main
+
+    todo = [j for j in jobs if not (j.out / "best.pt").is_file()]
+    if workers <= 1:  # in this process: no interpreter start per job
+        for j in todo:
+            if train_main(j.args() + ["--quiet"]) != 0:
+                raise RuntimeError(f"training {j.out} failed")
+        return
+    running: list[tuple[TrainJob, subprocess.Popen]] = []
+    with open(log, "a") as out:
+        while todo or running:
+            while todo and len(running) < workers:
+                j = todo.pop(0)
+                cmd = [sys.executable, "-m", "partmotion_core.train", *j.args(), "--quiet"]
+                running.append((j, subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)))
+            time.sleep(0.5)
+            for j, p in list(running):
+                if p.poll() is not None:
+                    running.remove((j, p))
+                    if p.returncode != 0:
+                        raise RuntimeError(f"training {j.out} failed (see {log})")
+
+
+# ---------------------------------------------------------------------------------------------
+# evaluation
+# ---------------------------------------------------------------------------------------------
+def _evaluate(task: dict) -> dict:
+    """One table cell group: methods on a dataset split (run in a worker process)."""
+    import torch
+
+    from .checkpoint import load_checkpoint
+    from .evaluate import evaluate, identity_method, model_method, screw_fit_method, select
+
+    torch.set_num_threads(1)
+    data = load_split(task["data"], task["split"])
+    if data and task.get("joints") is not None:
+        keep = data["joint_mask"].sum(1) == task["joints"]
+        data = {k: v[keep] for k, v in data.items()}
+    if not data or len(data["points1"]) == 0:
+        return {"samples": 0}
+    data = select(data, task["per_category"])
+    methods = {}
+    for name, spec in task["methods"].items():
+        if spec == "identity":
+            methods[name] = identity_method
+        elif spec == "screw-fit":
+            methods[name] = screw_fit_method(angles_known=task["angles_known"])
+        else:
+            methods[name] = model_method(load_checkpoint(spec)[0])
+    return evaluate(data, methods, with_emd=True, progress=False)
+
+
+def run_evaluations(tasks: dict[str, dict], workers: int) -> dict[str, dict]:
+    keys = list(tasks)
+    if workers <= 1:
+        return {k: _evaluate(tasks[k]) for k in keys}
+    with ProcessPoolExecutor(workers) as pool:
+        return dict(zip(keys, pool.map(_evaluate, [tasks[k] for k in keys])))
+
+
+# ---------------------------------------------------------------------------------------------
+# the whole run
+# ---------------------------------------------------------------------------------------------
+def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real: list[str], workers: int = 1,
+        conditions: tuple[str, ...] = tuple(CONDITIONS), progress: bool = True) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    say = print if progress else (lambda *a, **k: None)
+    specs = {c: datasets(c, budget, real) for c in conditions}
+    say(f"[{time.perf_counter() - t0:6.0f} s] data: {sum(len(v) for v in specs.values())} datasets")
+    for c, group in specs.items():
+        for name, spec in group.items():
+            path = out / "data" / c / name
+            if not (path / "manifest.json").is_file():
+                generate(path, spec, workers=workers, progress=False)
+
+    # models per condition: the given clean ones, fine-tuned for the others; few-shot pretraining
+    models = {}
+    jobs: list[TrainJob] = []
+    ft_steps = max(1, budget.pretrain_steps // 20)
+    for c in conditions:
+        main = out / "data" / c / "main"
+        if c == "clean":
+            models[c] = {"model": checkpoint, "w/o NIR": ablation}
+        else:
+            m = TrainJob(main, out / "runs" / c / "model", budget.finetune_steps, budget.batch_size, checkpoint)
+            a = TrainJob(main, out / "runs" / c / "nonir", budget.finetune_steps, budget.batch_size, ablation, no_grid=True)
+            jobs += [m, a]
+            models[c] = {"model": m.out / "best.pt", "w/o NIR": a.out / "best.pt"}
+        for a in sorted({a for a, _ in FEW_SHOT}):
+            jobs.append(TrainJob(out / "data" / c / f"pretrain_{a}", out / "runs" / c / f"pretrain_{a}", budget.pretrain_steps, budget.batch_size))
+    run_training(jobs, workers, out / "train.log")
+    jobs = []
+    for c in conditions:
+        for a, new in FEW_SHOT:
+            data = out / "data" / c / f"fewshot_{new}"
+            jobs.append(TrainJob(data, out / "runs" / c / f"{a}_to_{new}", ft_steps, budget.batch_size,
+                                 out / "runs" / c / f"pretrain_{a}" / "best.pt"))
+            jobs.append(TrainJob(data, out / "runs" / c / f"only_{new}", ft_steps, budget.batch_size))
+    run_training(list(dict.fromkeys(jobs)), workers, out / "train.log")
+    say(f"[{time.perf_counter() - t0:6.0f} s] training done")
+
+    tasks: dict[str, dict] = {}
+    for c in conditions:
+        base = {"per_category": budget.test_per_category, "split": "test", "angles_known": c != "fraction"}
+        full = {"model": str(models[c]["model"]), "w/o NIR": str(models[c]["w/o NIR"]), "screw-fit": "screw-fit", "identity": "identity"}
+        d = out / "data" / c
+        tasks[f"unseen/{c}"] = {**base, "data": str(d / "main"), "methods": full}
+        for mode in ("interpolate", "extrapolate"):
+            tasks[f"{mode}/{c}"] = {**base, "data": str(d / mode), "methods": full}
+        tasks[f"multipart/{c}"] = {**base, "data": str(d / "multipart"), "methods": full, "joints": 2}
+        if real:
+            tasks[f"real/{c}"] = {**base, "data": str(d / "real"), "methods": full, "per_category": None}
+        for a, new in FEW_SHOT:
+            r = out / "runs" / c
+            tasks[f"fewshot/{a}_to_{new}/{c}"] = {**base, "data": str(d / f"fewshot_{new}"), "per_category": None, "methods": {
+                f"{a} → {new} (fine-tuned)": str(r / f"{a}_to_{new}" / "best.pt"),
+                f"{new} only (same steps)": str(r / f"only_{new}" / "best.pt"),
+                f"{a} only (zero-shot)": str(r / f"pretrain_{a}" / "best.pt"),
+                "screw-fit": "screw-fit", "identity": "identity"}}
+    results = run_evaluations(tasks, workers)
+    say(f"[{time.perf_counter() - t0:6.0f} s] evaluation done")
+
+    report = {"budget": asdict(budget), "conditions": {c: CONDITIONS[c] for c in conditions}, "few_shot": FEW_SHOT,
+              "checkpoint": str(checkpoint), "ablation": str(ablation), "results": results,
+              "wall_s": time.perf_counter() - t0}
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=str))
+    figures = make_figures(out, models, conditions)
+    (out / "report.md").write_text(format_markdown(report, figures))
+    say(f"[{time.perf_counter() - t0:6.0f} s] wrote {out / 'report.md'}")
+    return report
+
+
+# ---------------------------------------------------------------------------------------------
+# figures and the report
+# ---------------------------------------------------------------------------------------------
+def make_figures(out: Path, models: dict, conditions) -> list[Path]:
+    from .checkpoint import load_checkpoint
+    from .data.render import prediction_sheet
+    from .evaluate import model_method, screw_fit_method
+    from .figures import motion_field_figure, pose_strip_figure
+
+    paths = []
+    for c in [c for c in ("clean", "partial") if c in conditions]:
+        data = load_split(out / "data" / c / "main", "test")
+        model = load_checkpoint(models[c]["model"])[0]
+        _, first = np.unique(data["category"], return_index=True)
+        rows = sorted(first.tolist())
+        predict = model_method(model)
+        baseline = screw_fit_method(angles_known=True)
+        preds = {"model": np.stack([predict(data, i) for i in rows]), "screw-fit": np.stack([baseline(data, i) for i in rows])}
+        paths.append(prediction_sheet(data, preds, out / f"before_after_{c}.png", rows))
+    if "clean" in conditions:
+        model = load_checkpoint(models["clean"]["model"])[0]
+        data = load_split(out / "data" / "clean" / "main", "test")
+        for category in ("door", "laptop"):
+            idx = np.flatnonzero(data["category"] == category)
+            if len(idx):
+                paths.append(motion_field_figure(model, data, int(idx[0]), out / f"motion_field_{category}.png"))
+        data = load_split(out / "data" / "clean" / "extrapolate", "test")
+        _, first = np.unique(data["category"], return_index=True)
+        paths.append(pose_strip_figure(model, data, sorted(first.tolist()), out / "pose_strips.png"))
+    return paths
+
+
+def _cell(m: dict | None, key: str, ident: dict | None = None) -> str:
+    if not m or m.get(key) is None:
+        return "-"
+    if ident and ident.get(key):
+        return f"{m[key]:.2f} ({m[key] / ident[key]:.2f}×)"
+    return f"{m[key]:.2f}"
+
+
+def _table(results: dict, prefix: str, conditions, key: str, group: str = "overall", with_ratio: bool = True) -> list[str]:
+    """Rows: methods; columns: conditions. `group`: "overall" or a category."""
+    present = [c for c in conditions if f"{prefix}/{c}" in results and results[f"{prefix}/{c}"].get("samples", 1)]
+    if not present:
+        return ["(no samples)"]
+    cells = {c: (results[f"{prefix}/{c}"]["overall"] if group == "overall" else results[f"{prefix}/{c}"]["per_category"].get(group)) for c in present}
+    methods = [m for m in next(iter(v for v in cells.values() if v)) if isinstance(cells[present[0]].get(m), dict)]
+    lines = ["| method | " + " | ".join(present) + " |", "| --- |" + " --- |" * len(present)]
+    if key == "emd":
+        lines.append("| *sampling floor* | " + " | ".join(f"{cells[c]['emd_floor']:.2f}" if cells[c] else "-" for c in present) + " |")
+    for m in methods:
+        row = [_cell(cells[c].get(m) if cells[c] else None, key, (cells[c] or {}).get("identity") if with_ratio else None) for c in present]
+        lines.append(f"| {m} | " + " | ".join(row) + " |")
+    return lines
+
+
+def verdicts(results: dict, prefix: str, conditions) -> list[str]:
+    """Per condition, which of the model and the screw fit has the lower moving-part EPE, overall
+    and in how many categories."""
+    lines = []
+    for c in conditions:
+        r = results.get(f"{prefix}/{c}")
+        if not r or not r.get("samples", 1) or "overall" not in r:
+            continue
+        o = r["overall"]
+        model, fit = o["model"]["epe_moving"], o["screw-fit"]["epe_moving"]
+        cats = [k for k, v in r["per_category"].items() if v["model"]["epe_moving"] < v["screw-fit"]["epe_moving"]]
+        winner = "the learned model" if model < fit else "the screw fit"
+        lines.append(f"- **{c}**: {winner} wins overall (moving-part EPE {model:.2f} against {fit:.2f}); the model "
+                     f"wins in {len(cats)} of {len(r['per_category'])} categories" + (f" ({', '.join(cats)})" if cats else "") + ".")
+    return lines
+
+
+def format_markdown(report: dict, figures: list[Path]) -> str:
+    res, conds = report["results"], list(report["conditions"])
+    b = report["budget"]
+    md = ["# PartMotion experiments", "",
+          f"Budget: {b['objects']} objects per category × {b['samples']} sample(s) at {b['points']} points per condition; "
+          f"at most {b['test_per_category']} test samples per category; condition fine-tunes {b['finetune_steps']} steps, few-shot "
+          f"pretraining {b['pretrain_steps']} steps and fine-tuning {max(1, b['pretrain_steps'] // 20)} (batch {b['batch_size']}). "
+          f"Wall time {report['wall_s'] / 60:.0f} min. Metrics ×100 in the canonical frame (largest extent 1); PAE in degrees; "
+          "ratios (×) are to the identity (I1 returned unchanged). EPE moving: mean end-point error of the moving part.", "",
+          "Conditions: " + "; ".join(f"**{c}**: {DESCRIPTIONS[c]}" for c in conds) + ".", ""]
+    md += ["## 1. Unseen objects of the training categories (paper Table 1)", "", "### Moving-part EPE, all categories", ""]
+    md += _table(res, "unseen", conds, "epe_moving") + [""] + ["Who wins, per condition:", ""] + verdicts(res, "unseen", conds) + [""]
+    md += ["### EMD (paper metric), all categories", ""] + _table(res, "unseen", conds, "emd", with_ratio=False) + [""]
+    for cat in CATEGORIES:
+        if any(cat in res.get(f"unseen/{c}", {}).get("per_category", {}) for c in conds):
+            md += [f"#### {cat}: moving-part EPE / EMD", ""] + _table(res, "unseen", conds, "epe_moving", cat) + [""]
+            md += _table(res, "unseen", conds, "emd", cat, with_ratio=False) + [""]
+    md += ["## 2. Few-shot transfer to a new category (paper Table 2)", ""]
+    for a, new in report["few_shot"]:
+        md += [f"### {a} → {new}: moving-part EPE", ""] + _table(res, f"fewshot/{a}_to_{new}", conds, "epe_moving") + [""]
+        md += [f"### {a} → {new}: EMD", ""] + _table(res, f"fewshot/{a}_to_{new}", conds, "emd", with_ratio=False) + [""]
+    md += ["## 3. CD and PAE (paper Table 3), unseen objects", "", "### Chamfer distance", ""]
+    md += _table(res, "unseen", conds, "cd", with_ratio=False) + ["", "### PAE (revolute parts, degrees)", ""]
+    md += _table(res, "unseen", conds, "pae", with_ratio=False) + ["", "### Translation error (prismatic parts)", ""]
+    md += _table(res, "unseen", conds, "pte", with_ratio=False) + [""]
+    md += ["## 4. Interpolation and extrapolation of φ (paper Table 4): refrigerator, oven, door, table", ""]
+    for mode in ("interpolate", "extrapolate"):
+        md += [f"### {mode}: moving-part EPE", ""] + _table(res, mode, conds, "epe_moving") + [""]
+        md += [f"### {mode}: EMD", ""] + _table(res, mode, conds, "emd", with_ratio=False) + [""]
+        md += ["Who wins:", ""] + verdicts(res, mode, conds) + [""]
+    md += ["## 5. Multi-part objects: two-door refrigerators, two-drawer tables (φ a 2-vector)", "",
+           "### moving-part EPE", ""] + _table(res, "multipart", conds, "epe_moving") + [""]
+    md += ["### EMD", ""] + _table(res, "multipart", conds, "emd", with_ratio=False) + [""]
+    if any(k.startswith("real/") for k in res):
+        md += ["## 6. Real PartNet-Mobility objects, zero-shot (never trained on)", "", "### moving-part EPE", ""]
+        md += _table(res, "real", conds, "epe_moving") + ["", "### EMD", ""] + _table(res, "real", conds, "emd", with_ratio=False) + [""]
+        md += ["Who wins:", ""] + verdicts(res, "real", conds) + [""]
+    else:
+        md += ["## 6. Real objects", "", "Skipped: `../shared/real_objects` was not found.", ""]
+    md += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures] + [""]
+    return "\n".join(md)
+
+
+def real_objects(root: Path) -> list[str]:
+    return sorted(str(p) for p in root.glob("*/mobility.urdf")) if root.is_dir() else []
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="partmotion-experiments", description=__doc__.splitlines()[0])
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--quick", action="store_true", help="a small budget: minutes on a 2-core CPU")
+    p.add_argument("--checkpoint", type=Path, default=SHIPPED / "default.pt", help="the clean-condition model")
+    p.add_argument("--ablation", type=Path, default=SHIPPED / "ablation_no_grid.pt", help="the clean-condition w/o-NIR model")
+    p.add_argument("--real", type=Path, default=Path("../shared/real_objects"), help="PartNet-Mobility objects (skipped when absent)")
+    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="processes for training and evaluation")
+    args = p.parse_args(argv)
+    try:
+        for path in (args.checkpoint, args.ablation):
+            if not path.is_file():
+                raise FileNotFoundError(f"checkpoint {path} does not exist")
+        run(args.out, QUICK if args.quick else FULL, args.checkpoint, args.ablation, real_objects(args.real), args.jobs)
+    except (ValueError, FileNotFoundError, RuntimeError) as e:
+        print(f"partmotion-experiments: error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

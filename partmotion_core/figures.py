@@ -1,0 +1,114 @@
+"""Figures of a trained model: its motion field (the paper's Figure 7) and pose strips.
+
+The decoded transformation is defined at any point of space, not only on the observed surface:
+the motion field draws it on a lattice around the part, in 3D and on a slice across the hinge.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from .data.render import _axes, _save, draw_cloud, part_colours  # noqa: E402
+from .model import PartMotionModel  # noqa: E402
+
+
+def _padded(model: PartMotionModel, x: np.ndarray, fill=0.0) -> torch.Tensor:
+    out = np.full(model.cfg.n_joints, fill, dtype=np.asarray(x).dtype)
+    out[: len(x)] = x
+    return torch.as_tensor(out).unsqueeze(0)
+
+
+@torch.no_grad()
+def _encode(model: PartMotionModel, data: dict, i: int):
+    n = model.cfg.points
+    rng = np.random.default_rng(i)
+    pick = lambda x: torch.as_tensor(x[rng.permutation(len(x))[:n]]).unsqueeze(0)  # noqa: E731
+    j = int(data["joint_mask"][i].sum())
+    mask = _padded(model, np.ones(j, bool), False)
+    return model.encode(pick(data["points1"][i]), _padded(model, data["pose1"][i][:j]), pick(data["points2"][i]),
+                        _padded(model, data["pose2"][i][:j]), mask), j
+
+
+@torch.no_grad()
+def _displacement(model: PartMotionModel, enc, xyz: np.ndarray, pose3: np.ndarray) -> np.ndarray:
+    x = torch.as_tensor(xyz, dtype=torch.float32).unsqueeze(0)
+    return (model.decode(enc, x, _padded(model, pose3.astype(np.float32)))[0] - x[0]).numpy()
+
+
+def motion_field_figure(model: PartMotionModel, data: dict, i: int, out: str | Path) -> Path:
+    """Arrows of the decoded motion from φ1 to φ2 of sample i: on lattice points near the object
+    (3D), and on the plane across the first joint's axis through the object's centre (2D)."""
+    enc, j = _encode(model, data, i)
+    p1, labels = data["points1"][i], data["labels1"][i]
+    pose3 = data["pose2"][i][:j]
+    axis = data["joint_axis"][i][0] / np.linalg.norm(data["joint_axis"][i][0])
+    hinge = data["joint_point"][i][0]
+
+    fig = plt.figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    ax.view_init(elev=25, azim=-60)
+    g = np.linspace(-0.5, 0.5, 11)
+    lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    near = np.min(np.linalg.norm(lattice[:, None] - p1[None, ::8], axis=-1), axis=1) < 0.12
+    lattice = lattice[near]
+    d = _displacement(model, enc, lattice, pose3)
+    step = max(1, len(p1) // 1200)
+    ax.scatter(*p1[::step].T, c=part_colours(labels[::step]), s=1, alpha=0.35, depthshade=False)
+    ax.quiver(*lattice.T, *d.T, length=1.0, normalize=False, color="crimson", linewidth=0.6, arrow_length_ratio=0.25)
+    ax.plot(*np.stack([hinge - 0.6 * axis, hinge + 0.6 * axis]).T, "k--", lw=1)
+    for set_lim in (ax.set_xlim, ax.set_ylim, ax.set_zlim):
+        set_lim(-0.55, 0.55)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xticks([]), ax.set_yticks([]), ax.set_zticks([])
+    ax.set_title(f"{data['object_id'][i]}: decoded motion φ1→φ2 on a lattice (true axis dashed)", fontsize=8)
+
+    # the slice: a plane orthogonal to the axis through the foot of the object's centre on it
+    u = np.cross(axis, [1.0, 0, 0] if abs(axis[0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    centre = p1.mean(0)
+    s = np.linspace(-0.5, 0.5, 21)  # inside the grid (its extent is 0.6)
+    a, b = np.meshgrid(s, s, indexing="ij")
+    plane = centre + a.reshape(-1, 1) * u + b.reshape(-1, 1) * v
+    d = _displacement(model, enc, plane, pose3)
+    ax2 = fig.add_subplot(1, 2, 2)
+    slab = np.abs((p1 - centre) @ axis) < 0.05
+    ax2.scatter((p1[slab] - centre) @ u, (p1[slab] - centre) @ v, c=part_colours(labels[slab]), s=2)
+    ax2.quiver(a.reshape(-1), b.reshape(-1), d @ u, d @ v, color="crimson", angles="xy", scale_units="xy", scale=1.0, width=0.003)
+    h = hinge - centre
+    ax2.plot(h @ u, h @ v, "kx", ms=10, mew=2, label="true hinge axis")
+    ax2.set_aspect("equal")
+    ax2.set_xlim(-0.55, 0.55), ax2.set_ylim(-0.55, 0.55)
+    ax2.legend(fontsize=7, loc="upper right")
+    ax2.set_title("slice across the hinge: in-plane motion (points of I1 within ±0.05)", fontsize=8)
+    return _save(fig, out, dpi=110)
+
+
+def pose_strip_figure(model: PartMotionModel, data: dict, indices: list[int], out: str | Path, steps: int = 6) -> Path:
+    """Per sample: I1, I2, then the prediction at `steps` poses across the first joint's range,
+    each marked interpolation (between φ1 and φ2) or extrapolation."""
+    cols = 2 + steps
+    fig = plt.figure(figsize=(1.9 * cols, 2.1 * len(indices)))
+    for r, i in enumerate(indices):
+        enc, j = _encode(model, data, i)
+        p1, p2 = data["pose1"][i][:j], data["pose2"][i][:j]
+        lo, hi = data["joint_limits"][i][0]
+        draw_cloud(_axes(fig, len(indices), cols, r * cols), data["points1"][i], data["labels1"][i],
+                   f"{data['object_id'][i]}\nI1 φ1={p1[0]:.2f}")
+        draw_cloud(_axes(fig, len(indices), cols, r * cols + 1), data["points2"][i], data["labels2"][i], f"I2 φ2={p2[0]:.2f}")
+        for c, q in enumerate(np.linspace(lo, hi, steps)):
+            pose3 = p1.copy()
+            pose3[0] = q
+            if j > 1:  # other joints move in proportion, as between the two frames
+                pose3[1:] = p1[1:] + (q - p1[0]) / (p2[0] - p1[0]) * (p2[1:] - p1[1:])
+            moved = data["points1"][i] + _displacement(model, enc, data["points1"][i], pose3)
+            inside = min(p1[0], p2[0]) <= q <= max(p1[0], p2[0])
+            draw_cloud(_axes(fig, len(indices), cols, r * cols + 2 + c), moved, data["labels1"][i],
+                       f"φ3={q:.2f} ({'interp' if inside else 'extrap'})")
+    return _save(fig, out, dpi=90)

@@ -1,0 +1,37 @@
+"""A tiny run of partmotion-experiments, end to end: data, training, every table, figures."""
+import json
+
+import pytest
+
+from partmotion_core.experiments import SHIPPED, Budget, main, run
+
+pytestmark = pytest.mark.skipif(not (SHIPPED / "default.pt").is_file(), reason="the shipped checkpoints are missing")
+
+
+def test_tiny_run_writes_every_table_and_figure(tmp_path):
+    budget = Budget(objects=3, samples=1, points=128, test_objects=1, test_per_category=1, finetune_steps=1,
+                    pretrain_steps=1, batch_size=2, fewshot_objects=14)
+    report = run(tmp_path, budget, SHIPPED / "default.pt", SHIPPED / "ablation_no_grid.pt", [], workers=1,
+                 conditions=("clean", "fraction"), progress=False)
+    results = report["results"]
+    for c in ("clean", "fraction"):
+        unseen = results[f"unseen/{c}"]
+        assert set(unseen["overall"]) >= {"model", "w/o NIR", "screw-fit", "identity", "emd_floor"}
+        assert len(unseen["per_category"]) == 8
+        for key in ("interpolate", "extrapolate", "multipart", "fewshot/oven_to_refrigerator", "fewshot/door_to_laptop"):
+            assert f"{key}/{c}" in results
+    # the identity moves nothing: its moving-part EPE is the motion itself, the model's differs
+    o = results["unseen/clean"]["overall"]
+    assert o["identity"]["epe_moving"] > 0 and o["model"]["epe_moving"] != o["identity"]["epe_moving"]
+    md = (tmp_path / "report.md").read_text()
+    for heading in ("Table 1", "Table 2", "Table 3", "Table 4", "Multi-part", "Real objects", "Who wins"):
+        assert heading in md
+    assert "| method | clean | fraction |" in md
+    for png in ("before_after_clean.png", "motion_field_door.png", "motion_field_laptop.png", "pose_strips.png"):
+        assert (tmp_path / png).stat().st_size > 10_000
+    assert json.loads((tmp_path / "report.json").read_text())["results"].keys() == results.keys()
+
+
+def test_cli_refuses_a_missing_checkpoint(tmp_path, capsys):
+    assert main(["--out", str(tmp_path), "--quick", "--checkpoint", str(tmp_path / "none.pt")]) == 1
+    assert capsys.readouterr().err.strip().startswith("partmotion-experiments: error: checkpoint")
