@@ -87,7 +87,34 @@ def bench_model(checkpoint: str | None = None) -> None:
         ("predict, 16 poses in one call, p50 / p95", f"{ms(r['many'])} / {ms(r['many'], 95)}", "≤ 80 ms"),
         ("peak RSS of that process", f"{r['rss_mb']:.0f} MB", "≤ 1536 MB"),
     ])
+    bench_screw_fit()
     bench_training()
+
+
+def bench_screw_fit(repeats: int = 5) -> None:
+    """The classical baseline behind the same API, on a door seen at two poses."""
+    from .data.observe import observe, random_placement
+    from .data.procedural import make_object
+    from .predictor import ScrewFitPredictor
+
+    obj = make_object("door", 1)
+    rng = np.random.default_rng(0)
+    placement = random_placement(rng)
+    c1, c2 = (observe(obj, [q], placement, ObservationConfig(points=2048), rng).points for q in (0.3, 1.0))
+    p = ScrewFitPredictor()
+    enc, many = [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        state = p.encode(c1, 0.3, c2, 1.0)
+        enc.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        p.predict(state, np.linspace(0, 1.4, 16))
+        many.append(time.perf_counter() - t)
+    ms = lambda xs, q=50: f"{np.percentile(xs, q) * 1000:.0f} ms"  # noqa: E731
+    table("Classical screw fit (ScrewFitPredictor, a door, 2048 points per frame, one core)", [
+        ("encode (the fit) p50 / max", f"{ms(enc)} / {ms(enc, 100)}", "-"),
+        ("predict, 16 poses in one call, p50", ms(many), "-"),
+    ])
 
 
 def bench_training(steps: int = 6, batch_size: int = 16) -> None:
@@ -107,7 +134,7 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
                  "pose1": torch.rand(batch_size, 3), "pose2": torch.rand(batch_size, 3), "pose3": torch.rand(batch_size, 3),
                  "mask": torch.ones(batch_size, 3, dtype=torch.bool), "joint_type": torch.zeros(batch_size, 3, dtype=torch.long),
                  "joint_axis": torch.nn.functional.normalize(torch.randn(batch_size, 3, 3), dim=-1),
-                 "joint_point": torch.zeros(batch_size, 3, 3)}
+                 "joint_point": torch.zeros(batch_size, 3, 3), "joint_rate": torch.ones(batch_size, 3)}
         times = []
         for _ in range(steps):
             t = time.perf_counter()

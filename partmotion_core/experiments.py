@@ -189,7 +189,7 @@ def run_evaluations(tasks: dict[str, dict], workers: int) -> dict[str, dict]:
 # the whole run
 # ---------------------------------------------------------------------------------------------
 def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real: list[str], workers: int = 1,
-        conditions: tuple[str, ...] = tuple(CONDITIONS), progress: bool = True) -> dict:
+        conditions: tuple[str, ...] = tuple(CONDITIONS), progress: bool = True, command: str = "") -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -250,7 +250,7 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
     say(f"[{time.perf_counter() - t0:6.0f} s] evaluation done")
 
     report = {"budget": asdict(budget), "conditions": {c: CONDITIONS[c] for c in conditions}, "few_shot": FEW_SHOT,
-              "checkpoint": str(checkpoint), "ablation": str(ablation), "results": results,
+              "checkpoint": str(checkpoint), "ablation": str(ablation), "command": command, "results": results,
               "wall_s": time.perf_counter() - t0}
     (out / "report.json").write_text(json.dumps(report, indent=2, default=str))
     figures = make_figures(out, models, conditions)
@@ -342,6 +342,8 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
           f"Wall time {report['wall_s'] / 60:.0f} min. Metrics ×100 in the canonical frame (largest extent 1); PAE in degrees; "
           "ratios (×) are to the identity (I1 returned unchanged). EPE moving: mean end-point error of the moving part.", "",
           "Conditions: " + "; ".join(f"**{c}**: {DESCRIPTIONS[c]}" for c in conds) + ".", ""]
+    if report.get("command"):
+        md += ["Produced by:", "", "```bash", report["command"], "```", ""]
     md += ["## 1. Unseen objects of the training categories (paper Table 1)", "", "### Moving-part EPE, all categories", ""]
     md += _table(res, "unseen", conds, "epe_moving") + [""] + ["Who wins, per condition:", ""] + verdicts(res, "unseen", conds) + [""]
     md += ["### EMD (paper metric), all categories", ""] + _table(res, "unseen", conds, "emd", with_ratio=False) + [""]
@@ -392,7 +394,8 @@ def main(argv: list[str] | None = None) -> int:
         for path in (args.checkpoint, args.ablation):
             if not path.is_file():
                 raise FileNotFoundError(f"checkpoint {path} does not exist")
-        run(args.out, QUICK if args.quick else FULL, args.checkpoint, args.ablation, real_objects(args.real), args.jobs)
+        run(args.out, QUICK if args.quick else FULL, args.checkpoint, args.ablation, real_objects(args.real), args.jobs,
+            command="partmotion-experiments " + " ".join(argv if argv is not None else sys.argv[1:]))
     except (ValueError, FileNotFoundError, RuntimeError) as e:
         print(f"partmotion-experiments: error: {e}", file=sys.stderr)
         return 1

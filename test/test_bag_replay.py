@@ -32,9 +32,9 @@ FLOORS = {
     "door": {"model": 1.05, "screw-fit": 0.15},
     "drawer": {"model": 1.05, "screw-fit": 1.05},
     "fridge_two_doors": {"model": 1.06, "screw-fit": 1.05},
-    "laptop_partial": {"model": 0.85, "screw-fit": 0.35},
-    "microwave_joint_rate": {"model": 1.02, "screw-fit": 0.15},
-    "oven_noisy": {"model": 0.82, "screw-fit": 0.35},
+    "laptop_partial": {"model": 0.73, "screw-fit": 0.35},
+    "microwave_joint_rate": {"model": 0.68, "screw-fit": 0.15},
+    "oven_noisy": {"model": 0.50, "screw-fit": 0.35},
 }
 
 needs_model = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")

@@ -101,8 +101,9 @@ class Rig:
         raise AssertionError("the pair never became ready")
 
 
-def test_full_flow_predicts_the_laptop(ros, scene):
-    rig = Rig(ros)
+@pytest.mark.parametrize("method", ["model", "screw-fit"])
+def test_full_flow_predicts_the_laptop(ros, scene, method):
+    rig = Rig(ros, method=method)
     rig.send_pair(scene)
     r = rig.call(rig.predict, PredictCloud.Request(joint_names=["lid_hinge"], positions=QUERIES))
     assert r.success, r.message
@@ -213,3 +214,9 @@ def test_installed_executable_shuts_down_cleanly(ros, sig):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_unknown_method_is_a_clear_error(ros):
+    rig = Rig(ros, method="magic")
+    r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
+    assert not r.success and "method must be 'model' or 'screw-fit'" in r.message

@@ -33,6 +33,7 @@ def main() -> None:
     p.add_argument("--real", default=None)
     p.add_argument("--command", action="append", default=[])
     p.add_argument("--out", required=True)
+    p.add_argument("--note", action="append", default=[], help="a line about how the checkpoint came to be")
     a = p.parse_args()
     ckpt = torch.load(a.checkpoint, map_location="cpu", weights_only=True)
     test = json.loads(Path(a.test).read_text())
@@ -49,6 +50,7 @@ def main() -> None:
         f"pose mode `{spec['sample']['pose_mode']}`; splits by object instance (80/10/10)",
         f"- validation at the chosen step: {json.dumps({k: round(v, 2) for k, v in ckpt['metrics'].items()})}",
         f"- torch {ckpt['torch']}",
+        *[f"- {n}" for n in a.note],
         "",
         "Commands:",
         "",
