@@ -1,7 +1,7 @@
 # Parameters of partmotion_node; use with: --ros-args --params-file config/partmotion.yaml
 partmotion_node:
   ros__parameters:
-    method: model               # model (learned) | screw-fit (classical baseline, no learning)
+    method: screw-fit           # screw-fit (classical, no learning; the default, see docs/results) | model (learned)
     model_path: ""              # empty: the checkpoint shipped with the package
     device: cpu                 # cpu | cuda | auto
     num_points: 0               # points per predicted cloud; 0: every point of the first frame

@@ -317,7 +317,7 @@ def _table(results: dict, prefix: str, conditions, key: str, group: str = "overa
 
 def verdicts(results: dict, prefix: str, conditions) -> list[str]:
     """Per condition, which of the model and the screw fit has the lower moving-part EPE, overall
-    and in how many categories."""
+    and in how many categories (a difference under 2% is a tie)."""
     lines = []
     for c in conditions:
         r = results.get(f"{prefix}/{c}")
@@ -325,10 +325,10 @@ def verdicts(results: dict, prefix: str, conditions) -> list[str]:
             continue
         o = r["overall"]
         model, fit = o["model"]["epe_moving"], o["screw-fit"]["epe_moving"]
-        cats = [k for k, v in r["per_category"].items() if v["model"]["epe_moving"] < v["screw-fit"]["epe_moving"]]
-        winner = "the learned model" if model < fit else "the screw fit"
-        lines.append(f"- **{c}**: {winner} wins overall (moving-part EPE {model:.2f} against {fit:.2f}); the model "
-                     f"wins in {len(cats)} of {len(r['per_category'])} categories" + (f" ({', '.join(cats)})" if cats else "") + ".")
+        cats = [k for k, v in r["per_category"].items() if v["model"]["epe_moving"] < 0.98 * v["screw-fit"]["epe_moving"]]
+        winner = "a tie" if abs(model - fit) < 0.02 * max(model, fit) else "the learned model wins" if model < fit else "the screw fit wins"
+        lines.append(f"- **{c}**: {winner} overall (moving-part EPE: model {model:.2f}, screw fit {fit:.2f}); the model "
+                     f"is better in {len(cats)} of {len(r['per_category'])} categories" + (f" ({', '.join(cats)})" if cats else "") + ".")
     return lines
 
 

@@ -28,6 +28,7 @@ from partmotion.srv import PredictCloud
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.render import prediction_sheet
+from partmotion_ros.node import DEFAULT_METHOD
 from partmotion_core.metrics import emd
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
@@ -45,8 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-demo", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("out/demo"))
     p.add_argument("--node", default=str(Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"))
-    p.add_argument("--category", default="laptop", help="a procedural category (the shipped model is best on laptop, stapler, scissors)")
+    p.add_argument("--category", default="laptop", help="a procedural category (the learned model is best on laptop, stapler, scissors)")
     p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--method", choices=["screw-fit", "model"], default=DEFAULT_METHOD, help="the node's method")
     args = p.parse_args(argv)
     if not Path(args.node).is_file():
         print(f"partmotion-demo: error: {args.node} not found; run `make setup` first", file=sys.stderr)
@@ -65,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     samples = [observe(obj, q, placement, cfg, rng).points for q in queries]
     names = [j.name for j in obj.movable_joints]
 
-    node_proc = subprocess.Popen([args.node], env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    node_args = ["--ros-args", "-p", f"method:={args.method}"]
+    node_proc = subprocess.Popen([args.node, *node_args], env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     rclpy.init()
     node = Node("partmotion_demo")
     executor = SingleThreadedExecutor()
@@ -113,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     moving = obj.link_mover[frames[0].draw.link] >= 0
     print(f"{obj.name}: frames at {[float(q[0]) for q in poses]} {names}; errors ×100 of the object's extent "
           f"({scale:.2f} m)\n")
-    print("| φ3 | EPE moving (model) | EPE moving (identity) | EMD (model) | EMD (identity) | EMD floor |")
+    who = args.method
+    print(f"| φ3 | EPE moving ({who}) | EPE moving (identity) | EMD ({who}) | EMD (identity) | EMD floor |")
     print("| --- | --- | --- | --- | --- | --- |")
     for q, pred, truth, sample, cloud in zip(queries, preds, truths, samples, response.clouds):
         e = lambda a: np.linalg.norm(a - truth, axis=1)[moving].mean() / scale * 100  # noqa: E731
@@ -130,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             "pose1": np.repeat([poses[0]], q_n, 0), "pose2": np.repeat([poses[1]], q_n, 0), "pose3": np.array(queries),
             "joint_mask": np.ones((q_n, len(names)), bool), "object_id": np.array([obj.name] * q_n),
             "target1": np.stack([canon(t) for t in truths])}
-    prediction_sheet(rows, {"model": np.stack([canon(x) for x in preds])}, args.out / "demo.png", list(range(q_n)))
+    prediction_sheet(rows, {who: np.stack([canon(x) for x in preds])}, args.out / "demo.png", list(range(q_n)))
     print(f"\nwrote {len(preds)} predicted clouds (.ply) and pictures to {args.out}/")
     return 0
 

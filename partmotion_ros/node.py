@@ -30,11 +30,17 @@ from partmotion_ros.pairing import Frame
 from partmotion_ros.pointcloud2 import create_cloud
 
 
+# The screw fit is the default because it has the lower moving-part error overall in every
+# observation condition a robot's JointState can give (clean, partial view, noise) and on the
+# real objects: docs/results/report.md. The learned model is one parameter away.
+DEFAULT_METHOD = "screw-fit"
+
+
 class PartMotionNode(Node):
     def __init__(self, **kwargs):
         super().__init__("partmotion_node", **kwargs)
         d = self._declare
-        d("method", "model", "model: the learned model; screw-fit: the classical baseline (no learning, joints in radians/metres)")
+        d("method", DEFAULT_METHOD, "screw-fit: the classical baseline (no learning, joints in radians/metres); model: the learned model")
         d("model_path", "", "checkpoint to load; empty: the shipped default model")
         d("device", "cpu", "cpu, cuda or auto")
         d("num_points", 0, "points per predicted cloud (a subset of the first frame); 0: all of them", integer_range=(0, 10_000_000))
