@@ -149,7 +149,7 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
     table("Training throughput (this machine, all threads)", rows)
 
 
-def bench_node(calls: int = 30) -> None:
+def bench_node(method: str, calls: int = 30) -> None:
     """Service round trips over DDS beside the predictor's own time; encode-to-ready latency."""
     import threading
 
@@ -173,7 +173,10 @@ def bench_node(calls: int = 30) -> None:
     context = rclpy.Context()
     rclpy.init(context=context)
     executor = MultiThreadedExecutor(context=context)
-    server, client_node = PartMotionNode(context=context), Node("bench_client", context=context)
+    from rclpy.parameter import Parameter
+
+    server = PartMotionNode(context=context, parameter_overrides=[Parameter("method", value=method)])
+    client_node = Node("bench_client", context=context)
     executor.add_node(server)
     executor.add_node(client_node)
     spin = threading.Thread(target=executor.spin, daemon=True)
@@ -219,13 +222,13 @@ def bench_node(calls: int = 30) -> None:
             return out
 
         ms = lambda xs, q: f"{np.percentile(xs, q) * 1000:.1f}"  # noqa: E731
-        rows = [("encode-to-ready after the second frame (publish → cached grid)", f"{ready_s * 1000:.0f} ms", "-")]
+        rows = [("encode-to-ready after the second frame (publish → pair encoded)", f"{ready_s * 1000:.0f} ms", "-")]
         for n in (1, 16):
             poses = list(np.linspace(0.2, 1.1, n))
             rt, pr = round_trip(poses), own(poses)
             rows.append((f"~/predict round trip, {n} pose(s), p50 / p95", f"{ms(rt, 50)} / {ms(rt, 95)} ms", "-"))
             rows.append((f"predictor alone, {n} pose(s), p50 / p95", f"{ms(pr, 50)} / {ms(pr, 95)} ms", "-"))
-        table("Node over DDS (in-process server and client, 2048-point clouds)", rows)
+        table(f"Node over DDS, method {method} (in-process server and client, 2048-point clouds)", rows)
     finally:
         executor.shutdown()
         server.destroy_node()
@@ -249,7 +252,8 @@ def main(argv: list[str] | None = None) -> int:
     if "model" in only:
         bench_model(args.checkpoint)
     if "node" in only:
-        bench_node()
+        for method in ("screw-fit", "model"):
+            bench_node(method)
     return 0
 
 

@@ -48,7 +48,8 @@ def test_predict_cloud_service_roundtrip(ros):
     context, executor = ros
     from rclpy.parameter import Parameter
 
-    server = PartMotionNode(context=context, parameter_overrides=[Parameter("model_path", value="/nonexistent/model.pt")])
+    server = PartMotionNode(context=context, parameter_overrides=[Parameter("method", value="model"),
+                                                            Parameter("model_path", value="/nonexistent/model.pt")])
     client_node = Node("client", context=context)
     executor.add_node(server)
     executor.add_node(client_node)
