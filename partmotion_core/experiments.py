@@ -325,10 +325,13 @@ def verdicts(results: dict, prefix: str, conditions) -> list[str]:
             continue
         o = r["overall"]
         model, fit = o["model"]["epe_moving"], o["screw-fit"]["epe_moving"]
-        cats = [k for k, v in r["per_category"].items() if v["model"]["epe_moving"] < 0.98 * v["screw-fit"]["epe_moving"]]
+        if model is None or fit is None:  # no moving points in these samples
+            continue
+        scored = {k: v for k, v in r["per_category"].items() if v["model"]["epe_moving"] is not None and v["screw-fit"]["epe_moving"] is not None}
+        cats = [k for k, v in scored.items() if v["model"]["epe_moving"] < 0.98 * v["screw-fit"]["epe_moving"]]
         winner = "a tie" if abs(model - fit) < 0.02 * max(model, fit) else "the learned model wins" if model < fit else "the screw fit wins"
         lines.append(f"- **{c}**: {winner} overall (moving-part EPE: model {model:.2f}, screw fit {fit:.2f}); the model "
-                     f"is better in {len(cats)} of {len(r['per_category'])} categories" + (f" ({', '.join(cats)})" if cats else "") + ".")
+                     f"is better in {len(cats)} of {len(scored)} categories" + (f" ({', '.join(cats)})" if cats else "") + ".")
     return lines
 
 

@@ -35,3 +35,12 @@ def test_tiny_run_writes_every_table_and_figure(tmp_path):
 def test_cli_refuses_a_missing_checkpoint(tmp_path, capsys):
     assert main(["--out", str(tmp_path), "--quick", "--checkpoint", str(tmp_path / "none.pt")]) == 1
     assert capsys.readouterr().err.strip().startswith("partmotion-experiments: error: checkpoint")
+
+
+def test_verdicts_skip_categories_without_moving_points():
+    from partmotion_core.experiments import verdicts
+
+    m = lambda model, fit: {"model": {"epe_moving": model}, "screw-fit": {"epe_moving": fit}}  # noqa: E731
+    results = {"real/clean": {"overall": m(2.0, 1.0), "per_category": {"door": m(2.0, 1.0), "camera": m(None, None), "scissors": m(0.5, 1.0)}}}
+    (line,) = verdicts(results, "real", ["clean"])
+    assert "the screw fit wins" in line and "better in 1 of 2 categories (scissors)" in line
