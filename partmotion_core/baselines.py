@@ -93,7 +93,10 @@ def screw_power(rot: np.ndarray, t: np.ndarray, s: float) -> tuple[np.ndarray, n
     return Rotation.from_rotvec(w * s).as_matrix(), t_s
 
 
-def moving_mask(points1: np.ndarray, points2: np.ndarray, factor: float = 3.0) -> np.ndarray:
+SEED_SPACINGS = 3.0  # a point farther than this many point spacings from the other frame has moved
+
+
+def moving_mask(points1: np.ndarray, points2: np.ndarray, factor: float = SEED_SPACINGS) -> np.ndarray:
     """Points of I1 farther from I2 than `factor` times I1's own median point spacing."""
     return cKDTree(points2).query(points1)[0] > factor * spacing(points1)
 
@@ -138,13 +141,13 @@ def fit_screws(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose
     points near a hinge, which barely move, are thereby no longer left behind."""
     pose1, pose2 = np.atleast_1d(pose1).astype(float), np.atleast_1d(pose2).astype(float)
     prismatic = np.zeros(len(pose1), bool) if prismatic is None else np.asarray(prismatic, bool)
-    none = ScrewFit(pose1, pose2, [], np.full(len(points1), -1))
     joints = np.flatnonzero(np.abs(pose2 - pose1) > 1e-9)
-    seeds, targets = points1[moving_mask(points1, points2)], points2[moving_mask(points2, points1)]
+    tree2, gap = cKDTree(points2), spacing(points1)
+    stay = tree2.query(points1)[0]  # each point's distance to I2 if it did not move
+    seeds, targets = points1[stay > SEED_SPACINGS * gap], points2[moving_mask(points2, points1)]
     if len(joints) == 0 or len(seeds) < 10 or len(targets) < 10:
-        return none
-    tree2, tree_t = cKDTree(points2), cKDTree(targets)
-    gap = spacing(points1)
+        return ScrewFit(pose1, pose2, [], np.full(len(points1), -1))
+    tree_t = cKDTree(targets)
     search = [-2.0, -1.5, -1.0, -0.6, -0.3, 0.3, 0.6, 1.0, 1.5, 2.0]
     # joints one after another, largest |Δφ| first, each on the seeds the earlier fits leave
     # unexplained and scored on the share of them its part could be
@@ -169,7 +172,6 @@ def fit_screws(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose
             cost[f, i] = abs(np.linalg.norm(t) - delta) if prismatic[j] else abs(angle - delta)
     rows, cols = linear_sum_assignment(cost)
     motions = [(int(joints[c]), fits[r][0], fits[r][1]) for r, c in zip(rows, cols)]
-    stay = tree2.query(points1)[0]
     moved = np.stack([tree2.query(points1 @ rot.T + t)[0] for _, rot, t in motions])
     best = moved.argmin(0)
     part = np.where(moved[best, np.arange(len(points1))] < stay - gap, best, -1)

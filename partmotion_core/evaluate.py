@@ -43,6 +43,11 @@ def select(data: dict[str, np.ndarray], per_category: int | None, seed: int = 0)
     return {k: v[keep] for k, v in data.items()}
 
 
+def first_per_category(data: dict[str, np.ndarray]) -> list[int]:
+    """The index of the first sample of each category, in sample order (one row per category in figures)."""
+    return sorted(np.unique(data["category"], return_index=True)[1].tolist())
+
+
 def model_method(model: PartMotionModel, device: str = "cpu", seed: int = 0) -> Method:
     n_joints = model.cfg.n_joints
 
@@ -159,8 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"partmotion-eval: error: {e}", file=sys.stderr)
         return 1
     if args.figure is not None:
-        _, first = np.unique(data["category"], return_index=True)
-        rows = sorted(first.tolist())
+        rows = first_per_category(data)
         preds = {name: np.stack([m(data, i) for i in rows]) for name, m in methods.items() if name != "identity"}
         prediction_sheet(data, preds, args.figure, rows)
     print(format_report(report))

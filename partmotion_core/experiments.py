@@ -225,7 +225,7 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
             jobs.append(TrainJob(data, out / "runs" / c / f"{a}_to_{new}", ft_steps, budget.batch_size,
                                  out / "runs" / c / f"pretrain_{a}" / "best.pt"))
             jobs.append(TrainJob(data, out / "runs" / c / f"only_{new}", ft_steps, budget.batch_size))
-    run_training(list(dict.fromkeys(jobs)), workers, out / "train.log")
+    run_training(jobs, workers, out / "train.log")
     say(f"[{time.perf_counter() - t0:6.0f} s] training done")
 
     tasks: dict[str, dict] = {}
@@ -265,29 +265,25 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
 def make_figures(out: Path, models: dict, conditions) -> list[Path]:
     from .checkpoint import load_checkpoint
     from .data.render import prediction_sheet
-    from .evaluate import model_method, screw_fit_method
+    from .evaluate import first_per_category, model_method, screw_fit_method
     from .figures import motion_field_figure, pose_strip_figure
 
-    paths = []
+    paths, loaded = [], {}
+    baseline = screw_fit_method(angles_known=True)
     for c in [c for c in ("clean", "partial") if c in conditions]:
-        data = load_split(out / "data" / c / "main", "test")
-        model = load_checkpoint(models[c]["model"])[0]
-        _, first = np.unique(data["category"], return_index=True)
-        rows = sorted(first.tolist())
+        data, model = loaded[c] = load_split(out / "data" / c / "main", "test"), load_checkpoint(models[c]["model"])[0]
+        rows = first_per_category(data)
         predict = model_method(model)
-        baseline = screw_fit_method(angles_known=True)
         preds = {"model": np.stack([predict(data, i) for i in rows]), "screw-fit": np.stack([baseline(data, i) for i in rows])}
         paths.append(prediction_sheet(data, preds, out / f"before_after_{c}.png", rows))
-    if "clean" in conditions:
-        model = load_checkpoint(models["clean"]["model"])[0]
-        data = load_split(out / "data" / "clean" / "main", "test")
+    if "clean" in loaded:
+        data, model = loaded["clean"]
         for category in ("door", "laptop"):
             idx = np.flatnonzero(data["category"] == category)
             if len(idx):
                 paths.append(motion_field_figure(model, data, int(idx[0]), out / f"motion_field_{category}.png"))
-        data = load_split(out / "data" / "clean" / "extrapolate", "test")
-        _, first = np.unique(data["category"], return_index=True)
-        paths.append(pose_strip_figure(model, data, sorted(first.tolist()), out / "pose_strips.png"))
+        strips = load_split(out / "data" / "clean" / "extrapolate", "test")
+        paths.append(pose_strip_figure(model, strips, first_per_category(strips), out / "pose_strips.png"))
     return paths
 
 
@@ -305,7 +301,7 @@ def _table(results: dict, prefix: str, conditions, key: str, group: str = "overa
     if not present:
         return ["(no samples)"]
     cells = {c: (results[f"{prefix}/{c}"]["overall"] if group == "overall" else results[f"{prefix}/{c}"]["per_category"].get(group)) for c in present}
-    methods = [m for m in next(iter(v for v in cells.values() if v)) if isinstance(cells[present[0]].get(m), dict)]
+    methods = [m for m, v in next(v for v in cells.values() if v).items() if isinstance(v, dict)]
     lines = ["| method | " + " | ".join(present) + " |", "| --- |" + " --- |" * len(present)]
     if key == "emd":
         lines.append("| *sampling floor* | " + " | ".join(f"{cells[c]['emd_floor']:.2f}" if cells[c] else "-" for c in present) + " |")

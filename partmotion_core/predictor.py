@@ -21,6 +21,7 @@ import torch
 
 from .baselines import ScrewFit, fit_screws
 from .checkpoint import load_checkpoint
+from .data.samples import canonical_frame
 from .model import Encoding, PartMotionModel
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.pt"
@@ -134,9 +135,7 @@ class Predictor:
         """Encode the two observed frames once. prismatic[j] marks joints measured in metres."""
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
 
-        both = np.concatenate([c1, c2])
-        lo, hi = both.min(0), both.max(0)
-        center, scale = (lo + hi) / 2, float((hi - lo).max())
+        center, scale = canonical_frame(c1, c2)
         if scale <= 0:
             raise ValueError("the clouds have zero extent")
         unit = np.where(prism, scale, 1.0)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState, PointCloud2
 
 from partmotion_core.predictor import MIN_POINTS
@@ -30,6 +31,11 @@ class CloudDropped(ValueError):
 def stamp_ns(stamp) -> int:
     """builtin_interfaces/Time as integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def stamp_msg(ns: int) -> Time:
+    """Integer nanoseconds as builtin_interfaces/Time."""
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 class FrameIntake:

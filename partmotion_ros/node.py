@@ -14,7 +14,6 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -25,7 +24,7 @@ from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
 from partmotion_core.predictor import PairState, Predictor, ScrewFitPredictor, ScrewFitState
-from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake
+from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake, stamp_msg
 from partmotion_ros.pairing import Frame
 from partmotion_ros.pointcloud2 import create_cloud
 
@@ -239,10 +238,10 @@ class PartMotionNode(Node):
         clouds = self.predictor.predict(state, poses)
         n = self.get_parameter("num_points").value
         keep = slice(None) if n <= 0 or n >= clouds.shape[1] else np.linspace(0, clouds.shape[1] - 1, n).astype(int)
-        stamp = self._stamp_msg(first.stamp_ns)
+        stamp = stamp_msg(first.stamp_ns)
         response.clouds = [create_cloud(c[keep].astype(np.float32), first.frame_id, stamp) for c in clouds]
         response.joint_names = list(names)
-        response.first_stamp, response.second_stamp = stamp, self._stamp_msg(second.stamp_ns)
+        response.first_stamp, response.second_stamp = stamp, stamp_msg(second.stamp_ns)
         response.first_positions, response.second_positions = first.pose.tolist(), second.pose.tolist()
         response.extrapolated = outside.any(axis=1).tolist()
         response.success = True
@@ -250,10 +249,6 @@ class PartMotionNode(Node):
         if self.get_parameter("publish_predictions").value:
             self.pred_pub.publish(response.clouds[-1])
         return response
-
-    @staticmethod
-    def _stamp_msg(ns: int) -> Time:
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     # -- status -------------------------------------------------------------------------------
     def _warn(self, text: str) -> None:

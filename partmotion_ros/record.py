@@ -28,6 +28,7 @@ from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, point_labels, random_camera, random_placement
 from partmotion_core.data.procedural import CATEGORIES, make_object
 from partmotion_ros.bag import BagWriter
+from partmotion_ros.intake import stamp_msg
 from partmotion_ros.pointcloud2 import create_cloud
 
 CLOUD_TOPIC = "/camera/points"
@@ -71,9 +72,7 @@ def find_object(category: str, seed: int, joints: int | None, tries: int = 200) 
 
 
 def _header(ns: int, frame: str = SENSOR_FRAME) -> Header:
-    h = Header(frame_id=frame)
-    h.stamp.sec, h.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-    return h
+    return Header(frame_id=frame, stamp=stamp_msg(ns))
 
 
 def _joint_state(ns: int, names: list[str], q: np.ndarray) -> JointState:

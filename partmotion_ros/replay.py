@@ -10,6 +10,7 @@ import numpy as np
 from sensor_msgs.msg import JointState, PointCloud2
 
 from partmotion_core.baselines import screw_fit_predict
+from partmotion_core.data.samples import canonical_frame
 from partmotion_core.metrics import emd, sample_metrics
 from partmotion_core.predictor import Predictor
 from partmotion_ros.bag import BagError, bag_info, read_bag
@@ -115,9 +116,7 @@ def evaluate_bag(path: str | Path, predictor: Predictor, sync_tolerance: float =
         preds["screw-fit"] = screw_fit_predict(first.points, first.pose, second.points, second.pose, gt.poses, prismatic=prismatic)
     preds["identity"] = np.repeat(first.points[None], len(gt.poses), axis=0)
 
-    both = np.concatenate([first.points, second.points])
-    center = (both.min(0) + both.max(0)) / 2
-    scale = float((both.max(0) - both.min(0)).max())
+    center, scale = canonical_frame(first.points, second.points)  # the Predictor's frame
     unit = np.where(prismatic, scale, 1.0)
 
     def canon(x):

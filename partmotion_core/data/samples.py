@@ -66,6 +66,14 @@ class SampleConfig:
                             d.get("pose_units", "joint"))
 
 
+def canonical_frame(points1: np.ndarray, points2: np.ndarray) -> tuple[np.ndarray, float]:
+    """(center, scale) of the canonical frame of a pair: the centre of the bounding box of
+    I1 ∪ I2 and its largest extent; canonical = (x - center) / scale."""
+    both = np.concatenate([points1, points2])
+    lo, hi = both.min(axis=0), both.max(axis=0)
+    return (lo + hi) / 2, float((hi - lo).max())
+
+
 def sample_poses(limits: np.ndarray, mode: str, min_delta: float, rng: np.random.Generator):
     """φ1, φ2, φ3 per joint within its limits; |φ2 - φ1| ≥ min_delta of the range."""
     if mode not in POSE_MODES:
@@ -130,9 +138,7 @@ def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Genera
     obs = [observe(obj, q, placement, ocfg, rng, cam) for q, cam in zip((q1, q2, q3), cams)]
     target = moved_positions(obj, obs[0], q1, q3, placement)
 
-    both = np.concatenate([obs[0].points, obs[1].points])
-    lo, hi = both.min(axis=0), both.max(axis=0)
-    center, scale = (lo + hi) / 2, float((hi - lo).max())
+    center, scale = canonical_frame(obs[0].points, obs[1].points)
     prismatic = np.array([obj.movable_joints[k].type == PRISMATIC for k in active])
     unit = np.where(prismatic, scale, 1.0)  # joint units per canonical unit
     if cfg.pose_units == "fraction":  # joint units per unit of φ
