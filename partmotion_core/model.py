@@ -51,6 +51,10 @@ class ModelConfig:
     use_grid: bool = True  # False: the "w/o NIR" ablation, decoding per-point features directly
     motion_cues: bool = True  # nearest-neighbour displacement to the other frame as point features
     signed_cues: bool = True  # also each displacement times sign(Δφ12) per joint (see motion_cues)
+    rotation_cues: bool = True  # also the local rotation and pivot of the displacements (local_rotation)
+    # The screw decoder's outputs are the motion observed from φ1 to φ2, and φ3 enters as the ratio
+    # (φ3 - φ1) / (φ2 - φ1) (see PartMotionModel.delta); False: rates per unit of φ.
+    observed_screw: bool = True
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -58,7 +62,9 @@ class ModelConfig:
     @staticmethod
     def from_dict(d: dict) -> "ModelConfig":
         d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        d.setdefault("signed_cues", False)  # checkpoints from before the option
+        d.setdefault("signed_cues", False)  # checkpoints from before the options
+        d.setdefault("observed_screw", False)
+        d.setdefault("rotation_cues", False)
         return ModelConfig(**d)
 
 
@@ -130,19 +136,44 @@ class SetAbstraction(nn.Module):
         return centres, self.mlp(local).max(dim=2).values
 
 
-def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | None = None) -> torch.Tensor:
+def local_rotation(xyz: torch.Tensor, d: torch.Tensor, k: int = 16) -> torch.Tensor:
+    """Rotation and pivot cues of a displacement field d at the points xyz: (B, N, 6).
+
+    A least-squares fit d(x0 + δ) ≈ d(x0) + J δ over each point's k nearest neighbours; for a
+    rigid motion d = ω × (x - c), J = [ω]× and its antisymmetric part gives ω back, sign included,
+    even on a flat door leaf where only the in-plane derivatives are seen (the ridge term sets the
+    rest to zero). Then c - x = (ω × d) / |ω|², softened where ω is small. Both are local: which way
+    a part turns and where its hinge is are otherwise global, mirror-sensitive questions (a door
+    hinged left is the mirror image of one hinged right), and doors and refrigerators stayed at
+    the identity without them."""
+    near = torch.cdist(xyz, xyz).topk(min(k, xyz.shape[1]), dim=-1, largest=False).indices
+    x = gather(xyz, near) - xyz.unsqueeze(2)  # (B, N, k, 3)
+    y = gather(d, near) - d.unsqueeze(2)
+    xtx = x.transpose(-1, -2) @ x
+    ridge = 1e-2 * xtx.diagonal(dim1=-2, dim2=-1).sum(-1).clamp(min=1e-8)[..., None, None] / 3
+    jt = torch.linalg.solve(xtx + ridge * torch.eye(3, dtype=xyz.dtype, device=xyz.device), x.transpose(-1, -2) @ y)
+    j = jt.transpose(-1, -2)
+    omega = 0.5 * torch.stack([j[..., 2, 1] - j[..., 1, 2], j[..., 0, 2] - j[..., 2, 0], j[..., 1, 0] - j[..., 0, 1]], -1)
+    pivot = torch.cross(omega, d, dim=-1) / ((omega * omega).sum(-1, keepdim=True) + 0.1 ** 2)
+    return torch.cat([omega, pivot], dim=-1)
+
+
+def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | None = None,
+                rotation: bool = False) -> torch.Tensor:
     """Displacement d from each point to its nearest neighbour in the other frame, and |d|: (B, N, 4).
 
-    With sign (B, J), the sign of the other frame's joint motion, also d·sign_j per joint (B, N, 4 + 3J):
+    With sign (B, J), the sign of the other frame's joint motion, also d·sign_j per joint (3J more):
     the direction a point moves per unit of positive joint motion. Where the shape alone does not
     tell which way a part turns (a door hinged left or right), the screw's axis sign is this
-    product, which a ReLU network otherwise has to learn from φ entering far downstream (doors and
-    refrigerators stayed at the identity for 1800 CPU steps without it)."""
+    product, which a ReLU network otherwise has to learn from φ entering far downstream.
+    With rotation, also the local rotation and pivot of d (6 more, see local_rotation)."""
     nearest = torch.cdist(xyz, other).argmin(dim=-1)
     d = gather(other, nearest) - xyz
     cues = [d, d.norm(dim=-1, keepdim=True)]
     if sign is not None:
         cues.append((d.unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2))
+    if rotation:
+        cues.append(local_rotation(xyz, d))
     return torch.cat(cues, dim=-1)
 
 
@@ -151,7 +182,7 @@ class GeometryEncoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        cues = (4 + 3 * cfg.n_joints * cfg.signed_cues) if cfg.motion_cues else 0
+        cues = (4 + 3 * cfg.n_joints * cfg.signed_cues + 6 * cfg.rotation_cues) if cfg.motion_cues else 0
         self.sa1 = SetAbstraction(cfg.sa1_points, cfg.sa1_radius, cfg.sa1_k, cues, cfg.sa1_mlp)
         self.sa2 = SetAbstraction(cfg.sa2_points, cfg.sa2_radius, cfg.sa2_k, cfg.sa1_mlp[-1], cfg.sa2_mlp)
 
@@ -290,10 +321,11 @@ def exp_so3(w: torch.Tensor) -> torch.Tensor:
 class MotionDecoder(nn.Module):
     """MLP([feature, μ3]) -> per-point (A, t), starting at the identity transform.
 
-    "screw": instead of reading μ3, the MLP gives each point, per joint j, a rotation rate w_j,
-    a pivot c_j and a slide rate v_j per unit of joint motion, and the transform for Δφ = φ3 - φ1
-    composes x -> exp(Δφ_j [w_j]×)(x - c_j) + c_j + Δφ_j v_j over the joints: a 1-DoF joint's
-    motion in closed form, so the field to learn does not depend on the target pose.
+    "screw": instead of reading μ3, the MLP gives each point, per joint j, a rotation w_j, a pivot
+    c_j and a slide v_j, and the transform composes x -> exp(s_j [w_j]×)(x - c_j) + c_j + s_j v_j
+    over the joints: a 1-DoF joint's motion in closed form, so the field to learn does not depend
+    on the target pose. With observed_screw, (w_j, v_j) is the motion from φ1 to φ2 and s_j the
+    ratio Δφ13 / Δφ12; without, they are rates per unit of φ and s_j = Δφ13 (see screw_scale).
     """
 
     def __init__(self, cfg: ModelConfig, feat_dim: int):
@@ -337,6 +369,23 @@ class MotionDecoder(nn.Module):
         return rot, y[..., -3:]
 
 
+def screw_scale(pose1: torch.Tensor, pose2: torch.Tensor, pose3: torch.Tensor, mask: torch.Tensor,
+                observed: bool) -> torch.Tensor:
+    """Δφ = φ3 - φ1, or with `observed` the ratio Δφ13 / Δφ12, per joint (B, J); masked joints 0.
+
+    The ratio is why `observed_screw` learns what rates per unit of φ did not: the screw from φ1
+    to φ2 is what the two frames show, with no sign to guess (which way positive φ turns a door
+    hinged left or right) and no units (radians or fractions of the range cancel). A joint that did
+    not move between the frames has no observed motion; it gets 0 (the Predictor refuses it)."""
+    m = mask.to(pose3.dtype).expand(len(pose3), -1)
+    d13 = (pose3 - pose1) * m
+    if not observed:
+        return d13
+    d12 = (pose2 - pose1).expand_as(d13)
+    moved = d12.abs() > 1e-9
+    return torch.where(moved, d13 / torch.where(moved, d12, torch.ones_like(d12)), torch.zeros_like(d13))
+
+
 # ---------------------------------------------------------------------------------------------
 # The whole model
 # ---------------------------------------------------------------------------------------------
@@ -352,6 +401,7 @@ class Encoding:
     z_art: torch.Tensor  # (B, 2·pose_dim)
     mask: torch.Tensor  # (B, J)
     pose1: torch.Tensor  # (B, J)
+    pose2: torch.Tensor  # (B, J)
 
 
 class PartMotionModel(nn.Module):
@@ -373,13 +423,14 @@ class PartMotionModel(nn.Module):
 
     def encode(self, points1, pose1, points2, pose2, mask) -> Encoding:
         sign = torch.sign(pose2 - pose1) * mask.to(pose1.dtype) if self.cfg.signed_cues else None
-        cues1 = motion_cues(points1, points2, sign) if self.cfg.motion_cues else None
-        cues2 = motion_cues(points2, points1, None if sign is None else -sign) if self.cfg.motion_cues else None
+        rot = self.cfg.rotation_cues
+        cues1 = motion_cues(points1, points2, sign, rot) if self.cfg.motion_cues else None
+        cues2 = motion_cues(points2, points1, None if sign is None else -sign, rot) if self.cfg.motion_cues else None
         l1_xyz, l1_f, c1, h1 = self.encoder(points1, cues1)
         _, _, _, h2 = self.encoder(points2, cues2)
         h = cross_attention(h1, h2)
         z_art = torch.cat([self.pose(pose1, mask), self.pose(pose2, mask)], dim=-1)
-        enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask, pose1)
+        enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask, pose1, pose2)
         if self.cfg.use_grid:
             k, e = self.cfg.grid, self.cfg.grid_extent
             feats = self.propagate(l1_xyz, l1_f, c1, h, points1)
@@ -399,10 +450,9 @@ class PartMotionModel(nn.Module):
         """Per-point (R, t) moving each point from φ1 to φ3."""
         return self.transforms_of(enc, self.query(enc, xyz), pose3)
 
-    @staticmethod
-    def delta(enc: Encoding, pose3: torch.Tensor) -> torch.Tensor:
-        """Δφ = φ3 - φ1 with padded joints zeroed: (B, J), B may broadcast enc's 1."""
-        return (pose3 - enc.pose1) * enc.mask.expand(len(pose3), -1).to(pose3.dtype)
+    def delta(self, enc: Encoding, pose3: torch.Tensor) -> torch.Tensor:
+        """What the screw decoder's motion is scaled by, per joint (B, J); padded joints are 0."""
+        return screw_scale(enc.pose1, enc.pose2, pose3, enc.mask, self.cfg.observed_screw)
 
     def transforms_of(self, enc: Encoding, feat: torch.Tensor, pose3: torch.Tensor):
         """(R, t) from decoder features already queried; pose3 (B, J), B may broadcast enc's 1."""

@@ -99,13 +99,14 @@ class Batches:
         }
 
 
-def screw_targets(batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+def screw_targets(batch: dict, observed: bool) -> tuple[torch.Tensor, torch.Tensor]:
     """Per point and joint, the screw the generator knows: (target (B, N, J, 9), weight (B, N, J, 9)).
 
     A point moved by revolute joint j has w_j = axis, c_j = its foot on the axis, v_j = 0; by
     prismatic joint j, w_j = 0, v_j = axis (c free); for every other joint w = v = 0 (c free).
     Rates are per unit of φ: times joint_rate, the joint motion one unit of φ makes (1 for φ in
-    radians and canonical lengths, the joint's range for φ as a fraction of it)."""
+    radians and canonical lengths, the joint's range for φ as a fraction of it). With `observed`
+    (ModelConfig.observed_screw) they are the motion from φ1 to φ2: the rates times Δφ12."""
     x, labels = batch["points1"], batch["labels1"]
     axis, point, jtype = batch["joint_axis"], batch["joint_point"], batch["joint_type"]
     b, n = labels.shape
@@ -116,18 +117,21 @@ def screw_targets(batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
     a = axis.unsqueeze(1).expand(b, n, j, 3)
     rel = x.unsqueeze(2) - point.unsqueeze(1)
     foot = point.unsqueeze(1) + (rel * a).sum(-1, keepdim=True) * a
-    rate = a * batch["joint_rate"].view(b, 1, j, 1)
+    rate = batch["joint_rate"]
+    if observed:
+        rate = rate * (batch["pose2"] - batch["pose1"])
+    rate = a * rate.view(b, 1, j, 1)
     target = torch.cat([rate * revolute.unsqueeze(-1), foot * revolute.unsqueeze(-1), rate * prismatic.unsqueeze(-1)], -1)
     weight = torch.ones_like(target)
     weight[..., 3:6] = revolute.unsqueeze(-1).float()
     return target, weight
 
 
-def compute_loss(pred, batch: dict, tcfg: TrainConfig, gen: torch.Generator) -> torch.Tensor:
+def compute_loss(pred, batch: dict, tcfg: TrainConfig, gen: torch.Generator, observed_screw: bool = False) -> torch.Tensor:
     """The training loss; `pred` is Î3, or (Î3, screw outputs) for the "+screw" losses."""
     if tcfg.loss == "epe+screw":
         pred, screw = pred
-        target, weight = screw_targets(batch)
+        target, weight = screw_targets(batch, observed_screw)
         w1 = 1.0 + (tcfg.moving_weight - 1.0) * (batch["labels1"] >= 0).float()
         per_point = (weight * (screw - target) ** 2).sum((-1, -2))
         return epe_loss(pred, batch["target1"], w1) + (w1 * per_point).sum() / w1.sum()
@@ -256,7 +260,7 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
         batch = {k: v.to(device) for k, v in train_b.get(idx, mcfg.points, gen).items()}
         pred = net(batch["points1"], batch["pose1"], batch["points2"], batch["pose2"], batch["pose3"], batch["mask"],
                    return_screw=tcfg.loss.endswith("+screw"))
-        loss = compute_loss(pred, batch, tcfg, gen)
+        loss = compute_loss(pred, batch, tcfg, gen, mcfg.observed_screw)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)

@@ -23,9 +23,11 @@ from partmotion_core.model import (
     ball_query,
     cross_attention,
     farthest_point_sample,
+    local_rotation,
     query_grid,
     rotation_from_6d,
     scatter_to_grid,
+    screw_scale,
 )
 from partmotion_core.train import TrainConfig, compute_loss, train
 
@@ -90,6 +92,34 @@ def test_screw_decoder_is_the_closed_form_joint_motion():
     assert torch.allclose(rot[0, 0] @ c_t + t[0, 0], c_t, atol=1e-6)  # the pivot stays put
     rot, t = screw_decoder((0, 0, 0), (0, 0, 0), (1.0, 2.0, 0))(feat, None, torch.tensor([[0.1]]))
     assert torch.allclose(rot, torch.eye(3).expand_as(rot)) and torch.allclose(t[0, 0], torch.tensor([0.1, 0.2, 0.0]))
+
+
+def test_local_rotation_recovers_the_rotation_and_its_pivot():
+    """A small rigid rotation of a solid cloud: ω comes back, and x + pivot cue is the hinge line;
+    on a flat leaf (only in-plane derivatives) the axis and its sign still come back."""
+    g = torch.Generator().manual_seed(0)
+    w = torch.tensor([0.0, 0.0, 0.02])
+    hinge = torch.tensor([-0.3, 0.1, 0.0])
+    solid = torch.rand(1, 600, 3, generator=g)
+    d = torch.cross(w.expand_as(solid), solid - hinge, dim=-1)  # the velocity field of the rotation
+    cue = local_rotation(solid, d)
+    assert (cue[..., :3] - w).norm(dim=-1).max() < 0.1 * w.norm()  # the ridge shrinks it a little
+    omega2 = cue[..., :3].square().sum(-1, keepdim=True)
+    foot = solid + cue[..., 3:] * (omega2 + 0.1 ** 2) / omega2  # undo the softening of the pivot cue
+    miss = (foot[..., :2] - hinge[:2]).norm(dim=-1)
+    assert miss.max() < 0.06 and miss.mean() < 0.015  # points up to 1.4 from the hinge
+    for sign in (1.0, -1.0):
+        leaf = torch.rand(1, 400, 3, generator=g) * torch.tensor([0.5, 0.0, 1.0])
+        moved = leaf @ torch.tensor(rotation_about(np.array([0.0, 0.0, sign]), 0.3), dtype=torch.float32).T
+        omega = local_rotation(leaf, moved - leaf)[0, :, :3].mean(0)
+        assert omega[2] * sign > 0.1 and omega[:2].abs().max() < 1e-3
+
+
+def test_screw_scale_is_the_pose_ratio_for_observed_screws():
+    p1, p2, p3 = torch.tensor([[0.2, 1.0, 0.0]]), torch.tensor([[0.6, 1.0, 0.0]]), torch.tensor([[1.0, 3.0, 9.0]])
+    mask = torch.tensor([[True, True, False]])
+    assert torch.allclose(screw_scale(p1, p2, p3, mask, True), torch.tensor([[2.0, 0.0, 0.0]]))  # joint 1 did not move
+    assert torch.allclose(screw_scale(p1, p2, p3, mask, False), torch.tensor([[0.8, 2.0, 0.0]]))
 
 
 def test_predictor_scales_prismatic_joints_like_the_points(tmp_path):
@@ -227,13 +257,15 @@ def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data):
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:3])
 
 
+@pytest.mark.parametrize("observed", [True, False])
 @pytest.mark.parametrize("categories,units", [(["laptop", "door"], "joint"), (["table", "refrigerator"], "joint"),
                                              (["table", "oven"], "fraction")])
-def test_screw_targets_reproduce_the_true_motion(tmp_path, categories, units):
-    """The generator's screw for every point, applied by the decoder's own formula, moves I1 onto
-    the true positions at φ3: data, targets and decoder agree."""
+def test_screw_targets_reproduce_the_true_motion(tmp_path, categories, units, observed):
+    """The generator's screw for every point, applied by the decoder's own formula and scale, moves
+    I1 onto the true positions at φ3: data, targets and decoder agree (rates per unit of φ, or the
+    motion observed from φ1 to φ2)."""
     from partmotion_core.data.dataset import load_split
-    from partmotion_core.model import MotionDecoder
+    from partmotion_core.model import MotionDecoder, screw_scale
     from partmotion_core.train import Batches, screw_targets
 
     spec = DatasetSpec(categories=categories, objects_per_category=3, samples_per_object=3, seed=9,
@@ -244,8 +276,8 @@ def test_screw_targets_reproduce_the_true_motion(tmp_path, categories, units):
         assert data["pose1"].min() >= 0 and data["pose1"].max() <= 1 and (data["joint_rate"][data["joint_mask"]] != 1).all()
     b = Batches(data, 3)
     x = b.get(torch.arange(b.size), 256, torch.Generator().manual_seed(0))
-    target, _ = screw_targets(x)
-    rot, t = MotionDecoder.apply_screw(target, (x["pose3"] - x["pose1"]) * x["mask"])
+    target, _ = screw_targets(x, observed)
+    rot, t = MotionDecoder.apply_screw(target, screw_scale(x["pose1"], x["pose2"], x["pose3"], x["mask"], observed))
     moved = torch.einsum("bmij,bmj->bmi", rot, x["points1"]) + t
     assert torch.allclose(moved, x["target1"], atol=2e-5)
 
@@ -309,6 +341,7 @@ def test_predictor_api_and_errors(tmp_path):
         (lambda: p.encode(bad, 0.1, c2, 0.6), "NaN"),
         (lambda: p.encode(c1[:10], 0.1, c2, 0.6), "at least 64"),
         (lambda: p.encode(c1, 0.5, c2, 0.5), "pose1 equals pose2"),
+        (lambda: p.encode(c1, [0.1, 0.3], c2, [0.5, 0.3]), "joint 1 did not move"),
         (lambda: p.encode(c1[:, :2], 0.1, c2, 0.6), "shape"),
         (lambda: p.encode(c1, [0.1, 0.2], c2, 0.6), "joints"),
         (lambda: p.encode(c1, [0.1] * 4, c2, [0.2] * 4), "at most 3 joints"),
