@@ -15,6 +15,8 @@ displacement to the nearest point of the other frame. Static surface has near-ze
 part large ones, and a rotating part's cues grow with the distance from its hinge; the network
 otherwise has to discover this from the cross attention alone, which did not happen within a CPU
 training budget (validation EPE stayed at the identity's after 500 steps without the cues).
+Signed and rotation cues (`signed_cues`, `rotation_cues`) add which way the part moves per unit of
+positive joint motion, and the local rotation and hinge of the displacement field (local_rotation).
 """
 from __future__ import annotations
 
@@ -54,7 +56,7 @@ class ModelConfig:
     rotation_cues: bool = True  # also the local rotation and pivot of the displacements (local_rotation)
     # The screw decoder's outputs are the motion observed from φ1 to φ2, and φ3 enters as the ratio
     # (φ3 - φ1) / (φ2 - φ1) (see PartMotionModel.delta); False: rates per unit of φ.
-    observed_screw: bool = True
+    observed_screw: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -136,17 +138,20 @@ class SetAbstraction(nn.Module):
         return centres, self.mlp(local).max(dim=2).values
 
 
-def local_rotation(xyz: torch.Tensor, d: torch.Tensor, k: int = 16) -> torch.Tensor:
+def local_rotation(xyz: torch.Tensor, d: torch.Tensor, smooth: int = 32, k: int = 64) -> torch.Tensor:
     """Rotation and pivot cues of a displacement field d at the points xyz: (B, N, 6).
 
-    A least-squares fit d(x0 + δ) ≈ d(x0) + J δ over each point's k nearest neighbours; for a
-    rigid motion d = ω × (x - c), J = [ω]× and its antisymmetric part gives ω back, sign included,
-    even on a flat door leaf where only the in-plane derivatives are seen (the ridge term sets the
-    rest to zero). Then c - x = (ω × d) / |ω|², softened where ω is small. Both are local: which way
-    a part turns and where its hinge is are otherwise global, mirror-sensitive questions (a door
-    hinged left is the mirror image of one hinged right), and doors and refrigerators stayed at
-    the identity without them."""
-    near = torch.cdist(xyz, xyz).topk(min(k, xyz.shape[1]), dim=-1, largest=False).indices
+    d is first averaged over each point's `smooth` nearest neighbours (nearest-neighbour
+    displacements between independent samplings are noisy at the point spacing; raw, their
+    derivatives were noise). Then a least-squares fit d(x0 + δ) ≈ d(x0) + J δ over k neighbours:
+    for a rigid motion d = ω × (x - c), J = [ω]× and its antisymmetric part gives ω back, sign
+    included, even on a flat door leaf where only the in-plane derivatives are seen (the ridge term
+    sets the rest to zero). Then c - x = (ω × d) / |ω|², softened where ω is small. Both are local:
+    which way a part turns and where its hinge is are otherwise global, mirror-sensitive questions
+    (a door hinged left is the mirror image of one hinged right)."""
+    dist = torch.cdist(xyz, xyz)
+    d = gather(d, dist.topk(min(smooth, xyz.shape[1]), dim=-1, largest=False).indices).mean(2)
+    near = dist.topk(min(k, xyz.shape[1]), dim=-1, largest=False).indices
     x = gather(xyz, near) - xyz.unsqueeze(2)  # (B, N, k, 3)
     y = gather(d, near) - d.unsqueeze(2)
     xtx = x.transpose(-1, -2) @ x
@@ -166,14 +171,18 @@ def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | Non
     the direction a point moves per unit of positive joint motion. Where the shape alone does not
     tell which way a part turns (a door hinged left or right), the screw's axis sign is this
     product, which a ReLU network otherwise has to learn from φ entering far downstream.
-    With rotation, also the local rotation and pivot of d (6 more, see local_rotation)."""
+    With rotation, also the local rotation ω and pivot of d (6 more, see local_rotation), and with
+    sign ω·sign_j (3J more): the rotation per unit of positive joint motion, the screw decoder's w."""
     nearest = torch.cdist(xyz, other).argmin(dim=-1)
     d = gather(other, nearest) - xyz
     cues = [d, d.norm(dim=-1, keepdim=True)]
     if sign is not None:
         cues.append((d.unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2))
     if rotation:
-        cues.append(local_rotation(xyz, d))
+        rot = local_rotation(xyz, d)
+        cues.append(rot)
+        if sign is not None:
+            cues.append((rot[..., :3].unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2))
     return torch.cat(cues, dim=-1)
 
 
@@ -182,7 +191,8 @@ class GeometryEncoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        cues = (4 + 3 * cfg.n_joints * cfg.signed_cues + 6 * cfg.rotation_cues) if cfg.motion_cues else 0
+        per_sign = 3 * cfg.n_joints * cfg.signed_cues
+        cues = (4 + per_sign + (6 + per_sign) * cfg.rotation_cues) if cfg.motion_cues else 0
         self.sa1 = SetAbstraction(cfg.sa1_points, cfg.sa1_radius, cfg.sa1_k, cues, cfg.sa1_mlp)
         self.sa2 = SetAbstraction(cfg.sa2_points, cfg.sa2_radius, cfg.sa2_k, cfg.sa1_mlp[-1], cfg.sa2_mlp)
 

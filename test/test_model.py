@@ -95,24 +95,25 @@ def test_screw_decoder_is_the_closed_form_joint_motion():
 
 
 def test_local_rotation_recovers_the_rotation_and_its_pivot():
-    """A small rigid rotation of a solid cloud: ω comes back, and x + pivot cue is the hinge line;
-    on a flat leaf (only in-plane derivatives) the axis and its sign still come back."""
+    """A small rigid rotation of a solid cloud: ω comes back (shrunk a little by the smoothing and
+    the ridge), and the pivot cue points at the hinge line; on a flat leaf (only in-plane
+    derivatives) the axis and its sign still come back."""
     g = torch.Generator().manual_seed(0)
     w = torch.tensor([0.0, 0.0, 0.02])
     hinge = torch.tensor([-0.3, 0.1, 0.0])
-    solid = torch.rand(1, 600, 3, generator=g)
+    solid = torch.rand(1, 2000, 3, generator=g)
     d = torch.cross(w.expand_as(solid), solid - hinge, dim=-1)  # the velocity field of the rotation
-    cue = local_rotation(solid, d)
-    assert (cue[..., :3] - w).norm(dim=-1).max() < 0.1 * w.norm()  # the ridge shrinks it a little
-    omega2 = cue[..., :3].square().sum(-1, keepdim=True)
-    foot = solid + cue[..., 3:] * (omega2 + 0.1 ** 2) / omega2  # undo the softening of the pivot cue
-    miss = (foot[..., :2] - hinge[:2]).norm(dim=-1)
-    assert miss.max() < 0.06 and miss.mean() < 0.015  # points up to 1.4 from the hinge
+    omega, pivot = local_rotation(solid, d).split(3, dim=-1)
+    cos = torch.nn.functional.cosine_similarity(omega, w.expand_as(omega), dim=-1)
+    assert cos.min() > 0.98 and 0.5 * w.norm() < omega.norm(dim=-1).min() and omega.norm(dim=-1).max() < 1.1 * w.norm()
+    to_hinge = hinge - solid
+    to_hinge[..., 2] = 0
+    assert torch.nn.functional.cosine_similarity(pivot, to_hinge, dim=-1).mean() > 0.95
     for sign in (1.0, -1.0):
         leaf = torch.rand(1, 400, 3, generator=g) * torch.tensor([0.5, 0.0, 1.0])
         moved = leaf @ torch.tensor(rotation_about(np.array([0.0, 0.0, sign]), 0.3), dtype=torch.float32).T
         omega = local_rotation(leaf, moved - leaf)[0, :, :3].mean(0)
-        assert omega[2] * sign > 0.1 and omega[:2].abs().max() < 1e-3
+        assert omega[2] * sign > 0.05 and omega[:2].abs().max() < 0.05 * omega[2].abs()
 
 
 def test_screw_scale_is_the_pose_ratio_for_observed_screws():
