@@ -16,7 +16,10 @@ part large ones, and a rotating part's cues grow with the distance from its hing
 otherwise has to discover this from the cross attention alone, which did not happen within a CPU
 training budget (validation EPE stayed at the identity's after 500 steps without the cues).
 Signed and rotation cues (`signed_cues`, `rotation_cues`) add which way the part moves per unit of
-positive joint motion, and the local rotation and hinge of the displacement field (local_rotation).
+positive joint motion, and the local rotation and hinge of the displacement field (local_rotation);
+with `decoder_cues` the decoder reads them at the query point as well, so the screw's axis and
+pivot are a short path from the cues (a per-point MLP on the cues alone took doors to 0.64× the
+identity's error in 600 steps, where the full model had stayed at 1.0× for 1800).
 """
 from __future__ import annotations
 
@@ -53,7 +56,8 @@ class ModelConfig:
     use_grid: bool = True  # False: the "w/o NIR" ablation, decoding per-point features directly
     motion_cues: bool = True  # nearest-neighbour displacement to the other frame as point features
     signed_cues: bool = True  # also each displacement times sign(Δφ12) per joint (see motion_cues)
-    rotation_cues: bool = True  # also the local rotation and pivot of the displacements (local_rotation)
+    rotation_cues: bool = True  # also the local rotation and hinge of the displacements (local_rotation)
+    decoder_cues: bool = True  # the decoder also reads I1's cues at the query point (interpolated)
     # The screw decoder's outputs are the motion observed from φ1 to φ2, and φ3 enters as the ratio
     # (φ3 - φ1) / (φ2 - φ1) (see PartMotionModel.delta); False: rates per unit of φ.
     observed_screw: bool = False
@@ -67,6 +71,7 @@ class ModelConfig:
         d.setdefault("signed_cues", False)  # checkpoints from before the options
         d.setdefault("observed_screw", False)
         d.setdefault("rotation_cues", False)
+        d.setdefault("decoder_cues", False)
         return ModelConfig(**d)
 
 
@@ -139,28 +144,30 @@ class SetAbstraction(nn.Module):
 
 
 def local_rotation(xyz: torch.Tensor, d: torch.Tensor, smooth: int = 32, k: int = 64) -> torch.Tensor:
-    """Rotation and pivot cues of a displacement field d at the points xyz: (B, N, 6).
+    """Rotation and hinge cues of a displacement field d at the points xyz: (B, N, 6).
 
-    d is first averaged over each point's `smooth` nearest neighbours (nearest-neighbour
+    d and |d| are first averaged over each point's `smooth` nearest neighbours (nearest-neighbour
     displacements between independent samplings are noisy at the point spacing; raw, their
-    derivatives were noise). Then a least-squares fit d(x0 + δ) ≈ d(x0) + J δ over k neighbours:
-    for a rigid motion d = ω × (x - c), J = [ω]× and its antisymmetric part gives ω back, sign
-    included, even on a flat door leaf where only the in-plane derivatives are seen (the ridge term
-    sets the rest to zero). Then c - x = (ω × d) / |ω|², softened where ω is small. Both are local:
-    which way a part turns and where its hinge is are otherwise global, mirror-sensitive questions
-    (a door hinged left is the mirror image of one hinged right)."""
+    derivatives were noise). Then least-squares fits over k neighbours, d(x0 + δ) ≈ d(x0) + J δ
+    and |d|(x0 + δ) ≈ |d|(x0) + g·δ. For a rigid motion d = ω × (x - c), J = [ω]× and its
+    antisymmetric part gives ω back, sign included, even on a flat door leaf where only the in-plane
+    derivatives are seen (the ridge term sets the rest to zero). A hinged part's |d| grows linearly
+    away from its hinge, so -|d| g / |g|² is the offset from the point to the hinge (softened where
+    g is small). Both are local: which way a part turns and where its hinge is are otherwise global,
+    mirror-sensitive questions (a door hinged left is the mirror image of one hinged right)."""
     dist = torch.cdist(xyz, xyz)
-    d = gather(d, dist.topk(min(smooth, xyz.shape[1]), dim=-1, largest=False).indices).mean(2)
+    field = torch.cat([d, d.norm(dim=-1, keepdim=True)], dim=-1)
+    field = gather(field, dist.topk(min(smooth, xyz.shape[1]), dim=-1, largest=False).indices).mean(2)
     near = dist.topk(min(k, xyz.shape[1]), dim=-1, largest=False).indices
     x = gather(xyz, near) - xyz.unsqueeze(2)  # (B, N, k, 3)
-    y = gather(d, near) - d.unsqueeze(2)
+    y = gather(field, near) - field.unsqueeze(2)
     xtx = x.transpose(-1, -2) @ x
     ridge = 1e-2 * xtx.diagonal(dim1=-2, dim2=-1).sum(-1).clamp(min=1e-8)[..., None, None] / 3
-    jt = torch.linalg.solve(xtx + ridge * torch.eye(3, dtype=xyz.dtype, device=xyz.device), x.transpose(-1, -2) @ y)
-    j = jt.transpose(-1, -2)
+    grad = torch.linalg.solve(xtx + ridge * torch.eye(3, dtype=xyz.dtype, device=xyz.device), x.transpose(-1, -2) @ y)
+    j, g = grad[..., :3].transpose(-1, -2), grad[..., 3]
     omega = 0.5 * torch.stack([j[..., 2, 1] - j[..., 1, 2], j[..., 0, 2] - j[..., 2, 0], j[..., 1, 0] - j[..., 0, 1]], -1)
-    pivot = torch.cross(omega, d, dim=-1) / ((omega * omega).sum(-1, keepdim=True) + 0.1 ** 2)
-    return torch.cat([omega, pivot], dim=-1)
+    hinge = -field[..., 3:] * g / ((g * g).sum(-1, keepdim=True) + 0.05 ** 2)
+    return torch.cat([omega, hinge], dim=-1)
 
 
 def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | None = None,
@@ -186,14 +193,18 @@ def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | Non
     return torch.cat(cues, dim=-1)
 
 
+def cue_dim(cfg: "ModelConfig") -> int:
+    """Channels motion_cues gives under cfg."""
+    per_sign = 3 * cfg.n_joints * cfg.signed_cues
+    return (4 + per_sign + (6 + per_sign) * cfg.rotation_cues) if cfg.motion_cues else 0
+
+
 class GeometryEncoder(nn.Module):
     """Two set-abstraction levels; the same weights encode I1 and I2."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        per_sign = 3 * cfg.n_joints * cfg.signed_cues
-        cues = (4 + per_sign + (6 + per_sign) * cfg.rotation_cues) if cfg.motion_cues else 0
-        self.sa1 = SetAbstraction(cfg.sa1_points, cfg.sa1_radius, cfg.sa1_k, cues, cfg.sa1_mlp)
+        self.sa1 = SetAbstraction(cfg.sa1_points, cfg.sa1_radius, cfg.sa1_k, cue_dim(cfg), cfg.sa1_mlp)
         self.sa2 = SetAbstraction(cfg.sa2_points, cfg.sa2_radius, cfg.sa2_k, cfg.sa1_mlp[-1], cfg.sa2_mlp)
 
     def forward(self, xyz: torch.Tensor, cues: torch.Tensor | None = None):
@@ -412,6 +423,8 @@ class Encoding:
     mask: torch.Tensor  # (B, J)
     pose1: torch.Tensor  # (B, J)
     pose2: torch.Tensor  # (B, J)
+    points1: torch.Tensor | None = None  # (B, N, 3) I1 and its motion cues, for decoder_cues
+    cues1: torch.Tensor | None = None
 
 
 class PartMotionModel(nn.Module):
@@ -429,6 +442,10 @@ class PartMotionModel(nn.Module):
         else:
             self.point_head = mlp([cfg.point_dim + z, cfg.point_dim, cfg.point_dim])
             feat_dim = cfg.point_dim
+        if cfg.decoder_cues:
+            if not cfg.motion_cues:
+                raise ValueError("decoder_cues needs motion_cues")
+            feat_dim += cue_dim(cfg) + 3
         self.decoder = MotionDecoder(cfg, feat_dim)
 
     def encode(self, points1, pose1, points2, pose2, mask) -> Encoding:
@@ -441,6 +458,8 @@ class PartMotionModel(nn.Module):
         h = cross_attention(h1, h2)
         z_art = torch.cat([self.pose(pose1, mask), self.pose(pose2, mask)], dim=-1)
         enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask, pose1, pose2)
+        if self.cfg.decoder_cues:
+            enc.points1, enc.cues1 = points1, cues1
         if self.cfg.use_grid:
             k, e = self.cfg.grid, self.cfg.grid_extent
             feats = self.propagate(l1_xyz, l1_f, c1, h, points1)
@@ -452,9 +471,15 @@ class PartMotionModel(nn.Module):
     def query(self, enc: Encoding, xyz: torch.Tensor) -> torch.Tensor:
         """Decoder input features at any points (B, M, 3)."""
         if self.cfg.use_grid:
-            return query_grid(enc.grid, xyz, self.cfg.grid_extent)
-        f = self.propagate(enc.point_xyz, enc.point_f, enc.l2_xyz, enc.h, xyz)
-        return self.point_head(torch.cat([f, enc.z_art.unsqueeze(1).expand(-1, f.shape[1], -1)], -1))
+            f = query_grid(enc.grid, xyz, self.cfg.grid_extent)
+        else:
+            f = self.propagate(enc.point_xyz, enc.point_f, enc.l2_xyz, enc.h, xyz)
+            f = self.point_head(torch.cat([f, enc.z_art.unsqueeze(1).expand(-1, f.shape[1], -1)], -1))
+        if not self.cfg.decoder_cues:
+            return f
+        # The cues at the point itself, next to its position: the hinge cue is an offset from it,
+        # and the screw's pivot an absolute position.
+        return torch.cat([f, interpolate(enc.points1, enc.cues1, xyz), xyz], dim=-1)
 
     def transforms(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor):
         """Per-point (R, t) moving each point from φ1 to φ3."""

@@ -124,7 +124,7 @@ def test_screw_scale_is_the_pose_ratio_for_observed_screws():
 
 
 def test_predictor_scales_prismatic_joints_like_the_points(tmp_path):
-    model = PartMotionModel(replace(TINY, n_joints=1, use_grid=False))
+    model = PartMotionModel(replace(TINY, n_joints=1, use_grid=False, decoder_cues=False))
     model.decoder = screw_decoder((0, 0, 0), (0, 0, 0), (1.0, 0, 0), feat_dim=TINY.point_dim)  # slide along x, 1 canonical unit per unit
     save_checkpoint(tmp_path / "s.pt", model, TrainConfig(), {"spec": {}, "categories": [], "n_joints": 1}, 1, None, {}, 0.0)
     p = Predictor.load(tmp_path / "s.pt")
@@ -342,7 +342,6 @@ def test_predictor_api_and_errors(tmp_path):
         (lambda: p.encode(bad, 0.1, c2, 0.6), "NaN"),
         (lambda: p.encode(c1[:10], 0.1, c2, 0.6), "at least 64"),
         (lambda: p.encode(c1, 0.5, c2, 0.5), "pose1 equals pose2"),
-        (lambda: p.encode(c1, [0.1, 0.3], c2, [0.5, 0.3]), "joint 1 did not move"),
         (lambda: p.encode(c1[:, :2], 0.1, c2, 0.6), "shape"),
         (lambda: p.encode(c1, [0.1, 0.2], c2, 0.6), "joints"),
         (lambda: p.encode(c1, [0.1] * 4, c2, [0.2] * 4), "at most 3 joints"),
@@ -354,6 +353,12 @@ def test_predictor_api_and_errors(tmp_path):
     for call, match in errors:
         with pytest.raises((ValueError, FileNotFoundError), match=match):
             call()
+    # A model whose screws are the observed motion cannot say where a joint that did not move goes.
+    observed = PartMotionModel(replace(TINY, observed_screw=True))
+    save_checkpoint(tmp_path / "o.pt", observed, TrainConfig(), {"spec": {}, "categories": [], "n_joints": 3}, 1, None, {}, 0.0)
+    with pytest.raises(ValueError, match="joint 1 did not move"):
+        Predictor.load(tmp_path / "o.pt").encode(c1, [0.1, 0.3], c2, [0.5, 0.3])
+    assert p.predict(p.encode(c1, [0.1, 0.3], c2, [0.5, 0.3]), [[0.2, 0.9]]).shape == (1, 5000, 3)
 
 
 def test_paper_preset_builds_and_runs():

@@ -1,10 +1,11 @@
 """Carry a checkpoint into a newer architecture option, for fine-tuning with `--init-from`.
 
-  python tools/convert_checkpoint.py OLD.pt NEW.pt [--signed-cues] [--rotation-cues] [--observed-screw]
+  python tools/convert_checkpoint.py OLD.pt NEW.pt [--signed-cues] [--rotation-cues] [--decoder-cues] [--observed-screw]
 
 --signed-cues, --rotation-cues: the new input columns of the first set-abstraction layer start at
   zero, so the widened model computes exactly what the old one did until fine-tuning teaches it to
   use them. (Signed cues go in before rotation cues: add both at once to a model with neither.)
+--decoder-cues: likewise for the decoder's first layer, which gains I1's cues and position.
 --observed-screw: the same weights, with the screw decoder's outputs read as the motion from φ1
   to φ2 (ModelConfig.observed_screw); fine-tuning re-learns their scale.
 This is how the shipped checkpoint was carried from one option to the next (TRAINING_CARD.md).
@@ -25,10 +26,11 @@ def main() -> None:
     p.add_argument("new")
     p.add_argument("--signed-cues", action="store_true")
     p.add_argument("--rotation-cues", action="store_true")
+    p.add_argument("--decoder-cues", action="store_true")
     p.add_argument("--observed-screw", action="store_true")
     args = p.parse_args()
     old, ckpt = load_checkpoint(args.old)
-    options = ("signed_cues", "rotation_cues", "observed_screw")
+    options = ("signed_cues", "rotation_cues", "decoder_cues", "observed_screw")
     for option in options:
         if getattr(args, option) and getattr(old.cfg, option):
             raise SystemExit(f"{args.old} already has {option}")
@@ -38,7 +40,7 @@ def main() -> None:
     new = PartMotionModel(cfg)
     state = old.state_dict()
     for key, value in new.state_dict().items():
-        if state[key].shape != value.shape:  # the first layer of set abstraction 1: more input columns
+        if state[key].shape != value.shape:  # a first layer (set abstraction 1, the decoder): more input columns
             widened = torch.zeros_like(value)
             widened[:, : state[key].shape[1]] = state[key]
             state[key] = widened
