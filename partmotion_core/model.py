@@ -178,7 +178,7 @@ def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | Non
     the direction a point moves per unit of positive joint motion. Where the shape alone does not
     tell which way a part turns (a door hinged left or right), the screw's axis sign is this
     product, which a ReLU network otherwise has to learn from φ entering far downstream.
-    With rotation, also the local rotation ω and pivot of d (6 more, see local_rotation), and with
+    With rotation, also the local rotation ω and hinge offset of d (6 more, see local_rotation), and with
     sign ω·sign_j (3J more): the rotation per unit of positive joint motion, the screw decoder's w."""
     nearest = torch.cdist(xyz, other).argmin(dim=-1)
     d = gather(other, nearest) - xyz
@@ -394,10 +394,11 @@ def screw_scale(pose1: torch.Tensor, pose2: torch.Tensor, pose3: torch.Tensor, m
                 observed: bool) -> torch.Tensor:
     """Δφ = φ3 - φ1, or with `observed` the ratio Δφ13 / Δφ12, per joint (B, J); masked joints 0.
 
-    The ratio is why `observed_screw` learns what rates per unit of φ did not: the screw from φ1
-    to φ2 is what the two frames show, with no sign to guess (which way positive φ turns a door
-    hinged left or right) and no units (radians or fractions of the range cancel). A joint that did
-    not move between the frames has no observed motion; it gets 0 (the Predictor refuses it)."""
+    With the ratio the screw is what the two frames show, with no sign convention to learn (which
+    way positive φ turns) and no units (radians or fractions of the range cancel). Fine-tuning the
+    1800-step model into it cost more than it gained within 400 CPU steps (validation moving-part
+    EPE 10.9 against 5.7 before), so it is off by default. A joint that did not move between the
+    frames has no observed motion; it gets 0 (the Predictor refuses it)."""
     m = mask.to(pose3.dtype).expand(len(pose3), -1)
     d13 = (pose3 - pose1) * m
     if not observed:
