@@ -193,7 +193,7 @@ def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | Non
     return torch.cat(cues, dim=-1)
 
 
-def cue_dim(cfg: "ModelConfig") -> int:
+def cue_dim(cfg: ModelConfig) -> int:
     """Channels motion_cues gives under cfg."""
     per_sign = 3 * cfg.n_joints * cfg.signed_cues
     return (4 + per_sign + (6 + per_sign) * cfg.rotation_cues) if cfg.motion_cues else 0

@@ -134,10 +134,11 @@ class Predictor:
                seed: int = 0) -> PairState:
         """Encode the two observed frames once. prismatic[j] marks joints measured in metres."""
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
-        still = np.flatnonzero(np.isclose(p1, p2, rtol=0, atol=1e-9))
-        if self.model.cfg.observed_screw and still.size:
-            raise ValueError(f"joint {still[0]} did not move between the two frames, so this model cannot "
-                             "predict its motion; pass only the joints that moved")
+        if self.model.cfg.observed_screw:
+            still = np.flatnonzero(np.isclose(p1, p2, rtol=0, atol=1e-9))
+            if still.size:
+                raise ValueError(f"joint {still[0]} did not move between the two frames, so this model cannot "
+                                 "predict its motion; pass only the joints that moved")
 
         center, scale = canonical_frame(c1, c2)
         if scale <= 0:

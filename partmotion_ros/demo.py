@@ -28,8 +28,8 @@ from partmotion.srv import PredictCloud
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.render import prediction_sheet
-from partmotion_ros.node import DEFAULT_METHOD
 from partmotion_core.metrics import emd
+from partmotion_ros.node import DEFAULT_METHOD
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
 

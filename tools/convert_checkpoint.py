@@ -34,8 +34,13 @@ def main() -> None:
     for option in options:
         if getattr(args, option) and getattr(old.cfg, option):
             raise SystemExit(f"{args.old} already has {option}")
+    # New columns are appended at the end of a layer's input, so they must be the last columns of
+    # the new layout: signed cues come before rotation cues, and the decoder's cue block before its
+    # position columns.
     if args.signed_cues and old.cfg.rotation_cues:
         raise SystemExit("signed cues go in before rotation cues; this checkpoint has rotation cues already")
+    if (args.signed_cues or args.rotation_cues) and old.cfg.decoder_cues:
+        raise SystemExit("cues go in before decoder cues; this checkpoint's decoder reads its cues already")
     cfg = replace(old.cfg, **{o: getattr(old.cfg, o) or getattr(args, o) for o in options})
     new = PartMotionModel(cfg)
     state = old.state_dict()
