@@ -46,10 +46,43 @@ class TrainConfig:
     eval_every: int = 250
     eval_samples: int = 128
     seed: int = 0
+    # "door=3,table=2": draw a category's samples that many times as often (unnamed ones: 1),
+    # so categories the model finds hard get more of the steps
+    category_weights: str = ""
 
     def __post_init__(self):
         if self.loss not in LOSSES:
             raise ValueError(f"loss must be one of {LOSSES}, got '{self.loss}'")
+        parse_category_weights(self.category_weights)
+
+
+def parse_category_weights(text: str) -> dict[str, float]:
+    """'door=3,table=2' -> {'door': 3.0, 'table': 2.0}; ValueError with one sentence otherwise."""
+    weights = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        name, sep, value = item.partition("=")
+        try:
+            w = float(value) if sep else float("nan")
+        except ValueError:
+            w = float("nan")
+        if not name.strip() or not np.isfinite(w) or w < 0:
+            raise ValueError(f"category_weights wants 'name=weight,...' with weights >= 0, got '{item}'")
+        weights[name.strip()] = w
+    return weights
+
+
+def sample_weights(categories: np.ndarray, text: str) -> torch.Tensor | None:
+    """Per-sample draw weights for `category_weights`, or None for uniform draws."""
+    weights = parse_category_weights(text)
+    if not weights:
+        return None
+    unknown = sorted(set(weights) - set(categories.tolist()))
+    if unknown:
+        raise ValueError(f"category_weights names categories the training split lacks: {', '.join(unknown)}")
+    w = torch.tensor([weights.get(c, 1.0) for c in categories.tolist()], dtype=torch.float64)
+    if w.sum() == 0:
+        raise ValueError("category_weights gives every training sample weight 0")
+    return w
 
 
 class Batches:
@@ -151,12 +184,18 @@ def compute_loss(pred, batch: dict, tcfg: TrainConfig, gen: torch.Generator, obs
     return loss
 
 
+def spread(size: int, n: int) -> torch.Tensor:
+    """min(n, size) indices of 0..size-1, evenly spaced, first and last included."""
+    return torch.linspace(0, size - 1, min(n, size)).round().long()
+
+
 @torch.no_grad()
 def validate(model: PartMotionModel, batches: Batches, n: int, device: str) -> dict[str, float]:
-    """Moving-part and overall EPE, and EMD on 512-point subsets, over the first n samples."""
+    """Moving-part and overall EPE, and EMD on 512-point subsets, over n samples spread evenly
+    through the split (splits are stored category by category, so its first n would be one)."""
     model.eval()
     gen = torch.Generator().manual_seed(1234)
-    idx = torch.arange(min(n, batches.size))
+    idx = spread(batches.size, n)
     epe_all, epe_mov, id_mov, emd_vals = [], [], [], []
     for chunk in idx.split(16):
         b = {k: v.to(device) for k, v in batches.get(chunk, model.cfg.points, gen).items()}
@@ -217,7 +256,9 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
     manifest = read_manifest(data_dir)
     if manifest["n_joints"] > mcfg.n_joints:
         raise ValueError(f"the dataset has objects with {manifest['n_joints']} joints; the model takes {mcfg.n_joints}")
-    train_b = Batches(load_split(data_dir, "train"), mcfg.n_joints)
+    train_data = load_split(data_dir, "train")
+    train_b = Batches(train_data, mcfg.n_joints)
+    draw = sample_weights(np.asarray(train_data["category"]), tcfg.category_weights)
     val_data = load_split(data_dir, "val")
     val_b = Batches(val_data, mcfg.n_joints) if val_data else None
 
@@ -256,7 +297,10 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
     t0 = time.perf_counter() - wall0
     bar = tqdm(range(start, tcfg.steps), initial=start, total=tcfg.steps, desc="train", disable=rank != 0 or not progress)
     for step in bar:
-        idx = torch.randint(0, train_b.size, (tcfg.batch_size,), generator=gen)
+        if draw is None:
+            idx = torch.randint(0, train_b.size, (tcfg.batch_size,), generator=gen)
+        else:
+            idx = torch.multinomial(draw, tcfg.batch_size, replacement=True, generator=gen)
         batch = {k: v.to(device) for k, v in train_b.get(idx, mcfg.points, gen).items()}
         pred = net(batch["points1"], batch["pose1"], batch["points2"], batch["pose2"], batch["pose3"], batch["mask"],
                    return_screw=tcfg.loss.endswith("+screw"))

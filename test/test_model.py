@@ -29,7 +29,7 @@ from partmotion_core.model import (
     scatter_to_grid,
     screw_scale,
 )
-from partmotion_core.train import TrainConfig, compute_loss, train
+from partmotion_core.train import TrainConfig, compute_loss, parse_category_weights, sample_weights, spread, train
 
 TINY = ModelConfig(points=128, sa1_points=32, sa1_k=8, sa1_mlp=(8, 16), sa2_points=16, sa2_k=8, sa2_mlp=(16, 32),
                    point_dim=16, pose_dim=8, art_channels=8, grid=8, unet_channels=(8, 16), decoder_hidden=(32,))
@@ -293,6 +293,33 @@ def test_train_writes_logs_and_checkpoints_and_resumes(tiny_data, tmp_path):
     assert [r["step"] for r in rows] == [1, 2, 3, 4] and "val_epe_moving" in rows[1]
     train(tiny_data, tmp_path / "run", TINY, replace(tcfg, steps=6), resume=True, progress=False)
     assert [r["step"] for r in json.loads((tmp_path / "run" / "log.json").read_text())] == [1, 2, 3, 4, 5, 6]
+
+
+def test_category_weights_parse_and_weigh_the_draws(tiny_data, tmp_path):
+    assert parse_category_weights(" door=3, table=0.5 ") == {"door": 3.0, "table": 0.5}
+    assert parse_category_weights("") == {}
+    for bad in ("door", "door=x", "door=-1", "=2", "door=nan"):
+        with pytest.raises(ValueError, match="category_weights"):
+            parse_category_weights(bad)
+    cats = np.array(["laptop", "door", "door", "oven"])
+    assert sample_weights(cats, "") is None
+    assert sample_weights(cats, "door=0,oven=2").tolist() == [1.0, 0.0, 0.0, 2.0]
+    with pytest.raises(ValueError, match="lacks: table"):
+        sample_weights(cats, "table=2")
+    with pytest.raises(ValueError, match="weight 0"):
+        sample_weights(cats, "laptop=0,door=0,oven=0")
+    with pytest.raises(ValueError, match="lacks: oven"):  # checked against the real split before any step
+        train(tiny_data, tmp_path / "run", TINY, TrainConfig(steps=1, batch_size=2, category_weights="oven=2"), progress=False)
+    best = train(tiny_data, tmp_path / "run", TINY, TrainConfig(steps=2, batch_size=2, eval_samples=4, category_weights="door=0"),
+                 progress=False)
+    assert load_checkpoint(best)[1]["train_config"]["category_weights"] == "door=0"
+
+
+def test_validation_spreads_over_the_split():
+    # splits are stored category by category; the first n samples would all be one category
+    assert spread(1280, 8).tolist() == [0, 183, 365, 548, 731, 914, 1096, 1279]
+    assert spread(3, 8).tolist() == [0, 1, 2]
+    assert spread(5, 1).tolist() == [0]
 
 
 def test_checkpoint_roundtrip_gives_the_same_outputs(tmp_path):
