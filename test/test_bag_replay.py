@@ -29,11 +29,11 @@ BUNDLED = sorted(p.name for p in BAGS.iterdir() if (p / "metadata.yaml").is_file
 # learned model and the classical screw fit: bags/README.md gives the measured values; each floor
 # here is that value plus a margin of 0.05 (0.1 for the model on clouds unlike its training data).
 FLOORS = {
-    "door": {"model": 1.01, "screw-fit": 0.15},
-    "drawer": {"model": 0.62, "screw-fit": 1.05},
-    "fridge_two_doors": {"model": 1.16, "screw-fit": 1.05},
-    "laptop_partial": {"model": 0.40, "screw-fit": 0.35},
-    "microwave_joint_rate": {"model": 0.49, "screw-fit": 0.15},
+    "door": {"model": 0.83, "screw-fit": 0.15},
+    "drawer": {"model": 0.59, "screw-fit": 1.05},
+    "fridge_two_doors": {"model": 1.33, "screw-fit": 1.05},
+    "laptop_partial": {"model": 0.36, "screw-fit": 0.35},
+    "microwave_joint_rate": {"model": 0.50, "screw-fit": 0.15},
     "oven_noisy": {"model": 0.30, "screw-fit": 0.35},
 }
 
