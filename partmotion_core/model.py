@@ -155,10 +155,11 @@ def local_rotation(xyz: torch.Tensor, d: torch.Tensor, smooth: int = 32, k: int 
     away from its hinge, so -|d| g / |g|² is the offset from the point to the hinge (softened where
     g is small). Both are local: which way a part turns and where its hinge is are otherwise global,
     mirror-sensitive questions (a door hinged left is the mirror image of one hinged right)."""
-    dist = torch.cdist(xyz, xyz)
+    n = xyz.shape[1]
+    order = torch.cdist(xyz, xyz).topk(min(max(smooth, k), n), dim=-1, largest=False).indices  # nearest first
     field = torch.cat([d, d.norm(dim=-1, keepdim=True)], dim=-1)
-    field = gather(field, dist.topk(min(smooth, xyz.shape[1]), dim=-1, largest=False).indices).mean(2)
-    near = dist.topk(min(k, xyz.shape[1]), dim=-1, largest=False).indices
+    field = gather(field, order[..., :smooth]).mean(2)
+    near = order[..., :k]
     x = gather(xyz, near) - xyz.unsqueeze(2)  # (B, N, k, 3)
     y = gather(field, near) - field.unsqueeze(2)
     xtx = x.transpose(-1, -2) @ x

@@ -108,6 +108,7 @@ class Batches:
         self.t["joint_point"] = torch.from_numpy(joints(data["joint_point"]).astype(np.float32))
         rate = data.get("joint_rate", np.ones(data["pose1"].shape, np.float32))  # datasets from before pose units
         self.t["joint_rate"] = torch.from_numpy(joints(rate, 1).astype(np.float32))
+        self.categories = np.asarray(data["category"])
         self.size = len(data["points1"])
         self.n_points = data["points1"].shape[1]
 
@@ -256,9 +257,8 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
     manifest = read_manifest(data_dir)
     if manifest["n_joints"] > mcfg.n_joints:
         raise ValueError(f"the dataset has objects with {manifest['n_joints']} joints; the model takes {mcfg.n_joints}")
-    train_data = load_split(data_dir, "train")
-    train_b = Batches(train_data, mcfg.n_joints)
-    draw = sample_weights(np.asarray(train_data["category"]), tcfg.category_weights)
+    train_b = Batches(load_split(data_dir, "train"), mcfg.n_joints)
+    draw = sample_weights(train_b.categories, tcfg.category_weights)
     val_data = load_split(data_dir, "val")
     val_b = Batches(val_data, mcfg.n_joints) if val_data else None
 
