@@ -19,7 +19,9 @@ Signed and rotation cues (`signed_cues`, `rotation_cues`) add which way the part
 positive joint motion, and the local rotation and hinge of the displacement field (local_rotation);
 with `decoder_cues` the decoder reads them at the query point as well, so the screw's axis and
 pivot are a short path from the cues (a per-point MLP on the cues alone took doors to 0.64× the
-identity's error in 600 steps, where the full model had stayed at 1.0× for 1800).
+identity's error in 600 steps, where the full model had stayed at 1.0× for 1800). With
+`moving_cues`, a point that moved is matched among the other frame's moved points only (see
+nearest_displacement), which fixes the cues of a part that is closed in one frame.
 """
 from __future__ import annotations
 
@@ -58,6 +60,7 @@ class ModelConfig:
     signed_cues: bool = True  # also each displacement times sign(Δφ12) per joint (see motion_cues)
     rotation_cues: bool = True  # also the local rotation and hinge of the displacements (local_rotation)
     decoder_cues: bool = True  # the decoder also reads I1's cues at the query point (interpolated)
+    moving_cues: bool = True  # a point that moved looks for its match among the other frame's moved points
     # The screw decoder's outputs are the motion observed from φ1 to φ2, and φ3 enters as the ratio
     # (φ3 - φ1) / (φ2 - φ1) (see PartMotionModel.delta); False: rates per unit of φ.
     observed_screw: bool = False
@@ -72,6 +75,7 @@ class ModelConfig:
         d.setdefault("observed_screw", False)
         d.setdefault("rotation_cues", False)
         d.setdefault("decoder_cues", False)
+        d.setdefault("moving_cues", False)
         return ModelConfig(**d)
 
 
@@ -171,18 +175,40 @@ def local_rotation(xyz: torch.Tensor, d: torch.Tensor, smooth: int = 32, k: int 
     return torch.cat([omega, hinge], dim=-1)
 
 
-def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | None = None,
-                rotation: bool = False) -> torch.Tensor:
-    """Displacement d from each point to its nearest neighbour in the other frame, and |d|: (B, N, 4).
+MOVED_SPACINGS = 3.0  # a point farther than this many point spacings from the other frame has moved
 
+
+def nearest_displacement(xyz: torch.Tensor, other: torch.Tensor, moving: bool = False) -> torch.Tensor:
+    """Displacement from each point of xyz to its match in the other frame: (B, N, 3).
+
+    The match is the nearest point. With moving, a point that moved (farther than MOVED_SPACINGS
+    point spacings from the other frame) is matched among the other frame's moved points only: a
+    closed door leaf's nearest points in a frame where it is open are the cabinet's edges and
+    shelves around the hole it left, while its nearest moved points are the open leaf itself.
+    On validation this halved the cues' error on doors whose first frame is nearly closed."""
+    dist = torch.cdist(xyz, other)
+    gap, nearest = dist.min(dim=-1)
+    if moving:
+        spacing = torch.cdist(xyz, xyz).topk(2, dim=-1, largest=False).values[..., 1].median(dim=-1).values
+        tau = MOVED_SPACINGS * spacing.view(-1, 1)
+        moved, moved_other = gap > tau, dist.min(dim=1).values > tau
+        among = dist.masked_fill(~moved_other.unsqueeze(1), float("inf")).argmin(dim=-1)
+        nearest = torch.where(moved & moved_other.any(dim=-1, keepdim=True), among, nearest)
+    return gather(other, nearest) - xyz
+
+
+def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | None = None,
+                rotation: bool = False, moving: bool = False) -> torch.Tensor:
+    """Displacement d from each point to its match in the other frame, and |d|: (B, N, 4).
+
+    The match is the nearest point, or with moving the nearest moved point (nearest_displacement).
     With sign (B, J), the sign of the other frame's joint motion, also d·sign_j per joint (3J more):
     the direction a point moves per unit of positive joint motion. Where the shape alone does not
     tell which way a part turns (a door hinged left or right), the screw's axis sign is this
     product, which a ReLU network otherwise has to learn from φ entering far downstream.
     With rotation, also the local rotation ω and hinge offset of d (6 more, see local_rotation), and with
     sign ω·sign_j (3J more): the rotation per unit of positive joint motion, the screw decoder's w."""
-    nearest = torch.cdist(xyz, other).argmin(dim=-1)
-    d = gather(other, nearest) - xyz
+    d = nearest_displacement(xyz, other, moving)
     cues = [d, d.norm(dim=-1, keepdim=True)]
     if sign is not None:
         cues.append((d.unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2))
@@ -452,9 +478,9 @@ class PartMotionModel(nn.Module):
 
     def encode(self, points1, pose1, points2, pose2, mask) -> Encoding:
         sign = torch.sign(pose2 - pose1) * mask.to(pose1.dtype) if self.cfg.signed_cues else None
-        rot = self.cfg.rotation_cues
-        cues1 = motion_cues(points1, points2, sign, rot) if self.cfg.motion_cues else None
-        cues2 = motion_cues(points2, points1, None if sign is None else -sign, rot) if self.cfg.motion_cues else None
+        rot, moving = self.cfg.rotation_cues, self.cfg.moving_cues
+        cues1 = motion_cues(points1, points2, sign, rot, moving) if self.cfg.motion_cues else None
+        cues2 = motion_cues(points2, points1, None if sign is None else -sign, rot, moving) if self.cfg.motion_cues else None
         l1_xyz, l1_f, c1, h1 = self.encoder(points1, cues1)
         _, _, _, h2 = self.encoder(points2, cues2)
         h = cross_attention(h1, h2)

@@ -264,8 +264,8 @@ def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainC
 
     torch.manual_seed(tcfg.seed)
     init = load_checkpoint(init_from, device)[0] if init_from is not None else None
-    if init is not None:  # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule
-        mcfg = init.cfg
+    if init is not None:  # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule;
+        mcfg = replace(init.cfg, moving_cues=mcfg.moving_cues)  # how cues are matched has no weights: mcfg's
         if manifest["n_joints"] > mcfg.n_joints:
             raise ValueError(f"the dataset has objects with {manifest['n_joints']} joints; {init_from} takes {mcfg.n_joints}")
     model = PartMotionModel(mcfg).to(device)
@@ -359,6 +359,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-grid", action="store_true", help="the w/o-NIR ablation: decode per-point features")
     p.add_argument("--transform", choices=["rigid", "affine"], default=None)
     p.add_argument("--no-signed-cues", action="store_true", help="motion cues without the sign of Δφ12 (for ablations)")
+    p.add_argument("--nearest-cues", action="store_true",
+                   help="match every point to its nearest point of the other frame (for ablations; see nearest_displacement)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--init-from", type=Path, default=None, help="start from this checkpoint's weights (fine-tuning)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads per process")
@@ -376,7 +378,8 @@ def main(argv: list[str] | None = None) -> int:
         manifest = read_manifest(args.data)
         mcfg = replace(mcfg, n_joints=max(mcfg.n_joints, manifest["n_joints"]),
                        use_grid=not args.no_grid, transform=args.transform or mcfg.transform,
-                       signed_cues=mcfg.signed_cues and not args.no_signed_cues)
+                       signed_cues=mcfg.signed_cues and not args.no_signed_cues,
+                       moving_cues=mcfg.moving_cues and not args.nearest_cues)
         tcfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
         best = train(args.data, args.out, mcfg, tcfg, resume=args.resume, init_from=args.init_from, progress=not args.quiet)
         if int(os.environ.get("RANK", "0")) == 0:

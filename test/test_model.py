@@ -24,6 +24,7 @@ from partmotion_core.model import (
     cross_attention,
     farthest_point_sample,
     local_rotation,
+    nearest_displacement,
     query_grid,
     rotation_from_6d,
     scatter_to_grid,
@@ -114,6 +115,36 @@ def test_local_rotation_recovers_the_rotation_and_its_pivot():
         moved = leaf @ torch.tensor(rotation_about(np.array([0.0, 0.0, sign]), 0.3), dtype=torch.float32).T
         omega = local_rotation(leaf, moved - leaf)[0, :, :3].mean(0)
         assert omega[2] * sign > 0.05 and omega[:2].abs().max() < 0.05 * omega[2].abs()
+
+
+def test_moving_cues_match_a_closed_leaf_to_the_open_leaf():
+    """A leaf closed against a cabinet's shelves (frame 1) and opened 40° about its hinge (frame 2).
+    The closed leaf's nearest points in frame 2 are the shelf edges just behind it; its nearest
+    moved points are the open leaf, which is where it went. Static points keep their nearest match."""
+    g = torch.Generator().manual_seed(0)
+    u = torch.rand(600, 2, generator=g)
+    leaf = torch.stack([u[:, 0] * 0.5, torch.zeros(600), u[:, 1] * 0.5], -1)  # x along the leaf, hinge at x = 0
+    shelves = torch.stack([torch.rand(600, generator=g) * 0.5, 0.03 + 0.3 * torch.rand(600, generator=g),
+                           torch.randint(0, 5, (600,), generator=g) * 0.125], -1)
+    open_leaf = leaf @ torch.tensor(rotation_about(np.array([0.0, 0.0, -1.0]), 0.7), dtype=torch.float32).T
+    closed = torch.cat([leaf, shelves])[None]
+    opened = torch.cat([open_leaf[torch.randperm(600, generator=g)], shelves[torch.randperm(600, generator=g)]])[None]
+    truth = open_leaf - leaf  # where each leaf point went
+    far = leaf[:, 0] > 0.2  # leaf points that moved well beyond the shelves' spacing
+    near = nearest_displacement(closed, opened)[0, :600]
+    moving = nearest_displacement(closed, opened, moving=True)[0, :600]
+    err = lambda d: (d - truth)[far].norm(dim=-1).mean()
+    assert err(moving) < 0.5 * err(near)
+    assert torch.nn.functional.cosine_similarity(moving[far], truth[far], dim=-1).mean() > 0.85  # the open leaf's nearest point, not its own
+    assert torch.equal(nearest_displacement(closed, opened, moving=True)[0, 600:], nearest_displacement(closed, opened)[0, 600:])
+    # two frames that did not move: every match is the nearest point
+    assert torch.equal(nearest_displacement(closed, closed.flip(1), moving=True), nearest_displacement(closed, closed.flip(1)))
+
+
+def test_old_checkpoints_keep_nearest_cues():
+    d = ModelConfig().to_dict()
+    del d["moving_cues"]
+    assert ModelConfig.from_dict(d).moving_cues is False and ModelConfig().moving_cues is True
 
 
 def test_screw_scale_is_the_pose_ratio_for_observed_screws():
@@ -313,6 +344,14 @@ def test_category_weights_parse_and_weigh_the_draws(tiny_data, tmp_path):
     best = train(tiny_data, tmp_path / "run", TINY, TrainConfig(steps=2, batch_size=2, eval_samples=4, category_weights="door=0"),
                  progress=False)
     assert load_checkpoint(best)[1]["train_config"]["category_weights"] == "door=0"
+
+
+def test_fine_tuning_keeps_the_architecture_and_takes_the_cue_matching(tiny_data, tmp_path):
+    tcfg = TrainConfig(steps=1, batch_size=2, eval_samples=4, emd_points=64)
+    first = train(tiny_data, tmp_path / "a", replace(TINY, moving_cues=False), tcfg, progress=False)
+    second = train(tiny_data, tmp_path / "b", replace(TINY, sa1_k=4), tcfg, init_from=first, progress=False)
+    cfg = load_checkpoint(second)[0].cfg
+    assert cfg.sa1_k == TINY.sa1_k and cfg.moving_cues  # the checkpoint's weights' shapes; matching has no weights
 
 
 def test_validation_spreads_over_the_split():
