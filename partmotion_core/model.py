@@ -189,7 +189,9 @@ def nearest_displacement(xyz: torch.Tensor, other: torch.Tensor, moving: bool = 
     dist = torch.cdist(xyz, other)
     gap, nearest = dist.min(dim=-1)
     if moving:
-        spacing = torch.cdist(xyz, xyz).topk(2, dim=-1, largest=False).values[..., 1].median(dim=-1).values
+        # exact distances, so a point's own (and a duplicate's, from resampling a small cloud) are 0
+        own = torch.cdist(xyz, xyz, compute_mode="donot_use_mm_for_euclid_dist")
+        spacing = own.masked_fill(own == 0, float("inf")).min(dim=-1).values.median(dim=-1).values
         tau = MOVED_SPACINGS * spacing.view(-1, 1)
         moved, moved_other = gap > tau, dist.min(dim=1).values > tau
         among = dist.masked_fill(~moved_other.unsqueeze(1), float("inf")).argmin(dim=-1)

@@ -137,6 +137,9 @@ def test_moving_cues_match_a_closed_leaf_to_the_open_leaf():
     assert err(moving) < 0.5 * err(near)
     assert torch.nn.functional.cosine_similarity(moving[far], truth[far], dim=-1).mean() > 0.85  # the open leaf's nearest point, not its own
     assert torch.equal(nearest_displacement(closed, opened, moving=True)[0, 600:], nearest_displacement(closed, opened)[0, 600:])
+    # a small cloud resampled with repeats (as the Predictor does): the duplicates do not shrink the spacing
+    twice = torch.cat([closed, closed], dim=1)
+    assert torch.equal(nearest_displacement(twice, opened, moving=True)[0, :1200], nearest_displacement(closed, opened, moving=True)[0])
     # two frames that did not move: every match is the nearest point
     assert torch.equal(nearest_displacement(closed, closed.flip(1), moving=True), nearest_displacement(closed, closed.flip(1)))
 
