@@ -21,7 +21,7 @@ with `decoder_cues` the decoder reads them at the query point as well, so the sc
 pivot are a short path from the cues (a per-point MLP on the cues alone took doors to 0.64× the
 identity's error in 600 steps, where the full model had stayed at 1.0× for 1800). With
 `moving_cues`, a point that moved is matched among the other frame's moved points only (see
-nearest_displacement), which fixes the cues of a part that is closed in one frame.
+nearest_displacements), which fixes the cues of a part that is closed in one frame.
 """
 from __future__ import annotations
 
@@ -178,39 +178,51 @@ def local_rotation(xyz: torch.Tensor, d: torch.Tensor, smooth: int = 32, k: int 
 MOVED_SPACINGS = 3.0  # a point farther than this many point spacings from the other frame has moved
 
 
-def nearest_displacement(xyz: torch.Tensor, other: torch.Tensor, moving: bool = False) -> torch.Tensor:
-    """Displacement from each point of xyz to its match in the other frame: (B, N, 3).
+def point_spacing(xyz: torch.Tensor) -> torch.Tensor:
+    """Median distance from a point to its nearest other point: (B,)."""
+    # exact distances, so a point's own (and a duplicate's, from resampling a small cloud) are 0
+    own = torch.cdist(xyz, xyz, compute_mode="donot_use_mm_for_euclid_dist")
+    return own.masked_fill(own == 0, float("inf")).min(dim=-1).values.median(dim=-1).values
+
+
+def nearest_displacements(points1: torch.Tensor, points2: torch.Tensor,
+                          moving: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """Displacement from each point of either frame to its match in the other: (B, N1, 3), (B, N2, 3).
 
     The match is the nearest point. With moving, a point that moved (farther than MOVED_SPACINGS
-    point spacings from the other frame) is matched among the other frame's moved points only: a
-    closed door leaf's nearest points in a frame where it is open are the cabinet's edges and
-    shelves around the hole it left, while its nearest moved points are the open leaf itself.
-    On validation this halved the cues' error on doors whose first frame is nearly closed."""
-    dist = torch.cdist(xyz, other)
-    gap, nearest = dist.min(dim=-1)
+    point spacings of its own frame from the other frame) is matched among the other frame's moved
+    points only: a closed door leaf's nearest points in a frame where it is open are the cabinet's
+    edges and shelves around the hole it left, while its nearest moved points are the open leaf
+    itself. On validation this halved the cues' error on doors whose first frame is nearly closed.
+    Each direction's gaps serve the other's moved test."""
+    # one matrix per direction: a second cdist is cheaper than transposing the first, and than
+    # reducing it along its strided dimension
+    dist12, dist21 = torch.cdist(points1, points2), torch.cdist(points2, points1)
+    gap1, near1 = dist12.min(dim=-1)
+    gap2, near2 = dist21.min(dim=-1)
     if moving:
-        # exact distances, so a point's own (and a duplicate's, from resampling a small cloud) are 0
-        own = torch.cdist(xyz, xyz, compute_mode="donot_use_mm_for_euclid_dist")
-        spacing = own.masked_fill(own == 0, float("inf")).min(dim=-1).values.median(dim=-1).values
-        tau = MOVED_SPACINGS * spacing.view(-1, 1)
-        moved, moved_other = gap > tau, dist.min(dim=1).values > tau
-        among = dist.masked_fill(~moved_other.unsqueeze(1), float("inf")).argmin(dim=-1)
-        nearest = torch.where(moved & moved_other.any(dim=-1, keepdim=True), among, nearest)
-    return gather(other, nearest) - xyz
+        def among_moved(dist, gap, gap_other, nearest, tau):
+            moved, moved_other = gap > tau, gap_other > tau
+            among = dist.masked_fill(~moved_other.unsqueeze(1), float("inf")).argmin(dim=-1)
+            return torch.where(moved & moved_other.any(dim=-1, keepdim=True), among, nearest)
+
+        tau1 = MOVED_SPACINGS * point_spacing(points1).view(-1, 1)
+        tau2 = MOVED_SPACINGS * point_spacing(points2).view(-1, 1)
+        near1, near2 = among_moved(dist12, gap1, gap2, near1, tau1), among_moved(dist21, gap2, gap1, near2, tau2)
+    return gather(points2, near1) - points1, gather(points1, near2) - points2
 
 
-def motion_cues(xyz: torch.Tensor, other: torch.Tensor, sign: torch.Tensor | None = None,
-                rotation: bool = False, moving: bool = False) -> torch.Tensor:
-    """Displacement d from each point to its match in the other frame, and |d|: (B, N, 4).
+def motion_cues(xyz: torch.Tensor, d: torch.Tensor, sign: torch.Tensor | None = None,
+                rotation: bool = False) -> torch.Tensor:
+    """The displacement d from each point to its match in the other frame (nearest_displacements),
+    and |d|: (B, N, 4).
 
-    The match is the nearest point, or with moving the nearest moved point (nearest_displacement).
     With sign (B, J), the sign of the other frame's joint motion, also d·sign_j per joint (3J more):
     the direction a point moves per unit of positive joint motion. Where the shape alone does not
     tell which way a part turns (a door hinged left or right), the screw's axis sign is this
     product, which a ReLU network otherwise has to learn from φ entering far downstream.
     With rotation, also the local rotation ω and hinge offset of d (6 more, see local_rotation), and with
     sign ω·sign_j (3J more): the rotation per unit of positive joint motion, the screw decoder's w."""
-    d = nearest_displacement(xyz, other, moving)
     cues = [d, d.norm(dim=-1, keepdim=True)]
     if sign is not None:
         cues.append((d.unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2))
@@ -480,9 +492,11 @@ class PartMotionModel(nn.Module):
 
     def encode(self, points1, pose1, points2, pose2, mask) -> Encoding:
         sign = torch.sign(pose2 - pose1) * mask.to(pose1.dtype) if self.cfg.signed_cues else None
-        rot, moving = self.cfg.rotation_cues, self.cfg.moving_cues
-        cues1 = motion_cues(points1, points2, sign, rot, moving) if self.cfg.motion_cues else None
-        cues2 = motion_cues(points2, points1, None if sign is None else -sign, rot, moving) if self.cfg.motion_cues else None
+        cues1 = cues2 = None
+        if self.cfg.motion_cues:
+            d12, d21 = nearest_displacements(points1, points2, self.cfg.moving_cues)
+            cues1 = motion_cues(points1, d12, sign, self.cfg.rotation_cues)
+            cues2 = motion_cues(points2, d21, None if sign is None else -sign, self.cfg.rotation_cues)
         l1_xyz, l1_f, c1, h1 = self.encoder(points1, cues1)
         _, _, _, h2 = self.encoder(points2, cues2)
         h = cross_attention(h1, h2)

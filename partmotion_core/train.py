@@ -360,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--transform", choices=["rigid", "affine"], default=None)
     p.add_argument("--no-signed-cues", action="store_true", help="motion cues without the sign of Δφ12 (for ablations)")
     p.add_argument("--nearest-cues", action="store_true",
-                   help="match every point to its nearest point of the other frame (for ablations; see nearest_displacement)")
+                   help="match every point to its nearest point of the other frame (for ablations; see nearest_displacements)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--init-from", type=Path, default=None, help="start from this checkpoint's weights (fine-tuning)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads per process")

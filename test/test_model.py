@@ -24,7 +24,7 @@ from partmotion_core.model import (
     cross_attention,
     farthest_point_sample,
     local_rotation,
-    nearest_displacement,
+    nearest_displacements,
     query_grid,
     rotation_from_6d,
     scatter_to_grid,
@@ -131,6 +131,10 @@ def test_moving_cues_match_a_closed_leaf_to_the_open_leaf():
     opened = torch.cat([open_leaf[torch.randperm(600, generator=g)], shelves[torch.randperm(600, generator=g)]])[None]
     truth = open_leaf - leaf  # where each leaf point went
     far = leaf[:, 0] > 0.2  # leaf points that moved well beyond the shelves' spacing
+
+    def nearest_displacement(a, b, moving=False):  # frame a's side of the pair
+        return nearest_displacements(a, b, moving)[0]
+
     near = nearest_displacement(closed, opened)[0, :600]
     moving = nearest_displacement(closed, opened, moving=True)[0, :600]
     err = lambda d: (d - truth)[far].norm(dim=-1).mean()
