@@ -18,7 +18,7 @@ def save_checkpoint(path: Path, model: PartMotionModel, tcfg, manifest: dict, st
         "format": FORMAT,
         "model_config": model.cfg.to_dict(),
         "train_config": asdict(tcfg),
-        "data": {"spec": manifest["spec"], "categories": manifest["categories"], "n_joints": manifest["n_joints"]},
+        "data": {k: manifest[k] for k in ("spec", "specs", "categories", "n_joints") if k in manifest},
         "step": step,
         "wall_s": wall_s,
         "metrics": metrics,

@@ -1,6 +1,6 @@
 """partmotion-train: train the model on a generated dataset, one process or `torchrun` DDP.
 
-  partmotion-train --data DIR --out RUN [--preset default|paper] [--steps S] [--resume]
+  partmotion-train --data DIR [DIR ...] --out RUN [--preset default|paper] [--steps S] [--resume]
   torchrun --nproc_per_node=2 -m partmotion_core.train --data DIR --out RUN
 
 Every rank runs the same loop on its own batches (DDP averages gradients; gloo on the CPU,
@@ -16,6 +16,7 @@ import os
 import sys
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from .data.dataset import load_split, read_manifest
+from .data.dataset import load_splits, read_manifests
 from .checkpoint import load_checkpoint, save_checkpoint
 from .metrics import emd_loss, epe_loss, sinkhorn_loss
 from .model import PRESETS, ModelConfig, PartMotionModel
@@ -250,16 +251,18 @@ def setup_distributed() -> tuple[int, int, str]:
     return rank, world, device
 
 
-def train(data_dir: str | Path, out: str | Path, mcfg: ModelConfig, tcfg: TrainConfig, resume: bool = False,
-          init_from: str | Path | None = None, progress: bool = True) -> Path:
+def train(data: str | Path | Sequence[str | Path], out: str | Path, mcfg: ModelConfig, tcfg: TrainConfig,
+          resume: bool = False, init_from: str | Path | None = None, progress: bool = True) -> Path:
+    """Train on one dataset directory or several together (their splits concatenated)."""
     rank, world, device = setup_distributed()
     out = Path(out)
-    manifest = read_manifest(data_dir)
+    roots = [data] if isinstance(data, (str, Path)) else list(data)
+    manifest = read_manifests(roots)
     if manifest["n_joints"] > mcfg.n_joints:
         raise ValueError(f"the dataset has objects with {manifest['n_joints']} joints; the model takes {mcfg.n_joints}")
-    train_b = Batches(load_split(data_dir, "train"), mcfg.n_joints)
+    train_b = Batches(load_splits(roots, "train"), mcfg.n_joints)
     draw = sample_weights(train_b.categories, tcfg.category_weights)
-    val_data = load_split(data_dir, "val")
+    val_data = load_splits(roots, "val")
     val_b = Batches(val_data, mcfg.n_joints) if val_data else None
 
     torch.manual_seed(tcfg.seed)
@@ -353,7 +356,7 @@ def write_logs(out: Path, rows: list[dict]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-train", description=__doc__.splitlines()[0])
-    p.add_argument("--data", required=True, type=Path)
+    p.add_argument("--data", required=True, type=Path, nargs="+", help="one dataset directory or several, trained on together")
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--preset", choices=sorted(PRESETS), default="default")
     p.add_argument("--no-grid", action="store_true", help="the w/o-NIR ablation: decode per-point features")
@@ -375,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.threads:
             torch.set_num_threads(args.threads)
         mcfg = PRESETS[args.preset]
-        manifest = read_manifest(args.data)
+        manifest = read_manifests(args.data)
         mcfg = replace(mcfg, n_joints=max(mcfg.n_joints, manifest["n_joints"]),
                        use_grid=not args.no_grid, transform=args.transform or mcfg.transform,
                        signed_cues=mcfg.signed_cues and not args.no_signed_cues,

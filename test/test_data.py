@@ -9,9 +9,9 @@ import pytest
 import trimesh
 
 from partmotion_core.data.articulated import ArticulatedObject, Joint, Link
-from partmotion_core.data.dataset import DatasetSpec, generate, load_split, read_manifest
+from partmotion_core.data.dataset import DatasetSpec, generate, load_split, load_splits, read_manifest, read_manifests
 from partmotion_core.data.observe import ObservationConfig, observe, random_camera, random_placement
-from partmotion_core.data.procedural import CATEGORIES, make_object
+from partmotion_core.data.procedural import ALL_CATEGORIES, CATEGORIES, make_object
 from partmotion_core.data.samples import SampleConfig, make_sample, sample_poses
 from partmotion_core.data.urdf import load_urdf
 
@@ -49,7 +49,7 @@ def test_forward_kinematics_moves_only_the_child_subtree():
         obj.link_poses([0.1])
 
 
-@pytest.mark.parametrize("category", CATEGORIES)
+@pytest.mark.parametrize("category", ALL_CATEGORIES)
 def test_moving_points_are_a_rigid_transform_of_the_same_draw(category):
     obj = make_object(category, 5)
     draw = obj.sample_surface(1024, np.random.default_rng(3))
@@ -69,7 +69,7 @@ def test_moving_points_are_a_rigid_transform_of_the_same_draw(category):
 
 
 def test_generators_are_deterministic_and_give_200_distinct_instances():
-    for category in CATEGORIES:
+    for category in ALL_CATEGORIES:
         a, b = make_object(category, 11), make_object(category, 11)
         np.testing.assert_array_equal(a.mesh_at(a.limits[:, 0]).vertices, b.mesh_at(b.limits[:, 0]).vertices)
         sizes = {tuple(np.round(make_object(category, s).bounds(np.zeros(len(make_object(category, s).movable_joints))).ravel(), 6))
@@ -120,6 +120,31 @@ def test_category_joint_types_and_axes(seed):
 def test_refrigerators_include_two_door_variants():
     counts = {len(make_object("refrigerator", s).movable_joints) for s in range(30)}
     assert counts == {1, 2}
+
+
+def test_cabinets_have_several_small_doors_and_drawers():
+    rng = np.random.default_rng(2)
+    counts, shares, types = [], [], set()
+    for seed in range(20):
+        obj = make_object("cabinet", seed)
+        lo, hi = obj.limits[:, 0], obj.limits[:, 1]
+        closed = obj.bounds(lo)
+        counts.append(len(lo))
+        for k, joint in enumerate(obj.movable_joints):
+            types.add(joint.type)
+            axis, _ = axis_in_object_frame(obj, k)
+            if joint.type == "revolute":  # hinged on a vertical edge, opening 75..110 degrees
+                assert abs(axis[2]) > 0.999 and 1.3 <= hi[k] <= 1.9
+            else:  # a drawer slides out of the front
+                np.testing.assert_allclose(axis, [0, -1, 0], atol=1e-9)
+            part, vertices = obj.link_names.index(joint.child), obj.links[joint.child].mesh.vertices
+            front = [(vertices @ pose[:3, :3].T + pose[:3, 3])[:, 1].min()  # it comes out of the front when opened
+                     for pose in (obj.link_poses(q)[part] for q in (lo, np.where(np.arange(len(lo)) == k, hi, lo)))]
+            assert front[1] < front[0] - 0.04 and front[0] > closed[0, 1] - 1e-9, (seed, k)
+        s = make_sample(obj, SampleConfig(ObservationConfig(points=1024), move="one"), rng)
+        shares.append((s.labels1 >= 0).mean())
+    assert min(counts) >= 2 and max(counts) <= 9 and types == {"revolute", "prismatic"}
+    assert 0.03 < np.mean(shares) < 0.15  # one part is a small share of the cloud, as on real cabinets
 
 
 def test_sampled_poses_respect_limits_and_modes():
@@ -294,6 +319,30 @@ def test_dataset_generation_splits_by_object(tmp_path):
     again = generate(tmp_path / "ds2", spec, workers=1, progress=False)
     np.testing.assert_array_equal(load_split(tmp_path / "ds2", "train")["points1"], data["train"]["points1"])
     assert again["splits"] == manifest["splits"]
+
+
+def test_datasets_load_together_with_joints_padded(tmp_path):
+    def make(name, category, points=128, move="all"):
+        spec = DatasetSpec(categories=[category], objects_per_category=6, samples_per_object=2, seed=1,
+                           sample=SampleConfig(ObservationConfig(points=points), move=move))
+        return generate(tmp_path / name, spec, workers=1, progress=False)
+
+    tables, cabinets = make("t", "table"), make("c", "cabinet", move="one")
+    assert tables["n_joints"] == 3 and cabinets["n_joints"] == 1
+    roots = [tmp_path / "t", tmp_path / "c"]
+    m = read_manifests(roots)
+    assert m["n_joints"] == 3 and m["categories"] == ["cabinet", "table"] and len(m["specs"]) == 2
+    for split in ("train", "val", "test"):
+        both, t, c = load_splits(roots, split), load_split(roots[0], split), load_split(roots[1], split)
+        n = len(t["points1"])
+        assert len(both["points1"]) == n + len(c["points1"]) and both["pose1"].shape[1] == 3
+        np.testing.assert_array_equal(both["points1"][n:], c["points1"])
+        np.testing.assert_array_equal(both["pose1"][n:, 0], c["pose1"][:, 0])
+        assert (both["joint_mask"][n:].sum(1) == 1).all() and (both["joint_type"][n:, 1:] == -1).all()
+        np.testing.assert_array_equal(both["joint_mask"][:n], t["joint_mask"])
+    make("few", "door", points=64)
+    with pytest.raises(ValueError, match="different point counts"):
+        read_manifests([tmp_path / "t", tmp_path / "few"])
 
 
 def run_cli(*args):

@@ -321,6 +321,18 @@ def test_screw_targets_reproduce_the_true_motion(tmp_path, categories, units, ob
     assert torch.allclose(moved, x["target1"], atol=2e-5)
 
 
+def test_train_on_two_datasets_together(tiny_data, tmp_path):
+    spec = DatasetSpec(categories=["cabinet"], objects_per_category=3, samples_per_object=4, seed=3,
+                       sample=SampleConfig(ObservationConfig(points=192), move="one"))
+    generate(tmp_path / "cab", spec, workers=1, progress=False)
+    # only the second dataset's samples are drawn: they must be there, their one joint padded
+    tcfg = TrainConfig(steps=2, batch_size=2, eval_samples=4, emd_points=64, category_weights="door=0,laptop=0")
+    best = train([tiny_data, tmp_path / "cab"], tmp_path / "run", TINY, tcfg, progress=False)
+    _, ckpt = load_checkpoint(best)
+    assert ckpt["data"]["categories"] == ["cabinet", "door", "laptop"] and len(ckpt["data"]["specs"]) == 2
+    assert ckpt["data"]["specs"][1]["sample"]["move"] == "one"
+
+
 def test_train_writes_logs_and_checkpoints_and_resumes(tiny_data, tmp_path):
     tcfg = TrainConfig(steps=4, batch_size=2, eval_every=2, eval_samples=4, emd_points=64)
     best = train(tiny_data, tmp_path / "run", TINY, tcfg, progress=False)

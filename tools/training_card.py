@@ -37,7 +37,7 @@ def main() -> None:
     a = p.parse_args()
     ckpt = torch.load(a.checkpoint, map_location="cpu", weights_only=True)
     test = json.loads(Path(a.test).read_text())
-    spec = ckpt["data"]["spec"]
+    specs = ckpt["data"].get("specs", [ckpt["data"]["spec"]])
     lines = [
         "# Training card: the shipped default checkpoint",
         "",
@@ -45,9 +45,10 @@ def main() -> None:
         f"- training: `{ckpt['train_config']}`",
         f"- steps: {ckpt['step']}, wall time {ckpt['wall_s'] / 60:.0f} min on the 2-core CPU development machine "
         "(one torch thread; a second run shared the machine)",
-        f"- data: procedural categories {spec['categories']}, {spec['objects_per_category']} objects per category, "
-        f"{spec['samples_per_object']} samples per object, seed {spec['seed']}, observation {spec['sample']['observation']}, "
-        f"pose mode `{spec['sample']['pose_mode']}`; splits by object instance (80/10/10)",
+        *[f"- data{f' {i + 1} of {len(specs)}' if len(specs) > 1 else ''}: procedural categories {spec['categories']}, "
+          f"{spec['objects_per_category']} objects per category, {spec['samples_per_object']} samples per object, "
+          f"seed {spec['seed']}, observation {spec['sample']['observation']}, pose mode `{spec['sample']['pose_mode']}`, "
+          f"moving `{spec['sample'].get('move', 'all')}` joints; splits by object instance (80/10/10)" for i, spec in enumerate(specs)],
         f"- validation at the chosen step: {json.dumps({k: round(v, 2) for k, v in ckpt['metrics'].items()})}",
         f"- torch {ckpt['torch']}",
         *[f"- {n}" for n in a.note],

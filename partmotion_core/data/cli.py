@@ -13,7 +13,7 @@ from pathlib import Path
 
 from .dataset import SPLITS, DatasetSpec, generate, load_split, read_manifest
 from .observe import ObservationConfig
-from .procedural import CATEGORIES
+from .procedural import ALL_CATEGORIES, CATEGORIES
 from .render import contact_sheet
 from .samples import POSE_MODES, POSE_UNITS, SampleConfig
 
@@ -23,8 +23,9 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     g = sub.add_parser("generate", help="write a sharded dataset with manifest.json")
     g.add_argument("--out", required=True, type=Path)
-    g.add_argument("--categories", nargs="*", default=list(CATEGORIES), choices=CATEGORIES, metavar="CATEGORY",
-                   help="procedural categories (none: URDF objects only)")
+    g.add_argument("--categories", nargs="*", default=list(CATEGORIES), choices=ALL_CATEGORIES, metavar="CATEGORY",
+                   help="procedural categories, by default the paper's eight (none: URDF objects only); "
+                        "cabinet has up to nine parts: give it --move one")
     g.add_argument("--objects-per-category", type=int, default=20)
     g.add_argument("--samples-per-object", type=int, default=10)
     g.add_argument("--points", type=int, default=2048)
@@ -37,7 +38,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="phi in joint units (radians, metres scaled like the points) or as a fraction of each joint's range")
     g.add_argument("--move", choices=["all", "one"], default="all",
                    help="all joints are phi, or one random joint moves per sample (objects with many joints)")
-    g.add_argument("--holdout-categories", nargs="*", default=[], choices=CATEGORIES, metavar="CATEGORY",
+    g.add_argument("--holdout-categories", nargs="*", default=[], choices=ALL_CATEGORIES, metavar="CATEGORY",
                    help="categories whose objects all go to the test split")
     g.add_argument("--urdf", nargs="*", default=[], type=Path, help="URDF files to add as objects")
     g.add_argument("--urdf-split", choices=SPLITS, default="test")

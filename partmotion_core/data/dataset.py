@@ -11,12 +11,13 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 from tqdm import tqdm
 
 from .articulated import ArticulatedObject
-from .procedural import CATEGORIES, make_object
+from .procedural import ALL_CATEGORIES, CATEGORIES, make_object
 from .samples import Sample, SampleConfig, make_sample
 from .urdf import load_urdf
 
@@ -68,9 +69,9 @@ class ObjectEntry:
 
 def split_objects(spec: DatasetSpec) -> list[ObjectEntry]:
     """Every object of the dataset with its split, decided per object from the seed."""
-    unknown = sorted(set(spec.categories + spec.holdout_categories) - set(CATEGORIES))
+    unknown = sorted(set(spec.categories + spec.holdout_categories) - set(ALL_CATEGORIES))
     if unknown:
-        raise ValueError(f"unknown categories {unknown}; choose from {', '.join(CATEGORIES)}")
+        raise ValueError(f"unknown categories {unknown}; choose from {', '.join(ALL_CATEGORIES)}")
     if spec.urdf_split not in SPLITS:
         raise ValueError(f"urdf split must be one of {SPLITS}")
     entries = []
@@ -80,7 +81,7 @@ def split_objects(spec: DatasetSpec) -> list[ObjectEntry]:
         if category in spec.holdout_categories:
             entries += [ObjectEntry(category, str(s), "test") for s in seeds]
             continue
-        order = np.random.default_rng([spec.seed, CATEGORIES.index(category)]).permutation(n)
+        order = np.random.default_rng([spec.seed, ALL_CATEGORIES.index(category)]).permutation(n)
         n_val = int(round(spec.fractions[1] * n)) if n >= 3 else 0
         n_test = int(round(spec.fractions[2] * n)) if n >= 3 else 0
         n_val, n_test = max(n_val, int(n >= 3)), max(n_test, int(n >= 3))
@@ -177,3 +178,33 @@ def load_split(root: str | Path, split: str) -> dict[str, np.ndarray]:
     if not parts:
         return {}
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def read_manifests(roots: Sequence[str | Path]) -> dict:
+    """Several datasets read as one: the union of their categories, the largest joint count, the
+    first spec as "spec" and all of them as "specs"."""
+    manifests = [read_manifest(r) for r in roots]
+    points = sorted({m["points"] for m in manifests})
+    if len(points) > 1:
+        raise ValueError(f"the datasets have different point counts ({points}); generate them alike")
+    return {"spec": manifests[0]["spec"], "specs": [m["spec"] for m in manifests], "points": points[0],
+            "n_joints": max(m["n_joints"] for m in manifests),
+            "categories": sorted({c for m in manifests for c in m["categories"]})}
+
+
+def load_splits(roots: Sequence[str | Path], split: str) -> dict[str, np.ndarray]:
+    """One split of several datasets, concatenated, joint fields padded to the largest J (a
+    dataset of one-joint cabinets beside one of three-drawer tables)."""
+    parts = [d for d in (load_split(r, split) for r in roots) if d]
+    if not parts:
+        return {}
+    n_joints = max(d["pose1"].shape[1] for d in parts)
+
+    def pad(key: str, x: np.ndarray) -> np.ndarray:
+        fill = False if key == "joint_mask" else _JOINT_FIELDS.get(key)
+        if fill is None or x.shape[1] == n_joints:
+            return x
+        return np.pad(x, [(0, 0), (0, n_joints - x.shape[1])] + [(0, 0)] * (x.ndim - 2), constant_values=fill)
+
+    keys = [k for k in parts[0] if all(k in d for d in parts[1:])]
+    return {k: np.concatenate([pad(k, d[k]) for d in parts]) for k in keys}

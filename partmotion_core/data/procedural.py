@@ -1,4 +1,4 @@
-"""Procedural articulated objects for the paper's eight categories.
+"""Procedural articulated objects: the paper's eight categories, and storage cabinets.
 
 Every generator draws dimensions, proportions, thicknesses, handles and joint placement from a
 numpy Generator, so `make_object(category, seed)` gives a distinct instance per seed. Objects are
@@ -240,6 +240,55 @@ def table(rng: np.random.Generator) -> ArticulatedObject:
     return ArticulatedObject("table", links, joints, "table")
 
 
+def cabinet(rng: np.random.Generator) -> ArticulatedObject:
+    """Storage furniture: one to three columns of compartments, each closed by a door or a drawer
+    (two to nine parts, each at least about 0.15 m across). One part is then a small share of the object (about a tenth of its
+    points, as on PartNet-Mobility's cabinets), which none of the paper's categories shows. Sample
+    it with move="one": a robot opens one part at a time, the others stay where they are."""
+    w, d, h = rng.uniform(0.45, 1.2), rng.uniform(0.35, 0.6), rng.uniform(0.45, 1.5)
+    wall, t = rng.uniform(0.012, 0.03), rng.uniform(0.015, 0.03)
+    plinth = rng.uniform(0.0, 0.1)
+    body_h = h - plinth
+    def edges(start: float, length: float, n: int) -> np.ndarray:  # n cells, none under 0.7 / 1.3 of another
+        sizes = rng.uniform(0.7, 1.3, n)
+        return start + length * np.concatenate([[0], np.cumsum(sizes) / sizes.sum()])
+
+    n_cols = int(rng.integers(1, 1 + min(3, int(w / 0.3))))  # columns at least about 0.2 m wide
+    edges_x = edges(-w / 2, w, n_cols)
+    frame = [open_box((w, d, body_h), (0, 0, plinth + body_h / 2), wall, "front")]
+    if plinth > 0.01:
+        frame.append(box((w - 0.04, d - 0.04, plinth), (0, 0.02, plinth / 2)))
+    frame += [box((wall, d - wall, body_h - 2 * wall), (x, wall / 2, plinth + body_h / 2)) for x in edges_x[1:-1]]
+    links, joints = [], []
+    for c in range(n_cols):
+        x0, x1 = edges_x[c], edges_x[c + 1]
+        least = 2 if n_cols == 1 else 1
+        n_rows = int(rng.integers(least, 1 + max(least, min(3, int(body_h / 0.2)))))
+        edges_z = edges(plinth, body_h, n_rows)
+        frame += [box((x1 - x0 - wall, d - wall, wall), ((x0 + x1) / 2, wall / 2, z)) for z in edges_z[1:-1]]
+        for r in range(n_rows):
+            z0, z1 = edges_z[r], edges_z[r + 1]
+            cw, ch = x1 - x0, z1 - z0
+            name = f"part_{len(links)}"
+            if ch < 0.4 and rng.random() < 0.6:
+                dw, dh, dd = cw - 2 * wall - 0.006, ch - 2 * wall - 0.006, (d - wall) * rng.uniform(0.8, 0.95)
+                mesh = merge(
+                    open_box((dw, dd, dh), (0, dd / 2, dh / 2), 0.01, "top"),
+                    box((cw - 0.004, 0.018, ch - 0.004), (0, -0.009, dh / 2)),  # front panel
+                    bar_handle(rng, dw * rng.uniform(0.3, 0.6), (0, -0.018, dh * rng.uniform(0.5, 0.8)), False),
+                )
+                joints.append(Joint(f"{name}_slide", PRISMATIC, "body", name, at(((x0 + x1) / 2, -d / 2, z0 + wall + 0.003)),
+                                    (0, -1, 0), 0.0, dd * rng.uniform(0.4, 0.8)))
+            else:
+                side = int(rng.choice([-1, 1]))
+                mesh, axis = hinged_door_panel(rng, cw - 0.004, ch - 0.004, t, side)
+                hx = x0 + 0.002 if side > 0 else x1 - 0.002
+                joints.append(Joint(f"{name}_hinge", REVOLUTE, "body", name, at((hx, -d / 2, z0 + 0.002)), axis, 0.0,
+                                    rng.uniform(1.3, 1.9)))
+            links.append(Link(name, mesh))
+    return ArticulatedObject("cabinet", [Link("body", merge(*frame))] + links, joints, "cabinet")
+
+
 GENERATORS: dict[str, Callable[[np.random.Generator], ArticulatedObject]] = {
     "laptop": laptop,
     "stapler": stapler,
@@ -249,15 +298,17 @@ GENERATORS: dict[str, Callable[[np.random.Generator], ArticulatedObject]] = {
     "refrigerator": refrigerator,
     "microwave": microwave,
     "table": table,
+    "cabinet": cabinet,
 }
-CATEGORIES = tuple(GENERATORS)
+ALL_CATEGORIES = tuple(GENERATORS)
+CATEGORIES = ALL_CATEGORIES[:8]  # the paper's: the default datasets, experiments and reports
 
 
 def make_object(category: str, seed: int) -> ArticulatedObject:
     """Instance `seed` of a category; the same (category, seed) always gives the same object."""
     if category not in GENERATORS:
-        raise ValueError(f"unknown category '{category}'; choose from {', '.join(CATEGORIES)}")
-    rng = np.random.default_rng([CATEGORIES.index(category), int(seed)])
+        raise ValueError(f"unknown category '{category}'; choose from {', '.join(ALL_CATEGORIES)}")
+    rng = np.random.default_rng([ALL_CATEGORIES.index(category), int(seed)])
     obj = GENERATORS[category](rng)
     obj.name = f"{category}_{seed:05d}"
     return obj
