@@ -12,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-from partmotion_core.data.procedural import CATEGORIES
+from partmotion_core.data.procedural import ALL_CATEGORIES
 from partmotion_ros.bag import BagError, bag_info
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE
 from partmotion_ros.record import Recording, record_synthetic
@@ -21,7 +21,7 @@ from partmotion_ros.record import Recording, record_synthetic
 def _record(args) -> int:
     rec = Recording(category=args.category, seed=args.seed, joints=args.joints, frames=args.frames, rate_hz=args.rate,
                     joint_rate_hz=args.joint_rate, points=args.points, partial=args.partial, noise=args.noise,
-                    outliers=args.outliers)
+                    outliers=args.outliers, open_joint=args.open_joint)
     d = record_synthetic(args.out, rec, overwrite=args.overwrite)
     print(f"wrote {args.out}: {d['category']} instance {d['instance']}, joints {', '.join(d['joint_names'])}, "
           f"{rec.frames} clouds, {len(d['query_poses'])} ground-truth queries")
@@ -78,7 +78,7 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("record-synthetic", help="simulate a robot watching an object open; write an MCAP bag")
     r.add_argument("--out", required=True, type=Path)
-    r.add_argument("--category", required=True, choices=CATEGORIES)
+    r.add_argument("--category", required=True, choices=ALL_CATEGORIES)
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--joints", type=int, default=None, help="take the first instance from --seed on with this many joints")
     r.add_argument("--frames", type=int, default=8)
@@ -88,6 +88,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--partial", action="store_true", help="single-view clouds from one camera")
     r.add_argument("--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent")
     r.add_argument("--outliers", type=float, default=0.0, help="fraction of outlier points")
+    r.add_argument("--open-joint", type=int, default=None,
+                   help="open only this movable joint (the others stay closed) and publish its state alone")
     r.add_argument("--overwrite", action="store_true")
     r.set_defaults(run=_record)
     i = sub.add_parser("info", help="topics, message counts, duration")

@@ -26,7 +26,7 @@ from std_msgs.msg import Header, String
 
 from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, point_labels, random_camera, random_placement
-from partmotion_core.data.procedural import CATEGORIES, make_object
+from partmotion_core.data.procedural import ALL_CATEGORIES, make_object
 from partmotion_ros.bag import BagWriter
 from partmotion_ros.intake import stamp_msg
 from partmotion_ros.pointcloud2 import create_cloud
@@ -58,12 +58,15 @@ class Recording:
     outliers: float = 0.0
     latency_s: float = 0.03  # a cloud reaches the recorder this long after its stamp
     start_s: float = 1_700_000_000.0  # stamp of the first cloud
+    # open only this movable joint, the others staying closed, and publish its state alone: a robot
+    # opening one door of a cabinet knows that door's angle, not the other parts'
+    open_joint: int | None = None
 
 
 def find_object(category: str, seed: int, joints: int | None, tries: int = 200) -> tuple[ArticulatedObject, int]:
     """The instance of `category` at `seed`, or the first after it with exactly `joints` movable joints."""
-    if category not in CATEGORIES:
-        raise ValueError(f"unknown category '{category}'; choose from {', '.join(CATEGORIES)}")
+    if category not in ALL_CATEGORIES:
+        raise ValueError(f"unknown category '{category}'; choose from {', '.join(ALL_CATEGORIES)}")
     for s in range(seed, seed + tries):
         obj = make_object(category, s)
         if joints is None or len(obj.movable_joints) == joints:
@@ -88,11 +91,14 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
     obj, instance = find_object(rec.category, rec.seed, rec.joints)
     rng = np.random.default_rng([rec.seed, 7])
     joints = obj.movable_joints
-    names = [j.name for j in joints]
+    if rec.open_joint is not None and not 0 <= rec.open_joint < len(joints):
+        raise ValueError(f"open joint {rec.open_joint} is not one of the {len(joints)} movable joints of {obj.name}")
+    active = np.arange(len(joints)) if rec.open_joint is None else np.array([rec.open_joint])
+    names = [joints[k].name for k in active]
     lo, hi = obj.limits[:, 0], obj.limits[:, 1]
 
-    def pose_at(fraction):  # every joint opens together, each over its own range
-        return lo + np.asarray(fraction)[..., None] * (hi - lo)
+    def pose_at(fraction):  # the active joints open together, each over its own range; the rest stay closed
+        return np.where(np.isin(np.arange(len(lo)), active), lo + np.asarray(fraction)[..., None] * (hi - lo), lo)
 
     placement = random_placement(rng)
     ocfg = ObservationConfig(points=rec.points, partial=rec.partial, noise=rec.noise, outliers=rec.outliers)
@@ -122,13 +128,13 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
     description = {
         "category": rec.category, "instance": instance, "recording": asdict(rec),
         "sensor_frame": SENSOR_FRAME, "joint_names": names,
-        "joint_types": ["prismatic" if j.type == PRISMATIC else "revolute" for j in joints],
-        "joint_limits": obj.limits.tolist(),
+        "joint_types": ["prismatic" if joints[k].type == PRISMATIC else "revolute" for k in active],
+        "joint_limits": obj.limits[active].tolist(),
         # axes and points on them at the reference pose, in the sensor frame
-        "joint_axes": (axis @ placement[:3, :3].T).tolist(),
-        "joint_points": (point @ placement[:3, :3].T + placement[:3, 3]).tolist(),
-        "reference_stamp_ns": t0, "reference_pose": q_ref.tolist(), "query_poses": queries.tolist(),
-        "frame_poses": [pose_at(fraction_at(t)).tolist() for t in frame_t],
+        "joint_axes": (axis[active] @ placement[:3, :3].T).tolist(),
+        "joint_points": (point[active] @ placement[:3, :3].T + placement[:3, 3]).tolist(),
+        "reference_stamp_ns": t0, "reference_pose": q_ref[active].tolist(), "query_poses": queries[:, active].tolist(),
+        "frame_poses": [pose_at(fraction_at(t))[active].tolist() for t in frame_t],
     }
 
     messages: list[tuple[int, str, object]] = []  # (log time, topic, message)
@@ -137,14 +143,16 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
         messages.append((ns + int(rec.latency_s * 1e9), CLOUD_TOPIC, create_cloud(obs.points.astype(np.float32), header=_header(ns))))
     for t in joint_t:
         ns = t0 + int(round(t * 1e9))
-        messages.append((ns + 2_000_000, JOINT_TOPIC, _joint_state(ns, names, pose_at(fraction_at(t)))))
+        messages.append((ns + 2_000_000, JOINT_TOPIC, _joint_state(ns, names, pose_at(fraction_at(t))[active])))
     end = max(m[0] for m in messages) + 100_000_000
     labels = point_labels(obj, ref).astype(np.int8)
+    if rec.open_joint is not None:  # joint indices among the published joints: 0, or -1 for every other part
+        labels = np.where(obj.moved_by(rec.open_joint)[ref.draw.link], 0, np.minimum(labels, -1)).astype(np.int8)
     for k, q in enumerate(queries):
         log = end + k * 10_000_000
         truth = observe(obj, q, placement, ObservationConfig(points=rec.points), rng)
         targets = moved_positions(obj, ref, q_ref, q, placement)
-        messages.append((log, GT_POSES, _joint_state(t0, names, q)))
+        messages.append((log, GT_POSES, _joint_state(t0, names, q[active])))
         messages.append((log + 1, GT_CLOUDS, create_cloud(truth.points.astype(np.float32), header=_header(t0))))
         messages.append((log + 2, GT_TARGETS, create_cloud(targets.astype(np.float32), header=_header(t0), extra={"label": labels})))
     messages.sort(key=lambda m: m[0])

@@ -35,6 +35,7 @@ FLOORS = {
     "laptop_partial": {"model": 0.34, "screw-fit": 0.35},
     "microwave_joint_rate": {"model": 0.42, "screw-fit": 0.15},
     "oven_noisy": {"model": 0.35, "screw-fit": 0.35},
+    "cabinet_one_door": {"model": 0.56, "screw-fit": 0.38},
 }
 
 needs_model = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
@@ -54,9 +55,27 @@ def test_bundled_bags_are_listed_small_and_cover_the_cases():
     assert {"door", "table", "laptop", "refrigerator"} <= {k["category"] for k in kinds.values()}
     assert "prismatic" in kinds["drawer"]["joint_types"]
     assert len(kinds["fridge_two_doors"]["joint_names"]) == 2
+    assert len(kinds["cabinet_one_door"]["joint_names"]) == 1 and len(kinds["cabinet_one_door"]["joint_limits"]) == 1
     joint_counts = {n: bag_info(BAGS / n).topics[JOINT_TOPIC].count for n in BUNDLED}
     cloud_counts = {n: bag_info(BAGS / n).topics[CLOUD_TOPIC].count for n in BUNDLED}
     assert any(joint_counts[n] != cloud_counts[n] for n in BUNDLED)  # a bag with its own joint-state rate
+
+
+def test_recording_one_part_of_a_cabinet(tmp_path):
+    d = record_synthetic(tmp_path / "c", Recording("cabinet", seed=11, frames=3, points=512, open_joint=2))
+    assert d["joint_names"] == ["part_2_hinge"] and d["joint_types"] == ["revolute"]
+    assert all(len(q) == 1 for q in d["query_poses"] + d["frame_poses"] + [d["reference_pose"]])
+    states = [m.msg for m in read_bag(tmp_path / "c", [JOINT_TOPIC])]
+    assert all(list(s.name) == ["part_2_hinge"] for s in states) and states[0].position[0] < states[-1].position[0]
+    gt = read_ground_truth(tmp_path / "c")
+    reference = read_xyz(next(read_bag(tmp_path / "c", [CLOUD_TOPIC])).msg).points
+    moving = gt.labels == 0
+    assert 0.02 < moving.mean() < 0.3 and set(np.unique(gt.labels)) == {-1, 0}
+    for target in gt.targets:  # the other five parts stay closed; the door swings out
+        np.testing.assert_allclose(target[~moving], reference[~moving], atol=1e-5)
+        assert np.linalg.norm(target[moving] - reference[moving], axis=1).max() > 0.05
+    with pytest.raises(ValueError, match="not one of the 6 movable joints"):
+        record_synthetic(tmp_path / "x", Recording("cabinet", seed=11, frames=2, points=64, open_joint=6))
 
 
 def test_recording_is_reproducible(tmp_path):
