@@ -3,7 +3,9 @@
 Subscribes to a PointCloud2 topic and a JointState topic, pairs each cloud with the joint state
 nearest in time, keeps a reference frame and the newest frame whose pose differs from it by at
 least `min_pose_delta`, encodes each new pair once in a worker thread, and answers
-partmotion/srv/PredictCloud from the cached encoding.
+partmotion/srv/PredictCloud from the cached encoding. Joints that moved less than
+`min_pose_delta` between the two frames (the other doors of a cabinet when one opens) are held:
+the pair is encoded on the joints that moved, and a query must keep the held ones where they were.
 """
 from __future__ import annotations
 
@@ -63,6 +65,7 @@ class PartMotionNode(Node):
                                   self._crop(self.get_parameter("crop_min").value, self.get_parameter("crop_max").value))
         self.state: PairState | ScrewFitState | None = None
         self.state_pair: tuple[Frame, Frame] | None = None
+        self.state_moved: np.ndarray | None = None  # per observed joint: did it move between the frames
         self.counts = self.intake.counts
         self.counts.update(encodes=0, encode_errors=0)
         self.last_error = ""
@@ -168,17 +171,20 @@ class PartMotionNode(Node):
                 continue
             first, second = pair
             names = self.intake.pairer.joint_names or []
-            prismatic = [n in set(self.get_parameter("prismatic_joints").value) for n in names]
+            prismatic = np.array([n in set(self.get_parameter("prismatic_joints").value) for n in names], dtype=bool)
+            # the pairer guarantees that one joint moved by min_pose_delta; the others are held
+            moved = np.abs(second.pose - first.pose) >= self.intake.buffer.min_pose_delta
             t = time.perf_counter()
             try:
-                state = self.predictor.encode(first.points, first.pose, second.points, second.pose, prismatic=prismatic)
+                state = self.predictor.encode(first.points, first.pose[moved], second.points, second.pose[moved],
+                                              prismatic=prismatic[moved] if len(prismatic) == len(moved) else None)
             except Exception as e:  # a failed encode must not kill the worker
                 self.counts["encode_errors"] += 1
                 self.last_error = f"encoding failed: {e}"
                 self.get_logger().error(self.last_error)
                 continue
             with self._lock:
-                self.state, self.state_pair = state, pair
+                self.state, self.state_pair, self.state_moved = state, pair, moved
                 self.encode_ms = (time.perf_counter() - t) * 1000
                 self.counts["encodes"] += 1
             self.publish_status()
@@ -187,7 +193,7 @@ class PartMotionNode(Node):
     def _on_reset(self, request, response):
         with self._lock:
             self.intake.reset()
-            self.state = self.state_pair = None
+            self.state = self.state_pair = self.state_moved = None
         response.success, response.message = True, "frame buffer cleared"
         self.publish_status()
         return response
@@ -208,7 +214,7 @@ class PartMotionNode(Node):
             response.message = self.last_error or "no model loaded"
             return response
         with self._lock:
-            state, pair, names = self.state, self.state_pair, self.intake.pairer.joint_names
+            state, pair, moved, names = self.state, self.state_pair, self.state_moved, self.intake.pairer.joint_names
         if state is None or pair is None:
             response.message = "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
             return response
@@ -226,7 +232,15 @@ class PartMotionNode(Node):
             response.message = "positions contain NaN or infinite values"
             return response
         first, second = pair
-        lo, hi = np.minimum(first.pose, second.pose), np.maximum(first.pose, second.pose)
+        held = ~moved
+        off = np.abs(poses[:, held] - first.pose[held]) > self.intake.buffer.min_pose_delta
+        if off.any():
+            still = [n for n, h in zip(names, held) if h]
+            response.message = (f"joint(s) {', '.join(still)} did not move between the two frames, so their motion cannot "
+                                f"be predicted; query them at their observed positions {first.pose[held].round(4).tolist()}")
+            return response
+        poses = poses[:, moved]
+        lo, hi = np.minimum(first.pose[moved], second.pose[moved]), np.maximum(first.pose[moved], second.pose[moved])
         reach = self.get_parameter("max_extrapolation").value * (hi - lo)
         outside = (poses < lo - 1e-9) | (poses > hi + 1e-9)
         too_far = (poses < lo - reach - 1e-9) | (poses > hi + reach + 1e-9)

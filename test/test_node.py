@@ -127,6 +127,28 @@ def test_full_flow_predicts_the_laptop(ros, scene, method):
     assert not r.success and "no frame pair" in r.message
 
 
+def test_a_joint_that_held_still_is_held(ros, scene):
+    """A JointState with a second joint that does not move (a cabinet's other doors): the pair is
+    encoded on the lid alone, and queries must keep the other joint where it was."""
+    rig = Rig(ros, method="model")
+    names = ("lid_hinge", "drawer_slide")
+    rig.status.clear()
+    for _ in range(5):
+        for points, pose in zip(scene["clouds"], POSES):
+            rig.send(points, [pose, 0.25], names=names)
+        if wait_for(rig.ready, 15):
+            break
+    r = rig.call(rig.predict, PredictCloud.Request(joint_names=["drawer_slide", "lid_hinge"], positions=[0.25, 0.7]))
+    assert r.success, r.message
+    assert list(r.joint_names) == list(names) and list(r.extrapolated) == [False]
+    pred = read_xyz(r.clouds[0]).points.astype(np.float64)
+    moving, truth = scene["moving"], scene["truth"][1]
+    identity = np.linalg.norm(scene["clouds"][0] - truth, axis=1)[moving].mean()
+    assert np.linalg.norm(pred - truth, axis=1)[moving].mean() < 0.6 * identity
+    r = rig.call(rig.predict, PredictCloud.Request(joint_names=list(names), positions=[0.7, 0.6]))
+    assert not r.success and "drawer_slide did not move" in r.message and "0.25" in r.message
+
+
 def test_bad_inputs_are_refused_and_the_node_keeps_serving(ros, scene):
     rig = Rig(ros, max_extrapolation=0.5)
     c1, _ = scene["clouds"]
