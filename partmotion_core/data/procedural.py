@@ -242,18 +242,20 @@ def table(rng: np.random.Generator) -> ArticulatedObject:
 
 def cabinet(rng: np.random.Generator) -> ArticulatedObject:
     """Storage furniture: one to three columns of compartments, each closed by a door or a drawer
-    (two to nine parts, each at least about 0.15 m across). One part is then a small share of the object (about a tenth of its
-    points, as on PartNet-Mobility's cabinets), which none of the paper's categories shows. Sample
-    it with move="one": a robot opens one part at a time, the others stay where they are."""
+    (two to nine parts, none under 0.12 m across). One part is then a small share of the object
+    (about a tenth of its points, as on PartNet-Mobility's cabinets), which none of the paper's
+    categories shows. Sample it with move="one": a robot opens one part at a time, the others
+    stay where they are."""
     w, d, h = rng.uniform(0.45, 1.2), rng.uniform(0.35, 0.6), rng.uniform(0.45, 1.5)
     wall, t = rng.uniform(0.012, 0.03), rng.uniform(0.015, 0.03)
     plinth = rng.uniform(0.0, 0.1)
     body_h = h - plinth
+
     def edges(start: float, length: float, n: int) -> np.ndarray:  # n cells, none under 0.7 / 1.3 of another
         sizes = rng.uniform(0.7, 1.3, n)
         return start + length * np.concatenate([[0], np.cumsum(sizes) / sizes.sum()])
 
-    n_cols = int(rng.integers(1, 1 + min(3, int(w / 0.3))))  # columns at least about 0.2 m wide
+    n_cols = int(rng.integers(1, 1 + min(3, int(w / 0.3))))  # columns at least 0.19 m wide
     edges_x = edges(-w / 2, w, n_cols)
     frame = [open_box((w, d, body_h), (0, 0, plinth + body_h / 2), wall, "front")]
     if plinth > 0.01:
@@ -263,7 +265,7 @@ def cabinet(rng: np.random.Generator) -> ArticulatedObject:
     for c in range(n_cols):
         x0, x1 = edges_x[c], edges_x[c + 1]
         least = 2 if n_cols == 1 else 1
-        n_rows = int(rng.integers(least, 1 + max(least, min(3, int(body_h / 0.2)))))
+        n_rows = int(rng.integers(least, 1 + max(least, min(3, int(body_h / 0.2)))))  # rows at least 0.12 m
         edges_z = edges(plinth, body_h, n_rows)
         frame += [box((x1 - x0 - wall, d - wall, wall), ((x0 + x1) / 2, wall / 2, z)) for z in edges_z[1:-1]]
         for r in range(n_rows):
