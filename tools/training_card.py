@@ -1,6 +1,6 @@
 """Write partmotion_core/checkpoints/TRAINING_CARD.md from a checkpoint and its evaluation reports.
 
-  python tools/training_card.py CKPT --test test.json --real real.json --command "..." --out CARD.md
+  python tools/training_card.py CKPT --test test.json --real real.json [--section "TITLE=report.json"] --command "..." --out CARD.md
 """
 import argparse
 import json
@@ -34,6 +34,7 @@ def main() -> None:
     p.add_argument("--command", action="append", default=[])
     p.add_argument("--out", required=True)
     p.add_argument("--note", action="append", default=[], help="a line about how the checkpoint came to be")
+    p.add_argument("--section", action="append", default=[], metavar="TITLE=REPORT", help="one more table, from an evaluation report")
     a = p.parse_args()
     ckpt = torch.load(a.checkpoint, map_location="cpu", weights_only=True)
     test = json.loads(Path(a.test).read_text())
@@ -67,6 +68,9 @@ def main() -> None:
         real = json.loads(Path(a.real).read_text())
         lines += ["", "## Real PartNet-Mobility objects, zero-shot (one joint moves per sample)", "",
                   *table(real, ["model", "w/o NIR", "screw-fit", "identity"])]
+    for item in a.section:
+        title, _, path = item.partition("=")
+        lines += ["", f"## {title}", "", *table(json.loads(Path(path).read_text()), ["model", "w/o NIR", "screw-fit", "identity"])]
     Path(a.out).write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out}")
 
