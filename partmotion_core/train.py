@@ -25,7 +25,7 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from .data.dataset import load_splits, read_manifests
+from .data.dataset import load_splits, pad_joints, read_manifests
 from .checkpoint import load_checkpoint, save_checkpoint
 from .metrics import emd_loss, epe_loss, sinkhorn_loss
 from .model import PRESETS, ModelConfig, PartMotionModel
@@ -95,20 +95,13 @@ class Batches:
         j = data["pose1"].shape[1]
         if j > n_joints:
             raise ValueError(f"the data has {j} joints, the model takes {n_joints}")
-        pad = n_joints - j
-
-        def joints(x, fill=0):
-            return np.pad(x, [(0, 0), (0, pad)] + [(0, 0)] * (x.ndim - 2), constant_values=fill)
-
-        self.t = {k: torch.from_numpy(np.ascontiguousarray(data[k])) for k in ("points1", "points2", "points3", "target1", "labels1", "labels3")}
-        for k in ("pose1", "pose2", "pose3"):
-            self.t[k] = torch.from_numpy(joints(data[k]).astype(np.float32))
-        self.t["mask"] = torch.from_numpy(joints(data["joint_mask"], False))
-        self.t["joint_type"] = torch.from_numpy(joints(data["joint_type"], -1).astype(np.int64))
-        self.t["joint_axis"] = torch.from_numpy(joints(data["joint_axis"]).astype(np.float32))
-        self.t["joint_point"] = torch.from_numpy(joints(data["joint_point"]).astype(np.float32))
         rate = data.get("joint_rate", np.ones(data["pose1"].shape, np.float32))  # datasets from before pose units
-        self.t["joint_rate"] = torch.from_numpy(joints(rate, 1).astype(np.float32))
+        data = pad_joints({**data, "joint_rate": rate}, n_joints)
+        self.t = {k: torch.from_numpy(np.ascontiguousarray(data[k])) for k in ("points1", "points2", "points3", "target1", "labels1", "labels3")}
+        for k in ("pose1", "pose2", "pose3", "joint_axis", "joint_point", "joint_rate"):
+            self.t[k] = torch.from_numpy(data[k].astype(np.float32))
+        self.t["mask"] = torch.from_numpy(data["joint_mask"])
+        self.t["joint_type"] = torch.from_numpy(data["joint_type"].astype(np.int64))
         self.categories = np.asarray(data["category"])
         self.size = len(data["points1"])
         self.n_points = data["points1"].shape[1]

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import torch
 
+METHODS = ["model", "w/o NIR", "screw-fit", "identity"]
+
 
 def table(report: dict, methods: list[str]) -> list[str]:
     lines = ["| category | method | EMD (floor) | CD | EPE | EPE moving | ×identity | PAE ° | PTE |",
@@ -62,15 +64,15 @@ def main() -> None:
         "",
         "## Test split (unseen instances, φ3 over each joint's range; ×100, canonical frame)",
         "",
-        *table(test, ["model", "w/o NIR", "screw-fit", "identity"]),
+        *table(test, METHODS),
     ]
     if a.real:
         real = json.loads(Path(a.real).read_text())
         lines += ["", "## Real PartNet-Mobility objects, zero-shot (one joint moves per sample)", "",
-                  *table(real, ["model", "w/o NIR", "screw-fit", "identity"])]
+                  *table(real, METHODS)]
     for item in a.section:
         title, _, path = item.partition("=")
-        lines += ["", f"## {title}", "", *table(json.loads(Path(path).read_text()), ["model", "w/o NIR", "screw-fit", "identity"])]
+        lines += ["", f"## {title}", "", *table(json.loads(Path(path).read_text()), METHODS)]
     Path(a.out).write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out}")
 

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -192,6 +192,18 @@ def read_manifests(roots: Sequence[str | Path]) -> dict:
             "categories": sorted({c for m in manifests for c in m["categories"]})}
 
 
+def pad_joints(data: dict[str, np.ndarray], n_joints: int) -> dict[str, np.ndarray]:
+    """Stacked samples with their per-joint arrays padded along the joint axis to n_joints, with
+    the fills `stack` uses (joint_mask False)."""
+    def pad(key: str, x: np.ndarray) -> np.ndarray:
+        fill = False if key == "joint_mask" else _JOINT_FIELDS.get(key)
+        if fill is None or x.shape[1] == n_joints:
+            return x
+        return np.pad(x, [(0, 0), (0, n_joints - x.shape[1])] + [(0, 0)] * (x.ndim - 2), constant_values=fill)
+
+    return {k: pad(k, v) for k, v in data.items()}
+
+
 def load_splits(roots: Sequence[str | Path], split: str) -> dict[str, np.ndarray]:
     """One split of several datasets, concatenated, joint fields padded to the largest J (a
     dataset of one-joint cabinets beside one of three-drawer tables)."""
@@ -199,12 +211,6 @@ def load_splits(roots: Sequence[str | Path], split: str) -> dict[str, np.ndarray
     if not parts:
         return {}
     n_joints = max(d["pose1"].shape[1] for d in parts)
-
-    def pad(key: str, x: np.ndarray) -> np.ndarray:
-        fill = False if key == "joint_mask" else _JOINT_FIELDS.get(key)
-        if fill is None or x.shape[1] == n_joints:
-            return x
-        return np.pad(x, [(0, 0), (0, n_joints - x.shape[1])] + [(0, 0)] * (x.ndim - 2), constant_values=fill)
-
+    parts = [pad_joints(d, n_joints) for d in parts]
     keys = [k for k in parts[0] if all(k in d for d in parts[1:])]
-    return {k: np.concatenate([pad(k, d[k]) for d in parts]) for k in keys}
+    return {k: np.concatenate([d[k] for d in parts]) for k in keys}
