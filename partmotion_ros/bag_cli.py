@@ -21,7 +21,7 @@ from partmotion_ros.record import Recording, record_synthetic
 def _record(args) -> int:
     rec = Recording(category=args.category, seed=args.seed, joints=args.joints, frames=args.frames, rate_hz=args.rate,
                     joint_rate_hz=args.joint_rate, points=args.points, partial=args.partial, noise=args.noise,
-                    outliers=args.outliers, open_joint=args.open_joint)
+                    outliers=args.outliers, open_joint=args.open_joint, publish_all=args.publish_all)
     d = record_synthetic(args.out, rec, overwrite=args.overwrite)
     print(f"wrote {args.out}: {d['category']} instance {d['instance']}, joints {', '.join(d['joint_names'])}, "
           f"{rec.frames} clouds, {len(d['query_poses'])} ground-truth queries")
@@ -90,6 +90,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--outliers", type=float, default=0.0, help="fraction of outlier points")
     r.add_argument("--open-joint", type=int, default=None,
                    help="open only this movable joint (the others stay closed) and publish its state alone")
+    r.add_argument("--publish-all", action="store_true",
+                   help="with --open-joint, publish every joint's state (the closed ones held at their limits)")
     r.add_argument("--overwrite", action="store_true")
     r.set_defaults(run=_record)
     i = sub.add_parser("info", help="topics, message counts, duration")

@@ -27,7 +27,7 @@ from std_srvs.srv import Trigger
 from partmotion.srv import PredictCloud
 from partmotion_core.predictor import PairState, Predictor, ScrewFitPredictor, ScrewFitState
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake, stamp_msg
-from partmotion_ros.pairing import Frame
+from partmotion_ros.pairing import Frame, held_joint_error, moved_joints
 from partmotion_ros.pointcloud2 import create_cloud
 
 
@@ -66,6 +66,7 @@ class PartMotionNode(Node):
         self.state: PairState | ScrewFitState | None = None
         self.state_pair: tuple[Frame, Frame] | None = None
         self.state_moved: np.ndarray | None = None  # per observed joint: did it move between the frames
+        self.state_bound = MIN_POSE_DELTA  # the min_pose_delta that split moved from held joints
         self.counts = self.intake.counts
         self.counts.update(encodes=0, encode_errors=0)
         self.last_error = ""
@@ -172,8 +173,10 @@ class PartMotionNode(Node):
             first, second = pair
             names = self.intake.pairer.joint_names or []
             prismatic = np.array([n in set(self.get_parameter("prismatic_joints").value) for n in names], dtype=bool)
-            # the pairer guarantees that one joint moved by min_pose_delta; the others are held
-            moved = np.abs(second.pose - first.pose) >= self.intake.buffer.min_pose_delta
+            # the pairer guarantees that one joint moved by min_pose_delta; the others are held, with
+            # this bound kept beside the state, so a later change of the parameter cannot move it
+            bound = self.intake.buffer.min_pose_delta
+            moved = moved_joints(first, second, bound)
             t = time.perf_counter()
             try:
                 state = self.predictor.encode(first.points, first.pose[moved], second.points, second.pose[moved],
@@ -184,7 +187,7 @@ class PartMotionNode(Node):
                 self.get_logger().error(self.last_error)
                 continue
             with self._lock:
-                self.state, self.state_pair, self.state_moved = state, pair, moved
+                self.state, self.state_pair, self.state_moved, self.state_bound = state, pair, moved, bound
                 self.encode_ms = (time.perf_counter() - t) * 1000
                 self.counts["encodes"] += 1
             self.publish_status()
@@ -214,7 +217,8 @@ class PartMotionNode(Node):
             response.message = self.last_error or "no model loaded"
             return response
         with self._lock:
-            state, pair, moved, names = self.state, self.state_pair, self.state_moved, self.intake.pairer.joint_names
+            state, pair, moved, bound = self.state, self.state_pair, self.state_moved, self.state_bound
+            names = self.intake.pairer.joint_names
         if state is None or pair is None:
             response.message = "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
             return response
@@ -232,12 +236,9 @@ class PartMotionNode(Node):
             response.message = "positions contain NaN or infinite values"
             return response
         first, second = pair
-        held = ~moved
-        off = np.abs(poses[:, held] - first.pose[held]) > self.intake.buffer.min_pose_delta
-        if off.any():
-            still = [n for n, h in zip(names, held) if h]
-            response.message = (f"joint(s) {', '.join(still)} did not move between the two frames, so their motion cannot "
-                                f"be predicted; query them at their observed positions {first.pose[held].round(4).tolist()}")
+        held = held_joint_error(poses, first, moved, bound, names)
+        if held is not None:
+            response.message = held
             return response
         poses = poses[:, moved]
         lo, hi = np.minimum(first.pose[moved], second.pose[moved]), np.maximum(first.pose[moved], second.pose[moved])

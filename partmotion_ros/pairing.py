@@ -96,3 +96,23 @@ class TwoFrameBuffer:
     def clear(self) -> None:
         self.reference = self.second = None
         self.frame_changes = 0
+
+
+def moved_joints(first: Frame, second: Frame, min_pose_delta: float) -> np.ndarray:
+    """(J,) bool: the joints that moved by at least min_pose_delta between a pair's two frames.
+
+    The others are held (a cabinet publishing every door while one opens): the pair shows nothing
+    of their motion, so it is encoded on the moved joints, and queries keep the held ones still."""
+    return np.abs(second.pose - first.pose) >= min_pose_delta
+
+
+def held_joint_error(poses: np.ndarray, first: Frame, moved: np.ndarray, min_pose_delta: float,
+                     names: list[str]) -> str | None:
+    """A sentence naming the held joints if any query (K, J) moves one farther than min_pose_delta
+    (the bound the pair was split with) from where the first frame saw it; None if none does."""
+    held = ~moved
+    if not (np.abs(poses[:, held] - first.pose[held]) > min_pose_delta).any():
+        return None
+    still = [n for n, h in zip(names, held) if h]
+    return (f"joint(s) {', '.join(still)} did not move between the two frames, so their motion cannot "
+            f"be predicted; query them at their observed positions {first.pose[held].round(4).tolist()}")

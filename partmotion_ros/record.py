@@ -61,6 +61,9 @@ class Recording:
     # open only this movable joint, the others staying closed, and publish its state alone: a robot
     # opening one door of a cabinet knows that door's angle, not the other parts'
     open_joint: int | None = None
+    # with open_joint, publish every joint's state all the same, the closed ones still at their lower
+    # limits: a cabinet driver reporting all its doors while one of them opens
+    publish_all: bool = False
 
 
 def find_object(category: str, seed: int, joints: int | None, tries: int = 200) -> tuple[ArticulatedObject, int]:
@@ -93,8 +96,11 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
     joints = obj.movable_joints
     if rec.open_joint is not None and not 0 <= rec.open_joint < len(joints):
         raise ValueError(f"open joint {rec.open_joint} is not one of the {len(joints)} movable joints of {obj.name}")
+    if rec.publish_all and rec.open_joint is None:
+        raise ValueError("publish_all needs open_joint (without it every joint is published already)")
     active = np.arange(len(joints)) if rec.open_joint is None else np.array([rec.open_joint])
-    names = [joints[k].name for k in active]
+    shown = np.arange(len(joints)) if rec.publish_all else active  # the joints the bag publishes
+    names = [joints[k].name for k in shown]
     lo, hi = obj.limits[:, 0], obj.limits[:, 1]
 
     def pose_at(fraction):  # the active joints open together, each over its own range; the rest stay closed
@@ -128,13 +134,13 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
     description = {
         "category": rec.category, "instance": instance, "recording": asdict(rec),
         "sensor_frame": SENSOR_FRAME, "joint_names": names,
-        "joint_types": ["prismatic" if joints[k].type == PRISMATIC else "revolute" for k in active],
-        "joint_limits": obj.limits[active].tolist(),
+        "joint_types": ["prismatic" if joints[k].type == PRISMATIC else "revolute" for k in shown],
+        "joint_limits": obj.limits[shown].tolist(),
         # axes and points on them at the reference pose, in the sensor frame
-        "joint_axes": (axis[active] @ placement[:3, :3].T).tolist(),
-        "joint_points": (point[active] @ placement[:3, :3].T + placement[:3, 3]).tolist(),
-        "reference_stamp_ns": t0, "reference_pose": q_ref[active].tolist(), "query_poses": queries[:, active].tolist(),
-        "frame_poses": [pose_at(fraction_at(t))[active].tolist() for t in frame_t],
+        "joint_axes": (axis[shown] @ placement[:3, :3].T).tolist(),
+        "joint_points": (point[shown] @ placement[:3, :3].T + placement[:3, 3]).tolist(),
+        "reference_stamp_ns": t0, "reference_pose": q_ref[shown].tolist(), "query_poses": queries[:, shown].tolist(),
+        "frame_poses": [pose_at(fraction_at(t))[shown].tolist() for t in frame_t],
     }
 
     messages: list[tuple[int, str, object]] = []  # (log time, topic, message)
@@ -143,16 +149,17 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
         messages.append((ns + int(rec.latency_s * 1e9), CLOUD_TOPIC, create_cloud(obs.points.astype(np.float32), header=_header(ns))))
     for t in joint_t:
         ns = t0 + int(round(t * 1e9))
-        messages.append((ns + 2_000_000, JOINT_TOPIC, _joint_state(ns, names, pose_at(fraction_at(t))[active])))
+        messages.append((ns + 2_000_000, JOINT_TOPIC, _joint_state(ns, names, pose_at(fraction_at(t))[shown])))
     end = max(m[0] for m in messages) + 100_000_000
     labels = point_labels(obj, ref).astype(np.int8)
-    if rec.open_joint is not None:  # joint indices among the published joints: 0, or -1 for every other part
-        labels = np.where(obj.moved_by(rec.open_joint)[ref.draw.link], 0, np.minimum(labels, -1)).astype(np.int8)
+    if rec.open_joint is not None:  # the opened part's index among the published joints, -1 for every other part
+        index = rec.open_joint if rec.publish_all else 0
+        labels = np.where(obj.moved_by(rec.open_joint)[ref.draw.link], index, np.minimum(labels, -1)).astype(np.int8)
     for k, q in enumerate(queries):
         log = end + k * 10_000_000
         truth = observe(obj, q, placement, ObservationConfig(points=rec.points), rng)
         targets = moved_positions(obj, ref, q_ref, q, placement)
-        messages.append((log, GT_POSES, _joint_state(t0, names, q[active])))
+        messages.append((log, GT_POSES, _joint_state(t0, names, q[shown])))
         messages.append((log + 1, GT_CLOUDS, create_cloud(truth.points.astype(np.float32), header=_header(t0))))
         messages.append((log + 2, GT_TARGETS, create_cloud(targets.astype(np.float32), header=_header(t0), extra={"label": labels})))
     messages.sort(key=lambda m: m[0])

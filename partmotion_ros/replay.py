@@ -15,7 +15,7 @@ from partmotion_core.metrics import emd, sample_metrics
 from partmotion_core.predictor import Predictor
 from partmotion_ros.bag import BagError, bag_info, read_bag
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake
-from partmotion_ros.pairing import Frame
+from partmotion_ros.pairing import Frame, held_joint_error, moved_joints
 from partmotion_ros.pointcloud2 import CloudFormatError, read_field, read_xyz
 from partmotion_ros.record import CLOUD_TOPIC, GT_CLOUDS, GT_DESCRIPTION, GT_POSES, GT_TARGETS, JOINT_TOPIC
 
@@ -110,10 +110,16 @@ def evaluate_bag(path: str | Path, predictor: Predictor, sync_tolerance: float =
         raise BagError(f"the pairing's reference frame (stamp {first.stamp_ns}) is not the frame the ground truth "
                        f"describes (stamp {d['reference_stamp_ns']}); was the first cloud dropped?")
     prismatic = np.array([t == "prismatic" for t in d["joint_types"]])
-    state = predictor.encode(first.points, first.pose, second.points, second.pose, prismatic=prismatic)
-    preds = {"model": predictor.predict(state, gt.poses)}
+    # as the node does: joints that held still are left out of the encoding, and must stay still
+    moved = moved_joints(first, second, min_pose_delta)
+    held = held_joint_error(gt.poses, first, moved, min_pose_delta, d["joint_names"])
+    if held is not None:
+        raise BagError(f"bag {path}: its ground-truth queries move a joint the frames do not: {held}")
+    a, b, queries = first.pose[moved], second.pose[moved], gt.poses[:, moved]
+    state = predictor.encode(first.points, a, second.points, b, prismatic=prismatic[moved])
+    preds = {"model": predictor.predict(state, queries)}
     if baseline:
-        preds["screw-fit"] = screw_fit_predict(first.points, first.pose, second.points, second.pose, gt.poses, prismatic=prismatic)
+        preds["screw-fit"] = screw_fit_predict(first.points, a, second.points, b, queries, prismatic=prismatic[moved])
     preds["identity"] = np.repeat(first.points[None], len(gt.poses), axis=0)
 
     center, scale = canonical_frame(first.points, second.points)  # the Predictor's frame
@@ -144,6 +150,7 @@ def evaluate_bag(path: str | Path, predictor: Predictor, sync_tolerance: float =
         "bag": str(path), "category": d["category"], "joint_names": d["joint_names"],
         "pair": {"first_stamp_ns": first.stamp_ns, "second_stamp_ns": second.stamp_ns,
                  "first_pose": first.pose.tolist(), "second_pose": second.pose.tolist()},
+        "held_joints": [n for n, m in zip(d["joint_names"], moved) if not m],
         "counts": replay.counts, "problems": replay.problems,
         "queries": gt.poses.tolist(),
         "extrapolated": (((gt.poses < lo) | (gt.poses > hi)).any(axis=1)).tolist(),

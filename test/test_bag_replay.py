@@ -1,6 +1,7 @@
 """The committed bags: offline replay with accuracy floors, live replay over DDS, bad bags."""
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +77,24 @@ def test_recording_one_part_of_a_cabinet(tmp_path):
         assert np.linalg.norm(target[moving] - reference[moving], axis=1).max() > 0.05
     with pytest.raises(ValueError, match="not one of the 6 movable joints"):
         record_synthetic(tmp_path / "x", Recording("cabinet", seed=11, frames=2, points=64, open_joint=6))
+
+
+def test_a_cabinet_publishing_every_joint_is_scored_on_the_one_that_opened(tmp_path, predictor):
+    one = Recording("cabinet", seed=11, frames=3, points=512, open_joint=2)
+    record_synthetic(tmp_path / "one", one)
+    d = record_synthetic(tmp_path / "all", replace(one, publish_all=True))
+    assert len(d["joint_names"]) == 6 and all(len(q) == 6 for q in d["query_poses"])
+    states = [m.msg for m in read_bag(tmp_path / "all", [JOINT_TOPIC])]
+    assert all(len(s.name) == 6 for s in states)
+    assert set(np.unique(read_ground_truth(tmp_path / "all").labels)) == {-1, 2}
+    a, b = evaluate_bag(tmp_path / "one", predictor, with_emd=False), evaluate_bag(tmp_path / "all", predictor, with_emd=False)
+    assert a["held_joints"] == [] and b["held_joints"] == [n for n in d["joint_names"] if n != "part_2_hinge"]
+    for method in ("model", "screw-fit", "identity"):  # the five held joints change nothing
+        for metric, value in a["methods"][method].items():
+            expected = None if value is None else pytest.approx(value, rel=1e-6, abs=1e-9)  # PTE: None on hinges
+            assert b["methods"][method][metric] == expected, (method, metric)
+    with pytest.raises(ValueError, match="publish_all needs open_joint"):
+        record_synthetic(tmp_path / "x", Recording("cabinet", seed=11, frames=2, points=64, publish_all=True))
 
 
 def test_recording_is_reproducible(tmp_path):

@@ -343,6 +343,21 @@ def test_datasets_load_together_with_joints_padded(tmp_path):
     make("few", "door", points=64)
     with pytest.raises(ValueError, match="different point counts"):
         read_manifests([tmp_path / "t", tmp_path / "few"])
+    spec = DatasetSpec(categories=["door"], objects_per_category=6, samples_per_object=2, seed=1,
+                       sample=SampleConfig(ObservationConfig(points=128), pose_units="fraction"))
+    generate(tmp_path / "frac", spec, workers=1, progress=False)
+    with pytest.raises(ValueError, match="different pose units"):
+        read_manifests([tmp_path / "t", tmp_path / "frac"])
+
+    # a dataset written before pose units has no joint_rate: it gets ones, the other keeps its own
+    for shard in (tmp_path / "c").glob("train-*.npz"):
+        old = dict(np.load(shard))
+        del old["joint_rate"]
+        np.savez(shard, **old)
+    both, t = load_splits([tmp_path / "frac", tmp_path / "c"], "train"), load_split(tmp_path / "frac", "train")
+    n = len(t["points1"])
+    np.testing.assert_array_equal(both["joint_rate"][:n], t["joint_rate"])
+    assert (both["joint_rate"][n:] == 1).all() and not (t["joint_rate"] == 1).all()
 
 
 def run_cli(*args):

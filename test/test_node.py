@@ -147,6 +147,10 @@ def test_a_joint_that_held_still_is_held(ros, scene):
     assert np.linalg.norm(pred - truth, axis=1)[moving].mean() < 0.6 * identity
     r = rig.call(rig.predict, PredictCloud.Request(joint_names=list(names), positions=[0.7, 0.6]))
     assert not r.success and "drawer_slide did not move" in r.message and "0.25" in r.message
+    # the pair was split with min_pose_delta 0.05; a larger value set later does not loosen that
+    assert rig.node.set_parameters([Parameter("min_pose_delta", value=0.5)])[0].successful
+    r = rig.call(rig.predict, PredictCloud.Request(joint_names=list(names), positions=[0.7, 0.4]))
+    assert not r.success and "drawer_slide did not move" in r.message
 
 
 def test_bad_inputs_are_refused_and_the_node_keeps_serving(ros, scene):

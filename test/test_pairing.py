@@ -1,8 +1,8 @@
-"""Frame pairing without ROS: nearest joint state within tolerance, the two-frame buffer."""
+"""Frame pairing without ROS: nearest joint state within tolerance, the two-frame buffer, held joints."""
 import numpy as np
 import pytest
 
-from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer
+from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer, held_joint_error, moved_joints
 
 S = 1_000_000_000
 
@@ -43,3 +43,15 @@ def test_two_frame_buffer():
         b.offer(Frame(4, "cam", np.zeros((64, 3)), np.array([0.1, 0.2])))
     b.clear()
     assert b.reference is None and not b.ready
+
+
+def test_joints_that_did_not_move_are_held():
+    first = Frame(0, "cam", np.zeros((64, 3)), np.array([0.0, 1.0, 0.3]))
+    second = Frame(1, "cam", np.zeros((64, 3)), np.array([0.5, 1.01, 0.3]))
+    moved = moved_joints(first, second, 0.05)
+    np.testing.assert_array_equal(moved, [True, False, False])
+    names = ["door", "left", "right"]
+    assert held_joint_error(np.array([[0.9, 1.0, 0.3], [-0.2, 1.04, 0.26]]), first, moved, 0.05, names) is None
+    error = held_joint_error(np.array([[0.9, 1.0, 0.3], [0.9, 1.0, 0.4]]), first, moved, 0.05, names)
+    assert "left, right did not move" in error and "[1.0, 0.3]" in error
+    assert held_joint_error(np.array([[0.9, 1.0, 0.4]]), first, moved, 0.2, names) is None  # the pair's own bound

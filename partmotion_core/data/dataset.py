@@ -187,6 +187,9 @@ def read_manifests(roots: Sequence[str | Path]) -> dict:
     points = sorted({m["points"] for m in manifests})
     if len(points) > 1:
         raise ValueError(f"the datasets have different point counts ({points}); generate them alike")
+    units = sorted({m["spec"]["sample"].get("pose_units", "joint") for m in manifests})
+    if len(units) > 1:  # φ would mean two things in one model
+        raise ValueError(f"the datasets have different pose units ({', '.join(units)}); generate them alike")
     return {"spec": manifests[0]["spec"], "specs": [m["spec"] for m in manifests], "points": points[0],
             "n_joints": max(m["n_joints"] for m in manifests),
             "categories": sorted({c for m in manifests for c in m["categories"]})}
@@ -211,6 +214,7 @@ def load_splits(roots: Sequence[str | Path], split: str) -> dict[str, np.ndarray
     if not parts:
         return {}
     n_joints = max(d["pose1"].shape[1] for d in parts)
-    parts = [pad_joints(d, n_joints) for d in parts]
+    # a dataset from before pose units has no joint_rate: φ in joint units, one per unit of φ
+    parts = [pad_joints({"joint_rate": np.ones(d["pose1"].shape, np.float32), **d}, n_joints) for d in parts]
     keys = [k for k in parts[0] if all(k in d for d in parts[1:])]
     return {k: np.concatenate([d[k] for d in parts]) for k in keys}
