@@ -30,13 +30,13 @@ BUNDLED = sorted(p.name for p in BAGS.iterdir() if (p / "metadata.yaml").is_file
 # learned model and the classical screw fit: bags/README.md gives the measured values; each floor
 # here is that value plus a margin of 0.05 (0.1 for the model on clouds unlike its training data).
 FLOORS = {
-    "door": {"model": 0.20, "screw-fit": 0.15},
-    "drawer": {"model": 0.53, "screw-fit": 1.05},
-    "fridge_two_doors": {"model": 0.96, "screw-fit": 1.05},
-    "laptop_partial": {"model": 0.26, "screw-fit": 0.35},
-    "microwave_joint_rate": {"model": 0.45, "screw-fit": 0.15},
-    "oven_noisy": {"model": 0.44, "screw-fit": 0.35},
-    "cabinet_one_door": {"model": 0.39, "screw-fit": 0.38},
+    "door": {"model": 0.21, "screw-fit": 0.15},
+    "drawer": {"model": 0.44, "screw-fit": 1.05},
+    "fridge_two_doors": {"model": 0.92, "screw-fit": 1.05},
+    "laptop_partial": {"model": 0.25, "screw-fit": 0.35},
+    "microwave_joint_rate": {"model": 0.39, "screw-fit": 0.15},
+    "oven_noisy": {"model": 0.45, "screw-fit": 0.35},
+    "cabinet_one_door": {"model": 0.42, "screw-fit": 0.38},
 }
 
 needs_model = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
