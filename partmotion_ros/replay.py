@@ -166,7 +166,8 @@ def format_bag_report(report: dict) -> str:
     lines = [f"{report['bag']} ({report['category']}, joints {', '.join(report['joint_names'])})",
              f"pair: {np.round(pair['first_pose'], 3).tolist()} -> {np.round(pair['second_pose'], 3).tolist()}, "
              f"{len(report['queries'])} queries ({sum(report['extrapolated'])} extrapolated)"
-             + (f"; EMD floor {floor:.2f}" if floor is not None else ""),
+             + (f"; EMD floor {floor:.2f}" if floor is not None else "")
+             + (f"; held (did not move): {', '.join(report['held_joints'])}" if report.get("held_joints") else ""),
              "| method | EMD | CD | EPE | EPE moving | ×identity | PAE ° | PTE |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     ident = report["methods"]["identity"]["epe_moving"]
     for name, m in report["methods"].items():

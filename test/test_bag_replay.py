@@ -21,7 +21,7 @@ from partmotion_ros.node import PartMotionNode
 from partmotion_ros.player import play, rclpy_qos
 from partmotion_ros.pointcloud2 import read_xyz
 from partmotion_ros.record import CLOUD_TOPIC, GT_TARGETS, JOINT_TOPIC, Recording, record_synthetic
-from partmotion_ros.replay import evaluate_bag, read_ground_truth, replay_pairs
+from partmotion_ros.replay import evaluate_bag, format_bag_report, read_ground_truth, replay_pairs
 
 BAGS = Path(__file__).resolve().parent.parent / "bags"
 BUNDLED = sorted(p.name for p in BAGS.iterdir() if (p / "metadata.yaml").is_file())
@@ -89,6 +89,7 @@ def test_a_cabinet_publishing_every_joint_is_scored_on_the_one_that_opened(tmp_p
     assert set(np.unique(read_ground_truth(tmp_path / "all").labels)) == {-1, 2}
     a, b = evaluate_bag(tmp_path / "one", predictor, with_emd=False), evaluate_bag(tmp_path / "all", predictor, with_emd=False)
     assert a["held_joints"] == [] and b["held_joints"] == [n for n in d["joint_names"] if n != "part_2_hinge"]
+    assert "held" not in format_bag_report(a) and "held (did not move): part_0" in format_bag_report(b)
     for method in ("model", "screw-fit", "identity"):  # the five held joints change nothing
         for metric, value in a["methods"][method].items():
             expected = None if value is None else pytest.approx(value, rel=1e-6, abs=1e-9)  # PTE: None on hinges
