@@ -95,8 +95,7 @@ class Batches:
         j = data["pose1"].shape[1]
         if j > n_joints:
             raise ValueError(f"the data has {j} joints, the model takes {n_joints}")
-        rate = data.get("joint_rate", np.ones(data["pose1"].shape, np.float32))  # datasets from before pose units
-        data = pad_joints({**data, "joint_rate": rate}, n_joints)
+        data = pad_joints(data, n_joints)
         self.t = {k: torch.from_numpy(np.ascontiguousarray(data[k])) for k in ("points1", "points2", "points3", "target1", "labels1", "labels3")}
         for k in ("pose1", "pose2", "pose3", "joint_axis", "joint_point", "joint_rate"):
             self.t[k] = torch.from_numpy(data[k].astype(np.float32))

@@ -197,7 +197,10 @@ def read_manifests(roots: Sequence[str | Path]) -> dict:
 
 def pad_joints(data: dict[str, np.ndarray], n_joints: int) -> dict[str, np.ndarray]:
     """Stacked samples with their per-joint arrays padded along the joint axis to n_joints, with
-    the fills `stack` uses (joint_mask False)."""
+    the fills `stack` uses (joint_mask False). A dataset from before pose units has no joint_rate:
+    φ is then in joint units, one per unit of φ."""
+    data = {"joint_rate": np.ones(data["pose1"].shape, np.float32), **data}
+
     def pad(key: str, x: np.ndarray) -> np.ndarray:
         fill = False if key == "joint_mask" else _JOINT_FIELDS.get(key)
         if fill is None or x.shape[1] == n_joints:
@@ -214,7 +217,6 @@ def load_splits(roots: Sequence[str | Path], split: str) -> dict[str, np.ndarray
     if not parts:
         return {}
     n_joints = max(d["pose1"].shape[1] for d in parts)
-    # a dataset from before pose units has no joint_rate: φ in joint units, one per unit of φ
-    parts = [pad_joints({"joint_rate": np.ones(d["pose1"].shape, np.float32), **d}, n_joints) for d in parts]
+    parts = [pad_joints(d, n_joints) for d in parts]
     keys = [k for k in parts[0] if all(k in d for d in parts[1:])]
     return {k: np.concatenate([d[k] for d in parts]) for k in keys}
