@@ -48,6 +48,7 @@ def bench_data(samples: int = 1000, points: int = 2048) -> None:
 def _latency_child(checkpoint: str | None) -> None:
     """Runs in a fresh process so that its peak RSS is the model's alone; prints JSON."""
     from .predictor import DEFAULT_CHECKPOINT, Predictor
+    from .refine import RefineConfig
 
     torch.set_num_threads(2)
     path = checkpoint or (str(DEFAULT_CHECKPOINT) if DEFAULT_CHECKPOINT.is_file() else None)
@@ -73,7 +74,13 @@ def _latency_child(checkpoint: str | None) -> None:
         p.predict(state, np.linspace(0, 1, 16))
         many.append(time.perf_counter() - t)
     warm = slice(3, None)  # the first calls pay for lazy initialisation
-    print(json.dumps({"checkpoint": path, "encode": enc[warm], "one": one[warm], "many": many[warm],
+    refined = Predictor(p.model, p.checkpoint, refine=RefineConfig())
+    refine = []
+    for i in range(6):
+        t = time.perf_counter()
+        refined.encode(c1, 0.2, c2, 0.9, seed=i)
+        refine.append(time.perf_counter() - t)
+    print(json.dumps({"checkpoint": path, "encode": enc[warm], "one": one[warm], "many": many[warm], "refine": refine[1:],
                       "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 
 
@@ -86,6 +93,7 @@ def bench_model(checkpoint: str | None = None) -> None:
         ("predict, 1 pose, p50 / p95", f"{ms(r['one'])} / {ms(r['one'], 95)}", "p50 ≤ 15 ms"),
         ("predict, 16 poses in one call, p50 / p95", f"{ms(r['many'])} / {ms(r['many'], 95)}", "≤ 80 ms"),
         ("peak RSS of that process", f"{r['rss_mb']:.0f} MB", "≤ 1536 MB"),
+        ("encode with refinement (RefineConfig(): 30 steps, 1024 points), p50", ms(r["refine"]), "opt-in"),
     ])
     bench_screw_fit()
     bench_training()

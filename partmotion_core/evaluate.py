@@ -25,6 +25,7 @@ from .data.dataset import load_split, read_manifest
 from .data.render import prediction_sheet
 from .metrics import emd, sample_metrics
 from .model import PartMotionModel
+from .refine import RefineConfig, refine_decoder
 
 METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte")
 Method = Callable[[dict[str, np.ndarray], int], np.ndarray]  # (data, sample index) -> predicted I1 at φ3
@@ -48,7 +49,9 @@ def first_per_category(data: dict[str, np.ndarray]) -> list[int]:
     return sorted(np.unique(data["category"], return_index=True)[1].tolist())
 
 
-def model_method(model: PartMotionModel, device: str = "cpu", seed: int = 0) -> Method:
+def model_method(model: PartMotionModel, device: str = "cpu", seed: int = 0,
+                 refine: RefineConfig | None = None) -> Method:
+    """The model on the sample's frames; with `refine`, its decoder first fitted to the second frame."""
     n_joints = model.cfg.n_joints
 
     def pad(x, fill=0.0):
@@ -64,7 +67,13 @@ def model_method(model: PartMotionModel, device: str = "cpu", seed: int = 0) -> 
         t = lambda x: torch.as_tensor(x, device=device).unsqueeze(0)  # noqa: E731
         mask = t(pad(data["joint_mask"][i], False))
         enc = model.encode(t(data["points1"][i][s1]), t(pad(data["pose1"][i])), t(data["points2"][i][s2]), t(pad(data["pose2"][i])), mask)
-        return model.decode(enc, t(data["points1"][i]), t(pad(data["pose3"][i])))[0].cpu().numpy()
+        x1 = t(data["points1"][i])
+        if refine is None:
+            return model.decode(enc, x1, t(pad(data["pose3"][i])))[0].cpu().numpy()
+        feat = model.query(enc, x1)
+        decoder = refine_decoder(model, enc, feat, x1, t(data["points2"][i]), refine, seed=i)
+        rot, tr = model.transforms_of(enc, feat, t(pad(data["pose3"][i])), decoder)
+        return (torch.einsum("bmij,bmj->bmi", rot, x1) + tr)[0].cpu().numpy()
 
     return predict
 
@@ -142,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--per-category", type=int, default=None, help="evaluate at most this many samples per category")
     p.add_argument("--no-emd", action="store_true", help="skip the exact EMD (slow for large clouds)")
     p.add_argument("--no-baseline", action="store_true", help="skip the classical screw-fit baseline")
+    p.add_argument("--refine-steps", type=int, default=0,
+                   help="also report the model with its decoder fitted to each pair's second frame (this many steps)")
     p.add_argument("--figure", type=Path, default=None, help="PNG of one sample per category: inputs, predictions, truth")
     args = p.parse_args(argv)
     try:
@@ -153,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"split '{args.split}' of {args.data} is empty")
         model, _ = load_checkpoint(args.checkpoint)
         methods: dict[str, Method] = {"model": model_method(model)}
+        if args.refine_steps:
+            methods["model + refine"] = model_method(model, refine=RefineConfig(steps=args.refine_steps))
         if args.ablation is not None:
             methods["w/o NIR"] = model_method(load_checkpoint(args.ablation)[0])
         if not args.no_baseline:

@@ -533,10 +533,12 @@ class PartMotionModel(nn.Module):
         """What the screw decoder's motion is scaled by, per joint (B, J); padded joints are 0."""
         return screw_scale(enc.pose1, enc.pose2, pose3, enc.mask, self.cfg.observed_screw)
 
-    def transforms_of(self, enc: Encoding, feat: torch.Tensor, pose3: torch.Tensor):
-        """(R, t) from decoder features already queried; pose3 (B, J), B may broadcast enc's 1."""
+    def transforms_of(self, enc: Encoding, feat: torch.Tensor, pose3: torch.Tensor,
+                      decoder: MotionDecoder | None = None):
+        """(R, t) from decoder features already queried; pose3 (B, J), B may broadcast enc's 1.
+        decoder: a refined copy (partmotion_core.refine) in place of the trained one."""
         mu3 = self.pose(pose3, enc.mask.expand(len(pose3), -1))
-        return self.decoder(feat.expand(len(pose3), -1, -1), mu3, self.delta(enc, pose3))
+        return (decoder or self.decoder)(feat.expand(len(pose3), -1, -1), mu3, self.delta(enc, pose3))
 
     def decode(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor) -> torch.Tensor:
         """Î3 = T·xyz for points (B, M, 3) at target poses (B, J)."""

@@ -2,6 +2,7 @@
 
     from partmotion_core import Predictor
     p = Predictor.load()                              # the shipped default checkpoint
+    p = Predictor.load(refine=RefineConfig())         # or: each encode also fits the decoder to the pair
     state = p.encode(cloud1, pose1, cloud2, pose2)    # (N, 3) clouds in any metric frame
     clouds = p.predict(state, poses)                  # (Q,) or (Q, J) -> (Q, N1, 3)
 
@@ -22,7 +23,8 @@ import torch
 from .baselines import ScrewFit, fit_screws
 from .checkpoint import load_checkpoint
 from .data.samples import canonical_frame
-from .model import Encoding, PartMotionModel
+from .model import Encoding, MotionDecoder, PartMotionModel
+from .refine import RefineConfig, refine_decoder
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.pt"
 MIN_POINTS = 64
@@ -41,6 +43,7 @@ class PairState:
     pose2: np.ndarray
     unit: np.ndarray  # (J,) joint units per canonical unit (scale for prismatic, 1 for revolute)
     features: torch.Tensor  # (1, N1, C) decoder inputs of cloud1's points, computed once
+    decoder: MotionDecoder | None = None  # this pair's refined decoder (Predictor.refine), else the trained one
 
     @property
     def n_joints(self) -> int:
@@ -98,14 +101,19 @@ def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int | None =
 
 
 class Predictor:
-    def __init__(self, model: PartMotionModel, checkpoint: dict | None = None, device: str = "cpu"):
+    def __init__(self, model: PartMotionModel, checkpoint: dict | None = None, device: str = "cpu",
+                 refine: RefineConfig | None = None):
+        if refine is not None and model.decoder.kind != "screw":
+            raise ValueError("refinement needs a checkpoint with the screw decoder")
         self.model = model.eval().to(device)
         self.device = device
         self.checkpoint = checkpoint or {}
+        self.refine = refine  # None: predict with the trained decoder (partmotion_core.refine)
 
     @classmethod
-    def load(cls, path: str | Path | None = None, device: str = "cpu") -> "Predictor":
-        """Load a checkpoint (default: the one shipped with the package). device: cpu, cuda or auto."""
+    def load(cls, path: str | Path | None = None, device: str = "cpu", refine: RefineConfig | None = None) -> "Predictor":
+        """Load a checkpoint (default: the one shipped with the package). device: cpu, cuda or auto.
+        refine: fit a copy of the decoder to each encoded pair's second frame (see refine.py)."""
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
@@ -113,7 +121,7 @@ class Predictor:
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError("device 'cuda' was asked for but CUDA is not available")
         model, ckpt = load_checkpoint(path or DEFAULT_CHECKPOINT, device)
-        return cls(model, ckpt, device)
+        return cls(model, ckpt, device, refine)
 
     @property
     def max_joints(self) -> int:
@@ -151,10 +159,12 @@ class Predictor:
 
         mask = torch.zeros(self.max_joints, dtype=torch.bool, device=self.device)
         mask[: p1.size] = True
+        x1, x2 = canon(c1), canon(c2)
         enc = self.model.encode(canon(self._resample(c1, rng)), self._pad(p1 / unit)[None],
                                 canon(self._resample(c2, rng)), self._pad(p2 / unit)[None], mask[None])
-        features = torch.cat([self.model.query(enc, chunk) for chunk in canon(c1).split(_CHUNK, dim=1)], dim=1)
-        return PairState(enc, c1, center, scale, p1, p2, unit, features)
+        features = torch.cat([self.model.query(enc, chunk) for chunk in x1.split(_CHUNK, dim=1)], dim=1)
+        decoder = None if self.refine is None else refine_decoder(self.model, enc, features, x1, x2, self.refine, seed)
+        return PairState(enc, c1, center, scale, p1, p2, unit, features, decoder)
 
     @torch.no_grad()
     def predict(self, state: PairState, poses) -> np.ndarray:
@@ -165,7 +175,7 @@ class Predictor:
         out = np.empty((len(q), len(x), 3))
         step = max(1024, _CHUNK // len(q))  # all poses of a chunk in one pass
         for start in range(0, len(x), step):
-            rot, t = self.model.transforms_of(state.encoding, state.features[:, start:start + step], targets)
+            rot, t = self.model.transforms_of(state.encoding, state.features[:, start:start + step], targets, state.decoder)
             moved = torch.einsum("qmij,mj->qmi", rot, x[start:start + step]) + t
             out[:, start:start + step] = moved.double().cpu().numpy() * state.scale + state.center
         return out

@@ -26,6 +26,7 @@ from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
 from partmotion_core.predictor import PairState, Predictor, ScrewFitPredictor, ScrewFitState
+from partmotion_core.refine import RefineConfig
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake, stamp_msg
 from partmotion_ros.pairing import Frame, held_joint_error, moved_joints
 from partmotion_ros.pointcloud2 import create_cloud
@@ -44,6 +45,8 @@ class PartMotionNode(Node):
         d("method", DEFAULT_METHOD, "screw-fit: the classical baseline (no learning, joints in radians/metres); model: the learned model")
         d("model_path", "", "checkpoint to load; empty: the shipped default model")
         d("device", "cpu", "cpu, cuda or auto")
+        d("refine_steps", 0, "model only: fit a copy of the decoder to each pair's second frame in this many steps "
+          "(30 cost about four encodes); 0: off", integer_range=(0, 10_000))
         d("num_points", 0, "points per predicted cloud (a subset of the first frame); 0: all of them", integer_range=(0, 10_000_000))
         d("min_pose_delta", MIN_POSE_DELTA, "least joint change (joint units) between the two frames of a pair", float_range=(1e-6, 1e3))
         d("sync_tolerance", SYNC_TOLERANCE, "largest time gap (s) between a cloud and its joint state", float_range=(0.0, 10.0))
@@ -77,8 +80,10 @@ class PartMotionNode(Node):
             if method == "screw-fit":
                 self.predictor = ScrewFitPredictor()
             elif method == "model":
+                steps = self.get_parameter("refine_steps").value
                 self.predictor = Predictor.load(self.get_parameter("model_path").value or None,
-                                                device=self.get_parameter("device").value)
+                                                device=self.get_parameter("device").value,
+                                                refine=RefineConfig(steps=steps) if steps else None)
             else:
                 raise ValueError(f"method must be 'model' or 'screw-fit', got '{method}'")
         except (ValueError, FileNotFoundError) as e:
@@ -86,6 +91,7 @@ class PartMotionNode(Node):
             self.get_logger().error(self.last_error)
 
         self._jobs: queue.Queue[tuple[Frame, Frame] | None] = queue.Queue(maxsize=1)
+        self._stopping = threading.Event()  # set by destroy_node: an encode still running publishes nothing
         self._worker = threading.Thread(target=self._encode_loop, name="partmotion-encode", daemon=True)
         self._worker.start()
 
@@ -124,7 +130,7 @@ class PartMotionNode(Node):
                 return SetParametersResult(successful=False, reason=f"{p.name} takes x, y, z (or one value for no crop)")
             if p.name == "device" and p.value not in ("cpu", "cuda", "auto"):
                 return SetParametersResult(successful=False, reason="device must be cpu, cuda or auto")
-            if p.name in ("method", "model_path", "device", "cloud_topic", "joint_state_topic", "joint_names"):
+            if p.name in ("method", "model_path", "device", "refine_steps", "cloud_topic", "joint_state_topic", "joint_names"):
                 if self.get_parameter(p.name).value != p.value:
                     return SetParametersResult(successful=False, reason=f"{p.name} is read at start-up; restart the node to change it")
         # All checks passed: apply the values the intake reads on every message.
@@ -190,6 +196,8 @@ class PartMotionNode(Node):
                 self.state, self.state_pair, self.state_moved, self.state_bound = state, pair, moved, bound
                 self.encode_ms = (time.perf_counter() - t) * 1000
                 self.counts["encodes"] += 1
+            if self._stopping.is_set():  # destroyed while this pair encoded (a long refinement)
+                return
             self.publish_status()
 
     # -- services -----------------------------------------------------------------------------
@@ -294,6 +302,7 @@ class PartMotionNode(Node):
         self.status_pub.publish(msg)
 
     def destroy_node(self) -> None:
+        self._stopping.set()
         try:
             self._jobs.get_nowait()
         except queue.Empty:

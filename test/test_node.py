@@ -101,9 +101,9 @@ class Rig:
         raise AssertionError("the pair never became ready")
 
 
-@pytest.mark.parametrize("method", ["model", "screw-fit"])
-def test_full_flow_predicts_the_laptop(ros, scene, method):
-    rig = Rig(ros, method=method)
+@pytest.mark.parametrize("method,refine_steps", [("model", 0), ("screw-fit", 0), ("model", 30)])
+def test_full_flow_predicts_the_laptop(ros, scene, method, refine_steps):
+    rig = Rig(ros, method=method, refine_steps=refine_steps)
     rig.send_pair(scene)
     r = rig.call(rig.predict, PredictCloud.Request(joint_names=["lid_hinge"], positions=QUERIES))
     assert r.success, r.message
@@ -198,6 +198,7 @@ def test_parameter_validation(ros):
     assert not node.set_parameters([Parameter("min_pose_delta", value=-1.0)])[0].successful
     assert not node.set_parameters([Parameter("device", value="gpu")])[0].successful
     assert not node.set_parameters([Parameter("cloud_topic", value="elsewhere")])[0].successful
+    assert not node.set_parameters([Parameter("refine_steps", value=5)])[0].successful
     assert not node.set_parameters([Parameter("crop_min", value=[0.0, 1.0])])[0].successful
     assert node.set_parameters([Parameter("min_pose_delta", value=0.2)])[0].successful
     assert node.intake.buffer.min_pose_delta == 0.2
