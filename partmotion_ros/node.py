@@ -19,6 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # RCLError, as rclpy's own modules take it
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState, PointCloud2
@@ -196,9 +197,15 @@ class PartMotionNode(Node):
                 self.state, self.state_pair, self.state_moved, self.state_bound = state, pair, moved, bound
                 self.encode_ms = (time.perf_counter() - t) * 1000
                 self.counts["encodes"] += 1
-            if self._stopping.is_set():  # destroyed while this pair encoded (a long refinement)
+            # Destroyed or shut down (a signal) while this pair encoded: the publisher is gone.
+            if self._stopping.is_set() or not self.context.ok():
                 return
-            self.publish_status()
+            try:
+                self.publish_status()
+            except _rclpy.RCLError:
+                if self.context.ok():
+                    raise
+                return  # the shutdown landed between the check and the publish
 
     # -- services -----------------------------------------------------------------------------
     def _on_reset(self, request, response):
