@@ -68,12 +68,8 @@ def model_method(model: PartMotionModel, device: str = "cpu", seed: int = 0,
         mask = t(pad(data["joint_mask"][i], False))
         enc = model.encode(t(data["points1"][i][s1]), t(pad(data["pose1"][i])), t(data["points2"][i][s2]), t(pad(data["pose2"][i])), mask)
         x1 = t(data["points1"][i])
-        if refine is None:
-            return model.decode(enc, x1, t(pad(data["pose3"][i])))[0].cpu().numpy()
-        feat = model.query(enc, x1)
-        decoder = refine_decoder(model, enc, feat, x1, t(data["points2"][i]), refine, seed=i)
-        rot, tr = model.transforms_of(enc, feat, t(pad(data["pose3"][i])), decoder)
-        return (torch.einsum("bmij,bmj->bmi", rot, x1) + tr)[0].cpu().numpy()
+        decoder = None if refine is None else refine_decoder(model, enc, model.query(enc, x1), x1, t(data["points2"][i]), refine, seed=i)
+        return model.decode(enc, x1, t(pad(data["pose3"][i])), decoder)[0].cpu().numpy()
 
     return predict
 

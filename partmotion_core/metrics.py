@@ -140,6 +140,13 @@ def sinkhorn_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.T
     return (weight_pred * per_point).sum() / weight_pred.sum()
 
 
+def chamfer_loss(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Differentiable Chamfer distance between (M, 3) and (K, 3): the sum of the two directions'
+    mean nearest-neighbour distances (test-time refinement, where no correspondences exist)."""
+    d = torch.cdist(a, b)
+    return d.min(dim=1).values.mean() + d.min(dim=0).values.mean()
+
+
 def epe_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     """Weighted mean (Huber) end-point distance (needs the generator's point correspondences)."""
     d = (pred - target).norm(dim=-1)

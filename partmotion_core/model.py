@@ -525,9 +525,9 @@ class PartMotionModel(nn.Module):
         # and the screw's pivot an absolute position.
         return torch.cat([f, interpolate(enc.points1, enc.cues1, xyz), xyz], dim=-1)
 
-    def transforms(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor):
-        """Per-point (R, t) moving each point from φ1 to φ3."""
-        return self.transforms_of(enc, self.query(enc, xyz), pose3)
+    def transforms(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None):
+        """Per-point (R, t) moving each point from φ1 to φ3 (decoder: see transforms_of)."""
+        return self.transforms_of(enc, self.query(enc, xyz), pose3, decoder)
 
     def delta(self, enc: Encoding, pose3: torch.Tensor) -> torch.Tensor:
         """What the screw decoder's motion is scaled by, per joint (B, J); padded joints are 0."""
@@ -540,9 +540,10 @@ class PartMotionModel(nn.Module):
         mu3 = self.pose(pose3, enc.mask.expand(len(pose3), -1))
         return (decoder or self.decoder)(feat.expand(len(pose3), -1, -1), mu3, self.delta(enc, pose3))
 
-    def decode(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor) -> torch.Tensor:
-        """Î3 = T·xyz for points (B, M, 3) at target poses (B, J)."""
-        rot, t = self.transforms(enc, xyz, pose3)
+    def decode(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor,
+               decoder: MotionDecoder | None = None) -> torch.Tensor:
+        """Î3 = T·xyz for points (B, M, 3) at target poses (B, J) (decoder: see transforms_of)."""
+        rot, t = self.transforms(enc, xyz, pose3, decoder)
         return torch.einsum("bmij,bmj->bmi", rot, xyz) + t
 
     def forward(self, points1, pose1, points2, pose2, pose3, mask, return_screw: bool = False):

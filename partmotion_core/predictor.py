@@ -24,7 +24,7 @@ from .baselines import ScrewFit, fit_screws
 from .checkpoint import load_checkpoint
 from .data.samples import canonical_frame
 from .model import Encoding, MotionDecoder, PartMotionModel
-from .refine import RefineConfig, refine_decoder
+from .refine import RefineConfig, check_refinable, refine_decoder
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.pt"
 MIN_POINTS = 64
@@ -103,8 +103,8 @@ def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int | None =
 class Predictor:
     def __init__(self, model: PartMotionModel, checkpoint: dict | None = None, device: str = "cpu",
                  refine: RefineConfig | None = None):
-        if refine is not None and model.decoder.kind != "screw":
-            raise ValueError("refinement needs a checkpoint with the screw decoder")
+        if refine is not None:
+            check_refinable(model)  # at load time, not at the first pair
         self.model = model.eval().to(device)
         self.device = device
         self.checkpoint = checkpoint or {}
@@ -159,11 +159,11 @@ class Predictor:
 
         mask = torch.zeros(self.max_joints, dtype=torch.bool, device=self.device)
         mask[: p1.size] = True
-        x1, x2 = canon(c1), canon(c2)
+        x1 = canon(c1)
         enc = self.model.encode(canon(self._resample(c1, rng)), self._pad(p1 / unit)[None],
                                 canon(self._resample(c2, rng)), self._pad(p2 / unit)[None], mask[None])
         features = torch.cat([self.model.query(enc, chunk) for chunk in x1.split(_CHUNK, dim=1)], dim=1)
-        decoder = None if self.refine is None else refine_decoder(self.model, enc, features, x1, x2, self.refine, seed)
+        decoder = None if self.refine is None else refine_decoder(self.model, enc, features, x1, canon(c2), self.refine, seed)
         return PairState(enc, c1, center, scale, p1, p2, unit, features, decoder)
 
     @torch.no_grad()

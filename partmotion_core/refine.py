@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from .metrics import chamfer_loss
 from .model import Encoding, MotionDecoder, PartMotionModel
 
 
@@ -33,10 +34,10 @@ class RefineConfig:
             raise ValueError(f"refinement needs lr > 0 and anchor ≥ 0, got {self.lr} and {self.anchor}")
 
 
-def chamfer(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Sum of the two directions' mean nearest-neighbour distances between (M, 3) and (K, 3)."""
-    d = torch.cdist(a, b)
-    return d.min(dim=1).values.mean() + d.min(dim=0).values.mean()
+def check_refinable(model: PartMotionModel) -> None:
+    """ValueError unless the model's decoder is the screw decoder (its outputs are what is anchored)."""
+    if model.decoder.kind != "screw":
+        raise ValueError("refinement needs a checkpoint with the screw decoder")
 
 
 def refine_decoder(model: PartMotionModel, enc: Encoding, features: torch.Tensor, points1: torch.Tensor,
@@ -44,8 +45,7 @@ def refine_decoder(model: PartMotionModel, enc: Encoding, features: torch.Tensor
     """A copy of model's decoder fitted so that T(φ2) moves points1 onto points2.
 
     features (1, M, C): decoder inputs at points1 (1, M, 3); points2 (1, K, 3); both canonical."""
-    if model.decoder.kind != "screw":
-        raise ValueError("refinement needs a checkpoint with the screw decoder")
+    check_refinable(model)
     rng = np.random.default_rng(seed)
     take1 = torch.as_tensor(rng.permutation(points1.shape[1])[: cfg.points], device=points1.device)
     take2 = torch.as_tensor(rng.permutation(points2.shape[1])[: cfg.points], device=points2.device)
@@ -61,7 +61,7 @@ def refine_decoder(model: PartMotionModel, enc: Encoding, features: torch.Tensor
             y = decoder.screw(f1)
             rot, t = decoder.apply_screw(y, delta2)
             moved = torch.einsum("bmij,bmj->bmi", rot, x1)[0] + t[0]
-            loss = chamfer(moved, x2) + cfg.anchor * (y - y0).pow(2).mean()
+            loss = chamfer_loss(moved, x2) + cfg.anchor * (y - y0).pow(2).mean()
             loss.backward()
             opt.step()
     return decoder.eval().requires_grad_(False)

@@ -10,7 +10,7 @@ from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.samples import SampleConfig, make_sample
 from partmotion_core.model import ModelConfig, PartMotionModel
-from partmotion_core.refine import chamfer
+from partmotion_core.metrics import chamfer_loss
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +22,6 @@ def scissors():
 
 
 def test_refinement_fits_the_second_frame_on_a_copy(scissors):
-    torch.set_num_threads(1)
     plain = Predictor.load()
     trained = {k: v.clone() for k, v in plain.model.decoder.state_dict().items()}
     refined = Predictor(plain.model, plain.checkpoint, refine=RefineConfig(steps=30))
@@ -31,7 +30,7 @@ def test_refinement_fits_the_second_frame_on_a_copy(scissors):
     before, after = plain.encode(*args), refined.encode(*args)
 
     def at_pose2(state):
-        return chamfer(torch.as_tensor(plain.predict(state, s.pose2)[0]), torch.as_tensor(s.points2, dtype=torch.float64))
+        return chamfer_loss(torch.as_tensor(plain.predict(state, s.pose2)[0]), torch.as_tensor(s.points2, dtype=torch.float64))
 
     assert at_pose2(after) < 0.8 * at_pose2(before)
     moving = s.labels1 >= 0
