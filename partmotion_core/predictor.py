@@ -19,8 +19,10 @@ from typing import Sequence
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
-from .baselines import ScrewFit, fit_screws
+from .articulation import Articulation, InitialGuess, fit_articulation, guess_from_rigid, guesses_from_decoded_screws
+from .baselines import fit_screws
 from .checkpoint import load_checkpoint
 from .data.samples import canonical_frame
 from .model import Encoding, MotionDecoder, PartMotionModel
@@ -181,12 +183,17 @@ class Predictor:
         return out
 
 
-@dataclass
-class ScrewFitState:
-    """A frame pair encoded by the classical baseline: its fitted screws and I1's segmentation."""
+FIT_POINTS = 2048  # points of each cloud the articulation fit works on (work per pair is bounded)
 
-    fit: ScrewFit
+
+@dataclass
+class FitState:
+    """A frame pair whose joints were fitted (partmotion_core.articulation): the fitted joints and
+    the part label of every point of cloud1 (0 static, k + 1 moved by articulation.joints[k])."""
+
+    articulation: Articulation
     cloud1: np.ndarray
+    labels: np.ndarray
     pose1: np.ndarray
     pose2: np.ndarray
 
@@ -195,15 +202,66 @@ class ScrewFitState:
         return len(self.pose1)
 
 
-class ScrewFitPredictor:
-    """The classical baseline (partmotion_core.baselines) behind the Predictor's encode/predict API.
+def _fit_pair(c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, guesses_of, units_known: bool,
+              seed: int) -> FitState:
+    """The articulation fit on at most FIT_POINTS points of each cloud, started from
+    guesses_of(indices into c1), then every point of c1 labelled like its nearest fitted point."""
+    rng = np.random.default_rng(seed)
+    i1 = np.sort(rng.permutation(len(c1))[:FIT_POINTS])
+    i2 = np.sort(rng.permutation(len(c2))[:FIT_POINTS])
+    guesses = guesses_of(i1, i2)
+    if units_known:
+        guesses = [InitialGuess(g.joint, g.type, g.axis, g.pivot, g.mask, 1.0) for g in guesses]
+    art = fit_articulation(c1[i1], p1, c2[i2], p2, guesses, free_scale=not units_known)
+    labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
+    return FitState(art, c1, labels, p1, p2)
 
-    No learning and no checkpoint; revolute joints must be in radians (the fit searches hinges at
-    the angle Δφ gives) and prismatic ones in metres."""
 
-    def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> ScrewFitState:
+class HybridPredictor:
+    """The grid encoder's decoded screws as the initial guess, the articulation fit as the finish.
+
+    units_known: joints in radians and metres, so each joint moves by exactly Δφ; otherwise (φ as
+    a fraction of the range, say) the fit also finds the motion per unit of φ."""
+
+    def __init__(self, model: Predictor, units_known: bool = True):
+        self.model, self.units_known = model, units_known
+
+    def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> FitState:
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
-        return ScrewFitState(fit_screws(c1, p1, c2, p2, prism), c1, p1, p2)
+        state = self.model.encode(c1, p1, c2, p2, prism, seed)
+        with torch.no_grad():
+            y = self.model.model.decoder.screw(state.features)[0, :, : len(p1)].double().cpu().numpy()
+        y[..., 3:6] = y[..., 3:6] * state.scale + state.center  # pivots to the input frame
+        moved = np.flatnonzero(np.abs(p2 - p1) > 1e-9)
 
-    def predict(self, state: ScrewFitState, poses) -> np.ndarray:
-        return state.fit.predict(state.cloud1, check_poses(state.n_joints, poses))
+        def guesses_of(i1, i2):
+            return guesses_from_decoded_screws(c1[i1], y[i1], moved, prism, p2 - p1)
+
+        return _fit_pair(c1, p1, c2, p2, guesses_of, self.units_known, seed)
+
+    def predict(self, state: FitState, poses) -> np.ndarray:
+        return state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels)
+
+
+class ScrewFitPredictor:
+    """The classical screw fit (partmotion_core.baselines: an axis search, no learning) as the
+    initial guess, the articulation fit as the finish, behind the Predictor's encode/predict API.
+
+    No checkpoint. units_known: revolute joints in radians (the search tries hinges at the angle
+    Δφ gives) and prismatic ones in metres; otherwise angles are searched and rates fitted."""
+
+    def __init__(self, units_known: bool = True):
+        self.units_known = units_known
+
+    def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> FitState:
+        c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
+
+        def guesses_of(i1, i2):
+            fit = fit_screws(c1[i1], p1, c2[i2], p2, prism, self.units_known)
+            return [guess_from_rigid(j, bool(prism[j]), rot, t, float(p2[j] - p1[j]), fit.part == k)
+                    for k, (j, rot, t) in enumerate(fit.motions)]
+
+        return _fit_pair(c1, p1, c2, p2, guesses_of, self.units_known, seed)
+
+    def predict(self, state: FitState, poses) -> np.ndarray:
+        return state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels)

@@ -1,0 +1,496 @@
+"""The articulation fit: per moving joint a motion that obeys what a joint is, and I1's part labels.
+
+A revolute joint turns its part by exactly rate·Δφ about an axis through a pivot, with no slide
+along the axis; a prismatic joint slides it by rate·Δφ along a direction. With the joint's units
+known (radians, metres) the rate is 1 and only the axis and the pivot are free: 4 degrees of
+freedom for a hinge, 2 for a slide, not the 6 of a free rigid fit, whose angle and pitch drift.
+
+The fit alternates (EM) between
+  * labels: each point of either cloud is explained as static (it lies on the other cloud's static
+    part) or as moving (moved by the joint, forwards for I1 and backwards for I2, it lies on the
+    other cloud's moving part) and takes the better explanation. Points explained equally well
+    both ways (a drawer's walls sliding within their own planes, the points near a hinge) are
+    labelled by where the clearly moving part lies: inside its extent and connected to it;
+  * motion: Gauss–Newton on a robust (Cauchy) loss of point-to-plane distances (normals by local
+    PCA) plus a small point-to-point term, over both directions and trimmed, so occlusion and
+    the surface a part shows only in one frame do not pull it,
+until the loss stops falling. A few initial guesses are refined and the lowest final loss wins.
+Several joints are fitted one after another, the largest |Δφ| first, each on the points the
+earlier fits leave unexplained. Initial guesses come from the screw fit's axis search
+(`guesses_from_screw_fit`) or the learned model's decoded screws (`guesses_from_decoded_screws`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .data.articulated import rotation_about
+
+REVOLUTE, PRISMATIC = "revolute", "prismatic"
+MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
+MIN_CLEAR_POINTS = 20  # nor a motion that explains fewer points than this that staying put cannot
+POINT_WEIGHT = 0.1  # share of the point-to-point term beside the point-to-plane one
+OUTER_ITERS, INNER_ITERS = 12, 6  # EM rounds; Gauss–Newton steps per round
+HYPOTHESES_REFINED = 2  # starts refined in full: the guess and the best other by a one-shot score
+
+
+@dataclass
+class JointMotion:
+    """One joint's fitted motion, in the clouds' frame. pivot: a point on the axis (for a slide, a
+    point of the part). rate: the motion per unit of φ that the two frames show with the
+    magnitude left free (near 1.0 when the joint's units are radians or metres); scale: the rate
+    the predictions use (1.0 when the units are known)."""
+
+    joint: int
+    type: str
+    axis: np.ndarray
+    pivot: np.ndarray
+    scale: float = 1.0
+    rate: float = 1.0
+    residual: float = float("nan")  # robust loss per point of the fit, in units of the point spacing
+    points: int = 0  # points of I1 on the part
+    extent: float = 0.0  # the part's largest extent
+    fallback: bool = False  # the fit failed and this is the initial guess
+
+    def transform(self, dphi: float) -> tuple[np.ndarray, np.ndarray]:
+        """(R, t) of the motion by dphi units of the joint: x -> R x + t."""
+        amount = self.scale * dphi
+        if self.type == PRISMATIC:
+            return np.eye(3), amount * self.axis
+        rot = rotation_about(self.axis, amount)
+        return rot, self.pivot - rot @ self.pivot
+
+
+@dataclass
+class InitialGuess:
+    """Where a joint's fit starts: a unit axis (slide direction), a pivot and optionally the part's
+    points of I1 (a boolean mask over the fit's points) and the rate."""
+
+    joint: int
+    type: str
+    axis: np.ndarray
+    pivot: np.ndarray
+    mask: np.ndarray | None = None
+    scale: float = 1.0
+
+
+@dataclass
+class Articulation:
+    """The fitted joints and the part label of every point of I1: 0 static, k + 1 moved by
+    joints[k]."""
+
+    pose1: np.ndarray
+    pose2: np.ndarray
+    joints: list[JointMotion]
+    labels: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+    def predict(self, points1: np.ndarray, poses3: np.ndarray, labels: np.ndarray | None = None) -> np.ndarray:
+        """points1 (I1, or a cloud whose labels are given) moved to each row of poses3: (Q, N, 3)."""
+        labels = self.labels if labels is None else labels
+        poses3 = np.atleast_2d(np.asarray(poses3, dtype=float))
+        out = np.repeat(points1[None].astype(float), len(poses3), axis=0)
+        for k, jm in enumerate(self.joints):
+            sel = labels == k + 1
+            for q, p3 in enumerate(poses3):
+                rot, t = jm.transform(p3[jm.joint] - self.pose1[jm.joint])
+                out[q, sel] = points1[sel] @ rot.T + t
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# geometry
+# ---------------------------------------------------------------------------------------------
+def spacing(points: np.ndarray) -> float:
+    """Median distance from a point to its nearest neighbour."""
+    return float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+
+
+def estimate_normals(points: np.ndarray, k: int = 12) -> np.ndarray:
+    """Unit normals by local PCA: the least-variance direction of each point's k neighbours."""
+    _, idx = cKDTree(points).query(points, k=min(k, len(points)))
+    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
+    return vecs[:, :, 0]
+
+
+def tangent_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.array([1.0, 0, 0]) if abs(u[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(u, e1)
+
+
+def axis_point(pivot: np.ndarray, axis: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """The point of the line (pivot, axis) closest to `near`."""
+    return pivot + axis * float((near - pivot) @ axis)
+
+
+def cauchy(r: np.ndarray, sigma: float) -> np.ndarray:
+    return np.log1p((r / sigma) ** 2)
+
+
+class _Cloud:
+    """A cloud with its tree, normals and spacing, and trees of its labelled subsets."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = points
+        self.normals = estimate_normals(points)
+        self.tree = cKDTree(points)
+        self.gap = spacing(points)
+        self._subsets: dict[bytes, tuple[np.ndarray, cKDTree]] = {}
+
+    def subset_tree(self, subset: np.ndarray) -> tuple[np.ndarray, cKDTree]:
+        """(indices, tree) of a subset; the few subsets one EM round asks for again are cached."""
+        key = np.packbits(subset).tobytes()
+        if key not in self._subsets:
+            if len(self._subsets) >= 8:
+                self._subsets.pop(next(iter(self._subsets)))
+            idx = np.flatnonzero(subset)
+            self._subsets[key] = (idx, cKDTree(self.points[idx]))
+        return self._subsets[key]
+
+    def nearest(self, x: np.ndarray, subset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Distance and index of each point's nearest neighbour in this cloud or a subset of it."""
+        if subset is None or subset.all():
+            return self.tree.query(x)
+        idx, tree = self.subset_tree(subset)
+        d, j = tree.query(x)
+        return d, idx[j]
+
+    def surface_distance(self, x: np.ndarray, subset: np.ndarray | None = None):
+        """Distance of x to this cloud's surface (or a subset of it): point-to-plane near the
+        surface, growing with the point distance beyond one spacing. Returns (d, index)."""
+        if subset is not None and not subset.any():
+            return np.full(len(x), np.inf), np.zeros(len(x), int)
+        d, j = self.nearest(x, subset)
+        plane = np.abs(np.einsum("ij,ij->i", x - self.points[j], self.normals[j]))
+        return np.sqrt(plane ** 2 + np.maximum(0.0, d - self.gap) ** 2), j
+
+
+# ---------------------------------------------------------------------------------------------
+# the motion's parameters
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class _Params:
+    type: str
+    axis: np.ndarray
+    pivot: np.ndarray
+    scale: float
+
+    def perturbed(self, p: np.ndarray, free_scale: bool) -> "_Params":
+        """A step p in the tangent space: 2 for the axis, 2 for the pivot (hinge), 1 for the scale."""
+        e1, e2 = tangent_basis(self.axis)
+        axis = self.axis + p[0] * e1 + p[1] * e2
+        axis = axis / np.linalg.norm(axis)
+        pivot, k = self.pivot, 2
+        if self.type == REVOLUTE:
+            pivot = self.pivot + p[2] * e1 + p[3] * e2
+            k = 4
+        scale = self.scale * np.exp(p[k]) if free_scale else self.scale
+        return _Params(self.type, axis, pivot, scale)
+
+    def dof(self, free_scale: bool) -> int:
+        return (4 if self.type == REVOLUTE else 2) + int(free_scale)
+
+    def motion(self, dphi: float) -> tuple[np.ndarray, np.ndarray]:
+        return JointMotion(0, self.type, self.axis, self.pivot, self.scale).transform(dphi)
+
+
+def _move(x: np.ndarray, rt: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    return x @ rt[0].T + rt[1]
+
+
+def _inverse(rt: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    return rt[0].T, -rt[0].T @ rt[1]
+
+
+# ---------------------------------------------------------------------------------------------
+# the fit of one joint
+# ---------------------------------------------------------------------------------------------
+class _JointFit:
+    """EM over the labels of both clouds and Gauss–Newton over one joint's parameters."""
+
+    def __init__(self, c1: _Cloud, c2: _Cloud, active1: np.ndarray, active2: np.ndarray, dphi: float,
+                 free_scale: bool):
+        self.c1, self.c2, self.dphi, self.free_scale = c1, c2, dphi, free_scale
+        self.active1, self.active2 = active1, active2  # points not yet explained by another joint
+        self.gap = max(c1.gap, c2.gap)
+        self.sigma = 1.5 * self.gap  # Cauchy scale: a point spacing and a half
+
+    # --- labels ------------------------------------------------------------------------------
+    def explain(self, params: _Params, mov1: np.ndarray | None, mov2: np.ndarray | None):
+        """Static and moving costs of every point of both clouds, against the other cloud's parts
+        (the whole other cloud where no labels are known yet)."""
+        fwd = params.motion(self.dphi)
+        back = _inverse(fwd)
+        # Static: against the whole other cloud (what is left to explain), so a part's labels in
+        # one cloud cannot make the other cloud's static points look moving (a hinge post next
+        # to a door leaf); moving: against the other cloud's moving part.
+        s2, s1 = self.active2, self.active1
+        m2 = self.active2 if mov2 is None else self.active2 & mov2
+        m1 = self.active1 if mov1 is None else self.active1 & mov1
+        stat1 = self.c2.surface_distance(self.c1.points, s2)[0]
+        move1 = self.c2.surface_distance(_move(self.c1.points, fwd), m2)[0]
+        stat2 = self.c1.surface_distance(self.c2.points, s1)[0]
+        move2 = self.c1.surface_distance(_move(self.c2.points, back), m1)[0]
+        return stat1, move1, stat2, move2
+
+    def label(self, params: _Params, mov1, mov2):
+        stat1, move1, stat2, move2 = self.explain(params, mov1, mov2)
+        fwd = params.motion(self.dphi)
+        x2_in_1 = _move(self.c2.points, _inverse(fwd))  # I2 in the part's frame at φ1
+        new1 = self._resolve(stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2)
+        new2 = self._resolve(stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1)
+        return new1, new2
+
+    def _resolve(self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o):
+        """Clear labels by the better explanation; ambiguous ones (within a spacing) moving
+        when inside the clearly moving part's extent (both clouds' clear movers, in the part's
+        frame at φ1) and connected to it."""
+        margin = self.gap
+        clear_move = active & (move < stat - margin)
+        ambiguous = active & (np.abs(move - stat) <= margin)
+        clear_o = move_o < stat_o - margin
+        part = np.concatenate([x_part_frame[clear_move], x_other_part_frame[clear_o]])
+        if len(part) < 4 or not ambiguous.any() or clear_move.sum() == 0:
+            return clear_move
+        centre = part.mean(0)
+        _, _, vt = np.linalg.svd(part - centre, full_matrices=False)
+        local = (part - centre) @ vt.T
+        lo, hi = local.min(0) - self.gap, local.max(0) + self.gap
+        cand_local = (x_part_frame - centre) @ vt.T
+        inside = ambiguous & np.all((cand_local >= lo) & (cand_local <= hi), axis=1)
+        moving = clear_move.copy()
+        cand = np.flatnonzero(inside)
+        for _ in range(50):  # flood fill from the clear movers through the ambiguous points inside
+            if cand.size == 0:
+                break
+            near = cKDTree(x_own[moving]).query(x_own[cand], distance_upper_bound=3 * self.gap)[0] < np.inf
+            if not near.any():
+                break
+            moving[cand[near]] = True
+            cand = cand[~near]
+        return moving
+
+    # --- loss -------------------------------------------------------------------------------
+    def loss(self, params: _Params) -> float:
+        """Robust cost per point of both clouds, each point taking its better explanation against
+        the whole other cloud: free of the labels, so hypotheses with different parts compare."""
+        stat1, move1, stat2, move2 = self.explain(params, None, None)
+        a1, a2 = self.active1, self.active2
+        d = np.concatenate([np.minimum(stat1, move1)[a1], np.minimum(stat2, move2)[a2]])
+        return float(cauchy(d, self.sigma).mean())
+
+    def clear_movers(self, params: _Params) -> int:
+        """Points that only the motion explains (staying put leaves them two spacings farther from
+        the other cloud), the fewer of the two clouds': a motion that explains none is no joint,
+        however low its loss (the better of two explanations is never worse than staying)."""
+        stat1, move1, stat2, move2 = self.explain(params, None, None)
+        a1, a2 = self.active1, self.active2
+        return int(min((a1 & (move1 < stat1 - 2 * self.gap)).sum(), (a2 & (move2 < stat2 - 2 * self.gap)).sum()))
+
+    # --- motion -----------------------------------------------------------------------------
+    def _residuals(self, params: _Params, src1, tgt1, n1, src2, tgt2, n2):
+        """Point-to-plane and weighted point-to-point residuals of both directions."""
+        fwd = params.motion(self.dphi)
+        a = _move(src1, fwd) - tgt1
+        b = _move(src2, _inverse(fwd)) - tgt2
+        w = np.sqrt(POINT_WEIGHT)
+        return np.concatenate([np.einsum("ij,ij->i", a, n1), np.einsum("ij,ij->i", b, n2), w * a.ravel(), w * b.ravel()])
+
+    def _pairs(self, params: _Params, mov1, mov2):
+        """Trimmed nearest-neighbour pairs: I1's movers moved forward onto I2's, I2's moved back onto I1's."""
+        fwd = params.motion(self.dphi)
+        src1, src2 = self.c1.points[mov1], self.c2.points[mov2]
+        d1, t1 = self.c2.nearest(_move(src1, fwd), mov2)
+        d2, t2 = self.c1.nearest(_move(src2, _inverse(fwd)), mov1)
+        # trimmed by distance, not by share: a share would drop exactly the far points a wrong
+        # axis moves most, which say most about it
+        k1, k2 = d1 <= 3 * np.median(d1) + 2 * self.gap, d2 <= 3 * np.median(d2) + 2 * self.gap
+        t1, t2 = t1[k1], t2[k2]
+        return (src1[k1], self.c2.points[t1], self.c2.normals[t1], src2[k2], self.c1.points[t2], self.c1.normals[t2])
+
+    def gauss_newton(self, params: _Params, mov1, mov2, iters: int = INNER_ITERS) -> _Params:
+        if mov1.sum() < 3 or mov2.sum() < 3:
+            return params
+        dof = params.dof(self.free_scale)
+        for _ in range(iters):
+            src1, tgt1, n1, src2, tgt2, n2 = self._pairs(params, mov1, mov2)
+            r0 = self._residuals(params, src1, tgt1, n1, src2, tgt2, n2)
+            jac = np.empty((len(r0), dof))
+            eps = 1e-6
+            for k in range(dof):
+                step = np.zeros(dof)
+                step[k] = eps
+                jac[:, k] = (self._residuals(params.perturbed(step, self.free_scale), src1, tgt1, n1, src2, tgt2, n2) - r0) / eps
+            w = 1.0 / (1.0 + (r0 / self.sigma) ** 2)  # Cauchy weights (IRLS)
+            h = jac.T @ (w[:, None] * jac)
+            g = jac.T @ (w * r0)
+            delta = -np.linalg.solve(h + 1e-6 * np.trace(h) / dof * np.eye(dof) + 1e-12 * np.eye(dof), g)
+            params = params.perturbed(delta, self.free_scale)
+            if np.abs(delta).max() < 1e-7:
+                break
+        return params
+
+    def run(self, params: _Params, mov1: np.ndarray | None = None):
+        """EM from params (and I1's movers, if known): (params, mov1, mov2, loss)."""
+        mov1, mov2 = self.label(params, None, None) if mov1 is None else (mov1 & self.active1, self.label(params, mov1, None)[1])
+        best = (np.inf, params, mov1, mov2)
+        for _ in range(OUTER_ITERS):
+            params = self.gauss_newton(params, mov1, mov2)
+            mov1, mov2 = self.label(params, mov1, mov2)
+            loss = self.loss(params)
+            if loss >= best[0] * (1 - 1e-3):
+                if loss < best[0]:
+                    best = (loss, params, mov1, mov2)
+                break
+            best = (loss, params, mov1, mov2)
+        loss, params, mov1, mov2 = best
+        return params, mov1, mov2, loss
+
+
+# ---------------------------------------------------------------------------------------------
+# hypotheses and the whole fit
+# ---------------------------------------------------------------------------------------------
+def _alternatives(g: InitialGuess, points1: np.ndarray) -> list[_Params]:
+    """The guess, its axis reversed and (when it has a part mask) axes along the part's principal
+    directions through its box edges: the few starts a wrong learned axis or sign needs."""
+    out = [_Params(g.type, g.axis, g.pivot, g.scale), _Params(g.type, -g.axis, g.pivot, g.scale)]
+    if g.mask is not None and g.mask.sum() >= MIN_PART_POINTS:
+        part = points1[g.mask]
+        centre = part.mean(0)
+        _, _, vt = np.linalg.svd(part - centre, full_matrices=False)
+        local = (part - centre) @ vt.T
+        lo, hi = local.min(0), local.max(0)
+        for k in range(3):
+            for sign in (1.0, -1.0):
+                axis = sign * vt[k]
+                if g.type == PRISMATIC:
+                    out.append(_Params(g.type, axis, centre, g.scale))
+                    continue
+                others = [i for i in range(3) if i != k]
+                for ea in (lo[others[0]], hi[others[0]]):
+                    for eb in (lo[others[1]], hi[others[1]]):
+                        pivot = centre + ea * vt[others[0]] + eb * vt[others[1]]
+                        out.append(_Params(g.type, axis, pivot, g.scale))
+    return out
+
+
+def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, guesses: list[InitialGuess],
+                     free_scale: bool = False) -> Articulation:
+    """Fit every guessed joint between the two frames (see the module docstring).
+
+    guesses: one per moving joint (its index into the pose vectors, its type and a start).
+    free_scale: the joints' units are unknown (φ as a fraction of the range, say), so each joint's
+    motion per unit of φ is fitted too; otherwise it is 1 and only reported as `rate`."""
+    pose1, pose2 = np.atleast_1d(np.asarray(pose1, float)), np.atleast_1d(np.asarray(pose2, float))
+    c1, c2 = _Cloud(np.asarray(points1, float)), _Cloud(np.asarray(points2, float))
+    active1, active2 = np.ones(len(points1), bool), np.ones(len(points2), bool)
+    labels = np.zeros(len(points1), int)
+    joints, notes = [], []
+    for g in sorted(guesses, key=lambda g: -abs(pose2[g.joint] - pose1[g.joint])):
+        dphi = float(pose2[g.joint] - pose1[g.joint])
+        fit = _JointFit(c1, c2, active1, active2, dphi, free_scale)
+        starts = _alternatives(g, c1.points)
+        mask = None if g.mask is None else g.mask & active1
+        # the guess, and the alternatives with the best one-shot scores, are refined
+        scores = [fit.loss(s) for s in starts[1:]]
+        starts = starts[:1] + [starts[1 + i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
+        results = [fit.run(s, mask if k == 0 else None) for k, s in enumerate(starts)]
+        params, mov1, mov2, loss = min(results, key=lambda r: r[3])
+        if free_scale:
+            rate = params.scale
+        else:  # the rate the frames show, with the magnitude left free, for the user's unit check
+            rate = _free_rate(fit, params, mov1, mov2)
+        n_part = int(mov1.sum())
+        clear = fit.clear_movers(params)
+        failed = n_part < MIN_PART_POINTS or mov2.sum() < MIN_PART_POINTS or clear < MIN_CLEAR_POINTS
+        if failed:
+            params, rate = _Params(g.type, g.axis, g.pivot, g.scale), g.scale
+            mov1, mov2 = np.zeros(len(points1), bool), np.zeros(len(points2), bool)
+            kept = "nothing moving"
+            if g.mask is not None and (g.mask & active1).sum() >= MIN_PART_POINTS and fit.clear_movers(params) >= MIN_CLEAR_POINTS:
+                mov1, kept = g.mask & active1, "the initial guess"  # it explains points staying put cannot
+            notes.append(f"joint {g.joint}: the fit failed ({n_part} points on the part, {clear} that only moving "
+                         f"explains); kept {kept}")
+        part = c1.points[mov1]
+        extent = float((part.max(0) - part.min(0)).max()) if len(part) else 0.0
+        pivot = params.pivot
+        if len(part) and params.type == REVOLUTE:
+            pivot = axis_point(params.pivot, params.axis, part.mean(0))
+        elif len(part):
+            pivot = part.mean(0)
+        joints.append(JointMotion(g.joint, params.type, params.axis, pivot, params.scale, float(rate),
+                                  float(loss), n_part, extent, failed))
+        labels[mov1] = len(joints)
+        active1, active2 = active1 & ~mov1, active2 & ~mov2
+    return Articulation(pose1, pose2, joints, labels, notes)
+
+
+def _free_rate(fit: _JointFit, params: _Params, mov1, mov2) -> float:
+    """The motion per unit of φ the frames show: the same fit with the scale free, a few steps."""
+    free = _JointFit.__new__(_JointFit)
+    free.__dict__.update(fit.__dict__)
+    free.free_scale = True
+    return float(free.gauss_newton(params, mov1, mov2, iters=3).scale)
+
+
+# ---------------------------------------------------------------------------------------------
+# initial guesses
+# ---------------------------------------------------------------------------------------------
+def guesses_from_decoded_screws(points: np.ndarray, screws: np.ndarray, joints: np.ndarray, prismatic: np.ndarray,
+                                dphi: np.ndarray) -> list[InitialGuess]:
+    """Initial guesses from the screw decoder's per-point outputs at `points` (clouds' frame):
+    screws (N, J, 9) = rotation rate w, pivot c, slide rate v per unit of φ. The points whose rate
+    is large are the part; their sign-aligned mean rate is the axis; their pivots' median, the
+    pivot."""
+    guesses = []
+    for j in joints:
+        w, c, v = screws[:, j, :3], screws[:, j, 3:6], screws[:, j, 6:9]
+        rates = v if prismatic[j] else w
+        mag = np.linalg.norm(rates, axis=1)
+        top = np.quantile(mag, 0.95)
+        mask = mag > 0.5 * top
+        if mask.sum() < 3:
+            mask = mag >= np.quantile(mag, 0.9)
+        sel = rates[mask]
+        _, _, vt = np.linalg.svd(sel, full_matrices=False)
+        d = vt[0] * np.sign(vt[0] @ sel.sum(0) or 1.0)
+        axis = d / np.linalg.norm(d)
+        scale = float(np.median(mag[mask]))
+        if prismatic[j]:
+            pivot = points[mask].mean(0)
+        else:
+            proj = c[mask] - np.outer(c[mask] @ axis, axis)
+            pivot = np.median(proj, axis=0)
+        guesses.append(InitialGuess(int(j), PRISMATIC if prismatic[j] else REVOLUTE, axis, pivot, mask, scale))
+    return guesses
+
+
+def guess_from_rigid(joint: int, prismatic: bool, rot: np.ndarray, t: np.ndarray, dphi: float,
+                     mask: np.ndarray | None) -> InitialGuess:
+    """An initial guess from a free rigid motion (R, t) from φ1 to φ2 (the screw fit's)."""
+    from scipy.spatial.transform import Rotation
+
+    sign = 1.0 if dphi >= 0 else -1.0
+    if prismatic:
+        n = np.linalg.norm(t)
+        axis = sign * t / n if n > 0 else np.array([1.0, 0, 0])
+        return InitialGuess(joint, PRISMATIC, axis, np.zeros(3), mask, n / abs(dphi) if n > 0 else 1.0)
+    w = Rotation.from_matrix(rot).as_rotvec()
+    theta = np.linalg.norm(w)
+    if theta < 1e-8:
+        return InitialGuess(joint, REVOLUTE, np.array([0, 0, 1.0]), np.zeros(3), mask, 1.0)
+    axis = sign * w / theta
+    # pivot: (I - R) c = t on the plane ⟂ axis (least squares; the axis direction is free)
+    c = np.linalg.lstsq(np.eye(3) - rot, t, rcond=None)[0]
+    c = c - axis * (c @ axis)
+    return InitialGuess(joint, REVOLUTE, axis, c, mask, theta / abs(dphi))
+
+
+def with_known_units(guesses: list[InitialGuess]) -> list[InitialGuess]:
+    """The guesses with rate 1: the joints' units are what the fit was told."""
+    return [replace(g, scale=1.0) for g in guesses]
