@@ -32,7 +32,10 @@ REVOLUTE, PRISMATIC = "revolute", "prismatic"
 MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
 MIN_CLEAR_POINTS = 20  # nor a motion that explains fewer points than this that staying put cannot
 POINT_WEIGHT = 0.1  # share of the point-to-point term beside the point-to-plane one
+TRIM = 1000
 OUTER_ITERS, INNER_ITERS = 12, 6  # EM rounds; Gauss–Newton steps per round
+GN_POINTS = 400  # steering points per direction a Gauss–Newton step uses (4 or 2 unknowns)
+SCORE_POINTS = 512  # points per cloud the one-shot scores of the starts use
 HYPOTHESES_REFINED = 2  # starts refined in full: the guess and the best other by a one-shot score
 
 
@@ -78,8 +81,8 @@ class InitialGuess:
 
 @dataclass
 class Articulation:
-    """The fitted joints and the part label of every point of I1: 0 static, k + 1 moved by
-    joints[k]."""
+    """The fitted joints and the part label of every point of I1: 0 static, j + 1 moved by the
+    joint with index j in the pose vectors."""
 
     pose1: np.ndarray
     pose2: np.ndarray
@@ -92,8 +95,8 @@ class Articulation:
         labels = self.labels if labels is None else labels
         poses3 = np.atleast_2d(np.asarray(poses3, dtype=float))
         out = np.repeat(points1[None].astype(float), len(poses3), axis=0)
-        for k, jm in enumerate(self.joints):
-            sel = labels == k + 1
+        for jm in self.joints:
+            sel = labels == jm.joint + 1
             for q, p3 in enumerate(poses3):
                 rot, t = jm.transform(p3[jm.joint] - self.pose1[jm.joint])
                 out[q, sel] = points1[sel] @ rot.T + t
@@ -116,11 +119,16 @@ def estimate_normals(points: np.ndarray, k: int = 12) -> np.ndarray:
     return vecs[:, :, 0]
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product of two 3-vectors (np.cross costs more than the fit's small steps)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def tangent_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    a = np.array([1.0, 0, 0]) if abs(u[0]) < 0.9 else np.array([0, 1.0, 0])
-    e1 = np.cross(u, a)
+    """Two unit vectors perpendicular to the unit vector u and to each other."""
+    e1 = _cross(u, np.array([1.0, 0, 0]) if abs(u[0]) < 0.9 else np.array([0, 1.0, 0]))
     e1 /= np.linalg.norm(e1)
-    return e1, np.cross(u, e1)
+    return e1, _cross(u, e1)
 
 
 def axis_point(pivot: np.ndarray, axis: np.ndarray, near: np.ndarray) -> np.ndarray:
@@ -130,6 +138,29 @@ def axis_point(pivot: np.ndarray, axis: np.ndarray, near: np.ndarray) -> np.ndar
 
 def cauchy(r: np.ndarray, sigma: float) -> np.ndarray:
     return np.log1p((r / sigma) ** 2)
+
+
+def _at_most(mask: np.ndarray, n: int) -> np.ndarray:
+    """mask with at most n of its points kept, spread evenly over them (deterministic)."""
+    idx = np.flatnonzero(mask)
+    if len(idx) <= n:
+        return mask
+    out = np.zeros_like(mask)
+    out[idx[np.linspace(0, len(idx) - 1, n).astype(int)]] = True
+    return out
+
+
+def _flood(points: np.ndarray, seeds: np.ndarray, candidates: np.ndarray, radius: float) -> np.ndarray:
+    """seeds grown through the candidate points within `radius` of what is already grown."""
+    grown = seeds.copy()
+    cand = np.flatnonzero(candidates & ~seeds)
+    front = np.flatnonzero(seeds)
+    while cand.size and front.size:
+        near = cKDTree(points[front]).query(points[cand], distance_upper_bound=radius)[0] < np.inf
+        front = cand[near]
+        grown[front] = True
+        cand = cand[~near]
+    return grown
 
 
 class _Cloud:
@@ -239,41 +270,39 @@ class _JointFit:
         return stat1, move1, stat2, move2
 
     def label(self, params: _Params, mov1, mov2):
+        """(moving I1, moving I2, clearly moving I1, clearly moving I2). Only the clear movers
+        steer the motion: the ambiguous ones are explained as well by staying, so they say little
+        about it, and a hinge post taken in by the extent rule would pull the axis towards it."""
         stat1, move1, stat2, move2 = self.explain(params, mov1, mov2)
         fwd = params.motion(self.dphi)
         x2_in_1 = _move(self.c2.points, _inverse(fwd))  # I2 in the part's frame at φ1
-        new1 = self._resolve(stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2)
-        new2 = self._resolve(stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1)
-        return new1, new2
+        new1, clear1 = self._resolve(stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2)
+        new2, clear2 = self._resolve(stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1)
+        return new1, new2, clear1, clear2
 
     def _resolve(self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o):
-        """Clear labels by the better explanation; ambiguous ones (within a spacing) moving
-        when inside the clearly moving part's extent (both clouds' clear movers, in the part's
-        frame at φ1) and connected to it."""
+        """(moving, steering) labels of one cloud. Clear movers: the motion explains them a
+        spacing better than staying. Grown from them through connected points (3 spacings) of
+        two kinds: those explained about as well both ways that lie inside the clear part's
+        extent (both clouds' clear movers, in the part's frame at φ1), and those that staying
+        cannot explain (two spacings off) but the motion does not yet either. The latter steer
+        the motion with the clear ones: without them a wrong axis keeps only the points it
+        already fits, and EM stalls."""
         margin = self.gap
-        clear_move = active & (move < stat - margin)
+        clear = active & (move < stat - margin)
+        if clear.sum() < 4:
+            return clear, clear
+        unexplained = active & ~clear & (stat > 2 * margin)
         ambiguous = active & (np.abs(move - stat) <= margin)
-        clear_o = move_o < stat_o - margin
-        part = np.concatenate([x_part_frame[clear_move], x_other_part_frame[clear_o]])
-        if len(part) < 4 or not ambiguous.any() or clear_move.sum() == 0:
-            return clear_move
+        part = np.concatenate([x_part_frame[clear], x_other_part_frame[move_o < stat_o - margin]])
         centre = part.mean(0)
         _, _, vt = np.linalg.svd(part - centre, full_matrices=False)
         local = (part - centre) @ vt.T
         lo, hi = local.min(0) - self.gap, local.max(0) + self.gap
         cand_local = (x_part_frame - centre) @ vt.T
-        inside = ambiguous & np.all((cand_local >= lo) & (cand_local <= hi), axis=1)
-        moving = clear_move.copy()
-        cand = np.flatnonzero(inside)
-        for _ in range(50):  # flood fill from the clear movers through the ambiguous points inside
-            if cand.size == 0:
-                break
-            near = cKDTree(x_own[moving]).query(x_own[cand], distance_upper_bound=3 * self.gap)[0] < np.inf
-            if not near.any():
-                break
-            moving[cand[near]] = True
-            cand = cand[~near]
-        return moving
+        inside = np.all((cand_local >= lo) & (cand_local <= hi), axis=1)
+        moving = _flood(x_own, clear, (ambiguous & inside) | unexplained, 3 * self.gap)
+        return moving, clear | (moving & unexplained)
 
     # --- loss -------------------------------------------------------------------------------
     def loss(self, params: _Params) -> float:
@@ -294,31 +323,45 @@ class _JointFit:
 
     # --- motion -----------------------------------------------------------------------------
     def _residuals(self, params: _Params, src1, tgt1, n1, src2, tgt2, n2):
-        """Point-to-plane and weighted point-to-point residuals of both directions."""
+        """Per pair of both directions: the point-to-plane distance, the point distance beyond one
+        spacing (a part slid within its own plane overhangs its match's surface at its edges,
+        which the plane distance does not see) and a small point-to-point term."""
         fwd = params.motion(self.dphi)
-        a = _move(src1, fwd) - tgt1
-        b = _move(src2, _inverse(fwd)) - tgt2
-        w = np.sqrt(POINT_WEIGHT)
-        return np.concatenate([np.einsum("ij,ij->i", a, n1), np.einsum("ij,ij->i", b, n2), w * a.ravel(), w * b.ravel()])
+        a = np.concatenate([_move(src1, fwd) - tgt1, _move(src2, _inverse(fwd)) - tgt2])
+        n = np.concatenate([n1, n2])
+        over = np.maximum(0.0, np.linalg.norm(a, axis=1) - self.gap)
+        return np.concatenate([np.einsum("ij,ij->i", a, n), over, np.sqrt(POINT_WEIGHT) * a.ravel()])
 
-    def _pairs(self, params: _Params, mov1, mov2):
-        """Trimmed nearest-neighbour pairs: I1's movers moved forward onto I2's, I2's moved back onto I1's."""
+    def _pairs(self, params: _Params, steer1, steer2, part1, part2):
+        """Trimmed nearest-neighbour pairs: I1's steering points moved forward onto I2's part,
+        I2's moved back onto I1's part. The targets are the whole parts, ambiguous points
+        included: targets cut off where the steering set ends would pull the sources away from
+        the cut (a hinge's side), and bias the pivot."""
         fwd = params.motion(self.dphi)
-        src1, src2 = self.c1.points[mov1], self.c2.points[mov2]
-        d1, t1 = self.c2.nearest(_move(src1, fwd), mov2)
-        d2, t2 = self.c1.nearest(_move(src2, _inverse(fwd)), mov1)
+        src1, src2 = self.c1.points[steer1], self.c2.points[steer2]
+        d1, t1 = self.c2.nearest(_move(src1, fwd), part2)
+        d2, t2 = self.c1.nearest(_move(src2, _inverse(fwd)), part1)
         # trimmed by distance, not by share: a share would drop exactly the far points a wrong
         # axis moves most, which say most about it
-        k1, k2 = d1 <= 3 * np.median(d1) + 2 * self.gap, d2 <= 3 * np.median(d2) + 2 * self.gap
+        k1, k2 = d1 <= TRIM * np.median(d1) + 2 * self.gap, d2 <= TRIM * np.median(d2) + 2 * self.gap
         t1, t2 = t1[k1], t2[k2]
         return (src1[k1], self.c2.points[t1], self.c2.normals[t1], src2[k2], self.c1.points[t2], self.c1.normals[t2])
 
-    def gauss_newton(self, params: _Params, mov1, mov2, iters: int = INNER_ITERS) -> _Params:
-        if mov1.sum() < 3 or mov2.sum() < 3:
+    def _cost(self, params: _Params, sets) -> float:
+        """The robust loss Gauss–Newton lowers, with the pairs found again for params."""
+        r = self._residuals(params, *self._pairs(params, *sets))
+        return float(cauchy(r, self.sigma).mean())
+
+    def gauss_newton(self, params: _Params, steer1, steer2, part1=None, part2=None, iters: int = INNER_ITERS) -> _Params:
+        """Gauss–Newton (IRLS) on the steering points of both clouds against the other cloud
+        (what is left of it to explain, or the given parts)."""
+        if steer1.sum() < 3 or steer2.sum() < 3:
             return params
+        sets = (_at_most(steer1, GN_POINTS), _at_most(steer2, GN_POINTS),
+                self.active1 if part1 is None else part1, self.active2 if part2 is None else part2)
         dof = params.dof(self.free_scale)
         for _ in range(iters):
-            src1, tgt1, n1, src2, tgt2, n2 = self._pairs(params, mov1, mov2)
+            src1, tgt1, n1, src2, tgt2, n2 = self._pairs(params, *sets)
             r0 = self._residuals(params, src1, tgt1, n1, src2, tgt2, n2)
             jac = np.empty((len(r0), dof))
             eps = 1e-6
@@ -330,25 +373,32 @@ class _JointFit:
             h = jac.T @ (w[:, None] * jac)
             g = jac.T @ (w * r0)
             delta = -np.linalg.solve(h + 1e-6 * np.trace(h) / dof * np.eye(dof) + 1e-12 * np.eye(dof), g)
-            params = params.perturbed(delta, self.free_scale)
-            if np.abs(delta).max() < 1e-7:
-                break
+            # Nearest-neighbour pairs make each step short of the optimum (a surface sliding within
+            # itself is held only by its edges), so the step is also tried doubled, re-paired.
+            step = params.perturbed(delta, self.free_scale)
+            double = params.perturbed(2 * delta, self.free_scale)
+            before = _move(src1, params.motion(self.dphi))
+            params = double if self._cost(double, sets) < self._cost(step, sets) else step
+            if np.abs(_move(src1, params.motion(self.dphi)) - before).max() < 0.01 * self.gap:
+                break  # converged: no point moves by a hundredth of a spacing
         return params
 
     def run(self, params: _Params, mov1: np.ndarray | None = None):
-        """EM from params (and I1's movers, if known): (params, mov1, mov2, loss)."""
-        mov1, mov2 = self.label(params, None, None) if mov1 is None else (mov1 & self.active1, self.label(params, mov1, None)[1])
-        best = (np.inf, params, mov1, mov2)
-        for _ in range(OUTER_ITERS):
-            params = self.gauss_newton(params, mov1, mov2)
-            mov1, mov2 = self.label(params, mov1, mov2)
-            loss = self.loss(params)
-            if loss >= best[0] * (1 - 1e-3):
-                if loss < best[0]:
-                    best = (loss, params, mov1, mov2)
+        """EM from params (and I1's movers, if known): (params, mov1, mov2, loss), the loss
+        labels-free so that different starts compare."""
+        if mov1 is None:
+            mov1, mov2, steer1, steer2 = self.label(params, None, None)
+        else:
+            mov1 = steer1 = mov1 & self.active1
+            mov2 = steer2 = self.label(params, mov1, None)[3]
+        for _ in range(OUTER_ITERS):  # until the motion stops changing
+            new = self.gauss_newton(params, steer1, steer2, mov1, mov2)
+            mov1, mov2, steer1, steer2 = self.label(new, mov1, mov2)
+            change = np.abs(_move(self.c1.points[mov1], new.motion(self.dphi)) - _move(self.c1.points[mov1], params.motion(self.dphi)))
+            params = new
+            if change.size == 0 or change.max() < 0.05 * self.gap:
                 break
-            best = (loss, params, mov1, mov2)
-        loss, params, mov1, mov2 = best
+        loss = self.loss(params)
         return params, mov1, mov2, loss
 
 
@@ -388,16 +438,20 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
     motion per unit of φ is fitted too; otherwise it is 1 and only reported as `rate`."""
     pose1, pose2 = np.atleast_1d(np.asarray(pose1, float)), np.atleast_1d(np.asarray(pose2, float))
     c1, c2 = _Cloud(np.asarray(points1, float)), _Cloud(np.asarray(points2, float))
+    k1 = _at_most(np.ones(len(points1), bool), SCORE_POINTS)
+    k2 = _at_most(np.ones(len(points2), bool), SCORE_POINTS)
+    s1, s2 = _Cloud(c1.points[k1]), _Cloud(c2.points[k2])  # for the one-shot scores
     active1, active2 = np.ones(len(points1), bool), np.ones(len(points2), bool)
     labels = np.zeros(len(points1), int)
     joints, notes = [], []
     for g in sorted(guesses, key=lambda g: -abs(pose2[g.joint] - pose1[g.joint])):
         dphi = float(pose2[g.joint] - pose1[g.joint])
         fit = _JointFit(c1, c2, active1, active2, dphi, free_scale)
+        quick = _JointFit(s1, s2, active1[k1], active2[k2], dphi, free_scale)
         starts = _alternatives(g, c1.points)
         mask = None if g.mask is None else g.mask & active1
         # the guess, and the alternatives with the best one-shot scores, are refined
-        scores = [fit.loss(s) for s in starts[1:]]
+        scores = [quick.loss(s) for s in starts[1:]]
         starts = starts[:1] + [starts[1 + i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
         results = [fit.run(s, mask if k == 0 else None) for k, s in enumerate(starts)]
         params, mov1, mov2, loss = min(results, key=lambda r: r[3])
@@ -425,7 +479,7 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
             pivot = part.mean(0)
         joints.append(JointMotion(g.joint, params.type, params.axis, pivot, params.scale, float(rate),
                                   float(loss), n_part, extent, failed))
-        labels[mov1] = len(joints)
+        labels[mov1] = g.joint + 1
         active1, active2 = active1 & ~mov1, active2 & ~mov2
     return Articulation(pose1, pose2, joints, labels, notes)
 
@@ -435,7 +489,7 @@ def _free_rate(fit: _JointFit, params: _Params, mov1, mov2) -> float:
     free = _JointFit.__new__(_JointFit)
     free.__dict__.update(fit.__dict__)
     free.free_scale = True
-    return float(free.gauss_newton(params, mov1, mov2, iters=3).scale)
+    return float(free.gauss_newton(params, mov1, mov2, mov1, mov2, iters=3).scale)
 
 
 # ---------------------------------------------------------------------------------------------

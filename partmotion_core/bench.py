@@ -16,6 +16,7 @@ import torch
 from .data.dataset import DatasetSpec, generate
 from .data.observe import ObservationConfig
 from .data.samples import SampleConfig
+from .predictor import METHODS
 
 
 def table(title: str, rows: list[tuple[str, str, str]]) -> None:
@@ -95,34 +96,45 @@ def bench_model(checkpoint: str | None = None) -> None:
         ("peak RSS of that process", f"{r['rss_mb']:.0f} MB", "≤ 1536 MB"),
         ("encode with refinement (RefineConfig(): 30 steps, 1024 points), p50", ms(r["refine"]), "opt-in"),
     ])
-    bench_screw_fit()
+    bench_methods()
     bench_training()
 
 
-def bench_screw_fit(repeats: int = 5) -> None:
-    """The classical baseline behind the same API, on a door seen at two poses."""
+def bench_methods(repeats: int = 9) -> None:
+    """Every method of load_predictor on the same door seen at two poses, in one run, so the
+    default's cost is read beside the model's plain encode (its floor: within 5× of it)."""
     from .data.observe import observe, random_placement
     from .data.procedural import make_object
-    from .predictor import ScrewFitPredictor
+    from .predictor import DEFAULT_METHOD, load_predictor
 
+    torch.set_num_threads(2)
     obj = make_object("door", 1)
     rng = np.random.default_rng(0)
     placement = random_placement(rng)
     c1, c2 = (observe(obj, [q], placement, ObservationConfig(points=2048), rng).points for q in (0.3, 1.0))
-    p = ScrewFitPredictor()
-    enc, many = [], []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        state = p.encode(c1, 0.3, c2, 1.0)
-        enc.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        p.predict(state, np.linspace(0, 1.4, 16))
-        many.append(time.perf_counter() - t)
-    ms = lambda xs, q=50: f"{np.percentile(xs, q) * 1000:.0f} ms"  # noqa: E731
-    table("Classical screw fit (ScrewFitPredictor, a door, 2048 points per frame, one core)", [
-        ("encode (the fit) p50 / max", f"{ms(enc)} / {ms(enc, 100)}", "-"),
-        ("predict, 16 poses in one call, p50", ms(many), "-"),
-    ])
+    rows, p50 = [], {}
+    for method in METHODS:
+        p = load_predictor(method)
+        n = repeats if method != "screw-fit" else 3  # seconds per encode
+        enc, one, many = [], [], []
+        for i in range(n + 1):  # the first call pays for lazy initialisation
+            t = time.perf_counter()
+            state = p.encode(c1, 0.3, c2, 1.0, seed=i)
+            enc.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            p.predict(state, 0.6)
+            one.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            p.predict(state, np.linspace(0, 1.4, 16))
+            many.append(time.perf_counter() - t)
+        p50[method] = np.median(enc[1:])
+        ms = lambda xs, q=50: f"{np.percentile(xs[1:], q) * 1000:.0f}"  # noqa: E731
+        goal = "p50 ≤ 400 ms, ≤ 5× model" if method == DEFAULT_METHOD else "-"
+        rows.append((f"{method}: encode p50 / max", f"{ms(enc)} / {ms(enc, 100)} ms", goal))
+        rows.append((f"{method}: predict 1 pose / 16 poses, p50", f"{ms(one)} / {ms(many)} ms",
+                     "≤ 5 ms per pose" if method == DEFAULT_METHOD else "-"))
+    rows.append((f"{DEFAULT_METHOD} encode / model encode, p50", f"{p50[DEFAULT_METHOD] / p50['model']:.1f}×", "≤ 5×"))
+    table("Every method on one door (2048 points per frame, 2 threads)", rows)
 
 
 def bench_training(steps: int = 6, batch_size: int = 16) -> None:
@@ -260,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     if "model" in only:
         bench_model(args.checkpoint)
     if "node" in only:
-        for method in ("screw-fit", "model"):
+        for method in METHODS:
             bench_node(method)
     return 0
 

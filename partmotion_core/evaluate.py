@@ -19,12 +19,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .baselines import screw_fit_predict
 from .checkpoint import load_checkpoint
 from .data.dataset import load_split, read_manifest
 from .data.render import prediction_sheet
 from .metrics import emd, sample_metrics
 from .model import PartMotionModel
+from .predictor import HybridPredictor, Predictor, ScrewFitPredictor
 from .refine import RefineConfig, refine_decoder
 
 METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte")
@@ -78,15 +78,14 @@ def identity_method(data, i) -> np.ndarray:
     return data["points1"][i]
 
 
-def screw_fit_method(angles_known: bool = True) -> Method:
-    """The classical baseline (partmotion_core.baselines) on the sample's two frames; without
-    angles_known (φ as a fraction of the range) it searches the rotation angle."""
+def predictor_method(predictor) -> Method:
+    """Any method of load_predictor on the sample's two frames, through its encode/predict calls."""
 
     def predict(data, i):
         j = int(data["joint_mask"][i].sum())
-        return screw_fit_predict(data["points1"][i], data["pose1"][i][:j], data["points2"][i], data["pose2"][i][:j],
-                                 data["pose3"][i][None, :j], prismatic=data["joint_type"][i][:j] == 1,
-                                 angles_known=angles_known)[0]
+        state = predictor.encode(data["points1"][i], data["pose1"][i][:j], data["points2"][i], data["pose2"][i][:j],
+                                 prismatic=data["joint_type"][i][:j] == 1, seed=i)
+        return predictor.predict(state, data["pose3"][i][None, :j])[0]
 
     return predict
 
@@ -146,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--per-category", type=int, default=None, help="evaluate at most this many samples per category")
     p.add_argument("--no-emd", action="store_true", help="skip the exact EMD (slow for large clouds)")
-    p.add_argument("--no-baseline", action="store_true", help="skip the classical screw-fit baseline")
+    p.add_argument("--no-baseline", action="store_true", help="skip the classical screw fit (slow: seconds per sample)")
     p.add_argument("--refine-steps", type=int, default=0,
                    help="also report the model with its decoder fitted to each pair's second frame (this many steps)")
     p.add_argument("--figure", type=Path, default=None, help="PNG of one sample per category: inputs, predictions, truth")
@@ -158,15 +157,17 @@ def main(argv: list[str] | None = None) -> int:
         data = select(load_split(args.data, args.split), args.per_category)
         if not data:
             raise ValueError(f"split '{args.split}' of {args.data} is empty")
-        model, _ = load_checkpoint(args.checkpoint)
-        methods: dict[str, Method] = {"model": model_method(model)}
+        model, ckpt = load_checkpoint(args.checkpoint)
+        units_known = read_manifest(args.data)["spec"]["sample"].get("pose_units", "joint") == "joint"
+        methods: dict[str, Method] = {
+            "hybrid": predictor_method(HybridPredictor(Predictor(model, ckpt), units_known)),
+            "model": model_method(model)}
         if args.refine_steps:
             methods["model + refine"] = model_method(model, refine=RefineConfig(steps=args.refine_steps))
         if args.ablation is not None:
             methods["w/o NIR"] = model_method(load_checkpoint(args.ablation)[0])
         if not args.no_baseline:
-            spec = read_manifest(args.data)["spec"]["sample"]
-            methods["screw-fit"] = screw_fit_method(angles_known=spec.get("pose_units", "joint") == "joint")
+            methods["screw-fit"] = predictor_method(ScrewFitPredictor(units_known))
         methods["identity"] = identity_method
         report = evaluate(data, methods, with_emd=not args.no_emd)
     except (ValueError, FileNotFoundError) as e:

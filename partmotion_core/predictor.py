@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Sequence, Union
 
 import numpy as np
 import torch
@@ -189,7 +189,7 @@ FIT_POINTS = 2048  # points of each cloud the articulation fit works on (work pe
 @dataclass
 class FitState:
     """A frame pair whose joints were fitted (partmotion_core.articulation): the fitted joints and
-    the part label of every point of cloud1 (0 static, k + 1 moved by articulation.joints[k])."""
+    the part label of every point of cloud1 (0 static, j + 1 moved by joint j)."""
 
     articulation: Articulation
     cloud1: np.ndarray
@@ -265,3 +265,32 @@ class ScrewFitPredictor:
 
     def predict(self, state: FitState, poses) -> np.ndarray:
         return state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels)
+
+
+METHODS = ("hybrid", "screw-fit", "model")
+# hybrid has the lowest moving-part error on the real objects and the procedural test split in
+# every observation condition measured (README, docs/results/): the grid encoder's screws as
+# the start, the articulation fit as the finish.
+DEFAULT_METHOD = "hybrid"
+AnyPredictor = Union[Predictor, HybridPredictor, ScrewFitPredictor]
+
+
+def load_predictor(method: str = DEFAULT_METHOD, checkpoint: str | Path | None = None, device: str = "cpu",
+                   refine: RefineConfig | None = None, units_known: bool = True) -> AnyPredictor:
+    """Any method behind the same encode/predict calls.
+
+    hybrid: the learned model's decoded screws, finished by the articulation fit (the default);
+    screw-fit: the classical axis search, finished by the same fit (no learning, no checkpoint);
+    model: the paper's learned model alone (refine: its opt-in test-time refinement).
+    checkpoint: the model's (default: the shipped one). units_known: joints in radians and
+    metres, so the fits move each joint by exactly its Δφ; otherwise they fit the rate too."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{method}'")
+    if refine is not None and method != "model":
+        raise ValueError("test-time refinement belongs to the model method; the fits do not use it")
+    if method == "screw-fit":
+        if checkpoint is not None:
+            raise ValueError("the screw fit takes no checkpoint")
+        return ScrewFitPredictor(units_known)
+    model = Predictor.load(checkpoint, device, refine)
+    return model if method == "model" else HybridPredictor(model, units_known)

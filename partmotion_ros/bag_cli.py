@@ -59,12 +59,15 @@ def _play(args) -> int:
 
 
 def _eval(args) -> int:
-    from partmotion_core.predictor import Predictor
+    from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
     from partmotion_ros.replay import evaluate_bag, format_bag_report
 
-    predictor = Predictor.load(args.model)
-    reports = [evaluate_bag(b, predictor, sync_tolerance=args.sync_tolerance, min_pose_delta=args.min_pose_delta,
-                            baseline=not args.no_baseline, with_emd=not args.no_emd) for b in args.bag]
+    model = Predictor.load(args.model)
+    predictors = {"hybrid": HybridPredictor(model), "model": model}
+    if not args.no_baseline:
+        predictors["screw-fit"] = ScrewFitPredictor()
+    reports = [evaluate_bag(b, predictors, sync_tolerance=args.sync_tolerance, min_pose_delta=args.min_pose_delta,
+                            with_emd=not args.no_emd) for b in args.bag]
     for r in reports:
         print(format_bag_report(r) + "\n")
     if args.out is not None:

@@ -29,7 +29,7 @@ from partmotion_core.data.observe import ObservationConfig, moved_positions, obs
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.render import prediction_sheet
 from partmotion_core.metrics import emd
-from partmotion_ros.node import DEFAULT_METHOD
+from partmotion_core.predictor import DEFAULT_METHOD, METHODS
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
 
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--node", default=str(Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"))
     p.add_argument("--category", default="laptop", help="a procedural category (the learned model is best on laptop, stapler, scissors)")
     p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--method", choices=["screw-fit", "model"], default=DEFAULT_METHOD, help="the node's method")
+    p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help="the node's method")
     args = p.parse_args(argv)
     if not Path(args.node).is_file():
         print(f"partmotion-demo: error: {args.node} not found; run `make setup` first", file=sys.stderr)

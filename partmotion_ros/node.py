@@ -26,24 +26,21 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
-from partmotion_core.predictor import PairState, Predictor, ScrewFitPredictor, ScrewFitState
+from partmotion_core.predictor import DEFAULT_METHOD, METHODS, AnyPredictor, FitState, PairState, load_predictor
 from partmotion_core.refine import RefineConfig
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake, stamp_msg
 from partmotion_ros.pairing import Frame, held_joint_error, moved_joints
 from partmotion_ros.pointcloud2 import create_cloud
 
 
-# The screw fit is the default because it has the lower moving-part error overall in every
-# observation condition a robot's JointState can give (clean, partial view, noise) and on the
-# real objects: docs/results/report.md. The learned model is one parameter away.
-DEFAULT_METHOD = "screw-fit"
-
 
 class PartMotionNode(Node):
     def __init__(self, **kwargs):
         super().__init__("partmotion_node", **kwargs)
         d = self._declare
-        d("method", DEFAULT_METHOD, "screw-fit: the classical baseline (no learning, joints in radians/metres); model: the learned model")
+        d("method", DEFAULT_METHOD, "hybrid: the learned model's screws finished by the articulation fit; screw-fit: "
+          "the classical axis search finished by the same fit (no learning); model: the learned model alone "
+          "(the fits take joints in radians and metres)")
         d("model_path", "", "checkpoint to load; empty: the shipped default model")
         d("device", "cpu", "cpu, cuda or auto")
         d("refine_steps", 0, "model only: fit a copy of the decoder to each pair's second frame in this many steps "
@@ -67,7 +64,7 @@ class PartMotionNode(Node):
         self.intake = FrameIntake(self.get_parameter("sync_tolerance").value, self.get_parameter("min_pose_delta").value,
                                   names, self.get_parameter("target_frame").value,
                                   self._crop(self.get_parameter("crop_min").value, self.get_parameter("crop_max").value))
-        self.state: PairState | ScrewFitState | None = None
+        self.state: PairState | FitState | None = None
         self.state_pair: tuple[Frame, Frame] | None = None
         self.state_moved: np.ndarray | None = None  # per observed joint: did it move between the frames
         self.state_bound = MIN_POSE_DELTA  # the min_pose_delta that split moved from held joints
@@ -75,18 +72,18 @@ class PartMotionNode(Node):
         self.counts.update(encodes=0, encode_errors=0)
         self.last_error = ""
         self.encode_ms = float("nan")
-        self.predictor: Predictor | ScrewFitPredictor | None = None
+        self.predictor: AnyPredictor | None = None
         method = self.get_parameter("method").value
         try:
-            if method == "screw-fit":
-                self.predictor = ScrewFitPredictor()
-            elif method == "model":
-                steps = self.get_parameter("refine_steps").value
-                self.predictor = Predictor.load(self.get_parameter("model_path").value or None,
-                                                device=self.get_parameter("device").value,
-                                                refine=RefineConfig(steps=steps) if steps else None)
-            else:
-                raise ValueError(f"method must be 'model' or 'screw-fit', got '{method}'")
+            if method not in METHODS:
+                raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{method}'")
+            steps = self.get_parameter("refine_steps").value
+            if steps and method != "model":
+                raise ValueError("refine_steps is for method 'model' only")
+            path = self.get_parameter("model_path").value or None
+            self.predictor = load_predictor(method, None if method == "screw-fit" else path,
+                                            device=self.get_parameter("device").value,
+                                            refine=RefineConfig(steps=steps) if steps else None)
         except (ValueError, FileNotFoundError) as e:
             self.last_error = f"no model loaded: {e}"
             self.get_logger().error(self.last_error)
@@ -297,6 +294,7 @@ class PartMotionNode(Node):
                 "frame id": pair[0].frame_id if pair else "",
                 "frame changes": str(self.intake.buffer.frame_changes),
                 "encode ms": f"{self.encode_ms:.1f}",
+                **self._fit_status(),
                 **{k.replace("_", " "): str(v) for k, v in self.counts.items()},
                 "last error": self.last_error,
             }
@@ -307,6 +305,20 @@ class PartMotionNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.status_pub.publish(msg)
+
+    def _fit_status(self) -> dict[str, str]:
+        """Per fitted joint: its residual and whether the fit fell back (called under the lock)."""
+        if not isinstance(self.state, FitState):
+            return {}
+        names = [n for n, m in zip(self.intake.pairer.joint_names or [], self.state_moved) if m]
+        out = {}
+        for jm in self.state.articulation.joints:
+            name = names[jm.joint] if jm.joint < len(names) else str(jm.joint)
+            out[f"fit {name}"] = (f"{jm.type}, residual {jm.residual:.3f}, {jm.points} points, rate {jm.rate:.2f}"
+                                  + (", FELL BACK" if jm.fallback else ""))
+        if self.state.articulation.notes:
+            out["fit notes"] = "; ".join(self.state.articulation.notes)
+        return out
 
     def destroy_node(self) -> None:
         self._stopping.set()

@@ -3,16 +3,16 @@ against the bag's ground truth (see partmotion_ros.record for the topics). No DD
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from sensor_msgs.msg import JointState, PointCloud2
 
-from partmotion_core.baselines import screw_fit_predict
 from partmotion_core.data.samples import canonical_frame
 from partmotion_core.metrics import emd, sample_metrics
-from partmotion_core.predictor import Predictor
+from partmotion_core.predictor import AnyPredictor
 from partmotion_ros.bag import BagError, bag_info, read_bag
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake
 from partmotion_ros.pairing import Frame, held_joint_error, moved_joints
@@ -92,9 +92,10 @@ def read_ground_truth(path: str | Path) -> GroundTruth:
     return GroundTruth(description, np.stack(poses), clouds, np.stack(targets), labels)
 
 
-def evaluate_bag(path: str | Path, predictor: Predictor, sync_tolerance: float = SYNC_TOLERANCE, min_pose_delta: float = MIN_POSE_DELTA,
-                 baseline: bool = True, with_emd: bool = True) -> dict:
-    """Pair the bag's frames as the node does, predict the query poses, score against the truth.
+def evaluate_bag(path: str | Path, predictors: Mapping[str, AnyPredictor], sync_tolerance: float = SYNC_TOLERANCE,
+                 min_pose_delta: float = MIN_POSE_DELTA, with_emd: bool = True) -> dict:
+    """Pair the bag's frames as the node does, predict the query poses with each of `predictors`
+    (name -> any load_predictor method), score against the truth beside the identity.
 
     Metrics ×100 in the canonical frame of the pair (centred, largest extent 1), as partmotion-eval
     reports them; PAE in degrees."""
@@ -116,10 +117,8 @@ def evaluate_bag(path: str | Path, predictor: Predictor, sync_tolerance: float =
     if held is not None:
         raise BagError(f"bag {path}: its ground-truth queries move a joint the frames do not: {held}")
     a, b, queries = first.pose[moved], second.pose[moved], gt.poses[:, moved]
-    state = predictor.encode(first.points, a, second.points, b, prismatic=prismatic[moved])
-    preds = {"model": predictor.predict(state, queries)}
-    if baseline:
-        preds["screw-fit"] = screw_fit_predict(first.points, a, second.points, b, queries, prismatic=prismatic[moved])
+    preds = {name: p.predict(p.encode(first.points, a, second.points, b, prismatic=prismatic[moved]), queries)
+             for name, p in predictors.items()}
     preds["identity"] = np.repeat(first.points[None], len(gt.poses), axis=0)
 
     center, scale = canonical_frame(first.points, second.points)  # the Predictor's frame

@@ -1,0 +1,114 @@
+"""The articulation fit: known screws recovered on clean synthetic pairs, the joint's constraints
+kept exactly, robust starts, and clear fallbacks."""
+import numpy as np
+import pytest
+
+from partmotion_core.articulation import PRISMATIC, REVOLUTE, InitialGuess, fit_articulation
+from partmotion_core.data.articulated import rotation_about
+from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
+from partmotion_core.data.procedural import make_object
+
+
+def pair(category, seed, q1, q2, points=2048):
+    """Two clean full-surface frames of a procedural object, with its true joint in the sensor
+    frame at q1 (axis, a point on it), the moving mask of the first frame and its extent."""
+    obj = make_object(category, seed)
+    rng = np.random.default_rng(seed)
+    placement = random_placement(rng)
+    cfg = ObservationConfig(points=points)
+    q1, q2 = np.atleast_1d(np.asarray(q1, float)), np.atleast_1d(np.asarray(q2, float))
+    o1, o2 = observe(obj, q1, placement, cfg, rng), observe(obj, q2, placement, cfg, rng)
+    axis, point = obj.joint_frames(q1)
+    axis, point = axis[0] @ placement[:3, :3].T, point[0] @ placement[:3, :3].T + placement[:3, 3]
+    moving = obj.link_mover[o1.draw.link] >= 0
+    extent = float(np.ptp(o1.points, axis=0).max())
+    return obj, placement, o1, o2, q1, q2, axis, point, moving, extent
+
+
+def axis_error_deg(a, b):
+    return float(np.degrees(np.arccos(min(1.0, abs(float(a @ b))))))
+
+
+def line_distance(p, point, axis):
+    d = p - point
+    return float(np.linalg.norm(d - (d @ axis) * axis))
+
+
+def tilted(axis, degrees, rng):
+    """axis turned by exactly `degrees` about a random direction perpendicular to it."""
+    perp = np.cross(axis, rng.normal(size=3))
+    return rotation_about(perp / np.linalg.norm(perp), np.radians(degrees)) @ axis
+
+
+def test_a_door_hinge_is_recovered_exactly_from_a_rough_start():
+    obj, placement, o1, o2, q1, q2, axis, point, moving, extent = pair("door", 3, 0.2, 1.1)
+    rng = np.random.default_rng(0)
+    start = InitialGuess(0, REVOLUTE, tilted(axis, 8.0, rng), point + 0.05 * extent * rng.normal(size=3))
+    art = fit_articulation(o1.points, q1, o2.points, q2, [start])
+    (jm,) = art.joints
+    assert not jm.fallback and jm.type == REVOLUTE
+    assert axis_error_deg(jm.axis, axis) <= 0.5
+    assert line_distance(jm.pivot, point, axis) <= 0.01 * extent
+    assert ((art.labels == 1) == moving).mean() >= 0.98
+    # a hinge: the fitted motion turns by exactly Δφ (the sign of the axis makes it a turn of
+    # +Δφ), with no slide along the axis
+    rot, t = jm.transform(q2[0] - q1[0])
+    angle = np.arccos(np.clip((np.trace(rot) - 1) / 2, -1, 1))
+    assert angle == pytest.approx(abs(q2[0] - q1[0]), abs=1e-9)
+    np.testing.assert_allclose(rot @ jm.axis, jm.axis, atol=1e-12)  # about the fitted axis
+    assert abs(t @ jm.axis) < 1e-9  # zero pitch
+    assert jm.rate == pytest.approx(1.0, abs=0.03)  # the frames show radians
+    # and it predicts any pose: the first frame's points moved to q3
+    q3 = np.array([1.4])
+    target = moved_positions(obj, o1, q1, q3, placement)
+    err = np.linalg.norm(art.predict(o1.points, q3[None])[0] - target, axis=1)[moving].mean()
+    assert err <= 0.01 * extent
+
+
+def test_an_initial_axis_30_degrees_off_still_converges_on_a_door():
+    obj, placement, o1, o2, q1, q2, axis, point, moving, extent = pair("door", 5, 0.3, 1.2)
+    rng = np.random.default_rng(1)
+    part = o1.points[moving]
+    start = InitialGuess(0, REVOLUTE, tilted(axis, 30.0, rng), point, moving & (rng.random(len(moving)) < 0.7))
+    (jm,) = fit_articulation(o1.points, q1, o2.points, q2, [start]).joints
+    assert not jm.fallback
+    assert axis_error_deg(jm.axis, axis) <= 1.0
+    assert line_distance(jm.pivot, point, axis) <= 0.02 * np.ptp(part, axis=0).max()
+
+
+def test_a_drawer_slides_exactly_its_delta_phi():
+    obj = make_object("table", 1)
+    hi = obj.limits[0, 1]
+    _, _, o1, o2, q1, q2, axis, point, moving, extent = pair("table", 1, 0.1 * hi, 0.7 * hi)
+    rng = np.random.default_rng(2)
+    start = InitialGuess(0, PRISMATIC, tilted(axis, 10.0, rng), o1.points[moving].mean(0), moving & (rng.random(len(moving)) < 0.6))
+    art = fit_articulation(o1.points, q1, o2.points, q2, [start])
+    (jm,) = art.joints
+    assert not jm.fallback and jm.type == PRISMATIC
+    assert axis_error_deg(jm.axis, axis) <= 0.5
+    rot, t = jm.transform(q2[0] - q1[0])
+    np.testing.assert_allclose(rot, np.eye(3))
+    assert np.linalg.norm(t) == pytest.approx(abs(q2[0] - q1[0]), rel=1e-12)
+    assert ((art.labels == 1) == moving).mean() >= 0.98
+
+
+def test_nothing_moving_falls_back_with_its_flag_set():
+    _, _, o1, _, q1, _, axis, point, moving, _ = pair("door", 3, 0.2, 0.2)
+    obj = make_object("door", 3)
+    rng = np.random.default_rng(4)
+    again = observe(obj, q1, random_placement(np.random.default_rng(3)), ObservationConfig(points=2048), rng)  # same pose
+    art = fit_articulation(o1.points, q1, again.points, q1 + 0.8, [InitialGuess(0, REVOLUTE, axis, point, moving)])
+    (jm,) = art.joints
+    assert jm.fallback and (art.labels == 0).all()
+    assert "fit failed" in art.notes[0]
+
+
+def test_a_part_of_ten_points_falls_back_without_an_exception():
+    _, _, o1, o2, q1, q2, axis, point, moving, _ = pair("door", 3, 0.2, 1.1)
+    keep = np.flatnonzero(~moving)
+    few = np.flatnonzero(moving)[:10]
+    p1 = o1.points[np.concatenate([keep, few])]
+    art = fit_articulation(p1, q1, o2.points, q2,
+                           [InitialGuess(0, REVOLUTE, axis, point, np.r_[np.zeros(len(keep), bool), np.ones(10, bool)])])
+    assert art.joints[0].fallback
+    assert np.isfinite(art.predict(p1, np.array([[0.5]]))).all()
