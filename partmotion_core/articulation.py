@@ -245,16 +245,24 @@ class _JointFit:
     """EM over the labels of both clouds and Gauss–Newton over one joint's parameters."""
 
     def __init__(self, c1: _Cloud, c2: _Cloud, active1: np.ndarray, active2: np.ndarray, dphi: float,
-                 free_scale: bool):
+                 free_scale: bool, others: list[tuple[_Params, float]] = ()):
         self.c1, self.c2, self.dphi, self.free_scale = c1, c2, dphi, free_scale
         self.active1, self.active2 = active1, active2  # points not yet explained by another joint
         self.gap = max(c1.gap, c2.gap)
         self.sigma = 1.5 * self.gap  # Cauchy scale: a point spacing and a half
+        # The joints still to fit, at their initial guesses, explain points too: without them a
+        # second door that moved would look like this joint's part (static cannot explain it).
+        self.other1, self.other2 = np.full(len(c1.points), np.inf), np.full(len(c2.points), np.inf)
+        for params, dphi_o in others:
+            fwd = params.motion(dphi_o)
+            self.other1 = np.minimum(self.other1, c2.surface_distance(_move(c1.points, fwd), active2)[0])
+            self.other2 = np.minimum(self.other2, c1.surface_distance(_move(c2.points, _inverse(fwd)), active1)[0])
 
     # --- labels ------------------------------------------------------------------------------
-    def explain(self, params: _Params, mov1: np.ndarray | None, mov2: np.ndarray | None):
+    def explain(self, params: _Params, mov1: np.ndarray | None, mov2: np.ndarray | None, others: bool = True):
         """Static and moving costs of every point of both clouds, against the other cloud's parts
-        (the whole other cloud where no labels are known yet)."""
+        (the whole other cloud where no labels are known yet); "static" includes being explained
+        by a joint still to fit."""
         fwd = params.motion(self.dphi)
         back = _inverse(fwd)
         # Static: against the whole other cloud (what is left to explain), so a part's labels in
@@ -266,6 +274,8 @@ class _JointFit:
         stat1 = self.c2.surface_distance(self.c1.points, s2)[0]
         move1 = self.c2.surface_distance(_move(self.c1.points, fwd), m2)[0]
         stat2 = self.c1.surface_distance(self.c2.points, s1)[0]
+        if others:
+            stat1, stat2 = np.minimum(stat1, self.other1), np.minimum(stat2, self.other2)
         move2 = self.c1.surface_distance(_move(self.c2.points, back), m1)[0]
         return stat1, move1, stat2, move2
 
@@ -298,7 +308,8 @@ class _JointFit:
         centre = part.mean(0)
         _, _, vt = np.linalg.svd(part - centre, full_matrices=False)
         local = (part - centre) @ vt.T
-        lo, hi = local.min(0) - self.gap, local.max(0) + self.gap
+        # a robust box (a stray clear mover must not stretch it), half a spacing wider
+        lo, hi = np.percentile(local, 1, axis=0) - 0.5 * self.gap, np.percentile(local, 99, axis=0) + 0.5 * self.gap
         cand_local = (x_part_frame - centre) @ vt.T
         inside = np.all((cand_local >= lo) & (cand_local <= hi), axis=1)
         moving = _flood(x_own, clear, (ambiguous & inside) | unexplained, 3 * self.gap)
@@ -317,7 +328,7 @@ class _JointFit:
         """Points that only the motion explains (staying put leaves them two spacings farther from
         the other cloud), the fewer of the two clouds': a motion that explains none is no joint,
         however low its loss (the better of two explanations is never worse than staying)."""
-        stat1, move1, stat2, move2 = self.explain(params, None, None)
+        stat1, move1, stat2, move2 = self.explain(params, None, None, others=False)
         a1, a2 = self.active1, self.active2
         return int(min((a1 & (move1 < stat1 - 2 * self.gap)).sum(), (a2 & (move2 < stat2 - 2 * self.gap)).sum()))
 
@@ -347,6 +358,19 @@ class _JointFit:
         t1, t2 = t1[k1], t2[k2]
         return (src1[k1], self.c2.points[t1], self.c2.normals[t1], src2[k2], self.c1.points[t2], self.c1.normals[t2])
 
+    def _off_hinge(self, params: _Params, steer1, steer2):
+        """The steering points that the motion carries three spacings or more (at most half the
+        part's largest travel). Near a hinge the labels of both clouds are cut off where their
+        explanations tie, and pairs across such cuts pull the pivot towards or away from them."""
+        fwd = params.motion(self.dphi)
+        out = []
+        for c, steer, rt in ((self.c1, steer1, fwd), (self.c2, steer2, _inverse(fwd))):
+            travel = np.zeros(len(c.points))
+            travel[steer] = np.linalg.norm(_move(c.points[steer], rt) - c.points[steer], axis=1)
+            keep = steer & (travel >= min(3 * self.gap, 0.5 * travel.max()))
+            out.append(keep if keep.sum() >= 3 else steer)
+        return out
+
     def _cost(self, params: _Params, sets) -> float:
         """The robust loss Gauss–Newton lowers, with the pairs found again for params."""
         r = self._residuals(params, *self._pairs(params, *sets))
@@ -357,6 +381,8 @@ class _JointFit:
         (what is left of it to explain, or the given parts)."""
         if steer1.sum() < 3 or steer2.sum() < 3:
             return params
+        if params.type == REVOLUTE:  # the band about the hinge: labels there are unsure either way
+            steer1, steer2 = self._off_hinge(params, steer1, steer2)
         sets = (_at_most(steer1, GN_POINTS), _at_most(steer2, GN_POINTS),
                 self.active1 if part1 is None else part1, self.active2 if part2 is None else part2)
         dof = params.dof(self.free_scale)
@@ -435,41 +461,47 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
 
     guesses: one per moving joint (its index into the pose vectors, its type and a start).
     free_scale: the joints' units are unknown (φ as a fraction of the range, say), so each joint's
-    motion per unit of φ is fitted too; otherwise it is 1 and only reported as `rate`."""
+    motion per unit of φ is fitted too; otherwise it is 1 and only reported as `rate`.
+    Several joints: fitted one after another, the largest |Δφ| first, each on the points the
+    earlier ones leave (the later ones explaining points at their guesses); then each once more
+    with all the others at their fits, so an early joint gives back what a later one explains."""
     pose1, pose2 = np.atleast_1d(np.asarray(pose1, float)), np.atleast_1d(np.asarray(pose2, float))
     c1, c2 = _Cloud(np.asarray(points1, float)), _Cloud(np.asarray(points2, float))
     k1 = _at_most(np.ones(len(points1), bool), SCORE_POINTS)
     k2 = _at_most(np.ones(len(points2), bool), SCORE_POINTS)
-    s1, s2 = _Cloud(c1.points[k1]), _Cloud(c2.points[k2])  # for the one-shot scores
+    quick_clouds = (_Cloud(c1.points[k1]), _Cloud(c2.points[k2]), k1, k2)  # for the one-shot scores
+    order = sorted(guesses, key=lambda g: -abs(pose2[g.joint] - pose1[g.joint]))
+    dphi = {g.joint: float(pose2[g.joint] - pose1[g.joint]) for g in order}
+    fitted: dict[int, tuple] = {}  # joint -> (params, mov1, mov2, loss, fit)
     active1, active2 = np.ones(len(points1), bool), np.ones(len(points2), bool)
+    for n, g in enumerate(order):
+        later = [(_Params(o.type, o.axis, o.pivot, o.scale), dphi[o.joint]) for o in order[n + 1:]]
+        fitted[g.joint] = _fit_joint(c1, c2, quick_clouds, active1, active2, g, dphi[g.joint], later, free_scale)
+        active1, active2 = active1 & ~fitted[g.joint][1], active2 & ~fitted[g.joint][2]
+    if len(order) > 1:
+        for g in order:
+            others = [(fitted[o.joint][0], dphi[o.joint]) for o in order if o.joint != g.joint]
+            rest1 = ~np.any([fitted[o.joint][1] for o in order if o.joint != g.joint], axis=0)
+            rest2 = ~np.any([fitted[o.joint][2] for o in order if o.joint != g.joint], axis=0)
+            params, mov1 = fitted[g.joint][:2]
+            again = InitialGuess(g.joint, params.type, params.axis, params.pivot, mov1 if mov1.any() else g.mask, params.scale)
+            fitted[g.joint] = _fit_joint(c1, c2, None, rest1, rest2, again, dphi[g.joint], others, free_scale)
     labels = np.zeros(len(points1), int)
     joints, notes = [], []
-    for g in sorted(guesses, key=lambda g: -abs(pose2[g.joint] - pose1[g.joint])):
-        dphi = float(pose2[g.joint] - pose1[g.joint])
-        fit = _JointFit(c1, c2, active1, active2, dphi, free_scale)
-        quick = _JointFit(s1, s2, active1[k1], active2[k2], dphi, free_scale)
-        starts = _alternatives(g, c1.points)
-        mask = None if g.mask is None else g.mask & active1
-        # the guess, and the alternatives with the best one-shot scores, are refined
-        scores = [quick.loss(s) for s in starts[1:]]
-        starts = starts[:1] + [starts[1 + i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
-        results = [fit.run(s, mask if k == 0 else None) for k, s in enumerate(starts)]
-        params, mov1, mov2, loss = min(results, key=lambda r: r[3])
-        if free_scale:
-            rate = params.scale
-        else:  # the rate the frames show, with the magnitude left free, for the user's unit check
-            rate = _free_rate(fit, params, mov1, mov2)
-        n_part = int(mov1.sum())
-        clear = fit.clear_movers(params)
+    for g in order:
+        params, mov1, mov2, loss, fit = fitted[g.joint]
+        rate = params.scale if free_scale else _free_rate(fit, params, mov1, mov2)
+        n_part, clear = int(mov1.sum()), fit.clear_movers(params)
         failed = n_part < MIN_PART_POINTS or mov2.sum() < MIN_PART_POINTS or clear < MIN_CLEAR_POINTS
         if failed:
             params, rate = _Params(g.type, g.axis, g.pivot, g.scale), g.scale
-            mov1, mov2 = np.zeros(len(points1), bool), np.zeros(len(points2), bool)
+            mov1 = np.zeros(len(points1), bool)
             kept = "nothing moving"
-            if g.mask is not None and (g.mask & active1).sum() >= MIN_PART_POINTS and fit.clear_movers(params) >= MIN_CLEAR_POINTS:
-                mov1, kept = g.mask & active1, "the initial guess"  # it explains points staying put cannot
+            if g.mask is not None and g.mask.sum() >= MIN_PART_POINTS and fit.clear_movers(params) >= MIN_CLEAR_POINTS:
+                mov1, kept = g.mask & (labels == 0), "the initial guess"  # it explains what staying cannot
             notes.append(f"joint {g.joint}: the fit failed ({n_part} points on the part, {clear} that only moving "
                          f"explains); kept {kept}")
+        mov1 = mov1 & (labels == 0)
         part = c1.points[mov1]
         extent = float((part.max(0) - part.min(0)).max()) if len(part) else 0.0
         pivot = params.pivot
@@ -478,10 +510,26 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
         elif len(part):
             pivot = part.mean(0)
         joints.append(JointMotion(g.joint, params.type, params.axis, pivot, params.scale, float(rate),
-                                  float(loss), n_part, extent, failed))
+                                  float(loss), int(mov1.sum()), extent, failed))
         labels[mov1] = g.joint + 1
-        active1, active2 = active1 & ~mov1, active2 & ~mov2
     return Articulation(pose1, pose2, joints, labels, notes)
+
+
+def _fit_joint(c1: _Cloud, c2: _Cloud, quick_clouds, active1, active2, g: InitialGuess, dphi: float,
+               others: list, free_scale: bool):
+    """One joint's EM from its guess and (with quick_clouds, the subsampled clouds for one-shot
+    scores) the best alternative start: (params, mov1, mov2, loss, fit)."""
+    fit = _JointFit(c1, c2, active1, active2, dphi, free_scale, others)
+    mask = None if g.mask is None else g.mask & active1
+    starts = [_Params(g.type, g.axis, g.pivot, g.scale)]
+    if quick_clouds is not None:  # the guess, and the alternatives with the best one-shot scores
+        q1, q2, k1, k2 = quick_clouds
+        quick = _JointFit(q1, q2, active1[k1], active2[k2], dphi, free_scale, others)
+        alternatives = _alternatives(g, c1.points)[1:]
+        scores = [quick.loss(s) for s in alternatives]
+        starts += [alternatives[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
+    results = [fit.run(s, mask if k == 0 else None) for k, s in enumerate(starts)]
+    return (*min(results, key=lambda r: r[3]), fit)
 
 
 def _free_rate(fit: _JointFit, params: _Params, mov1, mov2) -> float:
