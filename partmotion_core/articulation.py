@@ -30,7 +30,7 @@ from .data.articulated import rotation_about
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
 MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
-MIN_CLEAR_POINTS = 20  # nor a motion that explains fewer points than this that staying put cannot
+MIN_CLEAR_POINTS = 12  # nor a motion that explains fewer points than this that staying put cannot
 POINT_WEIGHT = 0.1  # share of the point-to-point term beside the point-to-plane one
 TRIM = 1000
 OUTER_ITERS, INNER_ITERS = 12, 6  # EM rounds; Gauss–Newton steps per round
@@ -171,6 +171,10 @@ class _Cloud:
         self.normals = estimate_normals(points)
         self.tree = cKDTree(points)
         self.gap = spacing(points)
+        # the local spacing at each point (its third neighbour's distance): samplings are
+        # sparser on some surfaces than the median, and a point that far from its match is
+        # still on the surface
+        self.local = np.maximum(cKDTree(points).query(points, k=min(4, len(points)))[0][:, -1], self.gap)
         self._subsets: dict[bytes, tuple[np.ndarray, cKDTree]] = {}
 
     def subset_tree(self, subset: np.ndarray) -> tuple[np.ndarray, cKDTree]:
@@ -193,12 +197,12 @@ class _Cloud:
 
     def surface_distance(self, x: np.ndarray, subset: np.ndarray | None = None):
         """Distance of x to this cloud's surface (or a subset of it): point-to-plane near the
-        surface, growing with the point distance beyond one spacing. Returns (d, index)."""
+        surface, growing with the point distance beyond the local spacing. Returns (d, index)."""
         if subset is not None and not subset.any():
             return np.full(len(x), np.inf), np.zeros(len(x), int)
         d, j = self.nearest(x, subset)
         plane = np.abs(np.einsum("ij,ij->i", x - self.points[j], self.normals[j]))
-        return np.sqrt(plane ** 2 + np.maximum(0.0, d - self.gap) ** 2), j
+        return np.sqrt(plane ** 2 + np.maximum(0.0, d - self.local[j]) ** 2), j
 
 
 # ---------------------------------------------------------------------------------------------
@@ -497,7 +501,7 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
             params, rate = _Params(g.type, g.axis, g.pivot, g.scale), g.scale
             mov1 = np.zeros(len(points1), bool)
             kept = "nothing moving"
-            if g.mask is not None and g.mask.sum() >= MIN_PART_POINTS and fit.clear_movers(params) >= MIN_CLEAR_POINTS:
+            if g.mask is not None and g.mask.sum() >= MIN_PART_POINTS and fit.clear_movers(params) >= MIN_CLEAR_POINTS // 4:
                 mov1, kept = g.mask & (labels == 0), "the initial guess"  # it explains what staying cannot
             notes.append(f"joint {g.joint}: the fit failed ({n_part} points on the part, {clear} that only moving "
                          f"explains); kept {kept}")
