@@ -547,8 +547,8 @@ def _free_rate(fit: _JointFit, params: _Params, mov1, mov2) -> float:
 # ---------------------------------------------------------------------------------------------
 # initial guesses
 # ---------------------------------------------------------------------------------------------
-def guesses_from_decoded_screws(points: np.ndarray, screws: np.ndarray, joints: np.ndarray, prismatic: np.ndarray,
-                                dphi: np.ndarray) -> list[InitialGuess]:
+def guesses_from_decoded_screws(points: np.ndarray, screws: np.ndarray, joints: np.ndarray,
+                                prismatic: np.ndarray) -> list[InitialGuess]:
     """Initial guesses from the screw decoder's per-point outputs at `points` (clouds' frame):
     screws (N, J, 9) = rotation rate w, pivot c, slide rate v per unit of φ. The points whose rate
     is large are the part; their sign-aligned mean rate is the axis; their pivots' median, the
@@ -559,6 +559,10 @@ def guesses_from_decoded_screws(points: np.ndarray, screws: np.ndarray, joints: 
         rates = v if prismatic[j] else w
         mag = np.linalg.norm(rates, axis=1)
         top = np.quantile(mag, 0.95)
+        if top <= 1e-9:  # the decoder moves nothing (untrained): no start but the cloud's centre
+            guesses.append(InitialGuess(int(j), PRISMATIC if prismatic[j] else REVOLUTE, np.array([0.0, 0, 1]),
+                                        points.mean(0)))
+            continue
         mask = mag > 0.5 * top
         if mask.sum() < 3:
             mask = mag >= np.quantile(mag, 0.9)

@@ -34,12 +34,14 @@ from .data.samples import SampleConfig
 CONDITIONS = {
     "clean": {},
     "partial": {"partial": True},
+    "fixed_camera": {"partial": True, "fixed_camera": True, "depth_noise": 0.002},
     "noise": {"noise": 0.005, "outliers": 0.02},
     "fraction": {"pose_units": "fraction"},
 }
 DESCRIPTIONS = {
     "clean": "full surface, exact",
     "partial": "single view, a different camera per frame",
+    "fixed_camera": "single view from one camera for both frames and the targets, depth noise σ = 2 mm (a robot watching from where it stands)",
     "noise": "Gaussian noise σ = 0.5% of the extent plus 2% outliers",
     "fraction": "φ as a fraction of the joint range (0..1): the screw fit must search the angle",
 }
@@ -156,7 +158,8 @@ def _evaluate(task: dict) -> dict:
     import torch
 
     from .checkpoint import load_checkpoint
-    from .evaluate import evaluate, identity_method, model_method, screw_fit_method, select
+    from .evaluate import evaluate, identity_method, model_method, predictor_method, select
+    from .predictor import HybridPredictor, Predictor, ScrewFitPredictor
 
     torch.set_num_threads(1)
     data = load_split(task["data"], task["split"])
@@ -171,7 +174,10 @@ def _evaluate(task: dict) -> dict:
         if spec == "identity":
             methods[name] = identity_method
         elif spec == "screw-fit":
-            methods[name] = screw_fit_method(angles_known=task["angles_known"])
+            methods[name] = predictor_method(ScrewFitPredictor(units_known=task["angles_known"]))
+        elif spec.startswith("hybrid:"):
+            model, ckpt = load_checkpoint(spec[len("hybrid:"):])
+            methods[name] = predictor_method(HybridPredictor(Predictor(model, ckpt), units_known=task["angles_known"]))
         else:
             methods[name] = model_method(load_checkpoint(spec)[0])
     return evaluate(data, methods, with_emd=True, progress=False)
@@ -231,7 +237,8 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
     tasks: dict[str, dict] = {}
     for c in conditions:
         base = {"per_category": budget.test_per_category, "split": "test", "angles_known": c != "fraction"}
-        full = {"model": str(models[c]["model"]), "w/o NIR": str(models[c]["w/o NIR"]), "screw-fit": "screw-fit", "identity": "identity"}
+        full = {"hybrid": f"hybrid:{models[c]['model']}", "model": str(models[c]["model"]), "w/o NIR": str(models[c]["w/o NIR"]),
+                "screw-fit": "screw-fit", "identity": "identity"}
         d = out / "data" / c
         tasks[f"unseen/{c}"] = {**base, "data": str(d / "main"), "methods": full}
         for mode in ("interpolate", "extrapolate"):
@@ -265,16 +272,18 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
 def make_figures(out: Path, models: dict, conditions) -> list[Path]:
     from .checkpoint import load_checkpoint
     from .data.render import prediction_sheet
-    from .evaluate import first_per_category, model_method, screw_fit_method
+    from .evaluate import first_per_category, model_method, predictor_method
+    from .predictor import HybridPredictor, Predictor, ScrewFitPredictor
     from .figures import motion_field_figure, pose_strip_figure
 
     paths, loaded = [], {}
-    baseline = screw_fit_method(angles_known=True)
-    for c in [c for c in ("clean", "partial") if c in conditions]:
+    baseline = predictor_method(ScrewFitPredictor())
+    for c in [c for c in ("clean", "fixed_camera") if c in conditions]:
         data, model = loaded[c] = load_split(out / "data" / c / "main", "test"), load_checkpoint(models[c]["model"])[0]
         rows = first_per_category(data)
-        predict = model_method(model)
-        preds = {"model": np.stack([predict(data, i) for i in rows]), "screw-fit": np.stack([baseline(data, i) for i in rows])}
+        predict, hybrid = model_method(model), predictor_method(HybridPredictor(Predictor(model)))
+        preds = {"hybrid": np.stack([hybrid(data, i) for i in rows]), "model": np.stack([predict(data, i) for i in rows]),
+                 "screw-fit": np.stack([baseline(data, i) for i in rows])}
         paths.append(prediction_sheet(data, preds, out / f"before_after_{c}.png", rows))
     if "clean" in loaded:
         data, model = loaded["clean"]
@@ -311,23 +320,32 @@ def _table(results: dict, prefix: str, conditions, key: str, group: str = "overa
     return lines
 
 
+COMPARED = ("hybrid", "model", "screw-fit")  # the methods a user chooses between
+
+
 def verdicts(results: dict, prefix: str, conditions) -> list[str]:
-    """Per condition, which of the model and the screw fit has the lower moving-part EPE, overall
-    and in how many categories (a difference under 2% is a tie)."""
+    """Per condition, which of the compared methods has the lowest moving-part EPE overall, and
+    in how many categories each is lowest (a difference under 2% is a tie, counted for neither)."""
     lines = []
     for c in conditions:
         r = results.get(f"{prefix}/{c}")
         if not r or not r.get("samples", 1) or "overall" not in r:
             continue
-        o = r["overall"]
-        model, fit = o["model"]["epe_moving"], o["screw-fit"]["epe_moving"]
-        if model is None or fit is None:  # no moving points in these samples
+        names = [m for m in COMPARED if m in r["overall"]]
+        overall = {m: r["overall"][m]["epe_moving"] for m in names}
+        if len(names) < 2 or any(v is None for v in overall.values()):  # no moving points in these samples
             continue
-        scored = {k: v for k, v in r["per_category"].items() if v["model"]["epe_moving"] is not None and v["screw-fit"]["epe_moving"] is not None}
-        cats = [k for k, v in scored.items() if v["model"]["epe_moving"] < 0.98 * v["screw-fit"]["epe_moving"]]
-        winner = "a tie" if abs(model - fit) < 0.02 * max(model, fit) else "the learned model wins" if model < fit else "the screw fit wins"
-        lines.append(f"- **{c}**: {winner} overall (moving-part EPE: model {model:.2f}, screw fit {fit:.2f}); the model "
-                     f"is better in {len(cats)} of {len(scored)} categories" + (f" ({', '.join(cats)})" if cats else "") + ".")
+        scored = {k: v for k, v in r["per_category"].items() if all(v[m]["epe_moving"] is not None for m in names)}
+
+        def lowest(values: dict[str, float]) -> str | None:
+            ranked = sorted(values, key=values.get)
+            return None if values[ranked[1]] < 1.02 * values[ranked[0]] else ranked[0]
+
+        best = lowest(overall)
+        wins = {m: [k for k, v in scored.items() if lowest({n: v[n]["epe_moving"] for n in names}) == m] for m in names}
+        lines.append(f"- **{c}**: " + ("a tie" if best is None else f"{best} wins") + " overall (moving-part EPE: "
+                     + ", ".join(f"{m} {overall[m]:.2f}" for m in names) + "); lowest in "
+                     + "; ".join(f"{m} {len(w)} of {len(scored)}" + (f" ({', '.join(w)})" if w else "") for m, w in wins.items()) + ".")
     return lines
 
 

@@ -235,7 +235,7 @@ class HybridPredictor:
         moved = np.flatnonzero(np.abs(p2 - p1) > 1e-9)
 
         def guesses_of(i1, i2):
-            return guesses_from_decoded_screws(c1[i1], y[i1], moved, prism, p2 - p1)
+            return guesses_from_decoded_screws(c1[i1], y[i1], moved, prism)
 
         return _fit_pair(c1, p1, c2, p2, guesses_of, self.units_known, seed)
 

@@ -14,7 +14,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
-from partmotion_core.predictor import DEFAULT_CHECKPOINT, Predictor, ScrewFitPredictor
+from partmotion_core.predictor import DEFAULT_CHECKPOINT, HybridPredictor, Predictor, ScrewFitPredictor
 from partmotion_ros import bag_cli
 from partmotion_ros.bag import BagMessage, bag_info, read_bag, write_bag
 from partmotion_ros.node import PartMotionNode
@@ -26,17 +26,17 @@ from partmotion_ros.replay import evaluate_bag, format_bag_report, read_ground_t
 BAGS = Path(__file__).resolve().parent.parent / "bags"
 BUNDLED = sorted(p.name for p in BAGS.iterdir() if (p / "metadata.yaml").is_file())
 
-# Moving-part EPE as a fraction of the identity's, averaged over each bag's five queries, for the
-# learned model and the classical screw fit: bags/README.md gives the measured values; each floor
-# here is that value plus a margin of 0.05 (0.1 for the model on clouds unlike its training data).
+# Moving-part EPE as a fraction of the identity's, averaged over each bag's five queries, for
+# every method: bags/README.md gives the measured values; each floor here is that value plus a
+# margin of 0.05 (0.1 for the model on clouds unlike its training data).
 FLOORS = {
-    "door": {"model": 0.21, "screw-fit": 0.15},
-    "drawer": {"model": 0.44, "screw-fit": 1.05},
-    "fridge_two_doors": {"model": 0.92, "screw-fit": 1.05},
-    "laptop_partial": {"model": 0.25, "screw-fit": 0.35},
-    "microwave_joint_rate": {"model": 0.39, "screw-fit": 0.15},
-    "oven_noisy": {"model": 0.45, "screw-fit": 0.35},
-    "cabinet_one_door": {"model": 0.42, "screw-fit": 0.38},
+    "door": {"hybrid": 0.10, "model": 0.21, "screw-fit": 0.11},
+    "drawer": {"hybrid": 0.34, "model": 0.44, "screw-fit": 1.05},
+    "fridge_two_doors": {"hybrid": 0.67, "model": 0.92, "screw-fit": 2.47},
+    "laptop_partial": {"hybrid": 0.18, "model": 0.25, "screw-fit": 0.18},
+    "microwave_joint_rate": {"hybrid": 0.13, "model": 0.39, "screw-fit": 0.13},
+    "oven_noisy": {"hybrid": 0.12, "model": 0.45, "screw-fit": 0.09},
+    "cabinet_one_door": {"hybrid": 0.25, "model": 0.42, "screw-fit": 0.19},
 }
 
 needs_model = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
@@ -45,6 +45,12 @@ needs_model = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the s
 @pytest.fixture(scope="module")
 def predictor():
     return Predictor.load()
+
+
+@pytest.fixture(scope="module")
+def predictors(predictor):
+    """Every method, the model loaded once."""
+    return {"hybrid": HybridPredictor(predictor), "model": predictor, "screw-fit": ScrewFitPredictor()}
 
 
 def test_bundled_bags_are_listed_small_and_cover_the_cases():
@@ -79,7 +85,7 @@ def test_recording_one_part_of_a_cabinet(tmp_path):
         record_synthetic(tmp_path / "x", Recording("cabinet", seed=11, frames=2, points=64, open_joint=6))
 
 
-def test_a_cabinet_publishing_every_joint_is_scored_on_the_one_that_opened(tmp_path, predictor):
+def test_a_cabinet_publishing_every_joint_is_scored_on_the_one_that_opened(tmp_path, predictors):
     one = Recording("cabinet", seed=11, frames=3, points=512, open_joint=2)
     record_synthetic(tmp_path / "one", one)
     d = record_synthetic(tmp_path / "all", replace(one, publish_all=True))
@@ -87,10 +93,10 @@ def test_a_cabinet_publishing_every_joint_is_scored_on_the_one_that_opened(tmp_p
     states = [m.msg for m in read_bag(tmp_path / "all", [JOINT_TOPIC])]
     assert all(len(s.name) == 6 for s in states)
     assert set(np.unique(read_ground_truth(tmp_path / "all").labels)) == {-1, 2}
-    a, b = evaluate_bag(tmp_path / "one", predictor, with_emd=False), evaluate_bag(tmp_path / "all", predictor, with_emd=False)
+    a, b = evaluate_bag(tmp_path / "one", predictors, with_emd=False), evaluate_bag(tmp_path / "all", predictors, with_emd=False)
     assert a["held_joints"] == [] and b["held_joints"] == [n for n in d["joint_names"] if n != "part_2_hinge"]
     assert "held" not in format_bag_report(a) and "held (did not move): part_0" in format_bag_report(b)
-    for method in ("model", "screw-fit", "identity"):  # the five held joints change nothing
+    for method in ("hybrid", "model", "screw-fit", "identity"):  # the five held joints change nothing
         for metric, value in a["methods"][method].items():
             expected = None if value is None else pytest.approx(value, rel=1e-6, abs=1e-9)  # PTE: None on hinges
             assert b["methods"][method][metric] == expected, (method, metric)
@@ -124,8 +130,8 @@ def test_offline_replay_pairs_the_recorded_frames(name):
 
 @needs_model
 @pytest.mark.parametrize("name", BUNDLED)
-def test_offline_replay_meets_the_floors(name, predictor):
-    report = evaluate_bag(BAGS / name, predictor, with_emd=False)
+def test_offline_replay_meets_the_floors(name, predictors):
+    report = evaluate_bag(BAGS / name, predictors, with_emd=False)
     m = report["methods"]
     for method, floor in FLOORS[name].items():
         ratio = m[method]["epe_moving"] / m["identity"]["epe_moving"]
@@ -141,8 +147,8 @@ def test_player_keeps_the_recorded_qos():
 
 
 @needs_model
-@pytest.mark.parametrize("name,method", [("laptop_partial", "model"), ("door", "screw-fit")])
-def test_live_replay_matches_offline(ros, predictor, name, method):
+@pytest.mark.parametrize("name,method", [("laptop_partial", "model"), ("door", "hybrid")])
+def test_live_replay_matches_offline(ros, predictors, name, method):
     """Play a bag into a running node, ask ~/predict for the ground-truth poses: the answer is the
     offline replay's prediction, and as accurate against the truth."""
     context, executor = ros
@@ -175,7 +181,7 @@ def test_live_replay_matches_offline(ros, predictor, name, method):
     assert response.extrapolated == [False, False, False, True, True]
     live = np.stack([read_xyz(c).points for c in response.clouds])
 
-    offline_predictor = predictor if method == "model" else ScrewFitPredictor()
+    offline_predictor = predictors[method]
     offline = offline_predictor.predict(offline_predictor.encode(first.points, first.pose, second.points, second.pose), gt.poses)
     np.testing.assert_allclose(live, offline, atol=1e-4)
     moving = gt.labels >= 0

@@ -16,7 +16,7 @@ def test_tiny_run_writes_every_table_and_figure(tmp_path):
     results = report["results"]
     for c in ("clean", "fraction"):
         unseen = results[f"unseen/{c}"]
-        assert set(unseen["overall"]) >= {"model", "w/o NIR", "screw-fit", "identity", "emd_floor"}
+        assert set(unseen["overall"]) >= {"hybrid", "model", "w/o NIR", "screw-fit", "identity", "emd_floor"}
         assert len(unseen["per_category"]) == 8
         for key in ("interpolate", "extrapolate", "multipart", "fewshot/oven_to_refrigerator", "fewshot/door_to_laptop"):
             assert f"{key}/{c}" in results
@@ -40,7 +40,11 @@ def test_cli_refuses_a_missing_checkpoint(tmp_path, capsys):
 def test_verdicts_skip_categories_without_moving_points():
     from partmotion_core.experiments import verdicts
 
-    m = lambda model, fit: {"model": {"epe_moving": model}, "screw-fit": {"epe_moving": fit}}  # noqa: E731
-    results = {"real/clean": {"overall": m(2.0, 1.0), "per_category": {"door": m(2.0, 1.0), "camera": m(None, None), "scissors": m(0.5, 1.0)}}}
+    def m(hybrid, model, fit):
+        return {"hybrid": {"epe_moving": hybrid}, "model": {"epe_moving": model}, "screw-fit": {"epe_moving": fit}}
+
+    results = {"real/clean": {"overall": m(1.5, 2.0, 1.0), "per_category": {
+        "door": m(1.5, 2.0, 1.0), "camera": m(None, None, None), "scissors": m(0.8, 0.5, 1.0), "table": m(1.0, 1.01, 2.0)}}}
     (line,) = verdicts(results, "real", ["clean"])
-    assert "the screw fit wins" in line and "better in 1 of 2 categories (scissors)" in line
+    assert "screw-fit wins overall" in line
+    assert "model 1 of 3 (scissors)" in line and "screw-fit 1 of 3 (door)" in line and "hybrid 0 of 3" in line  # table: a tie

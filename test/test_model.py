@@ -471,6 +471,7 @@ def test_eval_cli_report(tiny_data, tmp_path):
     assert set(report["per_category"]) == {"laptop", "door"} and report["overall"]["samples"] == 4
     r = report["overall"]
     assert r["model"]["epe_moving"] == pytest.approx(r["identity"]["epe_moving"], rel=1e-5)
+    assert r["hybrid"]["epe_moving"] is not None  # the fit runs from an untrained model's (empty) screws
     assert r["emd_floor"] > 0 and r["screw-fit"]["epe_moving"] < r["identity"]["epe_moving"]
     assert r["model + refine"]["epe_moving"] != r["model"]["epe_moving"]  # three steps moved the identity
     assert (tmp_path / "f.png").stat().st_size > 10_000

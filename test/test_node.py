@@ -101,8 +101,12 @@ class Rig:
         raise AssertionError("the pair never became ready")
 
 
-@pytest.mark.parametrize("method,refine_steps", [("model", 0), ("screw-fit", 0), ("model", 30)])
-def test_full_flow_predicts_the_laptop(ros, scene, method, refine_steps):
+# (method, refine steps, moving-part EPE floor as a multiple of the identity's)
+FULL_FLOW = [("hybrid", 0, 0.1), ("screw-fit", 0, 0.1), ("model", 0, 0.3), ("model", 30, 0.3)]  # measured 0.055, 0.055, 0.15, 0.17
+
+
+@pytest.mark.parametrize("method,refine_steps,floor", FULL_FLOW)
+def test_full_flow_predicts_the_laptop(ros, scene, method, refine_steps, floor):
     rig = Rig(ros, method=method, refine_steps=refine_steps)
     rig.send_pair(scene)
     r = rig.call(rig.predict, PredictCloud.Request(joint_names=["lid_hinge"], positions=QUERIES))
@@ -116,11 +120,15 @@ def test_full_flow_predicts_the_laptop(ros, scene, method, refine_steps):
         pred = read_xyz(cloud).points.astype(np.float64)
         epe = np.linalg.norm(pred - truth, axis=1)[moving].mean()
         identity = np.linalg.norm(scene["clouds"][0] - truth, axis=1)[moving].mean()
-        assert epe < 0.6 * identity, f"query {q}: moving-part EPE {epe:.3f} m vs identity {identity:.3f} m"
+        assert epe < floor * identity, f"query {q}: moving-part EPE {epe:.3f} m vs identity {identity:.3f} m"
         sub = slice(0, 2048, 4)  # EMD on 512 points beside its sampling floor, reported in the log
         print(f"φ3={q}: EPE moving {epe / scene['scale'] * 100:.2f} (identity {identity / scene['scale'] * 100:.2f}), "
               f"EMD {emd(pred[sub], sample[sub]) / scene['scale'] * 100:.2f}, floor {emd(truth[sub], sample[sub]) / scene['scale'] * 100:.2f}")
 
+    # the fits say how they went, per joint, in the status
+    values = dict((v.key, v.value) for v in rig.status[-1].status[0].values)
+    if method != "model":
+        assert values["fit lid_hinge"].startswith("revolute, residual ") and "FELL BACK" not in values["fit lid_hinge"]
     # reset clears the buffer: no pair any more
     assert rig.call(rig.reset, Trigger.Request()).success
     r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
@@ -243,7 +251,10 @@ def test_installed_executable_shuts_down_cleanly(ros, sig):
             proc.kill()
 
 
-def test_unknown_method_is_a_clear_error(ros):
-    rig = Rig(ros, method="magic")
+@pytest.mark.parametrize("method,refine_steps,message", [
+    ("magic", 0, "method must be one of hybrid, screw-fit, model"),
+    ("hybrid", 30, "refine_steps is for method 'model' only")])
+def test_a_method_that_cannot_work_is_a_clear_error(ros, method, refine_steps, message):
+    rig = Rig(ros, method=method, refine_steps=refine_steps)
     r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
-    assert not r.success and "method must be 'model' or 'screw-fit'" in r.message
+    assert not r.success and message in r.message

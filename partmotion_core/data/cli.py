@@ -1,7 +1,7 @@
 """partmotion-data: generate datasets and look at them.
 
   partmotion-data generate --out DIR --categories door oven --objects-per-category 20 \\
-      --samples-per-object 10 --points 2048 --seed 0 [--partial] [--urdf PATH ...]
+      --samples-per-object 10 --points 2048 --seed 0 [--partial | --fixed-camera [--depth-noise M]] [--urdf PATH ...]
   partmotion-data render DIR --out sheet.png
 """
 from __future__ import annotations
@@ -31,6 +31,9 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--points", type=int, default=2048)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--partial", action="store_true", help="single-view clouds, a different camera per frame")
+    g.add_argument("--fixed-camera", action="store_true",
+                   help="single-view clouds from one camera for all frames of a sample (a robot standing still)")
+    g.add_argument("--depth-noise", type=float, default=0.0, help="single views: Gaussian sigma (m) along the camera rays")
     g.add_argument("--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent")
     g.add_argument("--outliers", type=float, default=0.0, help="fraction of outlier points")
     g.add_argument("--pose-mode", choices=POSE_MODES, default="any", help="where phi3 lies relative to phi1, phi2")
@@ -62,13 +65,19 @@ def main(argv: list[str] | None = None) -> int:
                     raise FileNotFoundError(f"URDF {path} does not exist")
             if min(args.objects_per_category, args.samples_per_object, args.points) < 1:
                 raise ValueError("object, sample and point counts must be positive")
+            if args.depth_noise < 0 or args.noise < 0:
+                raise ValueError("noise must not be negative")
+            if args.depth_noise and not (args.partial or args.fixed_camera):
+                raise ValueError("--depth-noise is for single views: add --partial or --fixed-camera")
             if not args.categories and not args.urdf:
                 raise ValueError("give procedural --categories or --urdf objects")
             spec = DatasetSpec(
                 categories=args.categories, objects_per_category=args.objects_per_category,
                 samples_per_object=args.samples_per_object, seed=args.seed,
-                sample=SampleConfig(ObservationConfig(points=args.points, partial=args.partial, noise=args.noise,
-                                                      outliers=args.outliers), pose_mode=args.pose_mode, move=args.move,
+                sample=SampleConfig(ObservationConfig(points=args.points, partial=args.partial or args.fixed_camera,
+                                                      fixed_camera=args.fixed_camera, depth_noise=args.depth_noise,
+                                                      noise=args.noise, outliers=args.outliers),
+                                    pose_mode=args.pose_mode, move=args.move,
                                     pose_units=args.pose_units),
                 holdout_categories=args.holdout_categories, urdf=[str(p) for p in args.urdf],
                 urdf_split=args.urdf_split, urdf_scale=args.urdf_scale,

@@ -19,6 +19,8 @@ OUTLIER = -2  # label of points that belong to no link
 class ObservationConfig:
     points: int = 2048
     partial: bool = False  # single view from a camera per frame, by ray casting
+    fixed_camera: bool = False  # with partial: one camera for every frame of a sample (a robot standing still)
+    depth_noise: float = 0.0  # Gaussian sigma (metres) along each single-view point's camera ray
     noise: float = 0.0  # Gaussian sigma as a fraction of the object's largest extent
     outliers: float = 0.0  # fraction of points replaced by uniform outliers around the object
     max_tilt_deg: float = 5.0
@@ -103,6 +105,9 @@ def observe(obj: ArticulatedObject, q, placement: np.ndarray, cfg: ObservationCo
     extent = float((hi - lo).max())
     if cfg.noise > 0:
         points = points + rng.normal(scale=cfg.noise * extent, size=points.shape)
+    if cfg.depth_noise > 0 and camera is not None:  # a depth camera errs along its rays
+        ray = points - camera
+        points = points + ray / np.linalg.norm(ray, axis=1, keepdims=True) * rng.normal(scale=cfg.depth_noise, size=(n, 1))
     if cfg.outliers > 0:
         outlier = rng.random(n) < cfg.outliers
         margin = 0.1 * extent

@@ -134,7 +134,8 @@ def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Genera
     if ocfg.partial:
         b = obj.bounds(q1)
         center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
-        cams = [random_camera(rng, placement, center, float((b[1] - b[0]).max())) for _ in range(3)]
+        cams = [random_camera(rng, placement, center, float((b[1] - b[0]).max())) for _ in range(1 if ocfg.fixed_camera else 3)]
+        cams = cams * 3 if ocfg.fixed_camera else cams
     obs = [observe(obj, q, placement, ocfg, rng, cam) for q, cam in zip((q1, q2, q3), cams)]
     target = moved_positions(obj, obs[0], q1, q3, placement)
 
