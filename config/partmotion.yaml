@@ -1,10 +1,10 @@
 # Parameters of partmotion_node; use with: --ros-args --params-file config/partmotion.yaml
 partmotion_node:
   ros__parameters:
-    method: screw-fit           # screw-fit (classical, no learning; the default, see docs/results) | model (learned)
+    method: hybrid              # hybrid (learned screws + articulation fit; the default, see README) | screw-fit (classical search + fit) | model (learned alone)
     model_path: ""              # empty: the checkpoint shipped with the package
     device: cpu                 # cpu | cuda | auto
-    refine_steps: 0             # model only: fit the decoder to each pair's second frame (30 cost ~4 encodes); 0: off
+    refine_steps: 0             # method model only: fit the decoder to each pair's second frame (30 cost ~4 encodes); 0: off
     num_points: 0               # points per predicted cloud; 0: every point of the first frame
     min_pose_delta: 0.05        # joint units between the two frames of a pair
     sync_tolerance: 0.05        # seconds between a cloud and its joint state

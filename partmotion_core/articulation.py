@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from .data.articulated import rotation_about
 
@@ -583,8 +584,6 @@ def guesses_from_decoded_screws(points: np.ndarray, screws: np.ndarray, joints: 
 def guess_from_rigid(joint: int, prismatic: bool, rot: np.ndarray, t: np.ndarray, dphi: float,
                      mask: np.ndarray | None) -> InitialGuess:
     """An initial guess from a free rigid motion (R, t) from φ1 to φ2 (the screw fit's)."""
-    from scipy.spatial.transform import Rotation
-
     sign = 1.0 if dphi >= 0 else -1.0
     if prismatic:
         n = np.linalg.norm(t)

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from .articulation import Articulation, InitialGuess, fit_articulation, guess_from_rigid, guesses_from_decoded_screws
+from .articulation import Articulation, fit_articulation, guess_from_rigid, guesses_from_decoded_screws, with_known_units
 from .baselines import fit_screws
 from .checkpoint import load_checkpoint
 from .data.samples import canonical_frame
@@ -211,7 +211,7 @@ def _fit_pair(c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, gu
     i2 = np.sort(rng.permutation(len(c2))[:FIT_POINTS])
     guesses = guesses_of(i1, i2)
     if units_known:
-        guesses = [InitialGuess(g.joint, g.type, g.axis, g.pivot, g.mask, 1.0) for g in guesses]
+        guesses = with_known_units(guesses)
     art = fit_articulation(c1[i1], p1, c2[i2], p2, guesses, free_scale=not units_known)
     labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
     return FitState(art, c1, labels, p1, p2)

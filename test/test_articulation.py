@@ -122,3 +122,32 @@ def test_a_part_of_ten_points_falls_back_without_an_exception():
                            [InitialGuess(0, REVOLUTE, axis, point, np.r_[np.zeros(len(keep), bool), np.ones(10, bool)])])
     assert art.joints[0].fallback
     assert np.isfinite(art.predict(p1, np.array([[0.5]]))).all()
+
+
+def test_load_predictor_gives_every_method_behind_one_api():
+    from partmotion_core import DEFAULT_METHOD, METHODS, load_predictor
+    from partmotion_core.predictor import DEFAULT_CHECKPOINT, FitState
+
+    if not DEFAULT_CHECKPOINT.is_file():
+        pytest.skip("the shipped checkpoint is missing")
+    assert DEFAULT_METHOD == "hybrid" and set(METHODS) == {"hybrid", "screw-fit", "model"}
+    obj, placement, o1, o2, q1, q2, axis, point, moving, extent = pair("door", 7, 0.3, 1.0, points=1024)
+    target = moved_positions(obj, o1, q1, np.array([1.2]), placement)
+    identity = np.linalg.norm(o1.points - target, axis=1)[moving].mean()
+    for method in METHODS:
+        p = load_predictor(method)
+        state = p.encode(o1.points, q1, o2.points, q2)
+        pred = p.predict(state, [0.6, 1.2])
+        assert pred.shape == (2, len(o1.points), 3) and np.isfinite(pred).all()
+        err = np.linalg.norm(pred[1] - target, axis=1)[moving].mean()
+        assert err < (0.15 if method != "model" else 0.5) * identity, method
+        if method != "model":
+            assert isinstance(state, FitState) and state.labels.shape == (len(o1.points),)
+            assert axis_error_deg(state.articulation.joints[0].axis, axis) < 3.0
+    with pytest.raises(ValueError, match="method must be one of"):
+        load_predictor("magic")
+    with pytest.raises(ValueError, match="refinement belongs to the model"):
+        from partmotion_core import RefineConfig
+        load_predictor("hybrid", refine=RefineConfig())
+    with pytest.raises(ValueError, match="takes no checkpoint"):
+        load_predictor("screw-fit", checkpoint="x.pt")
