@@ -460,6 +460,26 @@ def _alternatives(g: InitialGuess, points1: np.ndarray) -> list[_Params]:
     return out
 
 
+def _from_seeds(g: InitialGuess, seeds1: np.ndarray, seeds2: np.ndarray, dphi: float) -> list[_Params]:
+    """Starts with the guess's axis (both signs) placed by the seeds, the points of each cloud far
+    from the other (what moved away, what moved in): their centroids m1, m2 correspond roughly,
+    so a hinge's pivot solves (I - R) c = m2 - R m1 and a slide's direction is m2 - m1. The
+    learned axis is good where its pivot and part are not (cabinet doors)."""
+    if len(seeds1) < MIN_PART_POINTS // 3 or len(seeds2) < MIN_PART_POINTS // 3:
+        return []
+    m1, m2 = seeds1.mean(0), seeds2.mean(0)
+    if g.type == PRISMATIC:
+        d = m2 - m1
+        n = np.linalg.norm(d)
+        return [] if n == 0 else [_Params(g.type, np.sign(dphi or 1.0) * d / n, m1, g.scale)]
+    out = []
+    for axis in (g.axis, -g.axis):
+        rot = rotation_about(axis, g.scale * dphi)
+        c = np.linalg.lstsq(np.eye(3) - rot, m2 - rot @ m1, rcond=None)[0]
+        out.append(_Params(g.type, axis, c - axis * (c @ axis), g.scale))
+    return out
+
+
 def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, guesses: list[InitialGuess],
                      free_scale: bool = False) -> Articulation:
     """Fit every guessed joint between the two frames (see the module docstring).
@@ -525,12 +545,14 @@ def _fit_joint(c1: _Cloud, c2: _Cloud, quick_clouds, active1, active2, g: Initia
     """One joint's EM from its guess and (with quick_clouds, the subsampled clouds for one-shot
     scores) the best alternative start: (params, mov1, mov2, loss, fit)."""
     fit = _JointFit(c1, c2, active1, active2, dphi, free_scale, others)
+    stat1, _, stat2, _ = fit.explain(_Params(g.type, g.axis, g.pivot, g.scale), None, None)
+    seeds = (c1.points[active1 & (stat1 > 3 * fit.gap)], c2.points[active2 & (stat2 > 3 * fit.gap)])
     mask = None if g.mask is None else g.mask & active1
     starts = [_Params(g.type, g.axis, g.pivot, g.scale)]
     if quick_clouds is not None:  # the guess, and the alternatives with the best one-shot scores
         q1, q2, k1, k2 = quick_clouds
         quick = _JointFit(q1, q2, active1[k1], active2[k2], dphi, free_scale, others)
-        alternatives = _alternatives(g, c1.points)[1:]
+        alternatives = _alternatives(g, c1.points)[1:] + _from_seeds(g, *seeds, dphi)
         scores = [quick.loss(s) for s in alternatives]
         starts += [alternatives[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
     results = [fit.run(s, mask if k == 0 else None) for k, s in enumerate(starts)]
