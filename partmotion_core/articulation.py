@@ -6,18 +6,19 @@ known (radians, metres) the rate is 1 and only the axis and the pivot are free: 
 freedom for a hinge, 2 for a slide, not the 6 of a free rigid fit, whose angle and pitch drift.
 
 The fit alternates (EM) between
-  * labels: each point of either cloud is explained as static (it lies on the other cloud's static
-    part) or as moving (moved by the joint, forwards for I1 and backwards for I2, it lies on the
-    other cloud's moving part) and takes the better explanation. Points explained equally well
-    both ways (a drawer's walls sliding within their own planes, the points near a hinge) are
-    labelled by where the clearly moving part lies: inside its extent and connected to it;
+  * labels: each point of either cloud is explained as static (it lies on the other cloud) or as
+    moving (moved by the joint, forwards for I1 and backwards for I2, it lies on the other
+    cloud's moving part) and takes the better explanation. Points explained about as well both
+    ways (a drawer's walls sliding within their own planes, the points near a hinge) join the
+    part when they lie inside the clearly moving part's extent and are connected to it;
   * motion: Gauss–Newton on a robust (Cauchy) loss of point-to-plane distances (normals by local
-    PCA) plus a small point-to-point term, over both directions and trimmed, so occlusion and
-    the surface a part shows only in one frame do not pull it,
-until the loss stops falling. A few initial guesses are refined and the lowest final loss wins.
-Several joints are fitted one after another, the largest |Δφ| first, each on the points the
-earlier fits leave unexplained. Initial guesses come from the screw fit's axis search
-(`guesses_from_screw_fit`) or the learned model's decoded screws (`guesses_from_decoded_screws`).
+    PCA), the point distance beyond the local spacing and a small point-to-point term, over both
+    directions; the Cauchy weights keep occlusion and the surface a part shows in one frame only
+    from pulling it,
+until the motion stops changing. A few starts are refined and the lowest final loss wins.
+Several joints are fitted one after another, the largest |Δφ| first, then each once more with the
+others at their fits. Initial guesses come from the learned model's decoded screws
+(`guesses_from_decoded_screws`) or the classical axis search (`guess_from_rigid` of its motions).
 """
 from __future__ import annotations
 
@@ -33,7 +34,6 @@ REVOLUTE, PRISMATIC = "revolute", "prismatic"
 MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
 MIN_CLEAR_POINTS = 12  # nor a motion that explains fewer points than this that staying put cannot
 POINT_WEIGHT = 0.1  # share of the point-to-point term beside the point-to-plane one
-TRIM = 1000
 OUTER_ITERS, INNER_ITERS = 12, 6  # EM rounds; Gauss–Newton steps per round
 GN_POINTS = 400  # steering points per direction a Gauss–Newton step uses (4 or 2 unknowns)
 SCORE_POINTS = 512  # points per cloud the one-shot scores of the starts use
@@ -349,19 +349,17 @@ class _JointFit:
         return np.concatenate([np.einsum("ij,ij->i", a, n), over, np.sqrt(POINT_WEIGHT) * a.ravel()])
 
     def _pairs(self, params: _Params, steer1, steer2, part1, part2):
-        """Trimmed nearest-neighbour pairs: I1's steering points moved forward onto I2's part,
+        """Nearest-neighbour pairs: I1's steering points moved forward onto I2's part,
         I2's moved back onto I1's part. The targets are the whole parts, ambiguous points
         included: targets cut off where the steering set ends would pull the sources away from
         the cut (a hinge's side), and bias the pivot."""
         fwd = params.motion(self.dphi)
         src1, src2 = self.c1.points[steer1], self.c2.points[steer2]
-        d1, t1 = self.c2.nearest(_move(src1, fwd), part2)
-        d2, t2 = self.c1.nearest(_move(src2, _inverse(fwd)), part1)
-        # trimmed by distance, not by share: a share would drop exactly the far points a wrong
-        # axis moves most, which say most about it
-        k1, k2 = d1 <= TRIM * np.median(d1) + 2 * self.gap, d2 <= TRIM * np.median(d2) + 2 * self.gap
-        t1, t2 = t1[k1], t2[k2]
-        return (src1[k1], self.c2.points[t1], self.c2.normals[t1], src2[k2], self.c1.points[t2], self.c1.normals[t2])
+        # No hard trimming: a cut by share or by distance drops exactly the far points a wrong
+        # axis moves most, which say most about it; the Cauchy weights tame the outliers.
+        _, t1 = self.c2.nearest(_move(src1, fwd), part2)
+        _, t2 = self.c1.nearest(_move(src2, _inverse(fwd)), part1)
+        return src1, self.c2.points[t1], self.c2.normals[t1], src2, self.c1.points[t2], self.c1.normals[t2]
 
     def _off_hinge(self, params: _Params, steer1, steer2):
         """The steering points that the motion carries three spacings or more (at most half the
