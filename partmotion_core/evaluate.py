@@ -2,8 +2,10 @@
 
   partmotion-eval --checkpoint RUN/best.pt --data DIR --out report.json [--ablation NONIR/best.pt]
 
-Each sample: the encoder sees `points` random points of I1 and I2, the decoder moves every
-point of I1 to φ3. Reported ×100 in the canonical frame: EMD beside its sampling floor (EMD
+Every method on the same samples: hybrid (the node's default: the model's decoded screws
+finished by the articulation fit), the model alone (its encoder sees `points` random points of
+I1 and I2, the decoder moves every point of I1 to φ3), the screw fit (the classical search
+finished by the same fit; --no-baseline skips it) and the identity. Reported ×100 in the canonical frame: EMD beside its sampling floor (EMD
 between two independent samplings at φ3: the true I1 moved to φ3 against I3), CD, EPE over all
 points and over the moving part, PAE (revolute, degrees) and PTE (prismatic translation error).
 """
