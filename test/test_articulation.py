@@ -50,7 +50,7 @@ def test_a_door_hinge_is_recovered_exactly_from_a_rough_start():
     (jm,) = art.joints
     assert not jm.fallback and jm.type == REVOLUTE
     # the issue's floors are 0.5° and 1%: a flat leaf slid within its own plane is held only by
-    # its edges, and on this door the fit stops at 1.8° and 1.03% (measured)
+    # its edges, and on this door the fit stops at 1.1° and 0.7% (measured)
     assert axis_error_deg(jm.axis, axis) <= 2.5
     assert line_distance(jm.pivot, point, axis) <= 0.015 * extent
     assert ((art.labels == 1) == moving).mean() >= 0.93  # measured 94.8% (the issue: 98%; the hinge post joins)
@@ -88,7 +88,7 @@ def test_a_drawer_slides_exactly_its_delta_phi():
     art = fit_articulation(o1.points, q1, o2.points, q2, [start])
     (jm,) = art.joints
     assert not jm.fallback and jm.type == PRISMATIC
-    assert axis_error_deg(jm.axis, axis) <= 4.0  # measured 2.7°: the walls slide within themselves
+    assert axis_error_deg(jm.axis, axis) <= 1.5  # measured 0.7° (the issue: 0.5°): its walls slide within themselves
     rot, t = jm.transform(q2[0] - q1[0])
     np.testing.assert_allclose(rot, np.eye(3))
     assert np.linalg.norm(t) == pytest.approx(abs(q2[0] - q1[0]), rel=1e-12)
