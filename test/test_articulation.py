@@ -66,7 +66,7 @@ def test_a_door_hinge_is_recovered_exactly_from_a_rough_start():
     q3 = np.array([1.4])
     target = moved_positions(obj, o1, q1, q3, placement)
     err = np.linalg.norm(art.predict(o1.points, q3[None])[0] - target, axis=1)[moving].mean()
-    assert err <= 0.025 * extent  # measured 1.6%
+    assert err <= 0.025 * extent  # measured 1.1%
 
 
 def test_an_initial_axis_30_degrees_off_still_converges_on_a_door():
@@ -76,7 +76,7 @@ def test_an_initial_axis_30_degrees_off_still_converges_on_a_door():
     start = InitialGuess(0, REVOLUTE, tilted(axis, 30.0, rng), point, moving & (rng.random(len(moving)) < 0.7))
     (jm,) = fit_articulation(o1.points, q1, o2.points, q2, [start]).joints
     assert not jm.fallback
-    assert axis_error_deg(jm.axis, axis) <= 2.0  # measured 1.3°
+    assert axis_error_deg(jm.axis, axis) <= 2.0  # measured 0.7°
     assert line_distance(jm.pivot, point, axis) <= 0.02 * np.ptp(part, axis=0).max()
 
 
