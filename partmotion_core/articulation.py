@@ -374,10 +374,11 @@ class _JointFit:
             out.append(keep if keep.sum() >= 3 else steer)
         return out
 
-    def _cost(self, params: _Params, sets) -> float:
-        """The robust loss Gauss–Newton lowers, with the pairs found again for params."""
-        r = self._residuals(params, *self._pairs(params, *sets))
-        return float(cauchy(r, self.sigma).mean())
+    def _cost(self, params: _Params, sets) -> tuple[float, tuple]:
+        """The robust loss Gauss–Newton lowers, with the pairs found again for params (returned
+        too: the next step starts from them)."""
+        pairs = self._pairs(params, *sets)
+        return float(cauchy(self._residuals(params, *pairs), self.sigma).mean()), pairs
 
     def gauss_newton(self, params: _Params, steer1, steer2, part1=None, part2=None, iters: int = INNER_ITERS) -> _Params:
         """Gauss–Newton (IRLS) on the steering points of both clouds against the other cloud
@@ -389,8 +390,9 @@ class _JointFit:
         sets = (_at_most(steer1, GN_POINTS), _at_most(steer2, GN_POINTS),
                 self.active1 if part1 is None else part1, self.active2 if part2 is None else part2)
         dof = params.dof(self.free_scale)
+        pairs = self._pairs(params, *sets)
         for _ in range(iters):
-            src1, tgt1, n1, src2, tgt2, n2 = self._pairs(params, *sets)
+            src1, tgt1, n1, src2, tgt2, n2 = pairs
             r0 = self._residuals(params, src1, tgt1, n1, src2, tgt2, n2)
             jac = np.empty((len(r0), dof))
             eps = 1e-6
@@ -407,7 +409,8 @@ class _JointFit:
             step = params.perturbed(delta, self.free_scale)
             double = params.perturbed(2 * delta, self.free_scale)
             before = _move(src1, params.motion(self.dphi))
-            params = double if self._cost(double, sets) < self._cost(step, sets) else step
+            (c_double, p_double), (c_step, p_step) = self._cost(double, sets), self._cost(step, sets)
+            params, pairs = (double, p_double) if c_double < c_step else (step, p_step)
             if np.abs(_move(src1, params.motion(self.dphi)) - before).max() < 0.01 * self.gap:
                 break  # converged: no point moves by a hundredth of a spacing
         return params
