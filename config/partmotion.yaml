@@ -17,3 +17,4 @@ partmotion_node:
     crop_min: [0.0]             # crop box corners x, y, z; one value: no crop
     crop_max: [0.0]
     max_extrapolation: 1.0      # refuse targets beyond this many |phi2 - phi1| outside the pair
+    max_queries: 64             # most target poses per ~/predict request

@@ -57,6 +57,8 @@ class PartMotionNode(Node):
         d("crop_min", [0.0], "crop box lower corner x, y, z in the cloud frame; one value: no crop")
         d("crop_max", [0.0], "crop box upper corner x, y, z in the cloud frame; one value: no crop")
         d("max_extrapolation", 1.0, "refuse targets farther outside the pair's poses than this many times |φ2 - φ1|", float_range=(0.0, 100.0))
+        d("max_queries", 64, "most target poses one ~/predict request may ask for (each answer is a whole cloud)",
+          integer_range=(1, 10_000))
         self.add_on_set_parameters_callback(self._check_parameters)
 
         self._lock = threading.Lock()
@@ -69,7 +71,7 @@ class PartMotionNode(Node):
         self.state_moved: np.ndarray | None = None  # per observed joint: did it move between the frames
         self.state_bound = MIN_POSE_DELTA  # the min_pose_delta that split moved from held joints
         self.counts = self.intake.counts
-        self.counts.update(encodes=0, encode_errors=0)
+        self.counts.update(encodes=0, encode_errors=0, encodes_discarded=0)
         self.last_error = ""
         self.encode_ms = float("nan")
         self.predictor: AnyPredictor | None = None
@@ -88,7 +90,9 @@ class PartMotionNode(Node):
             self.last_error = f"no model loaded: {e}"
             self.get_logger().error(self.last_error)
 
-        self._jobs: queue.Queue[tuple[Frame, Frame] | None] = queue.Queue(maxsize=1)
+        # Bumped by ~/reset: an encode that started before it is discarded when it finishes.
+        self._generation = 0
+        self._jobs: queue.Queue[tuple[tuple[Frame, Frame], int] | None] = queue.Queue(maxsize=1)
         self._stopping = threading.Event()  # set by destroy_node: an encode still running publishes nothing
         self._worker = threading.Thread(target=self._encode_loop, name="partmotion-encode", daemon=True)
         self._worker.start()
@@ -165,15 +169,16 @@ class PartMotionNode(Node):
                 self._jobs.get_nowait()
             except queue.Empty:
                 pass
-            self._jobs.put(pair)
+            self._jobs.put((pair, self._generation))
 
     def _encode_loop(self) -> None:
         while True:
-            pair = self._jobs.get()
-            if pair is None:
+            job = self._jobs.get()
+            if job is None:
                 return
             if self.predictor is None:
                 continue
+            pair, generation = job
             first, second = pair
             names = self.intake.pairer.joint_names or []
             prismatic = np.array([n in set(self.get_parameter("prismatic_joints").value) for n in names], dtype=bool)
@@ -191,6 +196,9 @@ class PartMotionNode(Node):
                 self.get_logger().error(self.last_error)
                 continue
             with self._lock:
+                if generation != self._generation:  # ~/reset came while this pair encoded
+                    self.counts["encodes_discarded"] += 1
+                    continue
                 self.state, self.state_pair, self.state_moved, self.state_bound = state, pair, moved, bound
                 self.encode_ms = (time.perf_counter() - t) * 1000
                 self.counts["encodes"] += 1
@@ -209,6 +217,7 @@ class PartMotionNode(Node):
         with self._lock:
             self.intake.reset()
             self.state = self.state_pair = self.state_moved = None
+            self._generation += 1
         response.success, response.message = True, "frame buffer cleared"
         self.publish_status()
         return response
@@ -242,6 +251,10 @@ class PartMotionNode(Node):
         j = len(names)
         if values.size == 0 or values.size % j:
             response.message = f"positions must hold n_queries x {j} values, got {values.size}"
+            return response
+        limit = self.get_parameter("max_queries").value
+        if values.size // j > limit:
+            response.message = f"{values.size // j} query poses exceed max_queries ({limit}); ask in smaller batches"
             return response
         poses = values.reshape(-1, j)[:, [order.index(n) for n in names]]
         if not np.isfinite(poses).all():

@@ -200,6 +200,33 @@ def test_concurrent_calls_are_all_answered(ros, scene):
     assert all(r.success for r in results) and len(results) == 20
 
 
+def test_a_request_past_max_queries_is_refused_naming_the_bound(ros, scene):
+    rig = Rig(ros, max_queries=8)
+    rig.send_pair(scene)
+    r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 9))))
+    assert not r.success and "9 query poses exceed max_queries (8)" in r.message and not r.clouds
+    r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 8))))
+    assert r.success and len(r.clouds) == 8
+
+
+def test_reset_discards_an_encode_in_flight(ros, scene):
+    """~/reset while a pair encodes (the screw fit takes seconds): the finished encode is thrown
+    away, so no pair is ready afterwards and predict refuses."""
+    rig = Rig(ros, method="screw-fit")
+    node = rig.node
+    for _ in range(5):
+        for points, pose in zip(scene["clouds"], POSES):
+            rig.send(points, pose)
+        if wait_for(lambda: node.intake.pair is not None, 10):
+            break
+    assert node.intake.pair is not None and node.state is None  # queued or encoding, not done
+    assert rig.call(rig.reset, Trigger.Request()).success
+    assert wait_for(lambda: node.counts["encodes_discarded"] == 1, 60)
+    assert node.state is None and node.counts["encodes"] == 0
+    r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
+    assert not r.success and "no frame pair" in r.message
+
+
 def test_parameter_validation(ros):
     rig = Rig(ros)
     node = rig.node
