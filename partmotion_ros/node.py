@@ -10,6 +10,7 @@ the pair is encoded on the joints that moved, and a query must keep the held one
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 import time
 
@@ -32,6 +33,10 @@ from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, 
 from partmotion_ros.pairing import Frame, held_joint_error, moved_joints
 from partmotion_ros.pointcloud2 import create_cloud
 
+
+
+class StartupError(RuntimeError):
+    """A parameter or checkpoint the node cannot work with; main() exits with it, status 1."""
 
 
 class PartMotionNode(Node):
@@ -74,7 +79,6 @@ class PartMotionNode(Node):
         self.counts.update(encodes=0, encode_errors=0, encodes_discarded=0)
         self.last_error = ""
         self.encode_ms = float("nan")
-        self.predictor: AnyPredictor | None = None
         method = self.get_parameter("method").value
         try:
             if method not in METHODS:
@@ -83,12 +87,12 @@ class PartMotionNode(Node):
             if steps and method != "model":
                 raise ValueError("refine_steps is for method 'model' only")
             path = self.get_parameter("model_path").value or None
-            self.predictor = load_predictor(method, None if method == "screw-fit" else path,
-                                            device=self.get_parameter("device").value,
-                                            refine=RefineConfig(steps=steps) if steps else None)
+            self.predictor: AnyPredictor = load_predictor(
+                method, None if method == "screw-fit" else path, device=self.get_parameter("device").value,
+                refine=RefineConfig(steps=steps) if steps else None)
         except (ValueError, FileNotFoundError) as e:
-            self.last_error = f"no model loaded: {e}"
-            self.get_logger().error(self.last_error)
+            # Fail fast: a node that can never predict must not look alive to a launch system.
+            raise StartupError(f"cannot start: {e}") from None
 
         # Bumped by ~/reset: an encode that started before it is discarded when it finishes.
         self._generation = 0
@@ -176,8 +180,6 @@ class PartMotionNode(Node):
             job = self._jobs.get()
             if job is None:
                 return
-            if self.predictor is None:
-                continue
             pair, generation = job
             first, second = pair
             names = self.intake.pairer.joint_names or []
@@ -234,9 +236,6 @@ class PartMotionNode(Node):
 
     def _predict(self, request, response):
         response.success = False
-        if self.predictor is None:
-            response.message = self.last_error or "no model loaded"
-            return response
         with self._lock:
             state, pair, moved, bound = self.state, self.state_pair, self.state_moved, self.state_bound
             names = self.intake.pairer.joint_names
@@ -346,7 +345,12 @@ class PartMotionNode(Node):
 
 def main(args=None) -> None:
     rclpy.init(args=args)
-    node = PartMotionNode()
+    try:
+        node = PartMotionNode()
+    except StartupError as e:
+        print(f"partmotion_node: error: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        sys.exit(1)
     executor = MultiThreadedExecutor()
     executor.add_node(node)
     try:

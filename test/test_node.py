@@ -17,7 +17,7 @@ from partmotion_core.data.observe import ObservationConfig, moved_positions, obs
 from partmotion_core.data.procedural import make_object
 from partmotion_core.metrics import emd
 from partmotion_core.predictor import DEFAULT_CHECKPOINT
-from partmotion_ros.node import PartMotionNode
+from partmotion_ros.node import PartMotionNode, StartupError
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
 pytestmark = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
@@ -281,7 +281,25 @@ def test_installed_executable_shuts_down_cleanly(ros, sig):
 @pytest.mark.parametrize("method,refine_steps,message", [
     ("magic", 0, "method must be one of hybrid, screw-fit, model"),
     ("hybrid", 30, "refine_steps is for method 'model' only")])
-def test_a_method_that_cannot_work_is_a_clear_error(ros, method, refine_steps, message):
-    rig = Rig(ros, method=method, refine_steps=refine_steps)
-    r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
-    assert not r.success and message in r.message
+def test_a_method_that_cannot_work_is_refused_at_start(ros, method, refine_steps, message):
+    context, _ = ros
+    with pytest.raises(StartupError, match=message):
+        PartMotionNode(context=context, parameter_overrides=[Parameter("method", value=method),
+                                                             Parameter("refine_steps", value=refine_steps)])
+
+
+@pytest.mark.parametrize("param,value,message", [
+    ("method", "magic", "method must be one of hybrid, screw-fit, model, got 'magic'"),
+    ("model_path", "/nonexistent/model.pt", "checkpoint /nonexistent/model.pt does not exist")])
+def test_installed_executable_fails_fast_on_a_setting_that_cannot_work(param, value, message):
+    """A launch system or supervisor sees the failure: exit status 1 and one sentence, no traceback."""
+    import os
+    import subprocess
+    from pathlib import Path
+
+    exe = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
+    proc = subprocess.run([str(exe), "--ros-args", "-p", f"{param}:={value}"], capture_output=True, text=True,
+                          env=dict(os.environ), timeout=120)
+    assert proc.returncode == 1
+    err = proc.stderr.strip().splitlines()
+    assert err[-1] == f"partmotion_node: error: cannot start: {message}" and "Traceback" not in proc.stderr

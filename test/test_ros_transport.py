@@ -48,8 +48,7 @@ def test_predict_cloud_service_roundtrip(ros):
     context, executor = ros
     from rclpy.parameter import Parameter
 
-    server = PartMotionNode(context=context, parameter_overrides=[Parameter("method", value="model"),
-                                                            Parameter("model_path", value="/nonexistent/model.pt")])
+    server = PartMotionNode(context=context, parameter_overrides=[Parameter("method", value="screw-fit")])
     client_node = Node("client", context=context)
     executor.add_node(server)
     executor.add_node(client_node)
@@ -60,5 +59,5 @@ def test_predict_cloud_service_roundtrip(ros):
     assert wait_for(future.done)
     response = future.result()
     assert response.success is False
-    assert response.message.startswith("no model loaded") and "does not exist" in response.message
+    assert response.message.startswith("no frame pair is ready")
     assert list(response.clouds) == []
