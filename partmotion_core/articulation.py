@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from .baselines import spacing
 from .data.articulated import rotation_about
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
@@ -107,11 +108,6 @@ class Articulation:
 # ---------------------------------------------------------------------------------------------
 # geometry
 # ---------------------------------------------------------------------------------------------
-def spacing(points: np.ndarray) -> float:
-    """Median distance from a point to its nearest neighbour."""
-    return float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
-
-
 def estimate_normals(points: np.ndarray, k: int = 12) -> np.ndarray:
     """Unit normals by local PCA: the least-variance direction of each point's k neighbours."""
     _, idx = cKDTree(points).query(points, k=min(k, len(points)))
@@ -130,6 +126,13 @@ def tangent_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     e1 = _cross(u, np.array([1.0, 0, 0]) if abs(u[0]) < 0.9 else np.array([0, 1.0, 0]))
     e1 /= np.linalg.norm(e1)
     return e1, _cross(u, e1)
+
+
+def hinge_pivot(rot: np.ndarray, t: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """The pivot c of x -> R (x - c) + c = R x + t: (I - R) c = t by least squares (the component
+    along the axis is free), taken on the plane through the origin perpendicular to the axis."""
+    c = np.linalg.lstsq(np.eye(3) - rot, t, rcond=None)[0]
+    return c - axis * (c @ axis)
 
 
 def axis_point(pivot: np.ndarray, axis: np.ndarray, near: np.ndarray) -> np.ndarray:
@@ -257,11 +260,17 @@ class _JointFit:
         self.sigma = 1.5 * self.gap  # Cauchy scale: a point spacing and a half
         # The joints still to fit, at their initial guesses, explain points too: without them a
         # second door that moved would look like this joint's part (static cannot explain it).
-        self.other1, self.other2 = np.full(len(c1.points), np.inf), np.full(len(c2.points), np.inf)
+        other1, other2 = np.full(len(c1.points), np.inf), np.full(len(c2.points), np.inf)
         for params, dphi_o in others:
             fwd = params.motion(dphi_o)
-            self.other1 = np.minimum(self.other1, c2.surface_distance(_move(c1.points, fwd), active2)[0])
-            self.other2 = np.minimum(self.other2, c1.surface_distance(_move(c2.points, _inverse(fwd)), active1)[0])
+            other1 = np.minimum(other1, c2.surface_distance(_move(c1.points, fwd), active2)[0])
+            other2 = np.minimum(other2, c1.surface_distance(_move(c2.points, _inverse(fwd)), active1)[0])
+        # Staying put is measured against the whole other cloud (what is left to explain), so a
+        # part's labels in one cloud cannot make the other's static points look moving (a hinge
+        # post next to a door leaf); it does not depend on the motion, so it is measured once.
+        self.stay1 = c2.surface_distance(c1.points, active2)[0]
+        self.stay2 = c1.surface_distance(c2.points, active1)[0]
+        self.static1, self.static2 = np.minimum(self.stay1, other1), np.minimum(self.stay2, other2)
 
     # --- labels ------------------------------------------------------------------------------
     def explain(self, params: _Params, mov1: np.ndarray | None, mov2: np.ndarray | None, others: bool = True):
@@ -269,20 +278,13 @@ class _JointFit:
         (the whole other cloud where no labels are known yet); "static" includes being explained
         by a joint still to fit."""
         fwd = params.motion(self.dphi)
-        back = _inverse(fwd)
-        # Static: against the whole other cloud (what is left to explain), so a part's labels in
-        # one cloud cannot make the other cloud's static points look moving (a hinge post next
-        # to a door leaf); moving: against the other cloud's moving part.
-        s2, s1 = self.active2, self.active1
         m2 = self.active2 if mov2 is None else self.active2 & mov2
         m1 = self.active1 if mov1 is None else self.active1 & mov1
-        stat1 = self.c2.surface_distance(self.c1.points, s2)[0]
         move1 = self.c2.surface_distance(_move(self.c1.points, fwd), m2)[0]
-        stat2 = self.c1.surface_distance(self.c2.points, s1)[0]
+        move2 = self.c1.surface_distance(_move(self.c2.points, _inverse(fwd)), m1)[0]
         if others:
-            stat1, stat2 = np.minimum(stat1, self.other1), np.minimum(stat2, self.other2)
-        move2 = self.c1.surface_distance(_move(self.c2.points, back), m1)[0]
-        return stat1, move1, stat2, move2
+            return self.static1, move1, self.static2, move2
+        return self.stay1, move1, self.stay2, move2
 
     def label(self, params: _Params, mov1, mov2):
         """(moving I1, moving I2, clearly moving I1, clearly moving I2). Only the clear movers
@@ -380,16 +382,18 @@ class _JointFit:
         pairs = self._pairs(params, *sets)
         return float(cauchy(self._residuals(params, *pairs), self.sigma).mean()), pairs
 
-    def gauss_newton(self, params: _Params, steer1, steer2, part1=None, part2=None, iters: int = INNER_ITERS) -> _Params:
+    def gauss_newton(self, params: _Params, steer1, steer2, part1=None, part2=None, iters: int = INNER_ITERS,
+                     free_scale: bool | None = None) -> _Params:
         """Gauss–Newton (IRLS) on the steering points of both clouds against the other cloud
-        (what is left of it to explain, or the given parts)."""
+        (what is left of it to explain, or the given parts); free_scale overrides the fit's."""
+        free_scale = self.free_scale if free_scale is None else free_scale
         if steer1.sum() < 3 or steer2.sum() < 3:
             return params
         if params.type == REVOLUTE:  # the band about the hinge: labels there are unsure either way
             steer1, steer2 = self._off_hinge(params, steer1, steer2)
         sets = (_at_most(steer1, GN_POINTS), _at_most(steer2, GN_POINTS),
                 self.active1 if part1 is None else part1, self.active2 if part2 is None else part2)
-        dof = params.dof(self.free_scale)
+        dof = params.dof(free_scale)
         pairs = self._pairs(params, *sets)
         for _ in range(iters):
             src1, tgt1, n1, src2, tgt2, n2 = pairs
@@ -399,15 +403,15 @@ class _JointFit:
             for k in range(dof):
                 step = np.zeros(dof)
                 step[k] = eps
-                jac[:, k] = (self._residuals(params.perturbed(step, self.free_scale), src1, tgt1, n1, src2, tgt2, n2) - r0) / eps
+                jac[:, k] = (self._residuals(params.perturbed(step, free_scale), src1, tgt1, n1, src2, tgt2, n2) - r0) / eps
             w = 1.0 / (1.0 + (r0 / self.sigma) ** 2)  # Cauchy weights (IRLS)
             h = jac.T @ (w[:, None] * jac)
             g = jac.T @ (w * r0)
             delta = -np.linalg.solve(h + 1e-6 * np.trace(h) / dof * np.eye(dof) + 1e-12 * np.eye(dof), g)
             # Nearest-neighbour pairs make each step short of the optimum (a surface sliding within
             # itself is held only by its edges), so the step is also tried doubled, re-paired.
-            step = params.perturbed(delta, self.free_scale)
-            double = params.perturbed(2 * delta, self.free_scale)
+            step = params.perturbed(delta, free_scale)
+            double = params.perturbed(2 * delta, free_scale)
             before = _move(src1, params.motion(self.dphi))
             (c_double, p_double), (c_step, p_step) = self._cost(double, sets), self._cost(step, sets)
             params, pairs = (double, p_double) if c_double < c_step else (step, p_step)
@@ -438,9 +442,9 @@ class _JointFit:
 # hypotheses and the whole fit
 # ---------------------------------------------------------------------------------------------
 def _alternatives(g: InitialGuess, points1: np.ndarray) -> list[_Params]:
-    """The guess, its axis reversed and (when it has a part mask) axes along the part's principal
-    directions through its box edges: the few starts a wrong learned axis or sign needs."""
-    out = [_Params(g.type, g.axis, g.pivot, g.scale), _Params(g.type, -g.axis, g.pivot, g.scale)]
+    """Starts beside the guess: its axis reversed and (when it has a part mask) axes along the
+    part's principal directions through its box edges, the few a wrong learned axis or sign needs."""
+    out = [_Params(g.type, -g.axis, g.pivot, g.scale)]
     if g.mask is not None and g.mask.sum() >= MIN_PART_POINTS:
         part = points1[g.mask]
         centre = part.mean(0)
@@ -476,8 +480,7 @@ def _from_seeds(g: InitialGuess, seeds1: np.ndarray, seeds2: np.ndarray, dphi: f
     out = []
     for axis in (g.axis, -g.axis):
         rot = rotation_about(axis, g.scale * dphi)
-        c = np.linalg.lstsq(np.eye(3) - rot, m2 - rot @ m1, rcond=None)[0]
-        out.append(_Params(g.type, axis, c - axis * (c @ axis), g.scale))
+        out.append(_Params(g.type, axis, hinge_pivot(rot, m2 - rot @ m1, axis), g.scale))
     return out
 
 
@@ -516,10 +519,11 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
     joints, notes = [], []
     for g in order:
         params, mov1, mov2, loss, fit = fitted[g.joint]
-        rate = params.scale if free_scale else _free_rate(fit, params, mov1, mov2)
         n_part, clear = int(mov1.sum()), fit.clear_movers(params)
         failed = n_part < MIN_PART_POINTS or mov2.sum() < MIN_PART_POINTS or clear < MIN_CLEAR_POINTS
-        if failed:
+        if not failed:
+            rate = params.scale if free_scale else _free_rate(fit, params, mov1, mov2)
+        else:
             params, rate = _Params(g.type, g.axis, g.pivot, g.scale), g.scale
             mov1 = np.zeros(len(points1), bool)
             kept = "nothing moving"
@@ -546,14 +550,13 @@ def _fit_joint(c1: _Cloud, c2: _Cloud, quick_clouds, active1, active2, g: Initia
     """One joint's EM from its guess and (with quick_clouds, the subsampled clouds for one-shot
     scores) the best alternative start: (params, mov1, mov2, loss, fit)."""
     fit = _JointFit(c1, c2, active1, active2, dphi, free_scale, others)
-    stat1, _, stat2, _ = fit.explain(_Params(g.type, g.axis, g.pivot, g.scale), None, None)
-    seeds = (c1.points[active1 & (stat1 > 3 * fit.gap)], c2.points[active2 & (stat2 > 3 * fit.gap)])
+    seeds = (c1.points[active1 & (fit.static1 > 3 * fit.gap)], c2.points[active2 & (fit.static2 > 3 * fit.gap)])
     mask = None if g.mask is None else g.mask & active1
     starts = [_Params(g.type, g.axis, g.pivot, g.scale)]
     if quick_clouds is not None:  # the guess, and the alternatives with the best one-shot scores
         q1, q2, k1, k2 = quick_clouds
         quick = _JointFit(q1, q2, active1[k1], active2[k2], dphi, free_scale, others)
-        alternatives = _alternatives(g, c1.points)[1:] + _from_seeds(g, *seeds, dphi)
+        alternatives = _alternatives(g, c1.points) + _from_seeds(g, *seeds, dphi)
         scores = [quick.loss(s) for s in alternatives]
         starts += [alternatives[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
     results = [fit.run(s, mask if k == 0 else None) for k, s in enumerate(starts)]
@@ -562,10 +565,7 @@ def _fit_joint(c1: _Cloud, c2: _Cloud, quick_clouds, active1, active2, g: Initia
 
 def _free_rate(fit: _JointFit, params: _Params, mov1, mov2) -> float:
     """The motion per unit of φ the frames show: the same fit with the scale free, a few steps."""
-    free = _JointFit.__new__(_JointFit)
-    free.__dict__.update(fit.__dict__)
-    free.free_scale = True
-    return float(free.gauss_newton(params, mov1, mov2, mov1, mov2, iters=3).scale)
+    return float(fit.gauss_newton(params, mov1, mov2, mov1, mov2, iters=3, free_scale=True).scale)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -617,10 +617,7 @@ def guess_from_rigid(joint: int, prismatic: bool, rot: np.ndarray, t: np.ndarray
     if theta < 1e-8:
         return InitialGuess(joint, REVOLUTE, np.array([0, 0, 1.0]), np.zeros(3), mask, 1.0)
     axis = sign * w / theta
-    # pivot: (I - R) c = t on the plane ⟂ axis (least squares; the axis direction is free)
-    c = np.linalg.lstsq(np.eye(3) - rot, t, rcond=None)[0]
-    c = c - axis * (c @ axis)
-    return InitialGuess(joint, REVOLUTE, axis, c, mask, theta / abs(dphi))
+    return InitialGuess(joint, REVOLUTE, axis, hinge_pivot(rot, t, axis), mask, theta / abs(dphi))
 
 
 def with_known_units(guesses: list[InitialGuess]) -> list[InitialGuess]:

@@ -1,11 +1,12 @@
-"""The classical baseline: a screw motion fitted to the two frames, scaled to φ3.
+"""The classical axis search: free rigid motions fitted to the two frames, the start of the
+screw-fit method (partmotion_core.articulation finishes it with a motion that obeys the joint).
 
 No learning. Points of I1 farther than three point spacings from I2 seed the moving part; its
 rigid motion from φ1 to φ2 is fitted by searching hinge axes (the rotation angle taken from φ in
 radians) and a pure slide, refined by trimmed ICP. With several joints the fits run one after
 another on the seeds still unexplained. Every point of I1 then joins the fitted motion that
-carries it closest onto I2 (or stays static), each motion becomes a screw (axis, angle, pitch)
-and is scaled by s = (φ3 - φ1) / (φ2 - φ1) of its joint.
+carries it closest onto I2 (or stays static). `screw_power` raises such a motion to a real power
+along its screw axis.
 Known weak spots: a drawer sliding along its own walls leaves few seeds, and two doors on one
 hinge line with similar Δφ are hard to tell apart.
 """
@@ -117,18 +118,6 @@ class ScrewFit:
     motions: list[tuple[int, np.ndarray, np.ndarray]]  # (joint, R, t) from φ1 to φ2
     part: np.ndarray
 
-    def predict(self, points1: np.ndarray, poses3: np.ndarray) -> np.ndarray:
-        """I1 moved to each row of poses3 (Q, J): (Q, N, 3); each part's screw scaled by
-        s = (φ3 - φ1) / (φ2 - φ1) of its joint."""
-        poses3 = np.atleast_2d(poses3).astype(float)
-        out = np.repeat(points1[None].astype(float), len(poses3), axis=0)
-        for k, (j, rot, t) in enumerate(self.motions):
-            sel = self.part == k
-            for q, p3 in enumerate(poses3):
-                r, tt = screw_power(rot, t, (p3[j] - self.pose1[j]) / (self.pose2[j] - self.pose1[j]))
-                out[q, sel] = points1[sel] @ r.T + tt
-        return out
-
 
 def fit_screws(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose2: np.ndarray,
                prismatic: np.ndarray | None = None, angles_known: bool = True) -> ScrewFit:
@@ -177,9 +166,3 @@ def fit_screws(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose
     part = np.where(moved[best, np.arange(len(points1))] < stay - gap, best, -1)
     return ScrewFit(pose1, pose2, motions, part)
 
-
-def screw_fit_predict(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose2: np.ndarray,
-                      poses3: np.ndarray, prismatic: np.ndarray | None = None, angles_known: bool = True) -> np.ndarray:
-    """I1 moved to each row of poses3 (Q, J): (Q, N, 3). Revolute Δφ in radians sets the search
-    angle; with angles_known=False (φ as a fraction of the range, say) angles are searched."""
-    return fit_screws(points1, pose1, points2, pose2, prismatic, angles_known).predict(points1, poses3)

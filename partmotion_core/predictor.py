@@ -202,29 +202,41 @@ class FitState:
         return len(self.pose1)
 
 
-def _fit_pair(c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, guesses_of, units_known: bool,
-              seed: int) -> FitState:
-    """The articulation fit on at most FIT_POINTS points of each cloud, started from
-    guesses_of(indices into c1), then every point of c1 labelled like its nearest fitted point."""
-    rng = np.random.default_rng(seed)
-    i1 = np.sort(rng.permutation(len(c1))[:FIT_POINTS])
-    i2 = np.sort(rng.permutation(len(c2))[:FIT_POINTS])
-    guesses = guesses_of(i1, i2)
-    if units_known:
-        guesses = with_known_units(guesses)
-    art = fit_articulation(c1[i1], p1, c2[i2], p2, guesses, free_scale=not units_known)
-    labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
-    return FitState(art, c1, labels, p1, p2)
+class _FitPredictor:
+    """What the two fit methods share: the articulation fit of a pair from their initial guesses,
+    and predictions as the fitted rigid motion of each part."""
+
+    def __init__(self, units_known: bool = True):
+        self.units_known = units_known
+
+    def _fit(self, c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, guesses_of, seed: int) -> FitState:
+        """The articulation fit on at most FIT_POINTS points of each cloud, started from
+        guesses_of(indices into c1, into c2), then every point of c1 labelled like its nearest
+        fitted point."""
+        rng = np.random.default_rng(seed)
+        i1 = np.sort(rng.permutation(len(c1))[:FIT_POINTS])
+        i2 = np.sort(rng.permutation(len(c2))[:FIT_POINTS])
+        guesses = guesses_of(i1, i2)
+        if self.units_known:
+            guesses = with_known_units(guesses)
+        art = fit_articulation(c1[i1], p1, c2[i2], p2, guesses, free_scale=not self.units_known)
+        labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
+        return FitState(art, c1, labels, p1, p2)
+
+    def predict(self, state: FitState, poses) -> np.ndarray:
+        """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
+        return state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels)
 
 
-class HybridPredictor:
+class HybridPredictor(_FitPredictor):
     """The grid encoder's decoded screws as the initial guess, the articulation fit as the finish.
 
     units_known: joints in radians and metres, so each joint moves by exactly Δφ; otherwise (φ as
     a fraction of the range, say) the fit also finds the motion per unit of φ."""
 
     def __init__(self, model: Predictor, units_known: bool = True):
-        self.model, self.units_known = model, units_known
+        super().__init__(units_known)
+        self.model = model
 
     def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> FitState:
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
@@ -237,21 +249,15 @@ class HybridPredictor:
         def guesses_of(i1, i2):
             return guesses_from_decoded_screws(c1[i1], y[i1], moved, prism)
 
-        return _fit_pair(c1, p1, c2, p2, guesses_of, self.units_known, seed)
-
-    def predict(self, state: FitState, poses) -> np.ndarray:
-        return state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels)
+        return self._fit(c1, p1, c2, p2, guesses_of, seed)
 
 
-class ScrewFitPredictor:
+class ScrewFitPredictor(_FitPredictor):
     """The classical screw fit (partmotion_core.baselines: an axis search, no learning) as the
     initial guess, the articulation fit as the finish, behind the Predictor's encode/predict API.
 
     No checkpoint. units_known: revolute joints in radians (the search tries hinges at the angle
     Δφ gives) and prismatic ones in metres; otherwise angles are searched and rates fitted."""
-
-    def __init__(self, units_known: bool = True):
-        self.units_known = units_known
 
     def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> FitState:
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
@@ -261,16 +267,13 @@ class ScrewFitPredictor:
             return [guess_from_rigid(j, bool(prism[j]), rot, t, float(p2[j] - p1[j]), fit.part == k)
                     for k, (j, rot, t) in enumerate(fit.motions)]
 
-        return _fit_pair(c1, p1, c2, p2, guesses_of, self.units_known, seed)
-
-    def predict(self, state: FitState, poses) -> np.ndarray:
-        return state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels)
+        return self._fit(c1, p1, c2, p2, guesses_of, seed)
 
 
 METHODS = ("hybrid", "screw-fit", "model")
-# hybrid has the lowest moving-part error on the real objects and the procedural test split in
-# every observation condition measured (README, docs/results/): the grid encoder's screws as
-# the start, the articulation fit as the finish.
+# hybrid: the lowest moving-part error of the three on the procedural test split (clean and
+# fixed camera) and on the real objects from a fixed camera, level with the screw fit on clean
+# real objects at a fifth of its time (README, "Why the default is hybrid").
 DEFAULT_METHOD = "hybrid"
 AnyPredictor = Union[Predictor, HybridPredictor, ScrewFitPredictor]
 
