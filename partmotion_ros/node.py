@@ -27,12 +27,11 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
-from partmotion_core.predictor import DEFAULT_METHOD, METHODS, AnyPredictor, FitState, PairState, load_predictor
+from partmotion_core.predictor import DEFAULT_METHOD, AnyPredictor, FitState, PairState, load_predictor
 from partmotion_core.refine import RefineConfig
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake, stamp_msg
 from partmotion_ros.pairing import Frame, held_joint_error, moved_joints
 from partmotion_ros.pointcloud2 import create_cloud
-
 
 
 class StartupError(RuntimeError):
@@ -81,8 +80,6 @@ class PartMotionNode(Node):
         self.encode_ms = float("nan")
         method = self.get_parameter("method").value
         try:
-            if method not in METHODS:
-                raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{method}'")
             steps = self.get_parameter("refine_steps").value
             if steps and method != "model":
                 raise ValueError("refine_steps is for method 'model' only")
@@ -163,8 +160,8 @@ class PartMotionNode(Node):
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         try:
-            with self._lock:
-                pair = self.intake.cloud(msg)
+            with self._lock:  # the pair and its generation together: a reset cannot come between
+                pair, generation = self.intake.cloud(msg), self._generation
         except CloudDropped as e:
             self._warn(f"cloud dropped: {e}")
             return
@@ -173,7 +170,7 @@ class PartMotionNode(Node):
                 self._jobs.get_nowait()
             except queue.Empty:
                 pass
-            self._jobs.put((pair, self._generation))
+            self._jobs.put((pair, generation))
 
     def _encode_loop(self) -> None:
         while True:
