@@ -46,6 +46,23 @@ def bench_data(samples: int = 1000, points: int = 2048) -> None:
     ])
 
 
+def time_calls(p, c1: np.ndarray, q1: float, c2: np.ndarray, q2: float, n: int, poses: np.ndarray):
+    """Seconds of n encodes of the pair (seed i for the i-th) and, after each, of a prediction
+    of one pose (their midpoint) and of `poses` in one call: (encode, one, many) lists."""
+    enc, one, many = [], [], []
+    for i in range(n):
+        t = time.perf_counter()
+        state = p.encode(c1, q1, c2, q2, seed=i)
+        enc.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        p.predict(state, (q1 + q2) / 2)
+        one.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        p.predict(state, poses)
+        many.append(time.perf_counter() - t)
+    return enc, one, many
+
+
 def _latency_child(checkpoint: str | None) -> None:
     """Runs in a fresh process so that its peak RSS is the model's alone; prints JSON."""
     from .predictor import DEFAULT_CHECKPOINT, Predictor
@@ -63,17 +80,7 @@ def _latency_child(checkpoint: str | None) -> None:
     p = Predictor.load(path)
     rng = np.random.default_rng(0)
     c1, c2 = rng.random((2048, 3)), rng.random((2048, 3))
-    enc, one, many = [], [], []
-    for i in range(23):
-        t = time.perf_counter()
-        state = p.encode(c1, 0.2, c2, 0.9, seed=i)
-        enc.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        p.predict(state, 0.5)
-        one.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        p.predict(state, np.linspace(0, 1, 16))
-        many.append(time.perf_counter() - t)
+    enc, one, many = time_calls(p, c1, 0.2, c2, 0.9, 23, np.linspace(0, 1, 16))
     warm = slice(3, None)  # the first calls pay for lazy initialisation
     refined = Predictor(p.model, p.checkpoint, refine=RefineConfig())
     refine = []
@@ -116,17 +123,8 @@ def bench_methods(repeats: int = 9) -> None:
     for method in METHODS:
         p = load_predictor(method)
         n = repeats if method != "screw-fit" else 3  # seconds per encode
-        enc, one, many = [], [], []
-        for i in range(n + 1):  # the first call pays for lazy initialisation
-            t = time.perf_counter()
-            state = p.encode(c1, 0.3, c2, 1.0, seed=i)
-            enc.append(time.perf_counter() - t)
-            t = time.perf_counter()
-            p.predict(state, 0.6)
-            one.append(time.perf_counter() - t)
-            t = time.perf_counter()
-            p.predict(state, np.linspace(0, 1.4, 16))
-            many.append(time.perf_counter() - t)
+        # one call more: the first pays for lazy initialisation
+        enc, one, many = time_calls(p, c1, 0.3, c2, 1.0, n + 1, np.linspace(0, 1.4, 16))
         p50[method] = np.median(enc[1:])
         ms = lambda xs, q=50: f"{np.percentile(xs[1:], q) * 1000:.0f}"  # noqa: E731
         goal = "p50 ≤ 400 ms, ≤ 5× model" if method == DEFAULT_METHOD else "-"
