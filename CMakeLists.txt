@@ -5,11 +5,14 @@ find_package(ament_cmake REQUIRED)
 find_package(ament_cmake_python REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
+find_package(geometry_msgs REQUIRED)
 find_package(sensor_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/ArticulatedJoint.msg"
   "srv/PredictCloud.srv"
-  DEPENDENCIES builtin_interfaces sensor_msgs
+  "srv/GetArticulation.srv"
+  DEPENDENCIES builtin_interfaces geometry_msgs sensor_msgs
 )
 
 # The two pure-Python packages (the ROS-free library and the node side).

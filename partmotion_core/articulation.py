@@ -105,6 +105,42 @@ class Articulation:
         return out
 
 
+@dataclass
+class EstimatedJoint:
+    """One moving joint as the Predictor API gives it (`p.articulation(state)`), in the clouds' frame.
+
+    joint: its index in the pose vectors. type: "revolute" or "prismatic". axis: unit axis (for a
+    slide, its direction), the motion positive about or along it as φ grows. pivot: a point on the
+    axis (for a slide, a point of the part). rate: the motion per unit of φ that the two frames
+    show with the magnitude left free (rad per rad, m per m: near 1.0 when the joint's units are
+    what the method was told). residual: the fit's robust loss per point in point spacings (NaN
+    where nothing was fitted: the model alone). points, extent: the moving part's size in I1
+    (points; its largest extent). fallback: the fit failed and this is its start. labels: (N1,)
+    part label of every point of I1, 0 static, j + 1 moved by joint j (one array, shared by the
+    pair's joints)."""
+
+    joint: int
+    type: str
+    axis: np.ndarray
+    pivot: np.ndarray
+    rate: float
+    residual: float
+    points: int
+    extent: float
+    fallback: bool
+    labels: np.ndarray
+
+
+def estimated_joint(cloud1: np.ndarray, labels: np.ndarray, joint: int, type: str, axis: np.ndarray,
+                    pivot: np.ndarray, rate: float, residual: float = float("nan"),
+                    fallback: bool = False) -> EstimatedJoint:
+    """An EstimatedJoint, its part's size measured on cloud1's points labelled joint + 1."""
+    part = cloud1[labels == joint + 1]
+    extent = float((part.max(0) - part.min(0)).max()) if len(part) else 0.0
+    return EstimatedJoint(int(joint), type, np.array(axis, float), np.array(pivot, float), float(rate),
+                          float(residual), len(part), extent, bool(fallback), labels)
+
+
 # ---------------------------------------------------------------------------------------------
 # geometry
 # ---------------------------------------------------------------------------------------------
@@ -286,25 +322,30 @@ class _JointFit:
             return self.static1, move1, self.static2, move2
         return self.stay1, move1, self.stay2, move2
 
-    def label(self, params: _Params, mov1, mov2):
+    def label(self, params: _Params, mov1, mov2, to_axis: bool = False):
         """(moving I1, moving I2, clearly moving I1, clearly moving I2). Only the clear movers
         steer the motion: the ambiguous ones are explained as well by staying, so they say little
-        about it, and a hinge post taken in by the extent rule would pull the axis towards it."""
+        about it, and a hinge post taken in by the extent rule would pull the axis towards it.
+        to_axis: a hinged part's extent reaches its axis (for the final labels only: during EM it
+        let the static posts beside a door's hinge steer, 1.1° -> 2.8° off on a test door)."""
         stat1, move1, stat2, move2 = self.explain(params, mov1, mov2)
         fwd = params.motion(self.dphi)
         x2_in_1 = _move(self.c2.points, _inverse(fwd))  # I2 in the part's frame at φ1
-        new1, clear1 = self._resolve(stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2)
-        new2, clear2 = self._resolve(stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1)
+        hinge = params if to_axis and params.type == REVOLUTE else None
+        new1, clear1 = self._resolve(stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2, hinge)
+        new2, clear2 = self._resolve(stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1, hinge)
         return new1, new2, clear1, clear2
 
-    def _resolve(self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o):
+    def _resolve(self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o, hinge=None):
         """(moving, steering) labels of one cloud. Clear movers: the motion explains them a
         spacing better than staying. Grown from them through connected points (3 spacings) of
         two kinds: those explained about as well both ways that lie inside the clear part's
         extent (both clouds' clear movers, in the part's frame at φ1), and those that staying
         cannot explain (two spacings off) but the motion does not yet either. The latter steer
         the motion with the clear ones: without them a wrong axis keeps only the points it
-        already fits, and EM stalls."""
+        already fits, and EM stalls. A hinged part (hinge: its motion) reaches its axis, but the
+        band next to the axis hardly moves and is never clear: with a hinge its extent is stretched
+        to the axis within the part's plane (its two larger principal directions), not across it."""
         margin = self.gap
         clear = active & (move < stat - margin)
         if clear.sum() < 4:
@@ -317,6 +358,9 @@ class _JointFit:
         local = (part - centre) @ vt.T
         # a robust box (a stray clear mover must not stretch it), half a spacing wider
         lo, hi = np.percentile(local, 1, axis=0) - 0.5 * self.gap, np.percentile(local, 99, axis=0) + 0.5 * self.gap
+        if hinge is not None:
+            foot = (hinge.pivot + np.outer((part - hinge.pivot) @ hinge.axis, hinge.axis) - centre) @ vt[:2].T
+            lo[:2], hi[:2] = np.minimum(lo[:2], np.percentile(foot, 1, axis=0)), np.maximum(hi[:2], np.percentile(foot, 99, axis=0))
         cand_local = (x_part_frame - centre) @ vt.T
         inside = np.all((cand_local >= lo) & (cand_local <= hi), axis=1)
         moving = _flood(x_own, clear, (ambiguous & inside) | unexplained, 3 * self.gap)
@@ -434,6 +478,7 @@ class _JointFit:
             params = new
             if change.size == 0 or change.max() < 0.05 * self.gap:
                 break
+        mov1, mov2 = self.label(params, mov1, mov2, to_axis=True)[:2]
         loss = self.loss(params)
         return params, mov1, mov2, loss
 

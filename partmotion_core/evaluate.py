@@ -8,6 +8,9 @@ I1 and I2, the decoder moves every point of I1 to φ3), the screw fit (the class
 finished by the same fit; --no-baseline skips it) and the identity. Reported ×100 in the canonical frame: EMD beside its sampling floor (EMD
 between two independent samplings at φ3: the true I1 moved to φ3 against I3), CD, EPE over all
 points and over the moving part, PAE (revolute, degrees) and PTE (prismatic translation error).
+Beside them, for the methods that give joints (all of load_predictor's), the joints against the
+truth (metrics.py): the median axis error (degrees), the median pivot distance from the true axis
+line (×100), the median slide direction error (degrees) and the mean moving-part IoU.
 """
 from __future__ import annotations
 
@@ -18,19 +21,21 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from .checkpoint import load_checkpoint
 from .data.dataset import load_split, read_manifest
+from .articulation import MIN_PART_POINTS, EstimatedJoint
 from .data.render import prediction_sheet
-from .metrics import emd, sample_metrics
-from .model import PartMotionModel
+from .metrics import ARTICULATION_METRICS, articulation_metrics, emd, sample_metrics
 from .predictor import HybridPredictor, Predictor, ScrewFitPredictor
-from .refine import RefineConfig, refine_decoder
+from .refine import RefineConfig
 
-METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte")
-Method = Callable[[dict[str, np.ndarray], int], np.ndarray]  # (data, sample index) -> predicted I1 at φ3
+METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte") + ARTICULATION_METRICS
+UNSCALED = ("pae", "axis", "slide", "iou")  # degrees and ratios; the rest are lengths, reported ×100
+MEDIANS = ("axis", "pivot", "slide")  # a few joints found on the wrong edge must not hide the typical one
+# (data, sample index) -> (predicted I1 at φ3, the joints the method found or None)
+Method = Callable[[dict[str, np.ndarray], int], tuple[np.ndarray, list[EstimatedJoint] | None]]
 
 
 def select(data: dict[str, np.ndarray], per_category: int | None, seed: int = 0) -> dict[str, np.ndarray]:
@@ -51,33 +56,8 @@ def first_per_category(data: dict[str, np.ndarray]) -> list[int]:
     return sorted(np.unique(data["category"], return_index=True)[1].tolist())
 
 
-def model_method(model: PartMotionModel, device: str = "cpu", seed: int = 0,
-                 refine: RefineConfig | None = None) -> Method:
-    """The model on the sample's frames; with `refine`, its decoder first fitted to the second frame."""
-    n_joints = model.cfg.n_joints
-
-    def pad(x, fill=0.0):
-        return np.concatenate([x, np.full(n_joints - len(x), fill, dtype=x.dtype)])
-
-    @torch.no_grad()
-    def predict(data, i):
-        model.eval()
-        rng = np.random.default_rng([seed, i])
-        n = data["points1"].shape[1]
-        take = min(model.cfg.points, n)
-        s1, s2 = rng.permutation(n)[:take], rng.permutation(n)[:take]
-        t = lambda x: torch.as_tensor(x, device=device).unsqueeze(0)  # noqa: E731
-        mask = t(pad(data["joint_mask"][i], False))
-        enc = model.encode(t(data["points1"][i][s1]), t(pad(data["pose1"][i])), t(data["points2"][i][s2]), t(pad(data["pose2"][i])), mask)
-        x1 = t(data["points1"][i])
-        decoder = None if refine is None else refine_decoder(model, enc, model.query(enc, x1), x1, t(data["points2"][i]), refine, seed=i)
-        return model.decode(enc, x1, t(pad(data["pose3"][i])), decoder)[0].cpu().numpy()
-
-    return predict
-
-
-def identity_method(data, i) -> np.ndarray:
-    return data["points1"][i]
+def identity_method(data, i) -> tuple[np.ndarray, None]:
+    return data["points1"][i], None
 
 
 def predictor_method(predictor) -> Method:
@@ -87,9 +67,19 @@ def predictor_method(predictor) -> Method:
         j = int(data["joint_mask"][i].sum())
         state = predictor.encode(data["points1"][i], data["pose1"][i][:j], data["points2"][i], data["pose2"][i][:j],
                                  prismatic=data["joint_type"][i][:j] == 1, seed=i)
-        return predictor.predict(state, data["pose3"][i][None, :j])[0]
+        return predictor.predict(state, data["pose3"][i][None, :j])[0], predictor.articulation(state)
 
     return predict
+
+
+def summary(metric: str, values) -> float | None:
+    """A metric over samples as reported: the mean (the median for MEDIANS), ×100 unless UNSCALED;
+    None where no sample has it."""
+    v = np.asarray(values, dtype=float)
+    v = v[~np.isnan(v)]
+    if not len(v):
+        return None
+    return float((np.median(v) if metric in MEDIANS else v.mean()) * (1 if metric in UNSCALED else 100))
 
 
 def evaluate(data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: bool = True,
@@ -102,7 +92,12 @@ def evaluate(data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: 
         keys = ("points1", "points3", "target1", "labels1", "joint_type", "joint_axis", "pose1", "pose3", "joint_mask", "joint_rate")
         args = {k: data[k][i] for k in keys if k in data}
         for name, method in methods.items():
-            rows[name].append(sample_metrics(pred=method(data, i), with_emd=with_emd, **args))
+            pred, joints = method(data, i)
+            row = sample_metrics(pred=pred, with_emd=with_emd, **args)
+            if joints is not None:
+                row |= articulation_metrics(joints, args["labels1"], args["joint_type"], args["joint_axis"],
+                                            data["joint_point"][i], args["joint_mask"], MIN_PART_POINTS)
+            rows[name].append(row)
         if with_emd:
             floor.append(emd(args["target1"], args["points3"]))
     categories = data["category"]
@@ -111,8 +106,7 @@ def evaluate(data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: 
         out = {}
         for name in methods:
             vals = [r for r, s in zip(rows[name], select_rows) if s]
-            out[name] = {m: float(np.nanmean([v.get(m, np.nan) for v in vals]) * (100 if m != "pae" else 1))
-                         if any(np.isfinite(v.get(m, np.nan)) for v in vals) else None for m in METRICS}
+            out[name] = {m: summary(m, [v.get(m, np.nan) for v in vals]) for m in METRICS}
         if with_emd:
             out["emd_floor"] = float(np.mean([f for f, s in zip(floor, select_rows) if s]) * 100)
         out["samples"] = int(np.sum(select_rows))
@@ -128,13 +122,11 @@ def format_report(report: dict) -> str:
     for group, r in list(report["per_category"].items()) + [("overall", report["overall"])]:
         floor = r.get("emd_floor")
         lines.append(f"\n### {group} ({r['samples']} samples" + (f", EMD floor {floor:.2f})" if floor is not None else ")"))
-        lines.append("| method | EMD | CD | EPE | EPE moving | PAE ° | PTE |")
-        lines.append("| --- | --- | --- | --- | --- | --- | --- |")
+        lines.append("| method | EMD | CD | EPE | EPE moving | PAE ° | PTE | axis ° | pivot | slide ° | IoU |")
+        lines.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         for name, m in r.items():
-            if not isinstance(m, dict):
-                continue
-            cell = lambda k: "-" if m.get(k) is None else f"{m[k]:.2f}"  # noqa: E731
-            lines.append(f"| {name} | {cell('emd')} | {cell('cd')} | {cell('epe')} | {cell('epe_moving')} | {cell('pae')} | {cell('pte')} |")
+            if isinstance(m, dict):
+                lines.append(f"| {name} | " + " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in METRICS) + " |")
     return "\n".join(lines)
 
 
@@ -163,11 +155,11 @@ def main(argv: list[str] | None = None) -> int:
         units_known = read_manifest(args.data)["spec"]["sample"].get("pose_units", "joint") == "joint"
         methods: dict[str, Method] = {
             "hybrid": predictor_method(HybridPredictor(Predictor(model, ckpt), units_known)),
-            "model": model_method(model)}
+            "model": predictor_method(Predictor(model, ckpt))}
         if args.refine_steps:
-            methods["model + refine"] = model_method(model, refine=RefineConfig(steps=args.refine_steps))
+            methods["model + refine"] = predictor_method(Predictor(model, ckpt, refine=RefineConfig(steps=args.refine_steps)))
         if args.ablation is not None:
-            methods["w/o NIR"] = model_method(load_checkpoint(args.ablation)[0])
+            methods["w/o NIR"] = predictor_method(Predictor(*load_checkpoint(args.ablation)))
         if not args.no_baseline:
             methods["screw-fit"] = predictor_method(ScrewFitPredictor(units_known))
         methods["identity"] = identity_method
@@ -177,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if args.figure is not None:
         rows = first_per_category(data)
-        preds = {name: np.stack([m(data, i) for i in rows]) for name, m in methods.items() if name != "identity"}
+        preds = {name: np.stack([m(data, i)[0] for i in rows]) for name, m in methods.items() if name != "identity"}
         prediction_sheet(data, preds, args.figure, rows)
     print(format_report(report))
     if args.out is not None:

@@ -158,7 +158,7 @@ def _evaluate(task: dict) -> dict:
     import torch
 
     from .checkpoint import load_checkpoint
-    from .evaluate import evaluate, identity_method, model_method, predictor_method, select
+    from .evaluate import evaluate, identity_method, predictor_method, select
     from .predictor import HybridPredictor, Predictor, ScrewFitPredictor
 
     torch.set_num_threads(1)
@@ -179,7 +179,7 @@ def _evaluate(task: dict) -> dict:
             model, ckpt = load_checkpoint(spec[len("hybrid:"):])
             methods[name] = predictor_method(HybridPredictor(Predictor(model, ckpt), units_known=task["angles_known"]))
         else:
-            methods[name] = model_method(load_checkpoint(spec)[0])
+            methods[name] = predictor_method(Predictor(*load_checkpoint(spec)))
     return evaluate(data, methods, with_emd=True, progress=False)
 
 
@@ -272,7 +272,7 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
 def make_figures(out: Path, models: dict, conditions) -> list[Path]:
     from .checkpoint import load_checkpoint
     from .data.render import prediction_sheet
-    from .evaluate import first_per_category, model_method, predictor_method
+    from .evaluate import first_per_category, predictor_method
     from .predictor import HybridPredictor, Predictor, ScrewFitPredictor
     from .figures import motion_field_figure, pose_strip_figure
 
@@ -281,9 +281,9 @@ def make_figures(out: Path, models: dict, conditions) -> list[Path]:
     for c in [c for c in ("clean", "fixed_camera") if c in conditions]:
         data, model = loaded[c] = load_split(out / "data" / c / "main", "test"), load_checkpoint(models[c]["model"])[0]
         rows = first_per_category(data)
-        predict, hybrid = model_method(model), predictor_method(HybridPredictor(Predictor(model)))
-        preds = {"hybrid": np.stack([hybrid(data, i) for i in rows]), "model": np.stack([predict(data, i) for i in rows]),
-                 "screw-fit": np.stack([baseline(data, i) for i in rows])}
+        methods = {"hybrid": predictor_method(HybridPredictor(Predictor(model))), "model": predictor_method(Predictor(model)),
+                   "screw-fit": baseline}
+        preds = {name: np.stack([m(data, i)[0] for i in rows]) for name, m in methods.items()}
         paths.append(prediction_sheet(data, preds, out / f"before_after_{c}.png", rows))
     if "clean" in loaded:
         data, model = loaded["clean"]
@@ -390,6 +390,14 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
         md += ["Who wins:", ""] + verdicts(res, "real", conds) + [""]
     else:
         md += ["## 6. Real objects", "", "Skipped: `../shared/real_objects` was not found.", ""]
+    md += ["## 7. The joints read off the two frames (no joint labels): unseen and real objects", "",
+           "Median axis error (degrees; sign-free), median pivot distance from the true axis line (×100, revolute), "
+           "median slide direction error (degrees) and mean moving-part IoU, per method that gives joints.", ""]
+    for prefix in ("unseen", "real"):
+        if any(k.startswith(f"{prefix}/") for k in res):
+            for key, title in (("axis", "axis error °"), ("pivot", "pivot distance"), ("slide", "slide direction error °"),
+                               ("iou", "moving-part IoU")):
+                md += [f"### {prefix}: {title}", ""] + _table(res, prefix, conds, key, with_ratio=False) + [""]
     md += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures] + [""]
     return "\n".join(md)
 

@@ -5,6 +5,15 @@ CD   mean of the two directions' mean nearest-neighbour distances
 EPE  mean distance between each predicted point and the true position of the same point of I1
 PAE  angle (degrees) between the true rotation of a moving part from φ1 to φ3 and the rotation
      fitted (Kabsch) to the predicted motion of its points; prismatic parts: translation error
+The joints a method gives (EstimatedJoint), per true moving joint:
+axis   angle (degrees) between the estimated and the true revolute axis; an axis and its negative
+       with the opposite rotation are one joint, so it is at most 90°
+pivot  distance from the estimated pivot to the true axis line (canonical units; revolute only)
+slide  the same angle for a prismatic joint's direction
+iou    intersection over union of the estimated and the true moving part of I1
+A joint the method does not give scores 90° and IoU 0 (and no pivot distance). A joint whose true
+part has fewer than `min_points` points in I1 (a door's latch, a part hidden from the camera) is
+not scored: two frames cannot show it (the evaluations pass the fit's own least part size).
 """
 from __future__ import annotations
 
@@ -93,6 +102,53 @@ def sample_metrics(points1, pred, points3, target1, labels1, joint_type, joint_a
     out["pae"] = float(np.mean(rot)) if rot else float("nan")
     out["pte"] = float(np.mean(trans)) if trans else float("nan")
     return out
+
+
+def axis_error_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle between two axes, ignoring their signs (0 to 90°)."""
+    c = abs(float(a @ b)) / (np.linalg.norm(a) * np.linalg.norm(b))
+    return float(np.degrees(np.arccos(min(1.0, c))))
+
+
+def line_distance(p: np.ndarray, point: np.ndarray, axis: np.ndarray) -> float:
+    """The distance of p from the line through `point` along the unit vector `axis`."""
+    d = np.asarray(p, float) - point
+    return float(np.linalg.norm(d - (d @ axis) * axis))
+
+
+def part_iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / union) if union else 1.0
+
+
+ARTICULATION_METRICS = ("axis", "pivot", "slide", "iou")
+
+
+def articulation_metrics(joints, labels1: np.ndarray, joint_type: np.ndarray, joint_axis: np.ndarray,
+                         joint_point: np.ndarray, joint_mask: np.ndarray, min_points: int) -> dict[str, float]:
+    """The joints a method gave (EstimatedJoint: joint, axis, pivot, labels; 0 static, j + 1 joint
+    j) against the truth (labels1: j moved by joint j, -1 static, -2 outliers, left out), each
+    metric the mean over the sample's moving joints, NaN where none applies; points in the frame
+    of joint_point (canonical: largest extent 1)."""
+    given = {jm.joint: jm for jm in joints}
+    keep = labels1 != -2  # outliers belong to no part
+    axis, pivot, slide, iou = [], [], [], []
+    for k in np.flatnonzero(joint_mask):
+        if np.count_nonzero(labels1 == k) < min_points:
+            continue
+        jm = given.get(int(k))
+        if jm is None:
+            (slide if joint_type[k] else axis).append(90.0)
+            iou.append(0.0)
+            continue
+        (slide if joint_type[k] else axis).append(axis_error_deg(jm.axis, joint_axis[k]))
+        if not joint_type[k]:
+            pivot.append(line_distance(jm.pivot, joint_point[k], joint_axis[k]))
+        iou.append(part_iou((jm.labels == k + 1)[keep], (labels1 == k)[keep]))
+    def mean(v: list[float]) -> float:
+        return float(np.mean(v)) if v else float("nan")
+
+    return {"axis": mean(axis), "pivot": mean(pivot), "slide": mean(slide), "iou": mean(iou)}
 
 
 # ---------------------------------------------------------------------------------------------

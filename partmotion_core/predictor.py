@@ -9,7 +9,8 @@
 Clouds of any size are resampled for the encoder; every point of cloud1 is moved, and outputs
 are in the input frame. Poses are joint positions in joint units: radians, or metres for the
 joints named prismatic in `encode`. `ScrewFitPredictor()` offers the same encode/predict calls
-for the classical baseline (no learning).
+for the classical baseline (no learning). Every method also gives the joints it found:
+`p.articulation(state)`, one EstimatedJoint per moving joint (axis, pivot, type, rate, part labels).
 """
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from .articulation import Articulation, fit_articulation, guess_from_rigid, guesses_from_decoded_screws, with_known_units
+from .articulation import (PRISMATIC, Articulation, EstimatedJoint, estimated_joint, fit_articulation,
+                           guess_from_rigid, guesses_from_decoded_screws, with_known_units)
 from .baselines import fit_screws
 from .checkpoint import load_checkpoint
 from .data.samples import canonical_frame
@@ -44,6 +46,7 @@ class PairState:
     pose1: np.ndarray  # (J,) joint units
     pose2: np.ndarray
     unit: np.ndarray  # (J,) joint units per canonical unit (scale for prismatic, 1 for revolute)
+    prismatic: np.ndarray  # (J,) bool: joints measured in metres
     features: torch.Tensor  # (1, N1, C) decoder inputs of cloud1's points, computed once
     decoder: MotionDecoder | None = None  # this pair's refined decoder (Predictor.refine), else the trained one
 
@@ -166,7 +169,7 @@ class Predictor:
                                 canon(self._resample(c2, rng)), self._pad(p2 / unit)[None], mask[None])
         features = torch.cat([self.model.query(enc, chunk) for chunk in x1.split(_CHUNK, dim=1)], dim=1)
         decoder = None if self.refine is None else refine_decoder(self.model, enc, features, x1, canon(c2), self.refine, seed)
-        return PairState(enc, c1, center, scale, p1, p2, unit, features, decoder)
+        return PairState(enc, c1, center, scale, p1, p2, unit, prism, features, decoder)
 
     @torch.no_grad()
     def predict(self, state: PairState, poses) -> np.ndarray:
@@ -181,6 +184,30 @@ class Predictor:
             moved = torch.einsum("qmij,mj->qmi", rot, x[start:start + step]) + t
             out[:, start:start + step] = moved.double().cpu().numpy() * state.scale + state.center
         return out
+
+    @torch.no_grad()
+    def decoded_screws(self, state: PairState) -> np.ndarray:
+        """The screw decoder's output at every point of cloud1, (N1, J, 9): rotation rate w, pivot c
+        (input frame) and slide rate v per unit of φ (rad per rad, m per m)."""
+        decoder = state.decoder or self.model.decoder
+        y = decoder.screw(state.features)[0, :, : state.n_joints].double().cpu().numpy()
+        y[..., 3:6] = y[..., 3:6] * state.scale + state.center
+        return y
+
+    def articulation(self, state: PairState) -> list[EstimatedJoint]:
+        """The joints the decoded screws show, with no fit (residual NaN): per moved joint, the
+        points whose rate is large are its part, their sign-aligned mean rate its axis, their
+        pivots' median its pivot and their median rate its rate (guesses_from_decoded_screws). A
+        point two joints claim goes to the one whose rate is the larger share of its part's."""
+        y = self.decoded_screws(state)
+        moved = np.flatnonzero(np.abs(state.pose2 - state.pose1) > 1e-9)
+        guesses = guesses_from_decoded_screws(state.cloud1, y, moved, state.prismatic)
+        claim = np.zeros((len(guesses) + 1, len(state.cloud1)))
+        for k, g in enumerate(guesses):
+            rates = y[:, g.joint, 6:9] if g.type == PRISMATIC else y[:, g.joint, :3]
+            claim[k + 1] = np.where(g.mask, np.linalg.norm(rates, axis=1) / g.scale, 0.0) if g.mask is not None else 0.0
+        labels = np.array([0] + [g.joint + 1 for g in guesses])[claim.argmax(0)]  # no claim: 0, static
+        return [estimated_joint(state.cloud1, labels, g.joint, g.type, g.axis, g.pivot, g.scale) for g in guesses]
 
 
 FIT_POINTS = 2048  # points of each cloud the articulation fit works on (work per pair is bounded)
@@ -227,6 +254,12 @@ class _FitPredictor:
         """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
         return state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels)
 
+    def articulation(self, state: FitState) -> list[EstimatedJoint]:
+        """The fitted joints, in joint order, with the part labels of every point of cloud1."""
+        return [estimated_joint(state.cloud1, state.labels, jm.joint, jm.type, jm.axis, jm.pivot, jm.rate,
+                                jm.residual, jm.fallback)
+                for jm in sorted(state.articulation.joints, key=lambda jm: jm.joint)]
+
 
 class HybridPredictor(_FitPredictor):
     """The grid encoder's decoded screws as the initial guess, the articulation fit as the finish.
@@ -241,9 +274,7 @@ class HybridPredictor(_FitPredictor):
     def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> FitState:
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
         state = self.model.encode(c1, p1, c2, p2, prism, seed)
-        with torch.no_grad():
-            y = self.model.model.decoder.screw(state.features)[0, :, : len(p1)].double().cpu().numpy()
-        y[..., 3:6] = y[..., 3:6] * state.scale + state.center  # pivots to the input frame
+        y = self.model.decoded_screws(state)
         moved = np.flatnonzero(np.abs(p2 - p1) > 1e-9)
 
         def guesses_of(i1, i2):

@@ -3,7 +3,10 @@
 Subscribes to a PointCloud2 topic and a JointState topic, pairs each cloud with the joint state
 nearest in time, keeps a reference frame and the newest frame whose pose differs from it by at
 least `min_pose_delta`, encodes each new pair once in a worker thread, and answers
-partmotion/srv/PredictCloud from the cached encoding. Joints that moved less than
+partmotion/srv/PredictCloud from the cached encoding, and partmotion/srv/GetArticulation
+(~/articulation: each moving joint's axis, pivot and type, the part label of every point) from the
+joints found at the encode, which also go out once per pair on ~/articulation_markers (RViz) and
+~/segmentation (the labelled first cloud). Joints that moved less than
 `min_pose_delta` between the two frames (the other doors of a cabinet when one opens) are held:
 the pair is encoded on the joints that moved, and a query must keep the held ones where they were.
 """
@@ -22,11 +25,13 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # RCLError, as rclpy's own modules take it
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
-from partmotion.srv import PredictCloud
+from partmotion.srv import GetArticulation, PredictCloud
+from partmotion_ros.articulation_msgs import SWEEP_STEPS, articulation_markers, far_corner, joint_msgs, segmentation_cloud
 from partmotion_core.predictor import DEFAULT_METHOD, AnyPredictor, FitState, PairState, load_predictor
 from partmotion_core.refine import RefineConfig
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake, stamp_msg
@@ -74,6 +79,7 @@ class PartMotionNode(Node):
         self.state_pair: tuple[Frame, Frame] | None = None
         self.state_moved: np.ndarray | None = None  # per observed joint: did it move between the frames
         self.state_bound = MIN_POSE_DELTA  # the min_pose_delta that split moved from held joints
+        self.state_joints: tuple | None = None  # (ArticulatedJoint msgs, segmentation, markers) of the pair
         self.counts = self.intake.counts
         self.counts.update(encodes=0, encode_errors=0, encodes_discarded=0)
         self.last_error = ""
@@ -107,8 +113,13 @@ class PartMotionNode(Node):
         # A deep request queue: the default (10) drops requests when many clients call at once.
         service_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.create_service(PredictCloud, "~/predict", self._on_predict, qos_profile=service_qos, callback_group=services)
+        self.create_service(GetArticulation, "~/articulation", self._on_articulation, callback_group=services)
         self.create_service(Trigger, "~/reset", self._on_reset, callback_group=services)
         self.pred_pub = self.create_publisher(PointCloud2, "~/predicted_points", 1)
+        # Once per pair, latched: RViz or a planner that starts later still gets the current joints.
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.markers_pub = self.create_publisher(MarkerArray, "~/articulation_markers", latched)
+        self.segmentation_pub = self.create_publisher(PointCloud2, "~/segmentation", latched)
         self.status_pub = self.create_publisher(DiagnosticArray, "~/status", 10)
         self.create_timer(1.0, self.publish_status, callback_group=inputs)
 
@@ -189,6 +200,8 @@ class PartMotionNode(Node):
             try:
                 state = self.predictor.encode(first.points, first.pose[moved], second.points, second.pose[moved],
                                               prismatic=prismatic[moved] if len(prismatic) == len(moved) else None)
+                ms = (time.perf_counter() - t) * 1000
+                joints = self._joints(state, pair, moved, [n for n, m in zip(names, moved) if m])
             except Exception as e:  # a failed encode must not kill the worker
                 self.counts["encode_errors"] += 1
                 self.last_error = f"encoding failed: {e}"
@@ -199,23 +212,46 @@ class PartMotionNode(Node):
                     self.counts["encodes_discarded"] += 1
                     continue
                 self.state, self.state_pair, self.state_moved, self.state_bound = state, pair, moved, bound
-                self.encode_ms = (time.perf_counter() - t) * 1000
+                self.state_joints = joints
+                self.encode_ms = ms
                 self.counts["encodes"] += 1
-            # Destroyed or shut down (a signal) while this pair encoded: the publisher is gone.
+            # Destroyed or shut down (a signal) while this pair encoded: the publishers are gone.
             if self._stopping.is_set() or not self.context.ok():
                 return
             try:
+                self.segmentation_pub.publish(joints[1])
+                self.markers_pub.publish(joints[2])
                 self.publish_status()
             except _rclpy.RCLError:
                 if self.context.ok():
                     raise
                 return  # the shutdown landed between the check and the publish
 
+    def _joints(self, state, pair: tuple[Frame, Frame], moved: np.ndarray, names: list[str]) -> tuple:
+        """The pair's joints as (ArticulatedJoint msgs, segmentation cloud, markers). Each sweep
+        runs over the range ~/predict answers: the observed one widened by max_extrapolation."""
+        first, second = pair
+        found = self.predictor.articulation(state)
+        a, b = first.pose[moved], second.pose[moved]
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        reach = self.get_parameter("max_extrapolation").value * (hi - lo)
+        sweeps = {}
+        for jm in found:
+            corner = far_corner(state.cloud1, jm)
+            if corner is not None:
+                poses = np.repeat(a[None], SWEEP_STEPS, axis=0)
+                poses[:, jm.joint] = np.linspace(lo[jm.joint] - reach[jm.joint], hi[jm.joint] + reach[jm.joint], SWEEP_STEPS)
+                sweeps[jm.joint] = self.predictor.predict(state, poses)[:, corner]
+        stamp = stamp_msg(first.stamp_ns)
+        labels = found[0].labels if found else np.zeros(len(state.cloud1), int)
+        return (joint_msgs(found, names), segmentation_cloud(state.cloud1, labels, first.frame_id, stamp),
+                articulation_markers(found, names, state.cloud1, sweeps, first.frame_id, stamp))
+
     # -- services -----------------------------------------------------------------------------
     def _on_reset(self, request, response):
         with self._lock:
             self.intake.reset()
-            self.state = self.state_pair = self.state_moved = None
+            self.state = self.state_pair = self.state_moved = self.state_joints = None
             self._generation += 1
         response.success, response.message = True, "frame buffer cleared"
         self.publish_status()
@@ -229,6 +265,27 @@ class PartMotionNode(Node):
             response.clouds = []
         if not response.success:
             self.get_logger().warn(f"predict refused: {response.message}")
+        return response
+
+    def _on_articulation(self, request, response: GetArticulation.Response):
+        with self._lock:
+            pair, joints, moved = self.state_pair, self.state_joints, self.state_moved
+            names = list(self.intake.pairer.joint_names or [])
+        if pair is None or joints is None:
+            response.success = False
+            response.message = "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
+            return response
+        first, second = pair
+        response.joints, response.segmentation = joints[0], joints[1]
+        response.joint_names = names
+        response.first_stamp, response.second_stamp = stamp_msg(first.stamp_ns), stamp_msg(second.stamp_ns)
+        response.first_positions, response.second_positions = first.pose.tolist(), second.pose.tolist()
+        response.success = True
+        held = [n for n, m in zip(names, moved) if not m]
+        response.message = f"{len(response.joints)} moving joint(s)" + (f"; held still: {', '.join(held)}" if held else "")
+        fell = [j.name for j in response.joints if j.fallback]
+        if fell:
+            response.message += f"; the fit fell back for {', '.join(fell)}"
         return response
 
     def _predict(self, request, response):

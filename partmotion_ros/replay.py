@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from sensor_msgs.msg import JointState, PointCloud2
 
 from partmotion_core.data.samples import canonical_frame
-from partmotion_core.metrics import emd, sample_metrics
+from partmotion_core.articulation import MIN_PART_POINTS, EstimatedJoint
+from partmotion_core.metrics import articulation_metrics, emd, sample_metrics
 from partmotion_core.predictor import AnyPredictor
 from partmotion_ros.bag import BagError, bag_info, read_bag
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake
@@ -20,6 +21,7 @@ from partmotion_ros.pointcloud2 import CloudFormatError, read_field, read_xyz
 from partmotion_ros.record import CLOUD_TOPIC, GT_CLOUDS, GT_DESCRIPTION, GT_POSES, GT_TARGETS, JOINT_TOPIC
 
 METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte")
+JOINT_METRICS = ("axis", "pivot", "slide", "iou")  # per method, of the joints it found (partmotion_core.metrics)
 
 
 @dataclass
@@ -117,10 +119,6 @@ def evaluate_bag(path: str | Path, predictors: Mapping[str, AnyPredictor], sync_
     if held is not None:
         raise BagError(f"bag {path}: its ground-truth queries move a joint the frames do not: {held}")
     a, b, queries = first.pose[moved], second.pose[moved], gt.poses[:, moved]
-    preds = {name: p.predict(p.encode(first.points, a, second.points, b, prismatic=prismatic[moved]), queries)
-             for name, p in predictors.items()}
-    preds["identity"] = np.repeat(first.points[None], len(gt.poses), axis=0)
-
     center, scale = canonical_frame(first.points, second.points)  # the Predictor's frame
     unit = np.where(prismatic, scale, 1.0)
 
@@ -128,6 +126,15 @@ def evaluate_bag(path: str | Path, predictors: Mapping[str, AnyPredictor], sync_
         return (x - center) / scale
 
     axes = np.asarray(d["joint_axes"], dtype=np.float64)
+    preds, joints = {}, {}
+    for name, p in predictors.items():
+        state = p.encode(first.points, a, second.points, b, prismatic=prismatic[moved])
+        preds[name] = p.predict(state, queries)
+        found = _in_bag_joints(p.articulation(state), np.flatnonzero(moved))
+        joints[name] = articulation_metrics([replace(jm, pivot=canon(jm.pivot)) for jm in found], gt.labels,
+                                            prismatic, axes, canon(np.asarray(d["joint_points"], dtype=np.float64)),
+                                            moved, MIN_PART_POINTS)
+    preds["identity"] = np.repeat(first.points[None], len(gt.poses), axis=0)
     true_ref = np.asarray(d["reference_pose"], dtype=np.float64)
     rows: dict[str, list[dict]] = {name: [] for name in preds}
     floors = []
@@ -154,9 +161,21 @@ def evaluate_bag(path: str | Path, predictors: Mapping[str, AnyPredictor], sync_
         "queries": gt.poses.tolist(),
         "extrapolated": (((gt.poses < lo) | (gt.poses > hi)).any(axis=1)).tolist(),
         "methods": {name: {m: mean(name, m) for m in METRICS} for name in preds},
+        # of the joints each method found; pivot distance ×100 of the extent, angles in degrees
+        "joints": {name: {m: None if np.isnan(v) else v * (100 if m == "pivot" else 1) for m, v in j.items()}
+                   for name, j in joints.items()},
         "per_query": {name: [{m: (v * (1 if m == "pae" else 100)) for m, v in r.items()} for r in rows[name]] for name in preds},
         "emd_floor": float(np.mean(floors) * 100) if floors else None,
     }
+
+
+def _in_bag_joints(found: list[EstimatedJoint], moved_index: np.ndarray) -> list[EstimatedJoint]:
+    """Joints found on the moved joints alone, renumbered as the bag's joints (labels too)."""
+    if not found:
+        return []
+    relabel = np.concatenate([[0], moved_index + 1])
+    labels = relabel[found[0].labels]
+    return [replace(jm, joint=int(moved_index[jm.joint]), labels=labels) for jm in found]
 
 
 def format_bag_report(report: dict) -> str:
@@ -173,4 +192,7 @@ def format_bag_report(report: dict) -> str:
         cell = lambda k: "-" if m.get(k) is None else f"{m[k]:.2f}"  # noqa: E731
         ratio = "-" if not ident or m["epe_moving"] is None else f"{m['epe_moving'] / ident:.2f}"
         lines.append(f"| {name} | {cell('emd')} | {cell('cd')} | {cell('epe')} | {cell('epe_moving')} | {ratio} | {cell('pae')} | {cell('pte')} |")
+    lines += ["", "| joints found | axis ° | pivot | slide ° | IoU |", "| --- | --- | --- | --- | --- |"]
+    for name, j in report["joints"].items():
+        lines.append(f"| {name} | " + " | ".join("-" if j[k] is None else f"{j[k]:.2f}" for k in JOINT_METRICS) + " |")
     return "\n".join(lines)

@@ -7,6 +7,7 @@ from partmotion_core.articulation import PRISMATIC, REVOLUTE, InitialGuess, fit_
 from partmotion_core.data.articulated import rotation_about
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
+from partmotion_core.metrics import axis_error_deg, line_distance
 
 
 def pair(category, seed, q1, q2, points=2048):
@@ -23,15 +24,6 @@ def pair(category, seed, q1, q2, points=2048):
     moving = obj.link_mover[o1.draw.link] >= 0
     extent = float(np.ptp(o1.points, axis=0).max())
     return obj, placement, o1, o2, q1, q2, axis, point, moving, extent
-
-
-def axis_error_deg(a, b):
-    return float(np.degrees(np.arccos(min(1.0, abs(float(a @ b))))))
-
-
-def line_distance(p, point, axis):
-    d = p - point
-    return float(np.linalg.norm(d - (d @ axis) * axis))
 
 
 def tilted(axis, degrees, rng):
@@ -53,7 +45,7 @@ def test_a_door_hinge_is_recovered_exactly_from_a_rough_start():
     # its edges, and on this door the fit stops at 1.1° and 0.7% (measured)
     assert axis_error_deg(jm.axis, axis) <= 2.5
     assert line_distance(jm.pivot, point, axis) <= 0.015 * extent
-    assert ((art.labels == 1) == moving).mean() >= 0.93  # measured 94.8% (the issue: 98%; the hinge post joins)
+    assert ((art.labels == 1) == moving).mean() >= 0.96  # measured 97.3% (the issue: 98%; the hinge post joins)
     # a hinge: the fitted motion turns by exactly Δφ (the sign of the axis makes it a turn of
     # +Δφ), with no slide along the axis
     rot, t = jm.transform(q2[0] - q1[0])
