@@ -30,16 +30,20 @@ def segmentation_cloud(cloud1: np.ndarray, labels: np.ndarray, frame_id: str, st
     return create_cloud(cloud1.astype(np.float32), frame_id, stamp, extra={"label": labels.astype(np.uint32)})
 
 
-def far_corner(cloud1: np.ndarray, jm: EstimatedJoint) -> int | None:
-    """Index of the part's point that travels farthest: the farthest from a hinge's axis, the
-    foremost along a slide. None when the joint has no part."""
-    part = np.flatnonzero(jm.labels == jm.joint + 1)
-    if not len(part):
+def far_corner(cloud1: np.ndarray, part: np.ndarray, type: str, axis: np.ndarray, pivot: np.ndarray) -> int | None:
+    """Index of the point of the part (a mask over cloud1) whose sweep shows the motion best: for
+    a hinge the middle of the edge farthest from the axis (the farthest point, less its offset
+    along the axis from the part's middle, so that one of a long edge's many equally far points
+    is chosen the same way every time); for a slide the foremost point. None: no part."""
+    idx = np.flatnonzero(part)
+    if not len(idx):
         return None
-    d = cloud1[part] - jm.pivot
-    if jm.type == PRISMATIC:
-        return int(part[np.argmax(d @ jm.axis)])
-    return int(part[np.argmax(np.linalg.norm(d - np.outer(d @ jm.axis, jm.axis), axis=1))])
+    d = cloud1[idx] - pivot
+    along = d @ axis
+    if type == PRISMATIC:
+        return int(idx[np.argmax(along)])
+    radial = np.linalg.norm(d - np.outer(along, axis), axis=1)
+    return int(idx[np.argmax(radial - np.abs(along - np.median(along)))])
 
 
 def _point(x: np.ndarray) -> Point:

@@ -2,8 +2,10 @@
 
 Starts the installed partmotion_node in its own process, publishes two frames of a laptop lid being
 opened (synthesised by our generator, with joint states at the same stamps), waits for the pair,
-calls ~/predict for several poses, and writes the predicted clouds (.ply) and a PNG of inputs,
-predictions and ground truth; prints the end-point error and EMD beside the identity baseline's.
+calls ~/predict for several poses and ~/articulation, and writes the predicted clouds (.ply), a PNG
+of inputs, predictions and ground truth, and a PNG of the joints (the node's markers and labelled
+cloud beside the truth); prints the end-point error and EMD beside the identity baseline's, and
+the joints' errors.
 """
 from __future__ import annotations
 
@@ -21,16 +23,19 @@ import trimesh
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState, PointCloud2
+from visualization_msgs.msg import Marker, MarkerArray
 
-from partmotion.srv import PredictCloud
+from partmotion.srv import GetArticulation, PredictCloud
+from partmotion_core.articulation import PRISMATIC
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
-from partmotion_core.data.render import prediction_sheet
-from partmotion_core.metrics import emd
+from partmotion_core.data.render import articulation_sheet, prediction_sheet
+from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
 from partmotion_core.predictor import DEFAULT_METHOD, METHODS
-from partmotion_ros.pointcloud2 import create_cloud, read_xyz
+from partmotion_ros.articulation_msgs import SWEEP_STEPS, far_corner
+from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
 
 
 def spin_until(executor, predicate, timeout: float) -> bool:
@@ -79,6 +84,10 @@ def main(argv: list[str] | None = None) -> int:
     cloud_pub = node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
     joint_pub = node.create_publisher(JointState, "joint_states", 10)
     client = node.create_client(PredictCloud, "/partmotion_node/predict")
+    joints_client = node.create_client(GetArticulation, "/partmotion_node/articulation")
+    markers: list[MarkerArray] = []
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(MarkerArray, "/partmotion_node/articulation_markers", markers.append, latched)
     try:
         if not client.wait_for_service(timeout_sec=60):
             raise RuntimeError("partmotion_node did not come up")
@@ -99,6 +108,12 @@ def main(argv: list[str] | None = None) -> int:
         response = future.result()
         if not response.success:
             raise RuntimeError(f"~/predict failed: {response.message}")
+        future = joints_client.call_async(GetArticulation.Request())
+        if not spin_until(executor, future.done, 60) or not spin_until(executor, lambda: bool(markers), 10):
+            raise RuntimeError("~/articulation or its markers did not come")
+        joints = future.result()
+        if not joints.success:
+            raise RuntimeError(f"~/articulation failed: {joints.message}")
     except RuntimeError as e:
         print(f"partmotion-demo: error: {e}", file=sys.stderr)
         return 1
@@ -135,8 +150,59 @@ def main(argv: list[str] | None = None) -> int:
             "joint_mask": np.ones((q_n, len(names)), bool), "object_id": np.array([obj.name] * q_n),
             "target1": np.stack([canon(t) for t in truths])}
     prediction_sheet(rows, {who: np.stack([canon(x) for x in preds])}, args.out / "demo.png", list(range(q_n)))
+    draw_joints(obj, frames[0], poses, placement, joints, markers[-1], who, args.out / "joints.png")
     print(f"\nwrote {len(preds)} predicted clouds (.ply) and pictures to {args.out}/")
     return 0
+
+
+def draw_joints(obj, frame, poses, placement, joints, markers: MarkerArray, who: str, out: Path) -> None:
+    """Print each joint's errors and draw the node's markers and labelled cloud beside the truth
+    (the true axis through its part, the true sweep of that part's far corner)."""
+    points = frame.points
+    true_labels = obj.link_mover[frame.draw.link] + 1  # 0 static, j + 1 moved by joint j
+    estimated = read_field(joints.segmentation, "label").astype(int)
+    axes, pivots = obj.joint_frames(poses[0])
+    axes, pivots = axes @ placement[:3, :3].T, pivots @ placement[:3, :3].T + placement[:3, 3]
+    extent = float(np.ptp(points, axis=0).max())
+    print(f"\n| joint | type | axis error ° | pivot to true axis (×100 of extent) | part IoU | rate |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    names = [j.name for j in obj.movable_joints]
+    truth = []
+    for jt in joints.joints:
+        k = names.index(jt.name)
+        axis = np.array([jt.axis.x, jt.axis.y, jt.axis.z])
+        pivot = np.array([jt.pivot.x, jt.pivot.y, jt.pivot.z])
+        print(f"| {jt.name} | {jt.type} | {axis_error_deg(axis, axes[k]):.2f} | "
+              f"{100 * line_distance(pivot, pivots[k], axes[k]) / extent:.2f} | "
+              f"{part_iou(estimated == k + 1, true_labels == k + 1):.3f} | {jt.rate:.3f} |")
+    for k, name in enumerate(names):
+        part = points[true_labels == k + 1]
+        if not len(part):
+            continue
+        centre = pivots[k] + axes[k] * ((part.mean(0) - pivots[k]) @ axes[k])
+        kind = "prismatic" if obj.movable_joints[k].type == PRISMATIC else "revolute"
+        corner = far_corner(points, true_labels == k + 1, kind, axes[k], pivots[k])
+        # over the node's range: the observed one and as much again either side (max_extrapolation 1)
+        reach = abs(poses[1][k] - poses[0][k])
+        sweep = []
+        for q in np.linspace(min(poses[0][k], poses[1][k]) - reach, max(poses[0][k], poses[1][k]) + reach, SWEEP_STEPS):
+            pose = np.array(poses[0], float)
+            pose[k] = q
+            sweep.append(moved_positions(obj, frame, poses[0], pose, placement)[corner])
+        length = float(np.ptp(part, axis=0).max())
+        ends = np.stack([centre - 0.5 * length * axes[k], centre + 0.5 * length * axes[k]])
+        truth += [(ends, "axis", ""), (np.array(sweep), "sweep", ""), (ends[1:], "text", f"{name} (truth)")]
+    drawn = []
+    for m in markers.markers[1:]:  # the first one clears the previous pair's
+        line = np.array([[q.x, q.y, q.z] for q in m.points])
+        if m.type == Marker.ARROW:
+            drawn.append((line, "axis", ""))
+        elif m.type == Marker.LINE_STRIP:
+            drawn.append((line, "sweep", ""))
+        elif m.type == Marker.TEXT_VIEW_FACING:
+            drawn.append((np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z]]), "text", m.text))
+    articulation_sheet(points, [(f"{who}: ~/articulation_markers, ~/segmentation", estimated, drawn),
+                                ("truth", true_labels, truth)], out)
 
 
 if __name__ == "__main__":

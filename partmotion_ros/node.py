@@ -237,7 +237,7 @@ class PartMotionNode(Node):
         reach = self.get_parameter("max_extrapolation").value * (hi - lo)
         sweeps = {}
         for jm in found:
-            corner = far_corner(state.cloud1, jm)
+            corner = far_corner(state.cloud1, jm.labels == jm.joint + 1, jm.type, jm.axis, jm.pivot)
             if corner is not None:
                 poses = np.repeat(a[None], SWEEP_STEPS, axis=0)
                 poses[:, jm.joint] = np.linspace(lo[jm.joint] - reach[jm.joint], hi[jm.joint] + reach[jm.joint], SWEEP_STEPS)

@@ -86,3 +86,41 @@ def prediction_sheet(data: dict[str, np.ndarray], predictions: dict[str, np.ndar
             draw_cloud(_axes(fig, len(indices), cols, r * cols + c), pts, labels,
                        f"{data['object_id'][i]}\n{title}" if c == 0 else title)
     return _save(fig, out, dpi=100)
+
+
+# One joint's drawing in an articulation panel: a polyline (K, 3) in the cloud's frame, what it
+# is ("axis": an arrow along the joint's axis; "sweep": the far corner's path; "text": a label
+# at the single point) and the text.
+Drawing = tuple[np.ndarray, str, str]
+
+
+def articulation_sheet(points: np.ndarray, panels: list[tuple[str, np.ndarray, list[Drawing]]], out: str | Path,
+                       views: tuple[tuple[float, float], ...] = ((25, -60), (70, -90))) -> Path:
+    """The joints drawn on one cloud, panel beside panel (estimated, truth), each from `views`
+    (elevation, azimuth): points coloured by part label (0 static, j + 1 moved by joint j), each
+    joint's axis as an arrow, its sweep as a line, its name beside it, as RViz shows the node's
+    markers. Any metric frame: centred and scaled like the canonical frame for drawing."""
+    lo, hi = points.min(0), points.max(0)
+    centre, scale = (lo + hi) / 2, float((hi - lo).max()) or 1.0
+
+    def canon(x):
+        return (np.asarray(x, float) - centre) / scale
+
+    fig = plt.figure(figsize=(3.6 * len(panels), 3.4 * len(views)))
+    for r, (elev, azim) in enumerate(views):
+        for c, (title, labels, drawings) in enumerate(panels):
+            ax = fig.add_subplot(len(views), len(panels), r * len(panels) + c + 1, projection="3d")
+            ax.view_init(elev=elev, azim=azim)
+            draw_cloud(ax, canon(points), np.asarray(labels) - 1, title if r == 0 else "")
+            for line, kind, text in drawings:
+                p = canon(line)
+                if kind == "axis":
+                    head = 0.2 * (p[-1] - p[-2])
+                    ax.plot(*p.T, color="k", lw=2.2)
+                    ax.quiver(*(p[-1] - head), *head, color="k", lw=2.2, arrow_length_ratio=1.0)
+                elif kind == "sweep":
+                    ax.plot(*p.T, color="crimson", lw=1.4)
+                    ax.scatter(*p[-1], color="crimson", s=12, depthshade=False)
+                else:
+                    ax.text(*p[0], text, fontsize=6)
+    return _save(fig, out, dpi=120)
