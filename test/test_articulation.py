@@ -135,7 +135,16 @@ def test_load_predictor_gives_every_method_behind_one_api():
         assert err < (0.15 if method != "model" else 0.5) * identity, method
         if method != "model":
             assert isinstance(state, FitState) and state.labels.shape == (len(o1.points),)
-            assert axis_error_deg(state.articulation.joints[0].axis, axis) < 3.0
+        # every method gives the joint it found, in the clouds' frame
+        (joint,) = p.articulation(state)
+        assert joint.joint == 0 and joint.type == REVOLUTE and joint.labels.shape == (len(o1.points),)
+        assert abs(np.linalg.norm(joint.axis) - 1) < 1e-9 and set(np.unique(joint.labels)) <= {0, 1}
+        assert joint.points == int((joint.labels == 1).sum()) > 0 and abs(joint.rate - 1.0) < 0.3
+        # measured: hybrid 0.4° and 1.2% of the extent off, screw fit 1.7° and 0.4%, the model's
+        # decoded screws 1.2° and 2.5%
+        assert axis_error_deg(joint.axis, axis) < (2.5 if method != "model" else 4.0), method
+        assert line_distance(joint.pivot, point, axis) < (0.02 if method != "model" else 0.1) * extent, method
+        assert np.isnan(joint.residual) == (method == "model")
     with pytest.raises(ValueError, match="method must be one of"):
         load_predictor("magic")
     with pytest.raises(ValueError, match="refinement belongs to the model"):
