@@ -32,6 +32,13 @@ from .refine import RefineConfig, check_refinable, refine_decoder
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.pt"
 MIN_POINTS = 64
+# A door opening or a drawer sliding out changes a cloud's extent by well under this factor; two
+# frames further apart in size, or not overlapping, do not show one object from one sensor.
+MAX_EXTENT_RATIO = 3.0
+# No joint moves a point farther from the object's centre than this many times its size: an answer
+# that does is garbage (a pose far outside the observed ones, a fit gone astray) and is refused.
+MAX_REACH = 2.0
+MAX_JOINT_POSITION = 100.0  # rad or m: a frame's joint position beyond ± this is no position (1e300 is not)
 _CHUNK = 32768  # decoder points per forward pass, bounds memory for dense clouds
 
 
@@ -72,6 +79,8 @@ def _pose(x, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be a number or a 1-D vector of joint positions, got shape {a.shape}")
     if not np.isfinite(a).all():
         raise ValueError(f"{name} is not finite")
+    if np.abs(a).max() > MAX_JOINT_POSITION:
+        raise ValueError(f"{name} {a.tolist()} lies beyond ±{MAX_JOINT_POSITION:g}, no joint position in radians or metres")
     return a
 
 
@@ -102,7 +111,27 @@ def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int | None =
     prism = np.zeros(p1.size, bool) if prismatic is None else np.asarray(prismatic, bool).reshape(-1)
     if prism.size != p1.size:
         raise ValueError(f"prismatic has {prism.size} entries for {p1.size} joints")
+    (lo1, hi1), (lo2, hi2) = (c1.min(0), c1.max(0)), (c2.min(0), c2.max(0))
+    e1, e2 = float((hi1 - lo1).max()), float((hi2 - lo2).max())
+    if max(e1, e2) > MAX_EXTENT_RATIO * max(min(e1, e2), 1e-9):
+        raise ValueError(f"the clouds' extents ({e1:.3g} m and {e2:.3g} m) differ by more than {MAX_EXTENT_RATIO:g} times: "
+                         "the two frames do not show one object")
+    if (np.maximum(lo1, lo2) > np.minimum(hi1, hi2)).any():
+        raise ValueError("the two clouds do not overlap in space: the frames do not show one object from one sensor frame")
     return c1, p1, c2, p2, prism
+
+
+def check_reach(clouds: np.ndarray, cloud1: np.ndarray) -> np.ndarray:
+    """clouds (Q, N, 3) if finite and within MAX_REACH sizes of cloud1's centre; ValueError otherwise."""
+    if not np.isfinite(clouds).all():
+        raise ValueError("the prediction is not finite; refused")
+    lo, hi = cloud1.min(0), cloud1.max(0)
+    size = max(float(np.linalg.norm(hi - lo)), 1e-9)
+    far = float(np.linalg.norm(clouds - (lo + hi) / 2, axis=-1).max())
+    if far > MAX_REACH * size:
+        raise ValueError(f"the prediction puts points {far:.3g} m from the observed object, more than {MAX_REACH:g} times "
+                         f"its size ({size:.3g} m): the pose lies too far outside the observed ones; refused")
+    return clouds
 
 
 class Predictor:
@@ -183,7 +212,7 @@ class Predictor:
             rot, t = self.model.transforms_of(state.encoding, state.features[:, start:start + step], targets, state.decoder)
             moved = torch.einsum("qmij,mj->qmi", rot, x[start:start + step]) + t
             out[:, start:start + step] = moved.double().cpu().numpy() * state.scale + state.center
-        return out
+        return check_reach(out, state.cloud1)
 
     @torch.no_grad()
     def decoded_screws(self, state: PairState) -> np.ndarray:
@@ -252,7 +281,8 @@ class _FitPredictor:
 
     def predict(self, state: FitState, poses) -> np.ndarray:
         """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
-        return state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels)
+        return check_reach(state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels),
+                           state.cloud1)
 
     def articulation(self, state: FitState) -> list[EstimatedJoint]:
         """The fitted joints, in joint order, with the part labels of every point of cloud1."""

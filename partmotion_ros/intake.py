@@ -1,7 +1,8 @@
 """From PointCloud2 and JointState messages to frame pairs: what the node and the bag tools share.
 
-Each cloud is read (NaN points dropped), checked against the target frame, cropped, paired with
-the joint state nearest in time and offered to the two-frame buffer. A live node and an offline
+Each cloud is read (NaN points dropped), checked against the target frame, cropped, cut to the
+plausible workspace (max_range from the sensor), thinned to max_points (so the work per pair is
+bounded), paired with the joint state nearest in time and offered to the two-frame buffer. A live node and an offline
 replay of a bag feed messages in the same order through this class, so they pair the same frames.
 """
 from __future__ import annotations
@@ -12,7 +13,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState, PointCloud2
 
-from partmotion_core.predictor import MIN_POINTS
+from partmotion_core.predictor import MAX_JOINT_POSITION, MIN_POINTS
 from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer
 from partmotion_ros.pointcloud2 import CloudFormatError, read_xyz
 
@@ -22,6 +23,8 @@ from partmotion_ros.pointcloud2 import CloudFormatError, read_xyz
 # a drawer's first centimetres (metres) as for a door's first degrees (radians).
 SYNC_TOLERANCE = 0.05  # s
 MIN_POSE_DELTA = 0.05  # joint units
+MAX_POINTS = 100_000  # per cloud; more are thinned evenly (64 answers of this size stay under 0.3 GB)
+MAX_RANGE = 20.0  # m from the sensor: farther points are no object a robot is about to open
 
 
 class CloudDropped(ValueError):
@@ -29,7 +32,9 @@ class CloudDropped(ValueError):
 
 
 def stamp_ns(stamp) -> int:
-    """builtin_interfaces/Time as integer nanoseconds."""
+    """builtin_interfaces/Time as integer nanoseconds; ValueError for a nanosec of a second or more."""
+    if not 0 <= int(stamp.nanosec) < 1_000_000_000:
+        raise ValueError(f"stamp nanosec {stamp.nanosec} is not below one second (10^9)")
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
@@ -43,15 +48,19 @@ class FrameIntake:
 
     crop: (lower corner, upper corner) in the cloud frame, or None. target_frame: when not empty,
     clouds in any other frame are dropped (there is no tf lookup; the node works in the cloud's frame).
+    max_points, max_range, max_position: the bounds above (the node's parameters of those names).
     """
 
     def __init__(self, sync_tolerance: float, min_pose_delta: float, joint_names: list[str] | None = None,
-                 target_frame: str = "", crop: tuple[np.ndarray, np.ndarray] | None = None):
-        self.pairer = JointPairer(sync_tolerance, joint_names or None)
+                 target_frame: str = "", crop: tuple[np.ndarray, np.ndarray] | None = None,
+                 max_points: int = MAX_POINTS, max_range: float = MAX_RANGE, max_position: float = MAX_JOINT_POSITION):
+        self.pairer = JointPairer(sync_tolerance, joint_names or None, max_position=max_position)
         self.buffer = TwoFrameBuffer(min_pose_delta)
         self.target_frame = target_frame
         self.crop = crop
-        self.counts: Counter[str] = Counter(clouds=0, dropped_unsynced=0, dropped_bad=0)
+        self.max_points, self.max_range = max_points, max_range
+        self.counts: Counter[str] = Counter(clouds=0, dropped_unsynced=0, dropped_bad=0, clouds_thinned=0,
+                                            points_out_of_range=0)
 
     def joint_state(self, msg: JointState) -> None:
         """Record a joint state; ValueError (one sentence) if it does not fit the selected joints."""
@@ -66,12 +75,20 @@ class FrameIntake:
             raise CloudDropped(str(e)) from None
         if self.target_frame and msg.header.frame_id != self.target_frame:
             raise CloudDropped(f"frame '{msg.header.frame_id}' is not target_frame '{self.target_frame}'")
+        stamp = stamp_ns(msg.header.stamp)
         if self.crop is not None:
             lo, hi = self.crop
             points = points[np.all((points >= lo) & (points <= hi), axis=1)]
+        near = np.einsum("ij,ij->i", points, points, dtype=np.float64) <= self.max_range ** 2
+        if not near.all():
+            self.counts["points_out_of_range"] += int((~near).sum())
+            points = points[near]
         if len(points) < MIN_POINTS:
-            raise CloudDropped(f"{len(points)} finite points (after cropping), fewer than {MIN_POINTS}")
-        stamp = stamp_ns(msg.header.stamp)
+            raise CloudDropped(f"{len(points)} finite points within max_range {self.max_range:g} m (and the crop box), "
+                               f"fewer than {MIN_POINTS}")
+        if len(points) > self.max_points:
+            self.counts["clouds_thinned"] += 1
+            points = points[np.linspace(0, len(points) - 1, self.max_points).astype(np.int64)]
         pose = self.pairer.pose_at(stamp)
         return None if pose is None else Frame(stamp, msg.header.frame_id, points.astype(np.float64), pose)
 

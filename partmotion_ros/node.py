@@ -34,7 +34,8 @@ from partmotion.srv import GetArticulation, PredictCloud
 from partmotion_ros.articulation_msgs import SWEEP_STEPS, articulation_markers, far_corner, joint_msgs, segmentation_cloud
 from partmotion_core.predictor import DEFAULT_METHOD, AnyPredictor, FitState, PairState, load_predictor
 from partmotion_core.refine import RefineConfig
-from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake, stamp_msg
+from partmotion_ros.intake import (MAX_JOINT_POSITION, MAX_POINTS, MAX_RANGE, MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped,
+                                   FrameIntake, stamp_msg)
 from partmotion_ros.pairing import Frame, held_joint_error, moved_joints
 from partmotion_ros.pointcloud2 import create_cloud
 
@@ -68,13 +69,25 @@ class PartMotionNode(Node):
         d("max_extrapolation", 1.0, "refuse targets farther outside the pair's poses than this many times |φ2 - φ1|", float_range=(0.0, 100.0))
         d("max_queries", 64, "most target poses one ~/predict request may ask for (each answer is a whole cloud)",
           integer_range=(1, 10_000))
+        d("max_response_points", 2_000_000, "most points one ~/predict answer may hold in all (queries x points per cloud)",
+          integer_range=(1_000, 100_000_000))
+        d("max_points", MAX_POINTS, "points per input cloud; larger clouds are thinned evenly to this many (bounds the "
+          "work per pair and the size of every answer)", integer_range=(64, 10_000_000))
+        d("max_range", MAX_RANGE, "points farther than this from the sensor (m) are dropped and counted", float_range=(0.01, 1e4))
+        d("max_joint_position", MAX_JOINT_POSITION, "joint states with a position beyond ± this (rad or m) are refused "
+          "(at most the Predictor's own bound)", float_range=(1e-3, MAX_JOINT_POSITION))
         self.add_on_set_parameters_callback(self._check_parameters)
 
         self._lock = threading.Lock()
         names = [n for n in self.get_parameter("joint_names").value if n]
+        try:
+            crop = self._crop(self.get_parameter("crop_min").value, self.get_parameter("crop_max").value)
+        except ValueError as e:
+            raise StartupError(f"cannot start: {e}") from None
         self.intake = FrameIntake(self.get_parameter("sync_tolerance").value, self.get_parameter("min_pose_delta").value,
-                                  names, self.get_parameter("target_frame").value,
-                                  self._crop(self.get_parameter("crop_min").value, self.get_parameter("crop_max").value))
+                                  names, self.get_parameter("target_frame").value, crop,
+                                  self.get_parameter("max_points").value, self.get_parameter("max_range").value,
+                                  self.get_parameter("max_joint_position").value)
         self.state: PairState | FitState | None = None
         self.state_pair: tuple[Frame, Frame] | None = None
         self.state_moved: np.ndarray | None = None  # per observed joint: did it move between the frames
@@ -136,19 +149,35 @@ class PartMotionNode(Node):
 
     @staticmethod
     def _crop(lo, hi) -> tuple[np.ndarray, np.ndarray] | None:
-        return (np.asarray(lo, float), np.asarray(hi, float)) if len(lo) == 3 and len(hi) == 3 else None
+        """The crop box, None for no crop; ValueError (one sentence) for a box that would drop
+        everything or nothing by accident."""
+        for name, v in (("crop_min", lo), ("crop_max", hi)):
+            if len(v) not in (1, 3):
+                raise ValueError(f"{name} takes x, y, z (or one value for no crop)")
+        if len(lo) != 3 or len(hi) != 3:
+            return None
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            raise ValueError("crop_min and crop_max must be finite")
+        if (lo >= hi).any():
+            raise ValueError(f"crop_min {lo.tolist()} must lie below crop_max {hi.tolist()} on every axis")
+        return lo, hi
 
     def _check_parameters(self, params) -> SetParametersResult:
+        values = {p.name: p.value for p in params}
+        if "crop_min" in values or "crop_max" in values:
+            try:
+                self._crop(values.get("crop_min", self.get_parameter("crop_min").value),
+                           values.get("crop_max", self.get_parameter("crop_max").value))
+            except ValueError as e:
+                return SetParametersResult(successful=False, reason=str(e))
         for p in params:
-            if p.name in ("crop_min", "crop_max") and len(p.value) not in (1, 3):
-                return SetParametersResult(successful=False, reason=f"{p.name} takes x, y, z (or one value for no crop)")
             if p.name == "device" and p.value not in ("cpu", "cuda", "auto"):
                 return SetParametersResult(successful=False, reason="device must be cpu, cuda or auto")
             if p.name in ("method", "model_path", "device", "refine_steps", "cloud_topic", "joint_state_topic", "joint_names"):
                 if self.get_parameter(p.name).value != p.value:
                     return SetParametersResult(successful=False, reason=f"{p.name} is read at start-up; restart the node to change it")
         # All checks passed: apply the values the intake reads on every message.
-        values = {p.name: p.value for p in params}
         with self._lock:
             if "min_pose_delta" in values:
                 self.intake.buffer.min_pose_delta = float(values["min_pose_delta"])
@@ -156,6 +185,12 @@ class PartMotionNode(Node):
                 self.intake.pairer.tolerance_ns = int(float(values["sync_tolerance"]) * 1e9)
             if "target_frame" in values:
                 self.intake.target_frame = values["target_frame"]
+            if "max_points" in values:
+                self.intake.max_points = int(values["max_points"])
+            if "max_range" in values:
+                self.intake.max_range = float(values["max_range"])
+            if "max_joint_position" in values:
+                self.intake.pairer.max_position = float(values["max_joint_position"])
             if "crop_min" in values or "crop_max" in values:
                 self.intake.crop = self._crop(values.get("crop_min", self.get_parameter("crop_min").value),
                                               values.get("crop_max", self.get_parameter("crop_max").value))
@@ -328,8 +363,14 @@ class PartMotionNode(Node):
             response.message = (f"query {q} lies farther outside the observed poses [{lo}, {hi}] than "
                                 f"max_extrapolation x |φ2 - φ1|; refused")
             return response
-        clouds = self.predictor.predict(state, poses)
         n = self.get_parameter("num_points").value
+        per_cloud = len(first.points) if n <= 0 else min(n, len(first.points))
+        cap = self.get_parameter("max_response_points").value
+        if len(poses) * per_cloud > cap:
+            response.message = (f"{len(poses)} queries x {per_cloud} points exceed max_response_points ({cap}); "
+                                "ask for fewer poses or set num_points")
+            return response
+        clouds = self.predictor.predict(state, poses)  # ValueError when an answer is not finite or out of reach
         keep = slice(None) if n <= 0 or n >= clouds.shape[1] else np.linspace(0, clouds.shape[1] - 1, n).astype(int)
         stamp = stamp_msg(first.stamp_ns)
         response.clouds = [create_cloud(c[keep].astype(np.float32), first.frame_id, stamp) for c in clouds]

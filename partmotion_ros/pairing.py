@@ -24,15 +24,21 @@ class Frame:
 class JointPairer:
     """Keeps recent joint states; gives the pose nearest in time to a cloud, within a tolerance."""
 
-    def __init__(self, tolerance_s: float, joint_names: list[str] | None = None, history: int = 512):
+    def __init__(self, tolerance_s: float, joint_names: list[str] | None = None, history: int = 512,
+                 max_position: float = float("inf")):
         self.tolerance_ns = int(tolerance_s * 1e9)
+        self.max_position = max_position  # |φ| beyond this (rad or m) is no joint's position: refused
         self.joint_names = list(joint_names) if joint_names else None  # None: take the first JointState's
         self.history = history
         self._stamps: list[int] = []  # sorted
         self._poses: list[np.ndarray] = []
 
     def add_joint_state(self, stamp_ns: int, names: list[str], positions) -> None:
-        """Record a joint state; raises ValueError if it lacks a selected joint."""
+        """Record a joint state; raises ValueError (one sentence) if it lacks a selected joint,
+        names one twice or gives a position that is not finite or beyond max_position."""
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise ValueError(f"joint state names {', '.join(twice)} more than once")
         if self.joint_names is None:
             if not names:
                 raise ValueError("the joint state names no joints")
@@ -46,6 +52,11 @@ class JointPairer:
         pose = np.array([positions[index[n]] for n in self.joint_names], dtype=np.float64)
         if not np.isfinite(pose).all():
             raise ValueError("joint state positions are not finite")
+        far = np.flatnonzero(np.abs(pose) > self.max_position)
+        if far.size:
+            k = int(far[0])
+            raise ValueError(f"joint state position of {self.joint_names[k]}, {pose[k]:g}, is beyond the plausible "
+                             f"±{self.max_position:g} (max_joint_position)")
         k = bisect.bisect(self._stamps, stamp_ns)  # sorted even if messages arrive out of order
         self._stamps.insert(k, stamp_ns)
         self._poses.insert(k, pose)

@@ -43,24 +43,31 @@ class XYZ:
 
 
 def cloud_dtype(fields, point_step: int, is_bigendian: bool) -> np.dtype:
-    """The structured dtype of one point, padding included, for a message's field list."""
+    """The structured dtype of one point, padding included, for a message's field list. Fields
+    must lie inside point_step without overlapping, each with a count of at least 1; packed
+    (unaligned) offsets are allowed, as PointCloud2 allows them."""
     order = ">" if is_bigendian else "<"
-    names, formats, offsets = [], [], []
+    names, formats, offsets, spans = [], [], [], []
     for f in fields:
         if f.datatype not in DATATYPES:
             raise CloudFormatError(f"field '{f.name}' has unknown PointField datatype {f.datatype}")
         if f.name in names:
             raise CloudFormatError(f"field '{f.name}' appears twice")
+        if f.count < 1:
+            raise CloudFormatError(f"field '{f.name}' has count {f.count}; every field holds at least one value")
         base = np.dtype(DATATYPES[f.datatype]).newbyteorder(order)
-        count = max(int(f.count), 1)
+        size = base.itemsize * int(f.count)
+        if int(f.offset) + size > point_step:
+            raise CloudFormatError(f"field '{f.name}' (offset {f.offset}, {size} bytes) runs past point_step {point_step}")
         names.append(f.name)
-        formats.append(base if count == 1 else np.dtype((base, (count,))))
+        formats.append(base if f.count == 1 else np.dtype((base, (int(f.count),))))
         offsets.append(int(f.offset))
-    try:
-        dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
-    except ValueError as e:  # overlapping fields or a field past point_step
-        raise CloudFormatError(f"fields do not fit in point_step {point_step}: {e}") from None
-    return dtype
+        spans.append((int(f.offset), int(f.offset) + size, f.name))
+    spans.sort()
+    for (_, end, a), (start, _, b) in zip(spans, spans[1:]):
+        if start < end:
+            raise CloudFormatError(f"fields '{a}' and '{b}' overlap")
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
 
 
 def structured(msg) -> np.ndarray:

@@ -17,6 +17,7 @@ from partmotion_core.data.dataset import DatasetSpec, generate
 from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.samples import SampleConfig
 from partmotion_core.metrics import chamfer, emd, emd_loss, huber, part_pose_error, sinkhorn_loss
+from partmotion_core.predictor import check_reach
 from partmotion_core.model import (
     ModelConfig,
     PartMotionModel,
@@ -434,6 +435,11 @@ def test_predictor_api_and_errors(tmp_path):
         (lambda: p.predict(two, [0.1, 0.2, 0.3]), r"\(Q, 2\)"),
         (lambda: p.predict(state, [np.inf]), "NaN or infinite"),
         (lambda: Predictor.load(tmp_path / "none.pt"), "does not exist"),
+        (lambda: p.encode(c1, 1e300, c2, 0.6), "beyond ±100"),
+        (lambda: p.encode(c1, 0.1, c1 * 5, 0.6), "differ by more than 3 times"),
+        (lambda: p.encode(c1, 0.1, c1 + 100.0, 0.6), "do not overlap"),
+        (lambda: check_reach(np.full((1, 5, 3), np.nan), c1), "not finite"),
+        (lambda: check_reach(c1[None] + 1e4, c1), "more than 2 times its size"),
     ]
     for call, match in errors:
         with pytest.raises((ValueError, FileNotFoundError), match=match):

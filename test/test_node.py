@@ -308,12 +308,23 @@ def test_concurrent_calls_are_all_answered(ros, scene):
 
 
 def test_a_request_past_max_queries_is_refused_naming_the_bound(ros, scene):
-    rig = Rig(ros, max_queries=8)
+    rig = Rig(ros, max_queries=8, max_response_points=10_000)
     rig.send_pair(scene)
     r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 9))))
     assert not r.success and "9 query poses exceed max_queries (8)" in r.message and not r.clouds
-    r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 8))))
-    assert r.success and len(r.clouds) == 8
+    r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 8))))  # 8 x 2048 points
+    assert not r.success and r.message.startswith("8 queries x 2048 points exceed max_response_points (10000)")
+    r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 4))))
+    assert r.success and len(r.clouds) == 4
+
+
+@pytest.mark.parametrize("overrides,message", [
+    ({"crop_min": [0.0, 0.0, 0.0], "crop_max": [1.0, -1.0, 1.0]}, "must lie below crop_max"),
+    ({"crop_min": [float("nan")] * 3, "crop_max": [1.0] * 3}, "must be finite")])
+def test_a_crop_box_that_cannot_work_is_refused_at_start(ros, overrides, message):
+    context, _ = ros
+    with pytest.raises(StartupError, match=message):
+        PartMotionNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
 
 
 def test_reset_discards_an_encode_in_flight(ros, scene):
@@ -342,6 +353,14 @@ def test_parameter_validation(ros):
     assert not node.set_parameters([Parameter("cloud_topic", value="elsewhere")])[0].successful
     assert not node.set_parameters([Parameter("refine_steps", value=5)])[0].successful
     assert not node.set_parameters([Parameter("crop_min", value=[0.0, 1.0])])[0].successful
+    # a crop box that is not finite, or inverted, would switch the crop off or drop every cloud
+    result = node.set_parameters_atomically([Parameter("crop_min", value=[float("nan")] * 3), Parameter("crop_max", value=[1.0] * 3)])
+    assert not result.successful and result.reason == "crop_min and crop_max must be finite"
+    result = node.set_parameters_atomically([Parameter("crop_min", value=[0.0, 2.0, 0.0]), Parameter("crop_max", value=[1.0] * 3)])
+    assert not result.successful and "must lie below crop_max" in result.reason
+    assert node.intake.crop is None
+    assert not node.set_parameters([Parameter("max_joint_position", value=1e6)])[0].successful  # beyond the Predictor's bound
+    assert node.set_parameters([Parameter("max_range", value=3.0)])[0].successful and node.intake.max_range == 3.0
     assert node.set_parameters([Parameter("min_pose_delta", value=0.2)])[0].successful
     assert node.intake.buffer.min_pose_delta == 0.2
 

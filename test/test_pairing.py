@@ -1,8 +1,13 @@
-"""Frame pairing without ROS: nearest joint state within tolerance, the two-frame buffer, held joints."""
+"""Frame pairing without ROS: nearest joint state within tolerance, the two-frame buffer, held
+joints; the intake's bounds (workspace, points per cloud, plausible positions and stamps)."""
 import numpy as np
 import pytest
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import JointState
 
+from partmotion_ros.intake import CloudDropped, FrameIntake
 from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer, held_joint_error, moved_joints
+from partmotion_ros.pointcloud2 import create_cloud
 
 S = 1_000_000_000
 
@@ -55,3 +60,32 @@ def test_joints_that_did_not_move_are_held():
     error = held_joint_error(np.array([[0.9, 1.0, 0.3], [0.9, 1.0, 0.4]]), first, moved, 0.05, names)
     assert "left, right did not move" in error and "[1.0, 0.3]" in error
     assert held_joint_error(np.array([[0.9, 1.0, 0.4]]), first, moved, 0.2, names) is None  # the pair's own bound
+
+
+def test_joint_states_naming_a_joint_twice_or_beyond_plausible_are_refused():
+    p = JointPairer(0.1, max_position=100.0)
+    with pytest.raises(ValueError, match="names door more than once"):
+        p.add_joint_state(0, ["door", "door"], [0.1, 0.7])
+    with pytest.raises(ValueError, match=r"position of door, 1e\+300, is beyond the plausible ±100"):
+        p.add_joint_state(0, ["door"], [1e300])
+    p.add_joint_state(0, ["door"], [99.0])
+    np.testing.assert_allclose(p.pose_at(0), [99.0])
+
+
+def test_intake_bounds_the_workspace_and_the_points_per_cloud():
+    intake = FrameIntake(0.05, 0.05, max_points=500, max_range=5.0)
+    state = JointState(name=["door"], position=[0.2])
+    state.header.stamp = Time(sec=1)
+    intake.joint_state(state)
+    rng = np.random.default_rng(0)
+    near, far = rng.random((1000, 3)) + [1.0, 0, 0], rng.random((100, 3)) + [1e6, 0, 0]
+    frame = intake.frame(create_cloud(np.concatenate([near, far]).astype(np.float32), "camera", Time(sec=1)))
+    assert len(frame.points) == 500 and np.linalg.norm(frame.points, axis=1).max() <= 5.0
+    assert intake.counts["points_out_of_range"] == 100 and intake.counts["clouds_thinned"] == 1
+    with pytest.raises(CloudDropped, match="within max_range 5 m"):
+        intake.cloud(create_cloud(far.astype(np.float32), "camera", Time(sec=1)))
+    with pytest.raises(CloudDropped, match="nanosec 4000000000 is not below one second"):
+        intake.cloud(create_cloud(near.astype(np.float32), "camera", Time(sec=1, nanosec=4_000_000_000)))
+    state.header.stamp = Time(sec=2, nanosec=4_000_000_000)
+    with pytest.raises(ValueError, match="nanosec"):
+        intake.joint_state(state)

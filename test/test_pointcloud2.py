@@ -128,7 +128,10 @@ def test_missing_xyz_is_a_clear_error():
 
 @pytest.mark.parametrize("mutate, match", [
     (lambda m: setattr(m, "data", bytes(m.data)[:-1]), "fewer than"),
-    (lambda m: setattr(m, "point_step", 4), "do not fit"),
+    (lambda m: setattr(m, "point_step", 4), "runs past point_step 4"),
+    (lambda m: m.fields.__setitem__(0, PointField(name="x", offset=2, datatype=PointField.FLOAT32, count=1)), "fields 'x' and 'y' overlap"),
+    (lambda m: m.fields.__setitem__(2, PointField(name="z", offset=10, datatype=PointField.FLOAT32, count=1)), "runs past point_step 12"),
+    (lambda m: m.fields.__setitem__(1, PointField(name="y", offset=4, datatype=PointField.FLOAT32, count=0)), "has count 0"),
     (lambda m: setattr(m, "row_step", 1), "row_step"),
     (lambda m: m.fields.__setitem__(0, PointField(name="x", offset=0, datatype=42, count=1)), "unknown PointField datatype"),
 ])
