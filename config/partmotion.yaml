@@ -18,3 +18,7 @@ partmotion_node:
     crop_max: [0.0]
     max_extrapolation: 1.0      # refuse targets beyond this many |phi2 - phi1| outside the pair
     max_queries: 64             # most target poses per ~/predict request
+    max_response_points: 2000000  # most points in one ~/predict answer (queries x points per cloud)
+    max_points: 100000          # per input cloud; larger clouds are thinned evenly
+    max_range: 20.0             # metres from the sensor; farther points are dropped and counted
+    max_joint_position: 100.0   # |position| (rad or m) beyond which a joint state is refused
