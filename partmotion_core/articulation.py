@@ -22,6 +22,7 @@ others at their fits. Initial guesses come from the learned model's decoded scre
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -289,8 +290,9 @@ class _JointFit:
     """EM over the labels of both clouds and Gauss–Newton over one joint's parameters."""
 
     def __init__(self, c1: _Cloud, c2: _Cloud, active1: np.ndarray, active2: np.ndarray, dphi: float,
-                 free_scale: bool, others: list[tuple[_Params, float]] = ()):
+                 free_scale: bool, others: list[tuple[_Params, float]] = (), deadline: float = float("inf")):
         self.c1, self.c2, self.dphi, self.free_scale = c1, c2, dphi, free_scale
+        self.deadline = deadline  # time.monotonic() past which EM stops with what it has
         self.active1, self.active2 = active1, active2  # points not yet explained by another joint
         self.gap = max(c1.gap, c2.gap)
         self.sigma = 1.5 * self.gap  # Cauchy scale: a point spacing and a half
@@ -472,6 +474,8 @@ class _JointFit:
             mov1 = steer1 = mov1 & self.active1
             mov2 = steer2 = self.label(params, mov1, None)[3]
         for _ in range(OUTER_ITERS):  # until the motion stops changing
+            if time.monotonic() > self.deadline:
+                break
             new = self.gauss_newton(params, steer1, steer2, mov1, mov2)
             mov1, mov2, steer1, steer2 = self.label(new, mov1, mov2)
             change = np.abs(_move(self.c1.points[mov1], new.motion(self.dphi)) - _move(self.c1.points[mov1], params.motion(self.dphi)))
@@ -530,7 +534,7 @@ def _from_seeds(g: InitialGuess, seeds1: np.ndarray, seeds2: np.ndarray, dphi: f
 
 
 def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, guesses: list[InitialGuess],
-                     free_scale: bool = False) -> Articulation:
+                     free_scale: bool = False, time_budget: float | None = None) -> Articulation:
     """Fit every guessed joint between the two frames (see the module docstring).
 
     guesses: one per moving joint (its index into the pose vectors, its type and a start).
@@ -538,7 +542,9 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
     motion per unit of φ is fitted too; otherwise it is 1 and only reported as `rate`.
     Several joints: fitted one after another, the largest |Δφ| first, each on the points the
     earlier ones leave (the later ones explaining points at their guesses); then each once more
-    with all the others at their fits, so an early joint gives back what a later one explains."""
+    with all the others at their fits, so an early joint gives back what a later one explains.
+    time_budget: seconds; past it EM stops with the motion it has (and says so in the notes), and
+    the second pass is skipped."""
     pose1, pose2 = np.atleast_1d(np.asarray(pose1, float)), np.atleast_1d(np.asarray(pose2, float))
     c1, c2 = _Cloud(np.asarray(points1, float)), _Cloud(np.asarray(points2, float))
     k1 = _at_most(np.ones(len(points1), bool), SCORE_POINTS)
@@ -548,20 +554,23 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
     dphi = {g.joint: float(pose2[g.joint] - pose1[g.joint]) for g in order}
     fitted: dict[int, tuple] = {}  # joint -> (params, mov1, mov2, loss, fit)
     active1, active2 = np.ones(len(points1), bool), np.ones(len(points2), bool)
+    deadline = float("inf") if time_budget is None else time.monotonic() + time_budget
     for n, g in enumerate(order):
         later = [(_Params(o.type, o.axis, o.pivot, o.scale), dphi[o.joint]) for o in order[n + 1:]]
-        fitted[g.joint] = _fit_joint(c1, c2, quick_clouds, active1, active2, g, dphi[g.joint], later, free_scale)
+        fitted[g.joint] = _fit_joint(c1, c2, quick_clouds, active1, active2, g, dphi[g.joint], later, free_scale, deadline)
         active1, active2 = active1 & ~fitted[g.joint][1], active2 & ~fitted[g.joint][2]
-    if len(order) > 1:
+    if len(order) > 1 and time.monotonic() < deadline:
         for g in order:
             others = [(fitted[o.joint][0], dphi[o.joint]) for o in order if o.joint != g.joint]
             rest1 = ~np.any([fitted[o.joint][1] for o in order if o.joint != g.joint], axis=0)
             rest2 = ~np.any([fitted[o.joint][2] for o in order if o.joint != g.joint], axis=0)
             params, mov1 = fitted[g.joint][:2]
             again = InitialGuess(g.joint, params.type, params.axis, params.pivot, mov1 if mov1.any() else g.mask, params.scale)
-            fitted[g.joint] = _fit_joint(c1, c2, None, rest1, rest2, again, dphi[g.joint], others, free_scale)
+            fitted[g.joint] = _fit_joint(c1, c2, None, rest1, rest2, again, dphi[g.joint], others, free_scale, deadline)
     labels = np.zeros(len(points1), int)
     joints, notes = [], []
+    if time.monotonic() > deadline:
+        notes.append(f"stopped at the time budget ({time_budget:g} s): the motion is the best found by then")
     for g in order:
         params, mov1, mov2, loss, fit = fitted[g.joint]
         n_part, clear = int(mov1.sum()), fit.clear_movers(params)
@@ -591,10 +600,10 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
 
 
 def _fit_joint(c1: _Cloud, c2: _Cloud, quick_clouds, active1, active2, g: InitialGuess, dphi: float,
-               others: list, free_scale: bool):
+               others: list, free_scale: bool, deadline: float = float("inf")):
     """One joint's EM from its guess and (with quick_clouds, the subsampled clouds for one-shot
     scores) the best alternative start: (params, mov1, mov2, loss, fit)."""
-    fit = _JointFit(c1, c2, active1, active2, dphi, free_scale, others)
+    fit = _JointFit(c1, c2, active1, active2, dphi, free_scale, others, deadline)
     seeds = (c1.points[active1 & (fit.static1 > 3 * fit.gap)], c2.points[active2 & (fit.static2 > 3 * fit.gap)])
     mask = None if g.mask is None else g.mask & active1
     starts = [_Params(g.type, g.axis, g.pivot, g.scale)]

@@ -260,10 +260,12 @@ class FitState:
 
 class _FitPredictor:
     """What the two fit methods share: the articulation fit of a pair from their initial guesses,
-    and predictions as the fitted rigid motion of each part."""
+    and predictions as the fitted rigid motion of each part. time_budget: seconds the fit may take
+    (past it, it stops with the best motion so far and says so in its notes); None: no bound."""
 
-    def __init__(self, units_known: bool = True):
+    def __init__(self, units_known: bool = True, time_budget: float | None = None):
         self.units_known = units_known
+        self.time_budget = time_budget
 
     def _fit(self, c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, guesses_of, seed: int) -> FitState:
         """The articulation fit on at most FIT_POINTS points of each cloud, started from
@@ -275,7 +277,7 @@ class _FitPredictor:
         guesses = guesses_of(i1, i2)
         if self.units_known:
             guesses = with_known_units(guesses)
-        art = fit_articulation(c1[i1], p1, c2[i2], p2, guesses, free_scale=not self.units_known)
+        art = fit_articulation(c1[i1], p1, c2[i2], p2, guesses, free_scale=not self.units_known, time_budget=self.time_budget)
         labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
         return FitState(art, c1, labels, p1, p2)
 
@@ -297,8 +299,8 @@ class HybridPredictor(_FitPredictor):
     units_known: joints in radians and metres, so each joint moves by exactly Δφ; otherwise (φ as
     a fraction of the range, say) the fit also finds the motion per unit of φ."""
 
-    def __init__(self, model: Predictor, units_known: bool = True):
-        super().__init__(units_known)
+    def __init__(self, model: Predictor, units_known: bool = True, time_budget: float | None = None):
+        super().__init__(units_known, time_budget)
         self.model = model
 
     def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> FitState:
@@ -340,21 +342,26 @@ AnyPredictor = Union[Predictor, HybridPredictor, ScrewFitPredictor]
 
 
 def load_predictor(method: str = DEFAULT_METHOD, checkpoint: str | Path | None = None, device: str = "cpu",
-                   refine: RefineConfig | None = None, units_known: bool = True) -> AnyPredictor:
+                   refine: RefineConfig | None = None, units_known: bool = True,
+                   time_budget: float | None = None) -> AnyPredictor:
     """Any method behind the same encode/predict calls.
 
     hybrid: the learned model's decoded screws, finished by the articulation fit (the default);
     screw-fit: the classical axis search, finished by the same fit (no learning, no checkpoint);
     model: the paper's learned model alone (refine: its opt-in test-time refinement).
     checkpoint: the model's (default: the shipped one). units_known: joints in radians and
-    metres, so the fits move each joint by exactly its Δφ; otherwise they fit the rate too."""
+    metres, so the fits move each joint by exactly its Δφ; otherwise they fit the rate too.
+    time_budget: seconds the articulation fit may take per pair (the fits; the screw fit's axis
+    search before it is not bounded)."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{method}'")
     if refine is not None and method != "model":
         raise ValueError("test-time refinement belongs to the model method; the fits do not use it")
+    if time_budget is not None and (method == "model" or not time_budget > 0):
+        raise ValueError("time_budget bounds the articulation fit: a positive number of seconds, for hybrid or screw-fit")
     if method == "screw-fit":
         if checkpoint is not None:
             raise ValueError("the screw fit takes no checkpoint")
-        return ScrewFitPredictor(units_known)
+        return ScrewFitPredictor(units_known, time_budget)
     model = Predictor.load(checkpoint, device, refine)
-    return model if method == "model" else HybridPredictor(model, units_known)
+    return model if method == "model" else HybridPredictor(model, units_known, time_budget)

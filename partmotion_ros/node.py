@@ -74,6 +74,8 @@ class PartMotionNode(Node):
         d("max_points", MAX_POINTS, "points per input cloud; larger clouds are thinned evenly to this many (bounds the "
           "work per pair and the size of every answer)", integer_range=(64, 10_000_000))
         d("max_range", MAX_RANGE, "points farther than this from the sensor (m) are dropped and counted", float_range=(0.01, 1e4))
+        d("fit_time_budget", 10.0, "seconds the articulation fit may take per pair (hybrid, screw-fit); past it the fit "
+          "stops with the best motion so far and the status says so", float_range=(0.1, 600.0))
         d("max_joint_position", MAX_JOINT_POSITION, "joint states with a position beyond ± this (rad or m) are refused "
           "(at most the Predictor's own bound)", float_range=(1e-3, MAX_JOINT_POSITION))
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -105,7 +107,8 @@ class PartMotionNode(Node):
             path = self.get_parameter("model_path").value or None
             self.predictor: AnyPredictor = load_predictor(
                 method, None if method == "screw-fit" else path, device=self.get_parameter("device").value,
-                refine=RefineConfig(steps=steps) if steps else None)
+                refine=RefineConfig(steps=steps) if steps else None,
+                time_budget=None if method == "model" else self.get_parameter("fit_time_budget").value)
         except (ValueError, FileNotFoundError) as e:
             # Fail fast: a node that can never predict must not look alive to a launch system.
             raise StartupError(f"cannot start: {e}") from None
@@ -174,7 +177,8 @@ class PartMotionNode(Node):
         for p in params:
             if p.name == "device" and p.value not in ("cpu", "cuda", "auto"):
                 return SetParametersResult(successful=False, reason="device must be cpu, cuda or auto")
-            if p.name in ("method", "model_path", "device", "refine_steps", "cloud_topic", "joint_state_topic", "joint_names"):
+            if p.name in ("method", "model_path", "device", "refine_steps", "fit_time_budget", "cloud_topic", "joint_state_topic",
+                          "joint_names"):
                 if self.get_parameter(p.name).value != p.value:
                     return SetParametersResult(successful=False, reason=f"{p.name} is read at start-up; restart the node to change it")
         # All checks passed: apply the values the intake reads on every message.

@@ -152,3 +152,15 @@ def test_load_predictor_gives_every_method_behind_one_api():
         load_predictor("hybrid", refine=RefineConfig())
     with pytest.raises(ValueError, match="takes no checkpoint"):
         load_predictor("screw-fit", checkpoint="x.pt")
+    with pytest.raises(ValueError, match="time_budget bounds the articulation fit"):
+        load_predictor("model", time_budget=1.0)
+
+
+def test_a_fit_past_its_time_budget_stops_with_its_best_and_says_so():
+    obj, placement, o1, o2, q1, q2, axis, point, moving, extent = pair("door", 3, 0.2, 1.1)
+    rng = np.random.default_rng(0)
+    start = InitialGuess(0, REVOLUTE, tilted(axis, 8.0, rng), point, moving)
+    art = fit_articulation(o1.points, q1, o2.points, q2, [start], time_budget=1e-3)
+    assert any("time budget" in n for n in art.notes)
+    assert np.isfinite(art.predict(o1.points, np.array([[0.5]]))).all()
+    assert not any("time budget" in n for n in fit_articulation(o1.points, q1, o2.points, q2, [start], time_budget=60).notes)
