@@ -23,7 +23,7 @@ PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard srv/* msg/*) scrip
 	$(wildcard config/*) $(wildcard launch/*) \
 	$(shell find partmotion_core partmotion_ros -type f -not -path '*/__pycache__/*' -not -name '*.pyc')
 
-.PHONY: setup build test demo bench bags experiments clean
+.PHONY: setup build test demo bench soak bags experiments clean
 setup: $(BUILD_STAMP)
 
 $(REQ_STAMP): requirements.txt setup.py tools/repair_ros_wheels.py
@@ -52,6 +52,10 @@ demo: setup
 
 bench: setup
 	$(ROS_ENV) $(PY) -m partmotion_core.bench
+
+# The installed node under a long stream, per method (FRAMES=10000 clouds at 30 Hz by default).
+soak: setup
+	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-78} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.soak --frames $${FRAMES:-10000}
 
 clean:
 	rm -rf build install log
