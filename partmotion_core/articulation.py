@@ -324,33 +324,30 @@ class _JointFit:
             return self.static1, move1, self.static2, move2
         return self.stay1, move1, self.stay2, move2
 
-    def label(self, params: _Params, mov1, mov2, final: bool = False):
+    def label(self, params: _Params, mov1, mov2, to_axis: bool = False):
         """(moving I1, moving I2, clearly moving I1, clearly moving I2). Only the clear movers
         steer the motion: the ambiguous ones are explained as well by staying, so they say little
         about it, and a hinge post taken in by the extent rule would pull the axis towards it.
-        final: the labels given out, once the motion is fitted (see _resolve); as EM labels they
-        let the static posts beside a door's hinge steer (1.1° -> 2.8° off on a test door)."""
+        to_axis: a hinged part's extent reaches its axis (for the final labels only: during EM it
+        let the static posts beside a door's hinge steer, 1.1° -> 2.8° off on a test door)."""
         stat1, move1, stat2, move2 = self.explain(params, mov1, mov2)
         fwd = params.motion(self.dphi)
         x2_in_1 = _move(self.c2.points, _inverse(fwd))  # I2 in the part's frame at φ1
-        final_motion = params if final else None
-        new1, clear1 = self._resolve(stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2, final_motion)
-        new2, clear2 = self._resolve(stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1, final_motion)
+        hinge = params if to_axis and params.type == REVOLUTE else None
+        new1, clear1 = self._resolve(stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2, hinge)
+        new2, clear2 = self._resolve(stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1, hinge)
         return new1, new2, clear1, clear2
 
-    def _resolve(self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o, final=None):
+    def _resolve(self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o, hinge=None):
         """(moving, steering) labels of one cloud. Clear movers: the motion explains them a
         spacing better than staying. Grown from them through connected points (3 spacings) of
         two kinds: those explained about as well both ways that lie inside the clear part's
         extent (both clouds' clear movers, in the part's frame at φ1), and those that staying
         cannot explain (two spacings off) but the motion does not yet either. The latter steer
         the motion with the clear ones: without them a wrong axis keeps only the points it
-        already fits, and EM stalls. The final labels (final: the fitted motion) keep only what lies
-        inside the part's extent: an unexplained point outside it is a sampling gap of the static
-        part, not the part (on microwaves, the far side of the body joined the door). And a hinged
-        part reaches its axis, but the band next to the axis hardly moves and is never clear: in
-        the final labels its extent is stretched to the axis within the part's plane (its two
-        larger principal directions), not across it."""
+        already fits, and EM stalls. A hinged part (hinge: its motion) reaches its axis, but the
+        band next to the axis hardly moves and is never clear: with a hinge its extent is stretched
+        to the axis within the part's plane (its two larger principal directions), not across it."""
         margin = self.gap
         clear = active & (move < stat - margin)
         if clear.sum() < 4:
@@ -363,14 +360,11 @@ class _JointFit:
         local = (part - centre) @ vt.T
         # a robust box (a stray clear mover must not stretch it), half a spacing wider
         lo, hi = np.percentile(local, 1, axis=0) - 0.5 * self.gap, np.percentile(local, 99, axis=0) + 0.5 * self.gap
-        hinge = final if final is not None and final.type == REVOLUTE else None
         if hinge is not None:
             foot = (hinge.pivot + np.outer((part - hinge.pivot) @ hinge.axis, hinge.axis) - centre) @ vt[:2].T
             lo[:2], hi[:2] = np.minimum(lo[:2], np.percentile(foot, 1, axis=0)), np.maximum(hi[:2], np.percentile(foot, 99, axis=0))
         cand_local = (x_part_frame - centre) @ vt.T
         inside = np.all((cand_local >= lo) & (cand_local <= hi), axis=1)
-        if final is not None:
-            unexplained &= inside
         moving = _flood(x_own, clear, (ambiguous & inside) | unexplained, 3 * self.gap)
         return moving, clear | (moving & unexplained)
 
@@ -488,7 +482,7 @@ class _JointFit:
             params = new
             if change.size == 0 or change.max() < 0.05 * self.gap:
                 break
-        mov1, mov2 = self.label(params, mov1, mov2, final=True)[:2]
+        mov1, mov2 = self.label(params, mov1, mov2, to_axis=True)[:2]
         loss = self.loss(params)
         return params, mov1, mov2, loss
 
@@ -620,16 +614,7 @@ def _fit_joint(c1: _Cloud, c2: _Cloud, quick_clouds, active1, active2, g: Initia
         scores = [quick.loss(s) for s in alternatives]
         starts += [alternatives[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
     results = [fit.run(s, mask if k == 0 else None) for k, s in enumerate(starts)]
-    best = min(results, key=lambda r: r[3])
-    if best is not results[0]:
-        # The other start's motion wins, but its labels grew from no mask and can feed themselves
-        # (static points matched to the other cloud's static points it took in: on microwaves the
-        # far side of the body). Label the winning motion again from the guess's labels.
-        params, mov1, mov2 = best[0], results[0][1], results[0][2]
-        for _ in range(3):
-            mov1, mov2 = fit.label(params, mov1, mov2, final=True)[:2]
-        best = (params, mov1, mov2, best[3])
-    return (*best, fit)
+    return (*min(results, key=lambda r: r[3]), fit)
 
 
 def _free_rate(fit: _JointFit, params: _Params, mov1, mov2) -> float:
