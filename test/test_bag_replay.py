@@ -32,10 +32,10 @@ BUNDLED = sorted(p.name for p in BAGS.iterdir() if (p / "metadata.yaml").is_file
 FLOORS = {
     "door": {"hybrid": 0.10, "model": 0.21, "screw-fit": 0.11},
     "drawer": {"hybrid": 0.34, "model": 0.44, "screw-fit": 1.05},
-    "fridge_two_doors": {"hybrid": 0.67, "model": 0.92, "screw-fit": 2.33},
+    "fridge_two_doors": {"hybrid": 0.70, "model": 0.92, "screw-fit": 2.46},
     "laptop_partial": {"hybrid": 0.18, "model": 0.25, "screw-fit": 0.18},
     "microwave_joint_rate": {"hybrid": 0.13, "model": 0.39, "screw-fit": 0.13},
-    "oven_noisy": {"hybrid": 0.11, "model": 0.45, "screw-fit": 0.09},
+    "oven_noisy": {"hybrid": 0.11, "model": 0.45, "screw-fit": 0.10},
     "cabinet_one_door": {"hybrid": 0.10, "model": 0.42, "screw-fit": 0.15},
 }
 
