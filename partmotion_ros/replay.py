@@ -12,7 +12,8 @@ from sensor_msgs.msg import JointState, PointCloud2
 
 from partmotion_core.data.samples import canonical_frame
 from partmotion_core.articulation import MIN_PART_POINTS, EstimatedJoint
-from partmotion_core.metrics import articulation_metrics, emd, sample_metrics
+from partmotion_core.evaluate import summary
+from partmotion_core.metrics import ARTICULATION_METRICS, articulation_metrics, emd, sample_metrics
 from partmotion_core.predictor import AnyPredictor
 from partmotion_ros.bag import BagError, bag_info, read_bag
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake
@@ -21,7 +22,6 @@ from partmotion_ros.pointcloud2 import CloudFormatError, read_field, read_xyz
 from partmotion_ros.record import CLOUD_TOPIC, GT_CLOUDS, GT_DESCRIPTION, GT_POSES, GT_TARGETS, JOINT_TOPIC
 
 METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte")
-JOINT_METRICS = ("axis", "pivot", "slide", "iou")  # per method, of the joints it found (partmotion_core.metrics)
 
 
 @dataclass
@@ -162,8 +162,7 @@ def evaluate_bag(path: str | Path, predictors: Mapping[str, AnyPredictor], sync_
         "extrapolated": (((gt.poses < lo) | (gt.poses > hi)).any(axis=1)).tolist(),
         "methods": {name: {m: mean(name, m) for m in METRICS} for name in preds},
         # of the joints each method found; pivot distance ×100 of the extent, angles in degrees
-        "joints": {name: {m: None if np.isnan(v) else v * (100 if m == "pivot" else 1) for m, v in j.items()}
-                   for name, j in joints.items()},
+        "joints": {name: {m: summary(m, [v]) for m, v in j.items()} for name, j in joints.items()},
         "per_query": {name: [{m: (v * (1 if m == "pae" else 100)) for m, v in r.items()} for r in rows[name]] for name in preds},
         "emd_floor": float(np.mean(floors) * 100) if floors else None,
     }
@@ -194,5 +193,5 @@ def format_bag_report(report: dict) -> str:
         lines.append(f"| {name} | {cell('emd')} | {cell('cd')} | {cell('epe')} | {cell('epe_moving')} | {ratio} | {cell('pae')} | {cell('pte')} |")
     lines += ["", "| joints found | axis ° | pivot | slide ° | IoU |", "| --- | --- | --- | --- | --- |"]
     for name, j in report["joints"].items():
-        lines.append(f"| {name} | " + " | ".join("-" if j[k] is None else f"{j[k]:.2f}" for k in JOINT_METRICS) + " |")
+        lines.append(f"| {name} | " + " | ".join("-" if j[k] is None else f"{j[k]:.2f}" for k in ARTICULATION_METRICS) + " |")
     return "\n".join(lines)
