@@ -2,12 +2,15 @@
 
 Each cloud is read (NaN points dropped), checked against the target frame, cropped, cut to the
 plausible workspace (max_range from the sensor), thinned to max_points (so the work per pair is
-bounded), paired with the joint state nearest in time and offered to the two-frame buffer. A live node and an offline
-replay of a bag feed messages in the same order through this class, so they pair the same frames.
+bounded), paired with the joint state nearest in time and offered to the two-frame buffer. A cloud
+is paired once a joint state at or after its stamp has arrived (until then the nearest one is not
+known: on a busy machine a cloud's own joint state often comes after it), or when more than
+PENDING_CLOUDS clouds wait. A live node and an offline replay of a bag feed messages in the same
+order through this class, so they pair the same frames.
 """
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -25,6 +28,7 @@ SYNC_TOLERANCE = 0.05  # s
 MIN_POSE_DELTA = 0.05  # joint units
 MAX_POINTS = 100_000  # per cloud; more are thinned evenly (64 answers of this size stay under 0.3 GB)
 MAX_RANGE = 20.0  # m from the sensor: farther points are no object a robot is about to open
+PENDING_CLOUDS = 8  # clouds that may wait for a later joint state (a quarter second of a 30 Hz camera)
 
 
 class CloudDropped(ValueError):
@@ -61,14 +65,17 @@ class FrameIntake:
         self.max_points, self.max_range = max_points, max_range
         self.counts: Counter[str] = Counter(clouds=0, dropped_unsynced=0, dropped_bad=0, clouds_thinned=0,
                                             points_out_of_range=0)
+        self._pending: deque[tuple[int, str, np.ndarray]] = deque()  # (stamp, frame id, points), arrival order
 
-    def joint_state(self, msg: JointState) -> None:
-        """Record a joint state; ValueError (one sentence) if it does not fit the selected joints."""
+    def joint_state(self, msg: JointState) -> tuple[Frame, Frame] | None:
+        """Record a joint state; the new pair when a waiting cloud, paired now, completes or renews
+        it. ValueError (one sentence) if the joint state does not fit the selected joints."""
         self.pairer.add_joint_state(stamp_ns(msg.header.stamp), list(msg.name), list(msg.position))
+        return self._pair_pending()
 
-    def frame(self, msg: PointCloud2) -> Frame | None:
-        """The cloud as a paired Frame; None when no joint state lies within the sync tolerance.
-        CloudDropped for a cloud that cannot be used."""
+    def points(self, msg: PointCloud2) -> tuple[int, np.ndarray]:
+        """The cloud's stamp and its points, read, checked, cropped, cut to max_range and thinned to
+        max_points; CloudDropped (one sentence) for a cloud that cannot be used."""
         try:
             points = read_xyz(msg).points
         except CloudFormatError as e:
@@ -89,22 +96,40 @@ class FrameIntake:
         if len(points) > self.max_points:
             self.counts["clouds_thinned"] += 1
             points = points[np.linspace(0, len(points) - 1, self.max_points).astype(np.int64)]
-        pose = self.pairer.pose_at(stamp)
-        return None if pose is None else Frame(stamp, msg.header.frame_id, points.astype(np.float64), pose)
+        return stamp, points.astype(np.float64)
 
     def cloud(self, msg: PointCloud2) -> tuple[Frame, Frame] | None:
-        """Take a cloud; the new (reference, second) pair when this cloud completes or renews it.
-        Counts every cloud; raises CloudDropped (counted as bad) for a cloud that cannot be used."""
+        """Take a cloud; the new (reference, second) pair when it, or a cloud that waited, completes
+        or renews it. Counts every cloud; raises CloudDropped (counted as bad) for a cloud that
+        cannot be used."""
         self.counts["clouds"] += 1
         try:
-            frame = self.frame(msg)
-            if frame is None:
-                self.counts["dropped_unsynced"] += 1
-                return None
-            renewed = self.buffer.offer(frame)
+            stamp, points = self.points(msg)
         except (CloudDropped, ValueError) as e:
             self.counts["dropped_bad"] += 1
             raise CloudDropped(str(e)) from None
+        self._pending.append((stamp, msg.header.frame_id, points))
+        return self._pair_pending(force=len(self._pending) > PENDING_CLOUDS)
+
+    def flush(self) -> tuple[Frame, Frame] | None:
+        """Pair every waiting cloud with the joint states known now (the end of a bag)."""
+        renewed = None
+        while self._pending:
+            renewed = self._pair_pending(force=True) or renewed
+        return renewed
+
+    def _pair_pending(self, force: bool = False) -> tuple[Frame, Frame] | None:
+        """Pair the waiting clouds, oldest first, while a joint state at or after the oldest's
+        stamp is known; force: pair the oldest in any case. The newest renewed pair, or None."""
+        renewed = False
+        while self._pending and (force or self.pairer.latest_ns >= self._pending[0][0]):
+            force = False
+            stamp, frame_id, points = self._pending.popleft()
+            pose = self.pairer.pose_at(stamp)
+            if pose is None:
+                self.counts["dropped_unsynced"] += 1
+                continue
+            renewed = self.buffer.offer(Frame(stamp, frame_id, points, pose)) or renewed
         return (self.buffer.reference, self.buffer.second) if renewed else None
 
     @property
@@ -112,5 +137,6 @@ class FrameIntake:
         return (self.buffer.reference, self.buffer.second) if self.buffer.ready else None
 
     def reset(self) -> None:
-        """Forget the frame pair (joint-state history stays: it is still valid)."""
+        """Forget the frame pair and the waiting clouds (joint-state history stays: it is still valid)."""
         self.buffer.clear()
+        self._pending.clear()

@@ -21,9 +21,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # RCLError, as rclpy's own modules take it
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState, PointCloud2
@@ -117,27 +115,29 @@ class PartMotionNode(Node):
         self._generation = 0
         self._jobs: queue.Queue[tuple[tuple[Frame, Frame], int] | None] = queue.Queue(maxsize=1)
         self._stopping = threading.Event()  # set by destroy_node: an encode still running publishes nothing
-        self._worker = threading.Thread(target=self._encode_loop, name="partmotion-encode", daemon=True)
-        self._worker.start()
 
-        inputs = MutuallyExclusiveCallbackGroup()
-        services = ReentrantCallbackGroup()
-        self.create_subscription(PointCloud2, self.get_parameter("cloud_topic").value, self._on_cloud,
-                                 qos_profile_sensor_data, callback_group=inputs)
-        self.create_subscription(JointState, self.get_parameter("joint_state_topic").value, self._on_joints, 50,
-                                 callback_group=inputs)
-        # A deep request queue: the default (10) drops requests when many clients call at once.
-        service_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        self.create_service(PredictCloud, "~/predict", self._on_predict, qos_profile=service_qos, callback_group=services)
-        self.create_service(GetArticulation, "~/articulation", self._on_articulation, callback_group=services)
-        self.create_service(Trigger, "~/reset", self._on_reset, callback_group=services)
         self.pred_pub = self.create_publisher(PointCloud2, "~/predicted_points", 1)
         # Once per pair, latched: RViz or a planner that starts later still gets the current joints.
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.markers_pub = self.create_publisher(MarkerArray, "~/articulation_markers", latched)
         self.segmentation_pub = self.create_publisher(PointCloud2, "~/segmentation", latched)
         self.status_pub = self.create_publisher(DiagnosticArray, "~/status", 10)
-        self.create_timer(1.0, self.publish_status, callback_group=inputs)
+        # The worker hands each encoded pair to the executor, which publishes its joints.
+        self._encoded = self.create_guard_condition(self._publish_pair)
+        self._worker = threading.Thread(target=self._encode_loop, name="partmotion-encode", daemon=True)
+        self._worker.start()
+        # Every callback is short (the encode runs in the worker), so one executor thread serves them
+        # all, in arrival order; see main() for why it is not a MultiThreadedExecutor.
+        self.create_subscription(PointCloud2, self.get_parameter("cloud_topic").value, self._on_cloud,
+                                 qos_profile_sensor_data)
+        self.create_subscription(JointState, self.get_parameter("joint_state_topic").value, self._on_joints, 50)
+        self.create_timer(1.0, self.publish_status)
+        # The services last: a client that finds them finds the whole node.
+        # A deep request queue: the default (10) drops requests when many clients call at once.
+        service_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.create_service(PredictCloud, "~/predict", self._on_predict, qos_profile=service_qos)
+        self.create_service(GetArticulation, "~/articulation", self._on_articulation)
+        self.create_service(Trigger, "~/reset", self._on_reset)
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare(self, name, default, description, float_range=None, integer_range=None):
@@ -203,10 +203,12 @@ class PartMotionNode(Node):
     # -- inputs -------------------------------------------------------------------------------
     def _on_joints(self, msg: JointState) -> None:
         try:
-            with self._lock:
-                self.intake.joint_state(msg)
+            with self._lock:  # a cloud that waited for this joint state may complete a pair
+                pair, generation = self.intake.joint_state(msg), self._generation
         except ValueError as e:
             self._warn(f"joint state ignored: {e}")
+            return
+        self._submit(pair, generation)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         try:
@@ -215,8 +217,13 @@ class PartMotionNode(Node):
         except CloudDropped as e:
             self._warn(f"cloud dropped: {e}")
             return
-        if pair is not None:
-            try:  # the worker takes the newest pair; an older waiting one is replaced
+        self._submit(pair, generation)
+
+    def _submit(self, pair: tuple[Frame, Frame] | None, generation: int) -> None:
+        if pair is None:
+            return
+        with self._lock:  # the worker takes the newest pair; an older waiting one is replaced
+            try:
                 self._jobs.get_nowait()
             except queue.Empty:
                 pass
@@ -254,17 +261,18 @@ class PartMotionNode(Node):
                 self.state_joints = joints
                 self.encode_ms = ms
                 self.counts["encodes"] += 1
-            # Destroyed or shut down (a signal) while this pair encoded: the publishers are gone.
-            if self._stopping.is_set() or not self.context.ok():
-                return
-            try:
-                self.segmentation_pub.publish(joints[1])
-                self.markers_pub.publish(joints[2])
-                self.publish_status()
-            except _rclpy.RCLError:
-                if self.context.ok():
-                    raise
-                return  # the shutdown landed between the check and the publish
+                if self._stopping.is_set():  # destroy_node came while this pair encoded
+                    return
+                self._encoded.trigger()
+
+    def _publish_pair(self) -> None:
+        """In the executor, once per encoded pair (triggers coalesce: the newest pair's)."""
+        with self._lock:
+            joints = self.state_joints
+        if joints is not None:
+            self.segmentation_pub.publish(joints[1])
+            self.markers_pub.publish(joints[2])
+        self.publish_status()
 
     def _joints(self, state, pair: tuple[Frame, Frame], moved: np.ndarray, names: list[str]) -> tuple:
         """The pair's joints as (ArticulatedJoint msgs, segmentation cloud, markers). Each sweep
@@ -432,12 +440,13 @@ class PartMotionNode(Node):
         return out
 
     def destroy_node(self) -> None:
-        self._stopping.set()
-        try:
-            self._jobs.get_nowait()
-        except queue.Empty:
-            pass
-        self._jobs.put(None)  # the worker's stop signal
+        with self._lock:  # under the lock: no encode triggers the guard condition after this
+            self._stopping.set()
+            try:
+                self._jobs.get_nowait()
+            except queue.Empty:
+                pass
+            self._jobs.put(None)  # the worker's stop signal
         self._worker.join(timeout=5)
         super().destroy_node()
 
@@ -450,7 +459,14 @@ def main(args=None) -> None:
         print(f"partmotion_node: error: {e}", file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(1)
-    executor = MultiThreadedExecutor()
+    except Exception:
+        if rclpy.ok():
+            raise
+        return  # SIGINT or SIGTERM came while the node was being built: a clean stop
+    # One thread: rclpy's MultiThreadedExecutor spent a core re-polling callbacks it could not yet
+    # run, so on 2 cores a 30 Hz stream lost most clouds' joint states and ~/predict's p99 passed
+    # 100 ms while pairs encoded (`make soak`; README, "Hardening").
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         executor.spin()

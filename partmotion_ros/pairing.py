@@ -63,6 +63,11 @@ class JointPairer:
         if len(self._stamps) > self.history:
             del self._stamps[0], self._poses[0]
 
+    @property
+    def latest_ns(self) -> int:
+        """The newest joint state's stamp; -1 before the first."""
+        return self._stamps[-1] if self._stamps else -1
+
     def pose_at(self, stamp_ns: int) -> np.ndarray | None:
         """The pose whose stamp is nearest to stamp_ns, or None if none lies within the tolerance."""
         if not self._stamps:

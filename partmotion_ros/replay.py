@@ -61,6 +61,7 @@ def replay_pairs(path: str | Path, cloud_topic: str = CLOUD_TOPIC, joint_topic: 
                 intake.cloud(m.msg)
         except (CloudDropped, ValueError) as e:
             problems.append(f"{m.topic} at {m.stamp_ns / 1e9:.3f} s: {e}")
+    intake.flush()
     return ReplayResult(intake.pair, list(intake.pairer.joint_names or []), dict(intake.counts), problems)
 
 

@@ -9,6 +9,7 @@ counts (encodes, discarded, errors, dropped clouds).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
@@ -68,8 +69,13 @@ def soak(method: str, frames: int, rate: float) -> dict:
 
     def call_predict():
         while not stop.is_set():
+            try:  # the middle of the current pair's poses: always a pose the node should answer
+                query = (json.loads(status["first pose"])[0] + json.loads(status["second pose"])[0]) / 2
+            except (KeyError, ValueError, IndexError):
+                time.sleep(0.05)  # no pair yet
+                continue
             t = time.perf_counter()
-            future = client.call_async(PredictCloud.Request(positions=[0.6]))
+            future = client.call_async(PredictCloud.Request(positions=[query]))
             while not future.done() and not stop.is_set():
                 time.sleep(0.0005)
             if future.done():
@@ -118,7 +124,7 @@ def soak(method: str, frames: int, rate: float) -> dict:
     return {"method": method, "frames": frames, "seconds": time.monotonic() - t0,
             "rss_1min": rss_1min, "rss_end": rss_end, "predict_p50": float(np.percentile(ms, 50)) if len(ms) else None,
             "predict_p99": float(np.percentile(ms, 99)) if len(ms) else None, "answers": len(ms), "refused": failures[0],
-            **{k: status.get(k, "?") for k in ("encodes", "encodes discarded", "encode errors", "dropped bad", "dropped unsynced")}}
+            "status": dict(status), **{k: status.get(k, "?") for k in ("encodes", "encodes discarded", "encode errors", "dropped bad", "dropped unsynced")}}
 
 
 def main(argv: list[str] | None = None) -> int:

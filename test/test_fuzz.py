@@ -201,8 +201,9 @@ def test_fuzzed_inputs_never_take_the_node_down_or_pass_as_success(ros, tmp_path
                         frame = door_variant(cloud, offset, scale, flip)
                         frame.header.stamp = Time(sec=clock[0])
                         cloud_pub.publish(frame)
-                    # until the encode lands (or, for a pair that must be refused, a while)
-                    wait_for(lambda: check(call(predict, PredictCloud.Request(positions=[0.6]))), 1.5)
+                    # until the encode lands (an encode takes 1-3 s here), or, for a pair that must be refused, a while
+                    valid = msg[0] == msg[1] == VARIANTS[0] and max(map(abs, msg[2])) < 100
+                    wait_for(lambda: check(call(predict, PredictCloud.Request(positions=[0.6]))), 8 if valid else 1.5)
                 elif kind == "articulation":
                     r = call(articulation, msg)
                     assert r.success or r.message

@@ -5,7 +5,7 @@ import pytest
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
-from partmotion_ros.intake import CloudDropped, FrameIntake
+from partmotion_ros.intake import PENDING_CLOUDS, CloudDropped, FrameIntake
 from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer, held_joint_error, moved_joints
 from partmotion_ros.pointcloud2 import create_cloud
 
@@ -79,8 +79,8 @@ def test_intake_bounds_the_workspace_and_the_points_per_cloud():
     intake.joint_state(state)
     rng = np.random.default_rng(0)
     near, far = rng.random((1000, 3)) + [1.0, 0, 0], rng.random((100, 3)) + [1e6, 0, 0]
-    frame = intake.frame(create_cloud(np.concatenate([near, far]).astype(np.float32), "camera", Time(sec=1)))
-    assert len(frame.points) == 500 and np.linalg.norm(frame.points, axis=1).max() <= 5.0
+    _, points = intake.points(create_cloud(np.concatenate([near, far]).astype(np.float32), "camera", Time(sec=1)))
+    assert len(points) == 500 and np.linalg.norm(points, axis=1).max() <= 5.0
     assert intake.counts["points_out_of_range"] == 100 and intake.counts["clouds_thinned"] == 1
     with pytest.raises(CloudDropped, match="within max_range 5 m"):
         intake.cloud(create_cloud(far.astype(np.float32), "camera", Time(sec=1)))
@@ -89,3 +89,40 @@ def test_intake_bounds_the_workspace_and_the_points_per_cloud():
     state.header.stamp = Time(sec=2, nanosec=4_000_000_000)
     with pytest.raises(ValueError, match="nanosec"):
         intake.joint_state(state)
+
+
+def _state(t_ms: int, q: float) -> JointState:
+    msg = JointState(name=["door"], position=[q])
+    msg.header.stamp = Time(sec=t_ms // 1000, nanosec=(t_ms % 1000) * 1_000_000)
+    return msg
+
+
+def _cloud(t_ms: int):
+    points = np.random.default_rng(t_ms).random((200, 3)).astype(np.float32)
+    return create_cloud(points, "camera", Time(sec=t_ms // 1000, nanosec=(t_ms % 1000) * 1_000_000))
+
+
+def test_a_cloud_that_comes_before_its_joint_state_waits_for_it():
+    """30 Hz, each cloud before its own joint state: the previous state (33 ms, within the
+    tolerance) must not be taken for it; the pair forms when the right one arrives."""
+    intake = FrameIntake(0.05, 0.05)
+    intake.joint_state(_state(1000, 0.1))
+    assert intake.cloud(_cloud(1000)) is None
+    assert intake.cloud(_cloud(1033)) is None  # its joint state is not here yet
+    pair = intake.joint_state(_state(1033, 0.4))
+    assert pair is not None and pair[1].stamp_ns == 1_033_000_000
+    np.testing.assert_allclose(pair[1].pose, [0.4])  # not 0.1, the state 33 ms before it
+    assert intake.counts["dropped_unsynced"] == 0
+
+
+def test_waiting_clouds_are_bounded_and_flushed():
+    intake = FrameIntake(0.05, 0.05)
+    intake.joint_state(_state(1000, 0.1))
+    for k in range(PENDING_CLOUDS + 3):  # the joint states stopped: the oldest are paired as they overflow
+        intake.cloud(_cloud(1040 + 60 * k))
+    assert intake.counts["dropped_unsynced"] == 3 - 1  # the one at 1040 ms had a state 40 ms before it
+    assert intake.flush() is None and intake.counts["dropped_unsynced"] == PENDING_CLOUDS + 3 - 1
+    intake.joint_state(_state(2000, 0.5))
+    intake.cloud(_cloud(2100))
+    intake.reset()  # a waiting cloud is no longer part of any pair
+    assert intake.joint_state(_state(2100, 0.9)) is None and intake.pair is None
