@@ -1,0 +1,72 @@
+"""What the tests, benchmarks and soak share to drive a node: an rclpy context spinning in a
+thread of its own, the installed executable as a child process, and that process's memory."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Iterator
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+
+# The executable `ros2 run partmotion partmotion_node` starts, in this checkout's install/.
+INSTALLED_NODE = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
+
+
+@contextmanager
+def spinning() -> Iterator[tuple[Context, MultiThreadedExecutor]]:
+    """An initialised rclpy context of its own and an executor spinning it in a thread.
+
+    Nodes made with `context=` and added to the executor spin until the block ends; then every
+    node is destroyed, the context shut down and the thread joined."""
+    context = Context()
+    rclpy.init(context=context)
+    executor = MultiThreadedExecutor(context=context)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        yield context, executor
+    finally:
+        executor.shutdown()
+        for node in list(executor.get_nodes()):
+            node.destroy_node()
+        rclpy.shutdown(context=context)
+        thread.join(timeout=10)
+
+
+@contextmanager
+def installed_node(name: str, parameters: dict[str, object] | None = None,
+                   log: IO | None = None) -> Iterator[subprocess.Popen]:
+    """The installed node as a child process named `name` (parameters as -p name:=value), its
+    output to log (default: discarded). On leaving, SIGINT, then a kill after 20 s; the
+    process's returncode is then set."""
+    if not INSTALLED_NODE.is_file():
+        raise FileNotFoundError(f"{INSTALLED_NODE} not found; run `make setup` first")
+    args = [str(INSTALLED_NODE), "--ros-args", "-r", f"__node:={name}"]
+    for key, value in (parameters or {}).items():
+        args += ["-p", f"{key}:={value}"]
+    out = log if log is not None else subprocess.DEVNULL
+    proc = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def memory_mb(pid: int, key: str = "VmRSS") -> float:
+    """A process's resident memory now (VmRSS) or at its peak (VmHWM), in MiB."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024
+    raise RuntimeError(f"process {pid} has no {key}")
