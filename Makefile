@@ -52,10 +52,12 @@ demo: setup
 
 bench: setup
 	$(ROS_ENV) $(PY) -m partmotion_core.bench
+	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-78} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.bench --only round-trips
 
-# The installed node under a long stream, per method (FRAMES=10000 clouds at 30 Hz by default).
+# The installed node under a long stream (FRAMES=10000 clouds at 30 Hz by default) and under the
+# largest input and answer its bounds allow, per method.
 soak: setup
-	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-78} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.soak --frames $${FRAMES:-10000}
+	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-78} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.bench --only stream largest --frames $${FRAMES:-10000}
 
 clean:
 	rm -rf build install log

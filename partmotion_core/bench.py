@@ -1,4 +1,6 @@
-"""`make bench`: benchmarks printed as tables (speed goals are checked here, never in tests)."""
+"""`make bench`: the library's benchmarks printed as tables (speed goals are checked here, never in
+tests): data generation, the predictor's latency and memory, every method side by side, training
+throughput. The node's own are in partmotion_ros.bench."""
 from __future__ import annotations
 
 import argparse
@@ -103,8 +105,6 @@ def bench_model(checkpoint: str | None = None) -> None:
         ("peak RSS of that process", f"{r['rss_mb']:.0f} MB", "≤ 1536 MB"),
         ("encode with refinement (RefineConfig(): 30 steps, 1024 points), p50", ms(r["refine"]), "opt-in"),
     ])
-    bench_methods()
-    bench_training()
 
 
 def bench_methods(repeats: int = 9) -> None:
@@ -167,111 +167,24 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
     table("Training throughput (this machine, all threads)", rows)
 
 
-def bench_node(method: str, calls: int = 30) -> None:
-    """Service round trips over DDS beside the predictor's own time; encode-to-ready latency."""
-    import threading
-
-    import rclpy
-    from rclpy.executors import MultiThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import qos_profile_sensor_data
-    from sensor_msgs.msg import JointState, PointCloud2
-
-    from partmotion.srv import PredictCloud
-    from partmotion_ros.node import PartMotionNode
-    from partmotion_ros.pointcloud2 import create_cloud
-
-    from .data.observe import observe, random_placement
-    from .data.procedural import make_object
-
-    obj = make_object("door", 1)
-    rng = np.random.default_rng(0)
-    placement = random_placement(rng)
-    frames = [observe(obj, [q], placement, ObservationConfig(points=2048), rng).points for q in (0.3, 1.0)]
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = MultiThreadedExecutor(context=context)
-    from rclpy.parameter import Parameter
-
-    server = PartMotionNode(context=context, parameter_overrides=[Parameter("method", value=method)])
-    client_node = Node("bench_client", context=context)
-    executor.add_node(server)
-    executor.add_node(client_node)
-    spin = threading.Thread(target=executor.spin, daemon=True)
-    spin.start()
-    try:
-        cloud_pub = client_node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
-        joint_pub = client_node.create_publisher(JointState, "joint_states", 10)
-        client = client_node.create_client(PredictCloud, "/partmotion_node/predict")
-        client.wait_for_service(timeout_sec=20)
-        while cloud_pub.get_subscription_count() == 0:
-            time.sleep(0.05)
-        ready_s = float("nan")
-        for k, (points, q) in enumerate(zip(frames, (0.3, 1.0))):
-            stamp = client_node.get_clock().now().to_msg()
-            js = JointState(name=["door_hinge"], position=[q])
-            js.header.stamp = stamp
-            joint_pub.publish(js)
-            time.sleep(0.1)
-            t = time.perf_counter()
-            cloud_pub.publish(create_cloud(points.astype(np.float32), "camera", stamp))
-            if k == 1:
-                while server.state is None:
-                    time.sleep(0.001)
-                ready_s = time.perf_counter() - t
-
-        def round_trip(poses):
-            out = []
-            for _ in range(calls):
-                t = time.perf_counter()
-                future = client.call_async(PredictCloud.Request(positions=poses))
-                while not future.done():
-                    time.sleep(0.0005)
-                assert future.result().success, future.result().message
-                out.append(time.perf_counter() - t)
-            return out
-
-        def own(poses):
-            out = []
-            for _ in range(calls):
-                t = time.perf_counter()
-                server.predictor.predict(server.state, poses)
-                out.append(time.perf_counter() - t)
-            return out
-
-        ms = lambda xs, q: f"{np.percentile(xs, q) * 1000:.1f}"  # noqa: E731
-        rows = [("encode-to-ready after the second frame (publish → pair encoded)", f"{ready_s * 1000:.0f} ms", "-")]
-        for n in (1, 16):
-            poses = list(np.linspace(0.2, 1.1, n))
-            rt, pr = round_trip(poses), own(poses)
-            rows.append((f"~/predict round trip, {n} pose(s), p50 / p95", f"{ms(rt, 50)} / {ms(rt, 95)} ms", "-"))
-            rows.append((f"predictor alone, {n} pose(s), p50 / p95", f"{ms(pr, 50)} / {ms(pr, 95)} ms", "-"))
-        table(f"Node over DDS, method {method} (in-process server and client, 2048-point clouds)", rows)
-    finally:
-        executor.shutdown()
-        server.destroy_node()
-        client_node.destroy_node()
-        rclpy.shutdown(context=context)
-        spin.join(timeout=10)
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-bench", description=__doc__)
-    p.add_argument("--only", choices=["data", "model", "node"], nargs="*", default=None)
+    p.add_argument("--only", choices=["data", "model", "methods", "training"], nargs="*", default=None)
     p.add_argument("--checkpoint", default=None, help="checkpoint for the latency table (default: the shipped one)")
     p.add_argument("--latency-child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.latency_child:
         _latency_child(args.checkpoint)
         return 0
-    only = set(args.only or ["data", "model", "node"])
+    only = set(args.only or ["data", "model", "methods", "training"])
     if "data" in only:
         bench_data()
     if "model" in only:
         bench_model(args.checkpoint)
-    if "node" in only:
-        for method in METHODS:
-            bench_node(method)
+    if "methods" in only:
+        bench_methods()
+    if "training" in only:
+        bench_training()
     return 0
 
 

@@ -1,14 +1,16 @@
 """What the tests, benchmarks and soak share to drive a node: an rclpy context spinning in a
-thread of its own, the installed executable as a child process, and that process's memory."""
+thread of its own, the installed executable as a child process, that process's memory, and a
+poll with a timeout."""
 from __future__ import annotations
 
 import os
 import signal
 import subprocess
 import threading
+import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Callable, Iterator
 
 import rclpy
 from rclpy.context import Context
@@ -70,3 +72,13 @@ def memory_mb(pid: int, key: str = "VmRSS") -> float:
         if line.startswith(key + ":"):
             return int(line.split()[1]) / 1024
     raise RuntimeError(f"process {pid} has no {key}")
+
+
+def wait_for(predicate: Callable[[], object], timeout: float = 30.0) -> bool:
+    """Poll until predicate() is true or the timeout passes; whether it became true."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False

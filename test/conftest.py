@@ -1,7 +1,5 @@
 """Shared fixtures. ROS tests get their own DDS domain, discovery limited to this host."""
 import os
-import threading
-import time
 
 import pytest
 
@@ -12,34 +10,9 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 @pytest.fixture
 def ros():
-    """An initialised rclpy context with a MultiThreadedExecutor spinning in a thread.
+    """(context, executor): an rclpy context of its own, spinning in a thread until the test ends
+    (partmotion_ros.harness.spinning)."""
+    from partmotion_ros.harness import spinning
 
-    Yields (context, executor); nodes created with `context=` and added to the executor spin.
-    Everything is shut down and the thread joined before the test ends.
-    """
-    import rclpy
-    from rclpy.executors import MultiThreadedExecutor
-
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = MultiThreadedExecutor(context=context)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    try:
-        yield context, executor
-    finally:
-        executor.shutdown()
-        for node in list(executor.get_nodes()):
-            node.destroy_node()
-        rclpy.shutdown(context=context)
-        thread.join(timeout=10)
-
-
-def wait_for(predicate, timeout: float = 30.0) -> bool:
-    """Poll until predicate() is true or the timeout passes."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
+    with spinning() as context_and_executor:
+        yield context_and_executor

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import wait_for
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
@@ -20,8 +19,9 @@ from partmotion_ros.bag import BagMessage, bag_info, read_bag, write_bag
 from partmotion_ros.node import PartMotionNode
 from partmotion_ros.player import play, rclpy_qos
 from partmotion_ros.pointcloud2 import read_xyz
-from partmotion_ros.record import CLOUD_TOPIC, GT_TARGETS, JOINT_TOPIC, Recording, record_synthetic
+from partmotion_ros.record import CLOUD_TOPIC, JOINT_TOPIC, Recording, record_synthetic
 from partmotion_ros.replay import evaluate_bag, format_bag_report, read_ground_truth, replay_pairs
+from partmotion_ros.harness import wait_for
 
 BAGS = Path(__file__).resolve().parent.parent / "bags"
 BUNDLED = sorted(p.name for p in BAGS.iterdir() if (p / "metadata.yaml").is_file())

@@ -3,14 +3,11 @@ requests (malformed layouts, garbage values, implausible poses, bad stamps, huge
 must stay up, never answer `success: true` with a point that is not finite or out of reach, keep
 its memory bounded, log no traceback, and still serve a valid pair afterwards."""
 import os
-import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from conftest import wait_for
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rclpy.node import Node
@@ -24,13 +21,13 @@ from partmotion_core.data.procedural import make_object
 from partmotion_core.predictor import DEFAULT_CHECKPOINT
 from partmotion_ros.intake import MAX_RANGE
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
+from partmotion_ros.harness import installed_node, memory_mb, wait_for
 
 pytestmark = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
 
-EXE = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
 JOINT = "door_hinge"
 EXAMPLES = 600  # inputs of all kinds (clouds, joint states, requests, resets, pairs), about a minute
-MAX_RSS_KB = 1.5 * 1024 * 1024
+MAX_RSS_MB = 1.5 * 1024
 # An answer within reach: the inputs lie within max_range of the sensor and the node refuses
 # predictions farther than twice the object's size from it.
 REACH = 5 * MAX_RANGE
@@ -103,19 +100,16 @@ def door_pair():
     return [observe(obj, [q], placement, cfg, rng).points for q in (0.2, 1.1)], (0.2, 1.1)
 
 
-def rss_kb(pid: int, key: str = "VmHWM") -> int:
-    """The process's peak (VmHWM) or current (VmRSS) resident memory."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith(key + ":"):
-            return int(line.split()[1])
-    raise AssertionError(f"no {key} for process {pid}")
-
-
 def test_fuzzed_inputs_never_take_the_node_down_or_pass_as_success(ros, tmp_path):
     name = f"partmotion_fuzz_{os.getpid()}"
-    log = open(tmp_path / "node.log", "w")
-    proc = subprocess.Popen([str(EXE), "--ros-args", "-r", f"__node:={name}"], stdout=log, stderr=subprocess.STDOUT,
-                            env=dict(os.environ))
+    with open(tmp_path / "node.log", "w") as log, installed_node(name, log=log) as proc:
+        fuzz_node(ros, name, proc)
+    text = (tmp_path / "node.log").read_text()
+    assert "Traceback" not in text, text[-3000:]
+    assert proc.returncode == 0, text[-3000:]
+
+
+def fuzz_node(ros, name, proc):
     context, executor = ros
     client = Node("partmotion_fuzzer", context=context)
     executor.add_node(client)
@@ -153,86 +147,77 @@ def test_fuzzed_inputs_never_take_the_node_down_or_pass_as_success(ros, tmp_path
             cloud_pub.publish(create_cloud(cloud.astype(np.float32), "camera", stamp))
             time.sleep(0.05)
 
-    try:
-        assert predict.wait_for_service(timeout_sec=60), "the node did not come up"
-        assert wait_for(lambda: cloud_pub.get_subscription_count() > 0 and joint_pub.get_subscription_count() > 0)
-        for attempt in range(5):  # a valid pair first, so the requests meet a ready node
-            send_valid_pair(100 + 10 * attempt)
-            if wait_for(lambda: call(predict, PredictCloud.Request(positions=[0.5])).success, 10):
-                break
+    assert predict.wait_for_service(timeout_sec=60), "the node did not come up"
+    assert wait_for(lambda: cloud_pub.get_subscription_count() > 0 and joint_pub.get_subscription_count() > 0)
+    for attempt in range(5):  # a valid pair first, so the requests meet a ready node
+        send_valid_pair(100 + 10 * attempt)
+        if wait_for(lambda: call(predict, PredictCloud.Request(positions=[0.5])).success, 10):
+            break
 
-        sent = dict.fromkeys(["cloud", "joint state", "predict", "pair", "articulation", "reset"], 0)
-        door, _ = door_pair()
-        clock = [10_000]
-        rng = np.random.default_rng(0)
+    sent = dict.fromkeys(["cloud", "joint state", "predict", "pair", "articulation", "reset"], 0)
+    door, _ = door_pair()
+    clock = [10_000]
+    rng = np.random.default_rng(0)
 
-        def variant_pair(_):  # a third of them the valid pair, so that requests meet a ready node
-            if rng.random() < 1 / 3:
-                return VARIANTS[0], VARIANTS[0], POSES[0]
-            return VARIANTS[rng.integers(len(VARIANTS))], VARIANTS[rng.integers(len(VARIANTS))], POSES[rng.integers(len(POSES))]
+    def variant_pair(_):  # a third of them the valid pair, so that requests meet a ready node
+        if rng.random() < 1 / 3:
+            return VARIANTS[0], VARIANTS[0], POSES[0]
+        return VARIANTS[rng.integers(len(VARIANTS))], VARIANTS[rng.integers(len(VARIANTS))], POSES[rng.integers(len(POSES))]
 
-        every_pair = st.integers().map(variant_pair)
-        made = {"cloud": clouds, "joint state": joint_states, "predict": requests, "pair": every_pair,
-                "articulation": st.just(GetArticulation.Request()), "reset": st.just(Trigger.Request())}
-        # interleaved in a fixed order, so garbage frames pair with valid ones and the requests meet those pairs
-        kinds = rng.choice(["cloud"] * 4 + ["joint state"] * 3 + ["predict"] * 4 + ["pair", "articulation", "reset"],
-                                                EXAMPLES)
+    every_pair = st.integers().map(variant_pair)
+    made = {"cloud": clouds, "joint state": joint_states, "predict": requests, "pair": every_pair,
+            "articulation": st.just(GetArticulation.Request()), "reset": st.just(Trigger.Request())}
+    # interleaved in a fixed order, so garbage frames pair with valid ones and the requests meet those pairs
+    kinds = rng.choice(["cloud"] * 4 + ["joint state"] * 3 + ["predict"] * 4 + ["pair", "articulation", "reset"],
+                                            EXAMPLES)
 
-        @settings(max_examples=1, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck))
-        @given(st.data())
-        def fuzz(data):
-            for kind in kinds:
-                msg = data.draw(made[kind])
-                sent[kind] += 1
-                if kind == "cloud":
-                    cloud_pub.publish(msg)
-                elif kind == "joint state":
-                    joint_pub.publish(msg)
-                elif kind == "predict":
-                    check(call(predict, msg))
-                elif kind == "pair":  # after a reset, so the pair is this one (it must not be answered as success)
-                    assert call(reset, Trigger.Request()).success
-                    for cloud, (offset, scale, flip), q in ((door[0], msg[0], msg[2][0]), (door[1], msg[1], msg[2][1])):
-                        clock[0] += 1
-                        js = JointState(name=[JOINT], position=[q])
-                        js.header.stamp = Time(sec=clock[0])
-                        joint_pub.publish(js)
-                        time.sleep(0.02)
-                        frame = door_variant(cloud, offset, scale, flip)
-                        frame.header.stamp = Time(sec=clock[0])
-                        cloud_pub.publish(frame)
-                    # until the encode lands (an encode takes 1-3 s here), or, for a pair that must be refused, a while
-                    valid = msg[0] == msg[1] == VARIANTS[0] and max(map(abs, msg[2])) < 100
-                    wait_for(lambda: check(call(predict, PredictCloud.Request(positions=[0.6]))), 8 if valid else 1.5)
-                elif kind == "articulation":
-                    r = call(articulation, msg)
-                    assert r.success or r.message
-                else:
-                    assert call(reset, msg).success
-                assert proc.poll() is None, f"the node died after a {kind}"
+    @settings(max_examples=1, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck))
+    @given(st.data())
+    def fuzz(data):
+        for kind in kinds:
+            msg = data.draw(made[kind])
+            sent[kind] += 1
+            if kind == "cloud":
+                cloud_pub.publish(msg)
+            elif kind == "joint state":
+                joint_pub.publish(msg)
+            elif kind == "predict":
+                check(call(predict, msg))
+            elif kind == "pair":  # after a reset, so the pair is this one (it must not be answered as success)
+                assert call(reset, Trigger.Request()).success
+                for cloud, (offset, scale, flip), q in ((door[0], msg[0], msg[2][0]), (door[1], msg[1], msg[2][1])):
+                    clock[0] += 1
+                    js = JointState(name=[JOINT], position=[q])
+                    js.header.stamp = Time(sec=clock[0])
+                    joint_pub.publish(js)
+                    time.sleep(0.02)
+                    frame = door_variant(cloud, offset, scale, flip)
+                    frame.header.stamp = Time(sec=clock[0])
+                    cloud_pub.publish(frame)
+                # until the encode lands (an encode takes 1-3 s here), or, for a pair that must be refused, a while
+                valid = msg[0] == msg[1] == VARIANTS[0] and max(map(abs, msg[2])) < 100
+                wait_for(lambda: check(call(predict, PredictCloud.Request(positions=[0.6]))), 8 if valid else 1.5)
+            elif kind == "articulation":
+                r = call(articulation, msg)
+                assert r.success or r.message
+            else:
+                assert call(reset, msg).success
+            assert proc.poll() is None, f"the node died after a {kind}"
 
-        fuzz()
-        time.sleep(2)  # what the worker was encoding lands
-        check(call(predict, PredictCloud.Request(positions=[0.5])))
-        print(f"sent {sent}; {len(successes)} predict answers succeeded")
-        assert sent["cloud"] >= 100 and sent["joint state"] >= 100 and sent["predict"] >= 100
-        assert successes, "no request ever succeeded: the fuzzing never reached the answer checks"
+    fuzz()
+    time.sleep(2)  # what the worker was encoding lands
+    check(call(predict, PredictCloud.Request(positions=[0.5])))
+    print(f"sent {sent}; {len(successes)} predict answers succeeded")
+    assert sent["cloud"] >= 100 and sent["joint state"] >= 100 and sent["predict"] >= 100
+    assert successes, "no request ever succeeded: the fuzzing never reached the answer checks"
 
-        # after all of it, a valid pair is still served
-        assert call(reset, Trigger.Request()).success
-        for attempt in range(5):
-            send_valid_pair(5000 + 10 * attempt)
-            if wait_for(lambda: call(predict, PredictCloud.Request(joint_names=[JOINT], positions=[0.6])).success, 20):
-                break
-        r = call(predict, PredictCloud.Request(joint_names=[JOINT], positions=[0.6]))
-        assert r.success, r.message
-        check(r)
-        assert rss_kb(proc.pid) < MAX_RSS_KB, f"peak RSS {rss_kb(proc.pid) / 1024:.0f} MB"
-    finally:
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(timeout=20)
-        log.close()
-    text = (tmp_path / "node.log").read_text()
-    assert "Traceback" not in text, text[-3000:]
-    assert proc.returncode == 0, text[-3000:]
+    # after all of it, a valid pair is still served
+    assert call(reset, Trigger.Request()).success
+    for attempt in range(5):
+        send_valid_pair(5000 + 10 * attempt)
+        if wait_for(lambda: call(predict, PredictCloud.Request(joint_names=[JOINT], positions=[0.6])).success, 20):
+            break
+    r = call(predict, PredictCloud.Request(joint_names=[JOINT], positions=[0.6]))
+    assert r.success, r.message
+    check(r)
+    assert memory_mb(proc.pid, "VmHWM") < MAX_RSS_MB, f"peak RSS {memory_mb(proc.pid, 'VmHWM'):.0f} MB"

@@ -5,7 +5,6 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from conftest import wait_for
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -20,6 +19,7 @@ from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
 from partmotion_core.predictor import DEFAULT_CHECKPOINT
 from partmotion_ros.node import PartMotionNode, StartupError
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
+from partmotion_ros.harness import wait_for
 
 pytestmark = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
 

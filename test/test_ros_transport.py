@@ -2,7 +2,6 @@
 import threading
 
 import numpy as np
-from conftest import wait_for
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
@@ -10,6 +9,7 @@ from sensor_msgs.msg import PointCloud2
 from partmotion.srv import PredictCloud
 from partmotion_ros.node import PartMotionNode
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
+from partmotion_ros.harness import wait_for
 
 
 

@@ -1,5 +1,8 @@
-"""`make soak`: the installed node under a long stream and under the largest requests its bounds
-allow, per method (printed, not a timed test).
+"""The node's benchmarks, against the installed node over DDS, per method (printed tables, never
+timed tests): `make bench` runs the round trips, `make soak` the stream and the largest.
+
+The round trips: a door's pair encoded, then ~/predict called 30 times for 1 and for 16 poses;
+the time from the second frame's publication to the pair being encoded.
 
 The stream: a door swings open and shut in front of the node's sensor, `--frames` clouds of 2048
 points at `--rate` Hz, each with its joint state, so the pair renews at every frame and the worker
@@ -28,8 +31,9 @@ from sensor_msgs.msg import JointState, PointCloud2
 from partmotion.srv import PredictCloud
 from partmotion_core.data.observe import ObservationConfig, observe, random_placement
 from partmotion_core.data.procedural import make_object
+from partmotion_core.bench import table
 from partmotion_core.predictor import METHODS
-from partmotion_ros.harness import installed_node, memory_mb, spinning
+from partmotion_ros.harness import installed_node, memory_mb, spinning, wait_for
 from partmotion_ros.intake import MAX_POINTS
 from partmotion_ros.pointcloud2 import create_cloud
 
@@ -144,19 +148,60 @@ def largest(method: str) -> dict:
                 "thinned": rig.status.get("clouds thinned", "?")}
 
 
+def round_trips(method: str, calls: int = 30) -> None:
+    """~/predict round trips beside the predictor's own time, and encode-to-ready."""
+    from partmotion_core.predictor import load_predictor
+    from partmotion_ros.pointcloud2 import read_xyz
+
+    clouds = door_clouds(2048, (0.3, 1.0))
+    name = f"partmotion_bench_{os.getpid()}"
+    with installed_node(name, {"method": method}), spinning() as ros:
+        rig = Rig(ros, name)
+        rig.send(clouds[0], 0.3)
+        time.sleep(0.5)
+        t = time.perf_counter()
+        rig.send(clouds[1], 1.0)
+        if not wait_for(lambda: rig.status.get("encodes") == "1", 120):
+            raise RuntimeError(f"the {method} node did not encode the pair")
+        ready = time.perf_counter() - t  # within the status period after the encode: an upper bound
+        rows = [("second frame published → status says encoded (an upper bound)", f"{ready * 1000:.0f} ms", "-")]
+        p = load_predictor(method)
+        points = [read_xyz(c).points for c in clouds]
+        state = p.encode(points[0], 0.3, points[1], 1.0)
+        for n in (1, 16):
+            poses = list(np.linspace(0.2, 1.1, n))
+            rt, own = [], []
+            for _ in range(calls):
+                response, seconds = rig.call(poses)
+                if response is None or not response.success:
+                    raise RuntimeError(f"~/predict failed: {'no answer' if response is None else response.message}")
+                rt.append(seconds)
+                t = time.perf_counter()
+                p.predict(state, poses)
+                own.append(time.perf_counter() - t)
+            ms = lambda xs, q: f"{np.percentile(xs, q) * 1000:.1f}"  # noqa: E731
+            rows.append((f"~/predict round trip, {n} pose(s), p50 / p95", f"{ms(rt, 50)} / {ms(rt, 95)} ms", "-"))
+            rows.append((f"predictor alone, {n} pose(s), p50 / p95", f"{ms(own, 50)} / {ms(own, 95)} ms", "-"))
+    table(f"Node over DDS, method {method} (the installed node, 2048-point clouds)", rows)
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="partmotion-soak", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="partmotion-node-bench", description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=10_000)
     p.add_argument("--rate", type=float, default=30.0, help="clouds per second")
     p.add_argument("--methods", nargs="*", choices=METHODS, default=list(METHODS))
-    p.add_argument("--only", choices=["stream", "largest"], nargs="*", default=["stream", "largest"])
+    p.add_argument("--only", choices=["round-trips", "stream", "largest"], nargs="*",
+                   default=["round-trips", "stream", "largest"])
     args = p.parse_args(argv)
     if args.frames < 1 or args.rate <= 0:
-        print("partmotion-soak: error: --frames and --rate must be positive", file=sys.stderr)
+        print("partmotion-node-bench: error: --frames and --rate must be positive", file=sys.stderr)
         return 1
     try:
+        if "round-trips" in args.only:
+            for method in args.methods:
+                round_trips(method)
         if "stream" in args.only:
-            print(f"| method | frames | s | RSS at 1 min | RSS at end | growth | predict p50 / p99 | answers | refused | "
+            print("| method | frames | s | RSS at 1 min | RSS at end | growth | predict p50 / p99 | answers | refused | "
                   "encodes | discarded | encode errors | dropped bad / unsynced |")
             print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
             for method in args.methods:
@@ -169,13 +214,13 @@ def main(argv: list[str] | None = None) -> int:
                       f"{r['encodes discarded']} | {r['encode errors']} | {r['dropped bad']} / {r['dropped unsynced']} |",
                       flush=True)
         if "largest" in args.only:
-            print(f"\n| method | clouds in | thinned | answer | s | RSS idle | peak RSS |\n| --- | --- | --- | --- | --- | --- | --- |")
+            print("\n| method | clouds in | thinned | answer | s | RSS idle | peak RSS |\n| --- | --- | --- | --- | --- | --- | --- |")
             for method in args.methods:
                 r = largest(method)
                 print(f"| {method} | 2 x {2 * MAX_POINTS} points | {r['thinned']} | {r['points']} points ({r['message']}) | "
                       f"{r['seconds']:.1f} | {r['idle']:.0f} MB | {r['peak']:.0f} MB |", flush=True)
     except (RuntimeError, FileNotFoundError) as e:
-        print(f"partmotion-soak: error: {e}", file=sys.stderr)
+        print(f"partmotion-node-bench: error: {e}", file=sys.stderr)
         return 1
     return 0
 

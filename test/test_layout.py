@@ -1,0 +1,40 @@
+"""The layout's promises: the torch library imports nothing of the ROS side, and the tree is lint-clean."""
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Every module of partmotion_core imported with partmotion_ros (and rclpy) made unimportable.
+ISOLATED = """
+import importlib, pkgutil, sys
+class Refuse:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("partmotion_ros", "rclpy", "partmotion"):
+            raise ImportError(f"partmotion_core imported {name}")
+sys.meta_path.insert(0, Refuse())
+import partmotion_core
+for m in pkgutil.walk_packages(partmotion_core.__path__, "partmotion_core."):
+    importlib.import_module(m.name)
+print("ok")
+"""
+
+
+def test_the_core_imports_nothing_from_the_ros_side():
+    r = subprocess.run([sys.executable, "-c", ISOLATED], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+    # imports inside functions too, which importing the modules does not run
+    for path in sorted((ROOT / "partmotion_core").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            ros = [n for n in names if n.split(".")[0] in ("partmotion_ros", "rclpy", "partmotion")]
+            assert not ros, f"{path.relative_to(ROOT)}:{node.lineno} imports {ros[0]}"
+
+
+def test_the_tree_is_lint_clean():
+    ruff = Path(sys.executable).with_name("ruff")
+    for args in (["check"], ["format", "--check"]):
+        r = subprocess.run([str(ruff), *args, "."], capture_output=True, text=True, cwd=ROOT)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-1000:]
