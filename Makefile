@@ -51,7 +51,7 @@ demo: setup
 	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-77} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.demo --out out/demo
 
 bench: setup
-	$(ROS_ENV) $(PY) -m partmotion_core.bench
+	$(ROS_ENV) $(PY) -m partmotion_core.apps.bench
 	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-78} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.bench --only round-trips
 
 # The installed node under a long stream (FRAMES=10000 clouds at 30 Hz by default) and under the
@@ -63,7 +63,7 @@ clean:
 	rm -rf build install log
 
 # The committed bags (bags/README.md lists them); regenerating gives the same files' contents.
-BAG := $(ROS_ENV) $(PY) -m partmotion_ros.bag_cli record-synthetic --overwrite
+BAG := $(ROS_ENV) $(PY) -m partmotion_ros.bag.cli record-synthetic --overwrite
 bags: setup
 	$(BAG) --out bags/door --category door --seed 0
 	$(BAG) --out bags/drawer --category table --seed 0 --joints 1
@@ -75,4 +75,4 @@ bags: setup
 
 # The paper's experiments (docs/results/ holds the committed full run). QUICK=1: minutes.
 experiments: setup
-	$(ROS_ENV) $(PY) -m partmotion_core.experiments --out $(if $(QUICK),out/experiments-quick --quick,out/experiments)
+	$(ROS_ENV) $(PY) -m partmotion_core.apps.experiments --out $(if $(QUICK),out/experiments-quick --quick,out/experiments)

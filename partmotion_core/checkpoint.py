@@ -1,4 +1,5 @@
 """Checkpoints that load alone: the config dataclasses travel inside, as plain dicts."""
+
 from __future__ import annotations
 
 from dataclasses import asdict
@@ -6,26 +7,37 @@ from pathlib import Path
 
 import torch
 
-from .model import ModelConfig, PartMotionModel
+from partmotion_core.model import ModelConfig, PartMotionModel
 
 FORMAT = "partmotion-checkpoint-1"
 
 
-def save_checkpoint(path: Path, model: PartMotionModel, tcfg, manifest: dict, step: int,
-                    optimizer: torch.optim.Optimizer | None, metrics: dict, wall_s: float) -> None:
+def save_checkpoint(
+    path: Path,
+    model: PartMotionModel,
+    tcfg,
+    manifest: dict,
+    step: int,
+    optimizer: torch.optim.Optimizer | None,
+    metrics: dict,
+    wall_s: float,
+) -> None:
     """A checkpoint that loads alone: configs as plain dicts beside the weights."""
-    torch.save({
-        "format": FORMAT,
-        "model_config": model.cfg.to_dict(),
-        "train_config": asdict(tcfg),
-        "data": {k: manifest[k] for k in ("spec", "specs", "categories", "n_joints") if k in manifest},
-        "step": step,
-        "wall_s": wall_s,
-        "metrics": metrics,
-        "model": model.state_dict(),
-        "optimizer": optimizer.state_dict() if optimizer is not None else None,
-        "torch": str(torch.__version__),
-    }, path)
+    torch.save(
+        {
+            "format": FORMAT,
+            "model_config": model.cfg.to_dict(),
+            "train_config": asdict(tcfg),
+            "data": {k: manifest[k] for k in ("spec", "specs", "categories", "n_joints") if k in manifest},
+            "step": step,
+            "wall_s": wall_s,
+            "metrics": metrics,
+            "model": model.state_dict(),
+            "optimizer": optimizer.state_dict() if optimizer is not None else None,
+            "torch": str(torch.__version__),
+        },
+        path,
+    )
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[PartMotionModel, dict]:

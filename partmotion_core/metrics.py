@@ -15,6 +15,7 @@ A joint the method does not give scores 90° and IoU 0 (and no pivot distance). 
 part has fewer than `min_points` points in I1 (a door's latch, a part hidden from the camera) is
 not scored: two frames cannot show it (the evaluations pass the fit's own least part size).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -23,7 +24,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from .data.articulated import rotation_about
+from partmotion_core.data.articulated import rotation_about
 
 
 # ---------------------------------------------------------------------------------------------
@@ -73,8 +74,9 @@ def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def part_pose_error(points1: np.ndarray, pred: np.ndarray, prismatic: bool, axis: np.ndarray,
-                    delta: float) -> float:
+def part_pose_error(
+    points1: np.ndarray, pred: np.ndarray, prismatic: bool, axis: np.ndarray, delta: float
+) -> float:
     """PAE for a revolute part (degrees) or the translation error for a prismatic one (canonical
     units): the predicted motion of the part's points against the true motion by `delta`."""
     r_fit, t_fit = kabsch(points1, pred)
@@ -83,8 +85,20 @@ def part_pose_error(points1: np.ndarray, pred: np.ndarray, prismatic: bool, axis
     return rotation_angle_deg(r_fit, rotation_about(axis, delta))
 
 
-def sample_metrics(points1, pred, points3, target1, labels1, joint_type, joint_axis, pose1, pose3,
-                   joint_mask, with_emd: bool = True, joint_rate=None) -> dict[str, float]:
+def sample_metrics(
+    points1,
+    pred,
+    points3,
+    target1,
+    labels1,
+    joint_type,
+    joint_axis,
+    pose1,
+    pose3,
+    joint_mask,
+    with_emd: bool = True,
+    joint_rate=None,
+) -> dict[str, float]:
     """All metrics of one prediction (canonical units, not yet ×100); joint_rate: joint motion per
     unit of φ (default 1: φ in radians and canonical lengths)."""
     rate = np.ones(len(pose1)) if joint_rate is None else np.asarray(joint_rate)
@@ -97,7 +111,13 @@ def sample_metrics(points1, pred, points3, target1, labels1, joint_type, joint_a
         sel = labels1 == k
         if sel.sum() < 3:
             continue
-        err = part_pose_error(points1[sel], pred[sel], bool(joint_type[k]), joint_axis[k], float((pose3[k] - pose1[k]) * rate[k]))
+        err = part_pose_error(
+            points1[sel],
+            pred[sel],
+            bool(joint_type[k]),
+            joint_axis[k],
+            float((pose3[k] - pose1[k]) * rate[k]),
+        )
         (trans if joint_type[k] else rot).append(err)
     out["pae"] = float(np.mean(rot)) if rot else float("nan")
     out["pte"] = float(np.mean(trans)) if trans else float("nan")
@@ -121,11 +141,19 @@ def part_iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.count_nonzero(a & b) / union) if union else 1.0
 
 
-ARTICULATION_METRICS = ("axis", "pivot", "slide", "iou")
+POINT_METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte")  # of the moved points (sample_metrics)
+ARTICULATION_METRICS = ("axis", "pivot", "slide", "iou")  # of the joints found (articulation_metrics)
 
 
-def articulation_metrics(joints, labels1: np.ndarray, joint_type: np.ndarray, joint_axis: np.ndarray,
-                         joint_point: np.ndarray, joint_mask: np.ndarray, min_points: int) -> dict[str, float]:
+def articulation_metrics(
+    joints,
+    labels1: np.ndarray,
+    joint_type: np.ndarray,
+    joint_axis: np.ndarray,
+    joint_point: np.ndarray,
+    joint_mask: np.ndarray,
+    min_points: int,
+) -> dict[str, float]:
     """The joints a method gave (EstimatedJoint: joint, axis, pivot, labels; 0 static, j + 1 joint
     j) against the truth (labels1: j moved by joint j, -1 static, -2 outliers, left out), each
     metric the mean over the sample's moving joints, NaN where none applies; points in the frame
@@ -145,6 +173,7 @@ def articulation_metrics(joints, labels1: np.ndarray, joint_type: np.ndarray, jo
         if not joint_type[k]:
             pivot.append(line_distance(jm.pivot, joint_point[k], joint_axis[k]))
         iou.append(part_iou((jm.labels == k + 1)[keep], (labels1 == k)[keep]))
+
     def mean(v: list[float]) -> float:
         return float(np.mean(v)) if v else float("nan")
 
@@ -165,7 +194,9 @@ def huber(d: torch.Tensor, delta: float = HUBER_DELTA) -> torch.Tensor:
     return torch.where(d < delta, 0.5 * d * d / delta, d - 0.5 * delta)
 
 
-def emd_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor, weight_target: torch.Tensor) -> torch.Tensor:
+def emd_loss(
+    pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor, weight_target: torch.Tensor
+) -> torch.Tensor:
     """Mean (Huber) distance over the exact optimal bijection of each sample (no gradient through
     the matching); each matched pair weighs max(weight of its two points)."""
     b = pred.shape[0]
@@ -179,8 +210,9 @@ def emd_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor
     return (w * huber(d)).sum() / w.sum()
 
 
-def sinkhorn_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor, eps: float = 0.01,
-                  iters: int = 50) -> torch.Tensor:
+def sinkhorn_loss(
+    pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor, eps: float = 0.01, iters: int = 50
+) -> torch.Tensor:
     """Entropic optimal transport (log-domain Sinkhorn), for large GPU batches where exact
     assignment on the CPU is the bottleneck. Uniform marginals; pairs weighted by the moving mask."""
     cost = torch.cdist(pred, target)
@@ -191,7 +223,9 @@ def sinkhorn_loss(pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.T
     for _ in range(iters):
         f = -eps * torch.logsumexp((g.unsqueeze(1) - cost) / eps + log_mu.unsqueeze(1), dim=2)
         g = -eps * torch.logsumexp((f.unsqueeze(2) - cost) / eps + log_mu.unsqueeze(2), dim=1)
-    plan = torch.exp((f.unsqueeze(2) + g.unsqueeze(1) - cost) / eps + log_mu.unsqueeze(2) + log_mu.unsqueeze(1))
+    plan = torch.exp(
+        (f.unsqueeze(2) + g.unsqueeze(1) - cost) / eps + log_mu.unsqueeze(2) + log_mu.unsqueeze(1)
+    )
     per_point = (plan * cost).sum(-1) * n  # transport cost of each predicted point
     return (weight_pred * per_point).sum() / weight_pred.sum()
 

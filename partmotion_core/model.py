@@ -23,6 +23,7 @@ identity's error in 600 steps, where the full model had stayed at 1.0× for 1800
 `moving_cues`, a point that moved is matched among the other frame's moved points only (see
 nearest_displacements), which fixes the cues of a part that is closed in one frame.
 """
+
 from __future__ import annotations
 
 import math
@@ -69,7 +70,7 @@ class ModelConfig:
         return asdict(self)
 
     @staticmethod
-    def from_dict(d: dict) -> "ModelConfig":
+    def from_dict(d: dict) -> ModelConfig:
         d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         d.setdefault("signed_cues", False)  # checkpoints from before the options
         d.setdefault("observed_screw", False)
@@ -83,8 +84,18 @@ PRESETS = {
     # CPU-friendly: meets the latency goals of `make bench` on two cores.
     "default": ModelConfig(),
     # The paper's sizes (K = 32, wider encoder and U-Net), for GPUs.
-    "paper": ModelConfig(points=2048, sa1_points=512, sa1_radius=0.08, sa1_mlp=(64, 64, 128), sa2_mlp=(128, 128, 256), point_dim=128, pose_dim=64, grid=32,
-                         unet_channels=(64, 128, 256), decoder_hidden=(256, 256, 256)),
+    "paper": ModelConfig(
+        points=2048,
+        sa1_points=512,
+        sa1_radius=0.08,
+        sa1_mlp=(64, 64, 128),
+        sa2_mlp=(128, 128, 256),
+        point_dim=128,
+        pose_dim=64,
+        grid=32,
+        unet_channels=(64, 128, 256),
+        decoder_hidden=(256, 256, 256),
+    ),
 }
 
 
@@ -168,10 +179,14 @@ def local_rotation(xyz: torch.Tensor, d: torch.Tensor, smooth: int = 32, k: int 
     y = gather(field, near) - field.unsqueeze(2)
     xtx = x.transpose(-1, -2) @ x
     ridge = 1e-2 * xtx.diagonal(dim1=-2, dim2=-1).sum(-1).clamp(min=1e-8)[..., None, None] / 3
-    grad = torch.linalg.solve(xtx + ridge * torch.eye(3, dtype=xyz.dtype, device=xyz.device), x.transpose(-1, -2) @ y)
+    grad = torch.linalg.solve(
+        xtx + ridge * torch.eye(3, dtype=xyz.dtype, device=xyz.device), x.transpose(-1, -2) @ y
+    )
     j, g = grad[..., :3].transpose(-1, -2), grad[..., 3]
-    omega = 0.5 * torch.stack([j[..., 2, 1] - j[..., 1, 2], j[..., 0, 2] - j[..., 2, 0], j[..., 1, 0] - j[..., 0, 1]], -1)
-    hinge = -field[..., 3:] * g / ((g * g).sum(-1, keepdim=True) + 0.05 ** 2)
+    omega = 0.5 * torch.stack(
+        [j[..., 2, 1] - j[..., 1, 2], j[..., 0, 2] - j[..., 2, 0], j[..., 1, 0] - j[..., 0, 1]], -1
+    )
+    hinge = -field[..., 3:] * g / ((g * g).sum(-1, keepdim=True) + 0.05**2)
     return torch.cat([omega, hinge], dim=-1)
 
 
@@ -185,8 +200,9 @@ def point_spacing(xyz: torch.Tensor) -> torch.Tensor:
     return own.masked_fill(own == 0, float("inf")).min(dim=-1).values.median(dim=-1).values
 
 
-def nearest_displacements(points1: torch.Tensor, points2: torch.Tensor,
-                          moving: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+def nearest_displacements(
+    points1: torch.Tensor, points2: torch.Tensor, moving: bool = False
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Displacement from each point of either frame to its match in the other: (B, N1, 3), (B, N2, 3).
 
     The match is the nearest point. With moving, a point that moved (farther than MOVED_SPACINGS
@@ -201,6 +217,7 @@ def nearest_displacements(points1: torch.Tensor, points2: torch.Tensor,
     gap1, near1 = dist12.min(dim=-1)
     gap2, near2 = dist21.min(dim=-1)
     if moving:
+
         def among_moved(dist, gap, gap_other, nearest, tau):
             moved, moved_other = gap > tau, gap_other > tau
             among = dist.masked_fill(~moved_other.unsqueeze(1), float("inf")).argmin(dim=-1)
@@ -208,12 +225,16 @@ def nearest_displacements(points1: torch.Tensor, points2: torch.Tensor,
 
         tau1 = MOVED_SPACINGS * point_spacing(points1).view(-1, 1)
         tau2 = MOVED_SPACINGS * point_spacing(points2).view(-1, 1)
-        near1, near2 = among_moved(dist12, gap1, gap2, near1, tau1), among_moved(dist21, gap2, gap1, near2, tau2)
+        near1, near2 = (
+            among_moved(dist12, gap1, gap2, near1, tau1),
+            among_moved(dist21, gap2, gap1, near2, tau2),
+        )
     return gather(points2, near1) - points1, gather(points1, near2) - points2
 
 
-def motion_cues(xyz: torch.Tensor, d: torch.Tensor, sign: torch.Tensor | None = None,
-                rotation: bool = False) -> torch.Tensor:
+def motion_cues(
+    xyz: torch.Tensor, d: torch.Tensor, sign: torch.Tensor | None = None, rotation: bool = False
+) -> torch.Tensor:
     """The displacement d from each point to its match in the other frame (nearest_displacements),
     and |d|: (B, N, 4).
 
@@ -301,7 +322,7 @@ def scatter_to_grid(xyz: torch.Tensor, feats: torch.Tensor, k: int, extent: floa
     b, n, c = feats.shape
     idx = voxel_index(xyz, k, extent).unsqueeze(-1)
     values = torch.cat([feats, torch.ones(b, n, 1, dtype=feats.dtype, device=feats.device)], -1)
-    grid = torch.zeros(b, k ** 3, c + 1, dtype=feats.dtype, device=feats.device)
+    grid = torch.zeros(b, k**3, c + 1, dtype=feats.dtype, device=feats.device)
     grid = grid.scatter_reduce(1, idx.expand(-1, -1, c + 1), values, reduce="mean", include_self=False)
     return grid.transpose(1, 2).reshape(b, c + 1, k, k, k)
 
@@ -315,8 +336,12 @@ def query_grid(grid: torch.Tensor, xyz: torch.Tensor, extent: float) -> torch.Te
 
 def conv_block(cin: int, cout: int) -> nn.Sequential:
     return nn.Sequential(
-        nn.Conv3d(cin, cout, 3, padding=1), nn.GroupNorm(8, cout), nn.ReLU(inplace=True),
-        nn.Conv3d(cout, cout, 3, padding=1), nn.GroupNorm(8, cout), nn.ReLU(inplace=True),
+        nn.Conv3d(cin, cout, 3, padding=1),
+        nn.GroupNorm(8, cout),
+        nn.ReLU(inplace=True),
+        nn.Conv3d(cout, cout, 3, padding=1),
+        nn.GroupNorm(8, cout),
+        nn.ReLU(inplace=True),
     )
 
 
@@ -328,7 +353,9 @@ class UNet3D(nn.Module):
         for ch in channels:
             self.down.append(conv_block(c, ch))
             c = ch
-        self.up = nn.ModuleList(conv_block(channels[i + 1] + channels[i], channels[i]) for i in reversed(range(len(channels) - 1)))
+        self.up = nn.ModuleList(
+            conv_block(channels[i + 1] + channels[i], channels[i]) for i in reversed(range(len(channels) - 1))
+        )
         self.out_dim = channels[0]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -337,7 +364,11 @@ class UNet3D(nn.Module):
             x = block(x if i == 0 else F.max_pool3d(x, 2))
             skips.append(x)
         for block, skip in zip(self.up, reversed(skips[:-1])):
-            x = block(torch.cat([F.interpolate(x, size=skip.shape[2:], mode="trilinear", align_corners=False), skip], 1))
+            x = block(
+                torch.cat(
+                    [F.interpolate(x, size=skip.shape[2:], mode="trilinear", align_corners=False), skip], 1
+                )
+            )
         return x
 
 
@@ -366,7 +397,9 @@ def rotation_from_6d(x: torch.Tensor) -> torch.Tensor:
 
 def skew(w: torch.Tensor) -> torch.Tensor:
     zero = torch.zeros_like(w[..., 0])
-    return torch.stack([zero, -w[..., 2], w[..., 1], w[..., 2], zero, -w[..., 0], -w[..., 1], w[..., 0], zero], -1).reshape(*w.shape, 3)
+    return torch.stack(
+        [zero, -w[..., 2], w[..., 1], w[..., 2], zero, -w[..., 0], -w[..., 1], w[..., 0], zero], -1
+    ).reshape(*w.shape, 3)
 
 
 def exp_so3(w: torch.Tensor) -> torch.Tensor:
@@ -400,7 +433,11 @@ class MotionDecoder(nn.Module):
         self.net = mlp([feat_dim + cond, *cfg.decoder_hidden, out], last_act=False)
         nn.init.zeros_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
-        identity = {"rigid": torch.tensor([1.0, 0, 0, 0, 1, 0]), "affine": torch.eye(3).T.reshape(-1), "screw": torch.zeros(0)}[self.kind]
+        identity = {
+            "rigid": torch.tensor([1.0, 0, 0, 0, 1, 0]),
+            "affine": torch.eye(3).T.reshape(-1),
+            "screw": torch.zeros(0),
+        }[self.kind]
         self.register_buffer("identity", identity, persistent=False)
 
     def screw(self, feat: torch.Tensor) -> torch.Tensor:
@@ -427,12 +464,15 @@ class MotionDecoder(nn.Module):
             return self.apply_screw(self.screw(feat), delta)
         y = self.net(torch.cat([feat, mu3.unsqueeze(1).expand(-1, feat.shape[1], -1)], dim=-1))
         a = y[..., :-3] + self.identity
-        rot = rotation_from_6d(a) if self.kind == "rigid" else a.reshape(*a.shape[:-1], 3, 3).transpose(-1, -2)
+        rot = (
+            rotation_from_6d(a) if self.kind == "rigid" else a.reshape(*a.shape[:-1], 3, 3).transpose(-1, -2)
+        )
         return rot, y[..., -3:]
 
 
-def screw_scale(pose1: torch.Tensor, pose2: torch.Tensor, pose3: torch.Tensor, mask: torch.Tensor,
-                observed: bool) -> torch.Tensor:
+def screw_scale(
+    pose1: torch.Tensor, pose2: torch.Tensor, pose3: torch.Tensor, mask: torch.Tensor, observed: bool
+) -> torch.Tensor:
     """Δφ = φ3 - φ1, or with `observed` the ratio Δφ13 / Δφ12, per joint (B, J); masked joints 0.
 
     With the ratio the screw is what the two frames show, with no sign convention to learn (which
@@ -525,7 +565,9 @@ class PartMotionModel(nn.Module):
         # and the screw's pivot an absolute position.
         return torch.cat([f, interpolate(enc.points1, enc.cues1, xyz), xyz], dim=-1)
 
-    def transforms(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None):
+    def transforms(
+        self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None
+    ):
         """Per-point (R, t) moving each point from φ1 to φ3 (decoder: see transforms_of)."""
         return self.transforms_of(enc, self.query(enc, xyz), pose3, decoder)
 
@@ -533,15 +575,17 @@ class PartMotionModel(nn.Module):
         """What the screw decoder's motion is scaled by, per joint (B, J); padded joints are 0."""
         return screw_scale(enc.pose1, enc.pose2, pose3, enc.mask, self.cfg.observed_screw)
 
-    def transforms_of(self, enc: Encoding, feat: torch.Tensor, pose3: torch.Tensor,
-                      decoder: MotionDecoder | None = None):
+    def transforms_of(
+        self, enc: Encoding, feat: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None
+    ):
         """(R, t) from decoder features already queried; pose3 (B, J), B may broadcast enc's 1.
-        decoder: a refined copy (partmotion_core.refine) in place of the trained one."""
+        decoder: a refined copy (partmotion_core.fit.refine) in place of the trained one."""
         mu3 = self.pose(pose3, enc.mask.expand(len(pose3), -1))
         return (decoder or self.decoder)(feat.expand(len(pose3), -1, -1), mu3, self.delta(enc, pose3))
 
-    def decode(self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor,
-               decoder: MotionDecoder | None = None) -> torch.Tensor:
+    def decode(
+        self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None
+    ) -> torch.Tensor:
         """Î3 = T·xyz for points (B, M, 3) at target poses (B, J) (decoder: see transforms_of)."""
         rot, t = self.transforms(enc, xyz, pose3, decoder)
         return torch.einsum("bmij,bmj->bmi", rot, xyz) + t

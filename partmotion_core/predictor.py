@@ -12,23 +12,32 @@ joints named prismatic in `encode`. `ScrewFitPredictor()` offers the same encode
 for the classical baseline (no learning). Every method also gives the joints it found:
 `p.articulation(state)`, one EstimatedJoint per moving joint (axis, pivot, type, rate, part labels).
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence, Union
 
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from .articulation import (PRISMATIC, Articulation, EstimatedJoint, estimated_joint, fit_articulation,
-                           guess_from_rigid, guesses_from_decoded_screws, with_known_units)
-from .baselines import fit_screws
-from .checkpoint import load_checkpoint
-from .data.samples import canonical_frame
-from .model import Encoding, MotionDecoder, PartMotionModel
-from .refine import RefineConfig, check_refinable, refine_decoder
+from partmotion_core.checkpoint import load_checkpoint
+from partmotion_core.data.samples import canonical_frame
+from partmotion_core.fit.articulation import (
+    PRISMATIC,
+    Articulation,
+    EstimatedJoint,
+    estimated_joint,
+    fit_articulation,
+    guess_from_rigid,
+    guesses_from_decoded_screws,
+    with_known_units,
+)
+from partmotion_core.fit.refine import RefineConfig, check_refinable, refine_decoder
+from partmotion_core.fit.screw_fit import fit_screws
+from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.pt"
 MIN_POINTS = 64
@@ -55,7 +64,9 @@ class PairState:
     unit: np.ndarray  # (J,) joint units per canonical unit (scale for prismatic, 1 for revolute)
     prismatic: np.ndarray  # (J,) bool: joints measured in metres
     features: torch.Tensor  # (1, N1, C) decoder inputs of cloud1's points, computed once
-    decoder: MotionDecoder | None = None  # this pair's refined decoder (Predictor.refine), else the trained one
+    decoder: MotionDecoder | None = (
+        None  # this pair's refined decoder (Predictor.refine), else the trained one
+    )
 
     @property
     def n_joints(self) -> int:
@@ -80,7 +91,9 @@ def _pose(x, name: str) -> np.ndarray:
     if not np.isfinite(a).all():
         raise ValueError(f"{name} is not finite")
     if np.abs(a).max() > MAX_JOINT_POSITION:
-        raise ValueError(f"{name} {a.tolist()} lies beyond ±{MAX_JOINT_POSITION:g}, no joint position in radians or metres")
+        raise ValueError(
+            f"{name} {a.tolist()} lies beyond ±{MAX_JOINT_POSITION:g}, no joint position in radians or metres"
+        )
     return a
 
 
@@ -92,7 +105,9 @@ def check_poses(n_joints: int, poses) -> np.ndarray:
     elif q.ndim == 1:
         q = q.reshape(-1, 1) if n_joints == 1 else q.reshape(1, -1)
     if q.ndim != 2 or q.shape[1] != n_joints or q.shape[0] == 0:
-        raise ValueError(f"poses must be (Q, {n_joints}) for this pair's {n_joints} joint(s), got shape {np.shape(poses)}")
+        raise ValueError(
+            f"poses must be (Q, {n_joints}) for this pair's {n_joints} joint(s), got shape {np.shape(poses)}"
+        )
     if not np.isfinite(q).all():
         raise ValueError("poses contain NaN or infinite values")
     return q
@@ -114,10 +129,15 @@ def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int | None =
     (lo1, hi1), (lo2, hi2) = (c1.min(0), c1.max(0)), (c2.min(0), c2.max(0))
     e1, e2 = float((hi1 - lo1).max()), float((hi2 - lo2).max())
     if max(e1, e2) > MAX_EXTENT_RATIO * max(min(e1, e2), 1e-9):
-        raise ValueError(f"the clouds' extents ({e1:.3g} m and {e2:.3g} m) differ by more than {MAX_EXTENT_RATIO:g} times: "
-                         "the two frames do not show one object")
+        raise ValueError(
+            f"the clouds' extents ({e1:.3g} m and {e2:.3g} m) differ by more than {MAX_EXTENT_RATIO:g} "
+            "times: "
+            "the two frames do not show one object"
+        )
     if (np.maximum(lo1, lo2) > np.minimum(hi1, hi2)).any():
-        raise ValueError("the two clouds do not overlap in space: the frames do not show one object from one sensor frame")
+        raise ValueError(
+            "the two clouds do not overlap in space: the frames do not show one object from one sensor frame"
+        )
     return c1, p1, c2, p2, prism
 
 
@@ -129,25 +149,34 @@ def check_reach(clouds: np.ndarray, cloud1: np.ndarray) -> np.ndarray:
     size = max(float(np.linalg.norm(hi - lo)), 1e-9)
     far = float(np.linalg.norm(clouds - (lo + hi) / 2, axis=-1).max())
     if far > MAX_REACH * size:
-        raise ValueError(f"the prediction puts points {far:.3g} m from the observed object, more than {MAX_REACH:g} times "
-                         f"its size ({size:.3g} m): the pose lies too far outside the observed ones; refused")
+        raise ValueError(
+            f"the prediction puts points {far:.3g} m from the observed object, more than {MAX_REACH:g} times "
+            f"its size ({size:.3g} m): the pose lies too far outside the observed ones; refused"
+        )
     return clouds
 
 
 class Predictor:
-    def __init__(self, model: PartMotionModel, checkpoint: dict | None = None, device: str = "cpu",
-                 refine: RefineConfig | None = None):
+    def __init__(
+        self,
+        model: PartMotionModel,
+        checkpoint: dict | None = None,
+        device: str = "cpu",
+        refine: RefineConfig | None = None,
+    ):
         if refine is not None:
             check_refinable(model)  # at load time, not at the first pair
         self.model = model.eval().to(device)
         self.device = device
         self.checkpoint = checkpoint or {}
-        self.refine = refine  # None: predict with the trained decoder (partmotion_core.refine)
+        self.refine = refine  # None: predict with the trained decoder (partmotion_core.fit.refine)
 
     @classmethod
-    def load(cls, path: str | Path | None = None, device: str = "cpu", refine: RefineConfig | None = None) -> "Predictor":
+    def load(
+        cls, path: str | Path | None = None, device: str = "cpu", refine: RefineConfig | None = None
+    ) -> Predictor:
         """Load a checkpoint (default: the one shipped with the package). device: cpu, cuda or auto.
-        refine: fit a copy of the decoder to each encoded pair's second frame (see refine.py)."""
+        refine: fit a copy of the decoder to each encoded pair's second frame (see fit/refine.py)."""
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
@@ -172,15 +201,18 @@ class Predictor:
         return cloud[idx]
 
     @torch.no_grad()
-    def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None,
-               seed: int = 0) -> PairState:
+    def encode(
+        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0
+    ) -> PairState:
         """Encode the two observed frames once. prismatic[j] marks joints measured in metres."""
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
         if self.model.cfg.observed_screw:
             still = np.flatnonzero(np.isclose(p1, p2, rtol=0, atol=1e-9))
             if still.size:
-                raise ValueError(f"joint {still[0]} did not move between the two frames, so this model cannot "
-                                 "predict its motion; pass only the joints that moved")
+                raise ValueError(
+                    f"joint {still[0]} did not move between the two frames, so this model cannot "
+                    "predict its motion; pass only the joints that moved"
+                )
 
         center, scale = canonical_frame(c1, c2)
         if scale <= 0:
@@ -194,10 +226,19 @@ class Predictor:
         mask = torch.zeros(self.max_joints, dtype=torch.bool, device=self.device)
         mask[: p1.size] = True
         x1 = canon(c1)
-        enc = self.model.encode(canon(self._resample(c1, rng)), self._pad(p1 / unit)[None],
-                                canon(self._resample(c2, rng)), self._pad(p2 / unit)[None], mask[None])
+        enc = self.model.encode(
+            canon(self._resample(c1, rng)),
+            self._pad(p1 / unit)[None],
+            canon(self._resample(c2, rng)),
+            self._pad(p2 / unit)[None],
+            mask[None],
+        )
         features = torch.cat([self.model.query(enc, chunk) for chunk in x1.split(_CHUNK, dim=1)], dim=1)
-        decoder = None if self.refine is None else refine_decoder(self.model, enc, features, x1, canon(c2), self.refine, seed)
+        decoder = (
+            None
+            if self.refine is None
+            else refine_decoder(self.model, enc, features, x1, canon(c2), self.refine, seed)
+        )
         return PairState(enc, c1, center, scale, p1, p2, unit, prism, features, decoder)
 
     @torch.no_grad()
@@ -205,13 +246,17 @@ class Predictor:
         """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
         q = check_poses(state.n_joints, poses)
         targets = torch.stack([self._pad(row / state.unit) for row in q])
-        x = torch.as_tensor((state.cloud1 - state.center) / state.scale, dtype=torch.float32, device=self.device)
+        x = torch.as_tensor(
+            (state.cloud1 - state.center) / state.scale, dtype=torch.float32, device=self.device
+        )
         out = np.empty((len(q), len(x), 3))
         step = max(1024, _CHUNK // len(q))  # all poses of a chunk in one pass
         for start in range(0, len(x), step):
-            rot, t = self.model.transforms_of(state.encoding, state.features[:, start:start + step], targets, state.decoder)
-            moved = torch.einsum("qmij,mj->qmi", rot, x[start:start + step]) + t
-            out[:, start:start + step] = moved.double().cpu().numpy() * state.scale + state.center
+            rot, t = self.model.transforms_of(
+                state.encoding, state.features[:, start : start + step], targets, state.decoder
+            )
+            moved = torch.einsum("qmij,mj->qmi", rot, x[start : start + step]) + t
+            out[:, start : start + step] = moved.double().cpu().numpy() * state.scale + state.center
         return check_reach(out, state.cloud1)
 
     @torch.no_grad()
@@ -234,9 +279,13 @@ class Predictor:
         claim = np.zeros((len(guesses) + 1, len(state.cloud1)))
         for k, g in enumerate(guesses):
             rates = y[:, g.joint, 6:9] if g.type == PRISMATIC else y[:, g.joint, :3]
-            claim[k + 1] = np.where(g.mask, np.linalg.norm(rates, axis=1) / g.scale, 0.0) if g.mask is not None else 0.0
+            claim[k + 1] = (
+                np.where(g.mask, np.linalg.norm(rates, axis=1) / g.scale, 0.0) if g.mask is not None else 0.0
+            )
         labels = np.array([0] + [g.joint + 1 for g in guesses])[claim.argmax(0)]  # no claim: 0, static
-        return [estimated_joint(state.cloud1, labels, g.joint, g.type, g.axis, g.pivot, g.scale) for g in guesses]
+        return [
+            estimated_joint(state.cloud1, labels, g.joint, g.type, g.axis, g.pivot, g.scale) for g in guesses
+        ]
 
 
 FIT_POINTS = 2048  # points of each cloud the articulation fit works on (work per pair is bounded)
@@ -244,7 +293,7 @@ FIT_POINTS = 2048  # points of each cloud the articulation fit works on (work pe
 
 @dataclass
 class FitState:
-    """A frame pair whose joints were fitted (partmotion_core.articulation): the fitted joints and
+    """A frame pair whose joints were fitted (partmotion_core.fit.articulation): the fitted joints and
     the part label of every point of cloud1 (0 static, j + 1 moved by joint j)."""
 
     articulation: Articulation
@@ -267,7 +316,9 @@ class _FitPredictor:
         self.units_known = units_known
         self.time_budget = time_budget
 
-    def _fit(self, c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, guesses_of, seed: int) -> FitState:
+    def _fit(
+        self, c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, guesses_of, seed: int
+    ) -> FitState:
         """The articulation fit on at most FIT_POINTS points of each cloud, started from
         guesses_of(indices into c1, into c2), then every point of c1 labelled like its nearest
         fitted point."""
@@ -277,20 +328,35 @@ class _FitPredictor:
         guesses = guesses_of(i1, i2)
         if self.units_known:
             guesses = with_known_units(guesses)
-        art = fit_articulation(c1[i1], p1, c2[i2], p2, guesses, free_scale=not self.units_known, time_budget=self.time_budget)
+        art = fit_articulation(
+            c1[i1], p1, c2[i2], p2, guesses, free_scale=not self.units_known, time_budget=self.time_budget
+        )
         labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
         return FitState(art, c1, labels, p1, p2)
 
     def predict(self, state: FitState, poses) -> np.ndarray:
         """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
-        return check_reach(state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels),
-                           state.cloud1)
+        return check_reach(
+            state.articulation.predict(state.cloud1, check_poses(state.n_joints, poses), state.labels),
+            state.cloud1,
+        )
 
     def articulation(self, state: FitState) -> list[EstimatedJoint]:
         """The fitted joints, in joint order, with the part labels of every point of cloud1."""
-        return [estimated_joint(state.cloud1, state.labels, jm.joint, jm.type, jm.axis, jm.pivot, jm.rate,
-                                jm.residual, jm.fallback)
-                for jm in sorted(state.articulation.joints, key=lambda jm: jm.joint)]
+        return [
+            estimated_joint(
+                state.cloud1,
+                state.labels,
+                jm.joint,
+                jm.type,
+                jm.axis,
+                jm.pivot,
+                jm.rate,
+                jm.residual,
+                jm.fallback,
+            )
+            for jm in sorted(state.articulation.joints, key=lambda jm: jm.joint)
+        ]
 
 
 class HybridPredictor(_FitPredictor):
@@ -303,7 +369,9 @@ class HybridPredictor(_FitPredictor):
         super().__init__(units_known, time_budget)
         self.model = model
 
-    def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> FitState:
+    def encode(
+        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0
+    ) -> FitState:
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
         state = self.model.encode(c1, p1, c2, p2, prism, seed)
         y = self.model.decoded_screws(state)
@@ -316,19 +384,23 @@ class HybridPredictor(_FitPredictor):
 
 
 class ScrewFitPredictor(_FitPredictor):
-    """The classical screw fit (partmotion_core.baselines: an axis search, no learning) as the
+    """The classical screw fit (partmotion_core.fit.screw_fit: an axis search, no learning) as the
     initial guess, the articulation fit as the finish, behind the Predictor's encode/predict API.
 
     No checkpoint. units_known: revolute joints in radians (the search tries hinges at the angle
     Δφ gives) and prismatic ones in metres; otherwise angles are searched and rates fitted."""
 
-    def encode(self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0) -> FitState:
+    def encode(
+        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0
+    ) -> FitState:
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
 
         def guesses_of(i1, i2):
             fit = fit_screws(c1[i1], p1, c2[i2], p2, prism, self.units_known)
-            return [guess_from_rigid(j, bool(prism[j]), rot, t, float(p2[j] - p1[j]), fit.part == k)
-                    for k, (j, rot, t) in enumerate(fit.motions)]
+            return [
+                guess_from_rigid(j, bool(prism[j]), rot, t, float(p2[j] - p1[j]), fit.part == k)
+                for k, (j, rot, t) in enumerate(fit.motions)
+            ]
 
         return self._fit(c1, p1, c2, p2, guesses_of, seed)
 
@@ -338,12 +410,17 @@ METHODS = ("hybrid", "screw-fit", "model")
 # fixed camera) and on the real objects from a fixed camera, level with the screw fit on clean
 # real objects at a seventh of its time (README, "Why the default is hybrid").
 DEFAULT_METHOD = "hybrid"
-AnyPredictor = Union[Predictor, HybridPredictor, ScrewFitPredictor]
+AnyPredictor = Predictor | HybridPredictor | ScrewFitPredictor
 
 
-def load_predictor(method: str = DEFAULT_METHOD, checkpoint: str | Path | None = None, device: str = "cpu",
-                   refine: RefineConfig | None = None, units_known: bool = True,
-                   time_budget: float | None = None) -> AnyPredictor:
+def load_predictor(
+    method: str = DEFAULT_METHOD,
+    checkpoint: str | Path | None = None,
+    device: str = "cpu",
+    refine: RefineConfig | None = None,
+    units_known: bool = True,
+    time_budget: float | None = None,
+) -> AnyPredictor:
     """Any method behind the same encode/predict calls.
 
     hybrid: the learned model's decoded screws, finished by the articulation fit (the default);
@@ -358,7 +435,9 @@ def load_predictor(method: str = DEFAULT_METHOD, checkpoint: str | Path | None =
     if refine is not None and method != "model":
         raise ValueError("test-time refinement belongs to the model method; the fits do not use it")
     if time_budget is not None and (method == "model" or not time_budget > 0):
-        raise ValueError("time_budget bounds the articulation fit: a positive number of seconds, for hybrid or screw-fit")
+        raise ValueError(
+            "time_budget bounds the articulation fit: a positive number of seconds, for hybrid or screw-fit"
+        )
     if method == "screw-fit":
         if checkpoint is not None:
             raise ValueError("the screw fit takes no checkpoint")

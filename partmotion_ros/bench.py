@@ -13,6 +13,7 @@ node's own counts (encodes, discarded, errors, dropped clouds).
 The largest: two clouds of twice max_points points (thinned to max_points), then one ~/predict of
 as many poses as max_response_points allows at every point; prints the node's peak RSS (VmHWM).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,9 +30,9 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState, PointCloud2
 
 from partmotion.srv import PredictCloud
+from partmotion_core.apps.bench import table
 from partmotion_core.data.observe import ObservationConfig, observe, random_placement
 from partmotion_core.data.procedural import make_object
-from partmotion_core.bench import table
 from partmotion_core.predictor import METHODS
 from partmotion_ros.harness import installed_node, memory_mb, spinning, wait_for
 from partmotion_ros.intake import MAX_POINTS
@@ -49,8 +50,12 @@ class Rig:
         self.node = Node("partmotion_soak_client", context=context)
         executor.add_node(self.node)
         self.status: dict[str, str] = {}
-        self.node.create_subscription(DiagnosticArray, f"/{name}/status",
-                                      lambda m: self.status.update({v.key: v.value for v in m.status[0].values}), 10)
+        self.node.create_subscription(
+            DiagnosticArray,
+            f"/{name}/status",
+            lambda m: self.status.update({v.key: v.value for v in m.status[0].values}),
+            10,
+        )
         self.cloud_pub = self.node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
         self.joint_pub = self.node.create_publisher(JointState, "joint_states", 50)
         self.predict = self.node.create_client(PredictCloud, f"/{name}/predict")
@@ -79,7 +84,10 @@ def door_clouds(points: int, angles) -> list[PointCloud2]:
     rng = np.random.default_rng(0)
     placement = random_placement(rng)
     cfg = ObservationConfig(points=points)
-    return [create_cloud(observe(obj, [q], placement, cfg, rng).points.astype(np.float32), "camera") for q in angles]
+    return [
+        create_cloud(observe(obj, [q], placement, cfg, rng).points.astype(np.float32), "camera")
+        for q in angles
+    ]
 
 
 def soak(method: str, frames: int, rate: float) -> dict:
@@ -92,7 +100,9 @@ def soak(method: str, frames: int, rate: float) -> dict:
         def call_predict():
             while not stop.is_set():
                 try:  # the middle of the current pair's poses: always a pose the node should answer
-                    query = (json.loads(rig.status["first pose"])[0] + json.loads(rig.status["second pose"])[0]) / 2
+                    query = (
+                        json.loads(rig.status["first pose"])[0] + json.loads(rig.status["second pose"])[0]
+                    ) / 2
                 except (KeyError, ValueError, IndexError):
                     time.sleep(0.05)  # no pair yet
                     continue
@@ -120,11 +130,21 @@ def soak(method: str, frames: int, rate: float) -> dict:
             caller.join(timeout=40)
         seconds, rss_end, status = time.monotonic() - t0, memory_mb(proc.pid), dict(rig.status)
     ms = np.array(latencies) * 1000
-    return {"method": method, "frames": frames, "seconds": seconds, "rss_1min": rss_1min, "rss_end": rss_end,
-            "predict_p50": float(np.percentile(ms, 50)) if len(ms) else None,
-            "predict_p99": float(np.percentile(ms, 99)) if len(ms) else None, "answers": len(ms), "refused": refused[0],
-            **{k: status.get(k, "?") for k in ("encodes", "encodes discarded", "encode errors", "dropped bad",
-                                                "dropped unsynced")}}
+    return {
+        "method": method,
+        "frames": frames,
+        "seconds": seconds,
+        "rss_1min": rss_1min,
+        "rss_end": rss_end,
+        "predict_p50": float(np.percentile(ms, 50)) if len(ms) else None,
+        "predict_p99": float(np.percentile(ms, 99)) if len(ms) else None,
+        "answers": len(ms),
+        "refused": refused[0],
+        **{
+            k: status.get(k, "?")
+            for k in ("encodes", "encodes discarded", "encode errors", "dropped bad", "dropped unsynced")
+        },
+    }
 
 
 def largest(method: str) -> dict:
@@ -142,10 +162,20 @@ def largest(method: str) -> dict:
                 time.sleep(0.5)
             time.sleep(5)
         response, seconds = rig.call(list(np.linspace(0.2, 1.1, queries)), timeout=300)
-        points = sum(c.width * c.height for c in response.clouds) if response is not None and response.success else 0
-        return {"method": method, "idle": idle, "peak": memory_mb(proc.pid, "VmHWM"), "points": points,
-                "seconds": seconds, "message": "no answer" if response is None else response.message,
-                "thinned": rig.status.get("clouds thinned", "?")}
+        points = (
+            sum(c.width * c.height for c in response.clouds)
+            if response is not None and response.success
+            else 0
+        )
+        return {
+            "method": method,
+            "idle": idle,
+            "peak": memory_mb(proc.pid, "VmHWM"),
+            "points": points,
+            "seconds": seconds,
+            "message": "no answer" if response is None else response.message,
+            "thinned": rig.status.get("clouds thinned", "?"),
+        }
 
 
 def round_trips(method: str, calls: int = 30) -> None:
@@ -164,7 +194,9 @@ def round_trips(method: str, calls: int = 30) -> None:
         if not wait_for(lambda: rig.status.get("encodes") == "1", 120):
             raise RuntimeError(f"the {method} node did not encode the pair")
         ready = time.perf_counter() - t  # within the status period after the encode: an upper bound
-        rows = [("second frame published → status says encoded (an upper bound)", f"{ready * 1000:.0f} ms", "-")]
+        rows = [
+            ("second frame published → status says encoded (an upper bound)", f"{ready * 1000:.0f} ms", "-")
+        ]
         p = load_predictor(method)
         points = [read_xyz(c).points for c in clouds]
         state = p.encode(points[0], 0.3, points[1], 1.0)
@@ -174,14 +206,20 @@ def round_trips(method: str, calls: int = 30) -> None:
             for _ in range(calls):
                 response, seconds = rig.call(poses)
                 if response is None or not response.success:
-                    raise RuntimeError(f"~/predict failed: {'no answer' if response is None else response.message}")
+                    raise RuntimeError(
+                        f"~/predict failed: {'no answer' if response is None else response.message}"
+                    )
                 rt.append(seconds)
                 t = time.perf_counter()
                 p.predict(state, poses)
                 own.append(time.perf_counter() - t)
             ms = lambda xs, q: f"{np.percentile(xs, q) * 1000:.1f}"  # noqa: E731
-            rows.append((f"~/predict round trip, {n} pose(s), p50 / p95", f"{ms(rt, 50)} / {ms(rt, 95)} ms", "-"))
-            rows.append((f"predictor alone, {n} pose(s), p50 / p95", f"{ms(own, 50)} / {ms(own, 95)} ms", "-"))
+            rows.append(
+                (f"~/predict round trip, {n} pose(s), p50 / p95", f"{ms(rt, 50)} / {ms(rt, 95)} ms", "-")
+            )
+            rows.append(
+                (f"predictor alone, {n} pose(s), p50 / p95", f"{ms(own, 50)} / {ms(own, 95)} ms", "-")
+            )
     table(f"Node over DDS, method {method} (the installed node, 2048-point clouds)", rows)
 
 
@@ -190,8 +228,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=10_000)
     p.add_argument("--rate", type=float, default=30.0, help="clouds per second")
     p.add_argument("--methods", nargs="*", choices=METHODS, default=list(METHODS))
-    p.add_argument("--only", choices=["round-trips", "stream", "largest"], nargs="*",
-                   default=["round-trips", "stream", "largest"])
+    p.add_argument(
+        "--only",
+        choices=["round-trips", "stream", "largest"],
+        nargs="*",
+        default=["round-trips", "stream", "largest"],
+    )
     args = p.parse_args(argv)
     if args.frames < 1 or args.rate <= 0:
         print("partmotion-node-bench: error: --frames and --rate must be positive", file=sys.stderr)
@@ -201,24 +243,41 @@ def main(argv: list[str] | None = None) -> int:
             for method in args.methods:
                 round_trips(method)
         if "stream" in args.only:
-            print("| method | frames | s | RSS at 1 min | RSS at end | growth | predict p50 / p99 | answers | refused | "
-                  "encodes | discarded | encode errors | dropped bad / unsynced |")
+            print(
+                "| method | frames | s | RSS at 1 min | RSS at end | growth | predict p50 / p99 | answers "
+                "| refused | "
+                "encodes | discarded | encode errors | dropped bad / unsynced |"
+            )
             print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
             for method in args.methods:
                 r = soak(method, args.frames, args.rate)
                 first = r["rss_1min"]
                 growth = "-" if first is None else f"{100 * (r['rss_end'] - first) / first:+.1f} %"
-                lat = "-" if r["predict_p50"] is None else f"{r['predict_p50']:.1f} / {r['predict_p99']:.1f} ms"
-                print(f"| {method} | {r['frames']} | {r['seconds']:.0f} | {'-' if first is None else f'{first:.0f} MB'} | "
-                      f"{r['rss_end']:.0f} MB | {growth} | {lat} | {r['answers']} | {r['refused']} | {r['encodes']} | "
-                      f"{r['encodes discarded']} | {r['encode errors']} | {r['dropped bad']} / {r['dropped unsynced']} |",
-                      flush=True)
+                lat = (
+                    "-" if r["predict_p50"] is None else f"{r['predict_p50']:.1f} / {r['predict_p99']:.1f} ms"
+                )
+                print(
+                    f"| {method} | {r['frames']} | {r['seconds']:.0f} | "
+                    f"{'-' if first is None else f'{first:.0f} MB'} | "
+                    f"{r['rss_end']:.0f} MB | {growth} | {lat} | {r['answers']} | {r['refused']} | "
+                    f"{r['encodes']} | "
+                    f"{r['encodes discarded']} | {r['encode errors']} | {r['dropped bad']} / "
+                    f"{r['dropped unsynced']} |",
+                    flush=True,
+                )
         if "largest" in args.only:
-            print("\n| method | clouds in | thinned | answer | s | RSS idle | peak RSS |\n| --- | --- | --- | --- | --- | --- | --- |")
+            print(
+                "\n| method | clouds in | thinned | answer | s | RSS idle | peak RSS |\n| --- | --- | --- "
+                "| --- | --- | --- | --- |"
+            )
             for method in args.methods:
                 r = largest(method)
-                print(f"| {method} | 2 x {2 * MAX_POINTS} points | {r['thinned']} | {r['points']} points ({r['message']}) | "
-                      f"{r['seconds']:.1f} | {r['idle']:.0f} MB | {r['peak']:.0f} MB |", flush=True)
+                print(
+                    f"| {method} | 2 x {2 * MAX_POINTS} points | {r['thinned']} | {r['points']} points "
+                    f"({r['message']}) | "
+                    f"{r['seconds']:.1f} | {r['idle']:.0f} MB | {r['peak']:.0f} MB |",
+                    flush=True,
+                )
     except (RuntimeError, FileNotFoundError) as e:
         print(f"partmotion-node-bench: error: {e}", file=sys.stderr)
         return 1

@@ -7,6 +7,7 @@ of inputs, predictions and ground truth, and a PNG of the joints (the node's mar
 cloud beside the truth); prints the end-point error and EMD beside the identity baseline's, and
 the joints' errors.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,10 +29,10 @@ from sensor_msgs.msg import JointState, PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from partmotion.srv import GetArticulation, PredictCloud
-from partmotion_core.articulation import PRISMATIC
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.render import articulation_sheet, prediction_sheet
+from partmotion_core.fit.articulation import PRISMATIC
 from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
 from partmotion_core.predictor import DEFAULT_METHOD, METHODS
 from partmotion_ros.articulation_msgs import SWEEP_STEPS, far_corner
@@ -50,8 +51,17 @@ def spin_until(executor, predicate, timeout: float) -> bool:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-demo", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("out/demo"))
-    p.add_argument("--node", default=str(Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"))
-    p.add_argument("--category", default="laptop", help="a procedural category (the learned model is best on laptop, stapler, scissors)")
+    p.add_argument(
+        "--node",
+        default=str(
+            Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
+        ),
+    )
+    p.add_argument(
+        "--category",
+        default="laptop",
+        help="a procedural category (the learned model is best on laptop, stapler, scissors)",
+    )
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help="the node's method")
     args = p.parse_args(argv)
@@ -73,26 +83,38 @@ def main(argv: list[str] | None = None) -> int:
     names = [j.name for j in obj.movable_joints]
 
     node_args = ["--ros-args", "-p", f"method:={args.method}"]
-    node_proc = subprocess.Popen([args.node, *node_args], env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    node_proc = subprocess.Popen(
+        [args.node, *node_args],
+        env=dict(os.environ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     rclpy.init()
     node = Node("partmotion_demo")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     status = {}
-    node.create_subscription(DiagnosticArray, "/partmotion_node/status",
-                             lambda m: status.update({v.key: v.value for v in m.status[0].values}), 10)
+    node.create_subscription(
+        DiagnosticArray,
+        "/partmotion_node/status",
+        lambda m: status.update({v.key: v.value for v in m.status[0].values}),
+        10,
+    )
     cloud_pub = node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
     joint_pub = node.create_publisher(JointState, "joint_states", 10)
     client = node.create_client(PredictCloud, "/partmotion_node/predict")
     joints_client = node.create_client(GetArticulation, "/partmotion_node/articulation")
     markers: list[MarkerArray] = []
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    latched = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
     node.create_subscription(MarkerArray, "/partmotion_node/articulation_markers", markers.append, latched)
     try:
         if not client.wait_for_service(timeout_sec=60):
             raise RuntimeError("partmotion_node did not come up")
         spin_until(executor, lambda: cloud_pub.get_subscription_count() > 0, 20)
-        for k, (frame, q) in enumerate(zip(frames, poses)):
+        for frame, q in zip(frames, poses):
             stamp = node.get_clock().now().to_msg()
             js = JointState(name=names, position=[float(v) for v in q])
             js.header.stamp = stamp
@@ -102,7 +124,9 @@ def main(argv: list[str] | None = None) -> int:
             spin_until(executor, lambda: False, 0.2)
         if not spin_until(executor, lambda: status.get("pair ready") == "True", 60):
             raise RuntimeError(f"no frame pair became ready (status: {status})")
-        future = client.call_async(PredictCloud.Request(joint_names=names, positions=np.concatenate(queries).tolist()))
+        future = client.call_async(
+            PredictCloud.Request(joint_names=names, positions=np.concatenate(queries).tolist())
+        )
         if not spin_until(executor, future.done, 60):
             raise RuntimeError("~/predict did not answer")
         response = future.result()
@@ -129,27 +153,40 @@ def main(argv: list[str] | None = None) -> int:
     preds = [read_xyz(c).points.astype(np.float64) for c in response.clouds]
     scale = float(np.ptp(np.concatenate([f.points for f in frames]), axis=0).max())
     moving = obj.link_mover[frames[0].draw.link] >= 0
-    print(f"{obj.name}: frames at {[float(q[0]) for q in poses]} {names}; errors ×100 of the object's extent "
-          f"({scale:.2f} m)\n")
+    print(
+        f"{obj.name}: frames at {[float(q[0]) for q in poses]} {names}; errors ×100 of the object's extent "
+        f"({scale:.2f} m)\n"
+    )
     who = args.method
     print(f"| φ3 | EPE moving ({who}) | EPE moving (identity) | EMD ({who}) | EMD (identity) | EMD floor |")
     print("| --- | --- | --- | --- | --- | --- |")
-    for q, pred, truth, sample, cloud in zip(queries, preds, truths, samples, response.clouds):
+    for q, pred, truth, sample in zip(queries, preds, truths, samples):
         e = lambda a: np.linalg.norm(a - truth, axis=1)[moving].mean() / scale * 100  # noqa: E731
         m = lambda a: emd(a, sample) / scale * 100  # noqa: E731
-        print(f"| {float(q[0]):.2f} | {e(pred):.2f} | {e(frames[0].points):.2f} | {m(pred):.2f} | {m(frames[0].points):.2f} | {m(truth):.2f} |")
+        print(
+            f"| {float(q[0]):.2f} | {e(pred):.2f} | {e(frames[0].points):.2f} | {m(pred):.2f} | "
+            f"{m(frames[0].points):.2f} | {m(truth):.2f} |"
+        )
         trimesh.PointCloud(pred).export(args.out / f"predicted_{float(q[0]):.2f}.ply")
     both = np.concatenate([f.points for f in frames])
     c = (both.min(0) + both.max(0)) / 2
     canon = lambda x: (x - c) / scale  # noqa: E731
     q_n = len(queries)
-    rows = {"points1": np.repeat(canon(frames[0].points)[None], q_n, 0), "points2": np.repeat(canon(frames[1].points)[None], q_n, 0),
-            "labels1": np.repeat(np.where(moving, 0, -1)[None], q_n, 0),
-            "labels2": np.repeat(np.where(obj.link_mover[frames[1].draw.link] >= 0, 0, -1)[None], q_n, 0),
-            "pose1": np.repeat([poses[0]], q_n, 0), "pose2": np.repeat([poses[1]], q_n, 0), "pose3": np.array(queries),
-            "joint_mask": np.ones((q_n, len(names)), bool), "object_id": np.array([obj.name] * q_n),
-            "target1": np.stack([canon(t) for t in truths])}
-    prediction_sheet(rows, {who: np.stack([canon(x) for x in preds])}, args.out / "demo.png", list(range(q_n)))
+    rows = {
+        "points1": np.repeat(canon(frames[0].points)[None], q_n, 0),
+        "points2": np.repeat(canon(frames[1].points)[None], q_n, 0),
+        "labels1": np.repeat(np.where(moving, 0, -1)[None], q_n, 0),
+        "labels2": np.repeat(np.where(obj.link_mover[frames[1].draw.link] >= 0, 0, -1)[None], q_n, 0),
+        "pose1": np.repeat([poses[0]], q_n, 0),
+        "pose2": np.repeat([poses[1]], q_n, 0),
+        "pose3": np.array(queries),
+        "joint_mask": np.ones((q_n, len(names)), bool),
+        "object_id": np.array([obj.name] * q_n),
+        "target1": np.stack([canon(t) for t in truths]),
+    }
+    prediction_sheet(
+        rows, {who: np.stack([canon(x) for x in preds])}, args.out / "demo.png", list(range(q_n))
+    )
     draw_joints(obj, frames[0], poses, placement, joints, markers[-1], who, args.out / "joints.png")
     print(f"\nwrote {len(preds)} predicted clouds (.ply) and pictures to {args.out}/")
     return 0
@@ -164,7 +201,7 @@ def draw_joints(obj, frame, poses, placement, joints, markers: MarkerArray, who:
     axes, pivots = obj.joint_frames(poses[0])
     axes, pivots = axes @ placement[:3, :3].T, pivots @ placement[:3, :3].T + placement[:3, 3]
     extent = float(np.ptp(points, axis=0).max())
-    print(f"\n| joint | type | axis error ° | pivot to true axis (×100 of extent) | part IoU | rate |")
+    print("\n| joint | type | axis error ° | pivot to true axis (×100 of extent) | part IoU | rate |")
     print("| --- | --- | --- | --- | --- | --- |")
     names = [j.name for j in obj.movable_joints]
     truth = []
@@ -172,9 +209,11 @@ def draw_joints(obj, frame, poses, placement, joints, markers: MarkerArray, who:
         k = names.index(jt.name)
         axis = np.array([jt.axis.x, jt.axis.y, jt.axis.z])
         pivot = np.array([jt.pivot.x, jt.pivot.y, jt.pivot.z])
-        print(f"| {jt.name} | {jt.type} | {axis_error_deg(axis, axes[k]):.2f} | "
-              f"{100 * line_distance(pivot, pivots[k], axes[k]) / extent:.2f} | "
-              f"{part_iou(estimated == k + 1, true_labels == k + 1):.3f} | {jt.rate:.3f} |")
+        print(
+            f"| {jt.name} | {jt.type} | {axis_error_deg(axis, axes[k]):.2f} | "
+            f"{100 * line_distance(pivot, pivots[k], axes[k]) / extent:.2f} | "
+            f"{part_iou(estimated == k + 1, true_labels == k + 1):.3f} | {jt.rate:.3f} |"
+        )
     for k, name in enumerate(names):
         part = points[true_labels == k + 1]
         if not len(part):
@@ -185,7 +224,9 @@ def draw_joints(obj, frame, poses, placement, joints, markers: MarkerArray, who:
         # over the node's range: the observed one and as much again either side (max_extrapolation 1)
         reach = abs(poses[1][k] - poses[0][k])
         sweep = []
-        for q in np.linspace(min(poses[0][k], poses[1][k]) - reach, max(poses[0][k], poses[1][k]) + reach, SWEEP_STEPS):
+        for q in np.linspace(
+            min(poses[0][k], poses[1][k]) - reach, max(poses[0][k], poses[1][k]) + reach, SWEEP_STEPS
+        ):
             pose = np.array(poses[0], float)
             pose[k] = q
             sweep.append(moved_positions(obj, frame, poses[0], pose, placement)[corner])
@@ -200,9 +241,14 @@ def draw_joints(obj, frame, poses, placement, joints, markers: MarkerArray, who:
         elif m.type == Marker.LINE_STRIP:
             drawn.append((line, "sweep", ""))
         elif m.type == Marker.TEXT_VIEW_FACING:
-            drawn.append((np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z]]), "text", m.text))
-    articulation_sheet(points, [(f"{who}: ~/articulation_markers, ~/segmentation", estimated, drawn),
-                                ("truth", true_labels, truth)], out)
+            drawn.append(
+                (np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z]]), "text", m.text)
+            )
+    articulation_sheet(
+        points,
+        [(f"{who}: ~/articulation_markers, ~/segmentation", estimated, drawn), ("truth", true_labels, truth)],
+        out,
+    )
 
 
 if __name__ == "__main__":

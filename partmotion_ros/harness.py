@@ -1,6 +1,7 @@
 """What the tests, benchmarks and soak share to drive a node: an rclpy context spinning in a
 thread of its own, the installed executable as a child process, that process's memory, and a
 poll with a timeout."""
+
 from __future__ import annotations
 
 import os
@@ -8,9 +9,10 @@ import signal
 import subprocess
 import threading
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Callable, Iterator
+from typing import IO
 
 import rclpy
 from rclpy.context import Context
@@ -42,8 +44,9 @@ def spinning() -> Iterator[tuple[Context, MultiThreadedExecutor]]:
 
 
 @contextmanager
-def installed_node(name: str, parameters: dict[str, object] | None = None,
-                   log: IO | None = None) -> Iterator[subprocess.Popen]:
+def installed_node(
+    name: str, parameters: dict[str, object] | None = None, log: IO | None = None
+) -> Iterator[subprocess.Popen]:
     """The installed node as a child process named `name` (parameters as -p name:=value), its
     output to log (default: discarded). On leaving, SIGINT, then a kill after 20 s; the
     process's returncode is then set."""

@@ -8,6 +8,7 @@ known: on a busy machine a cloud's own joint state often comes after it), or whe
 PENDING_CLOUDS clouds wait. A live node and an offline replay of a bag feed messages in the same
 order through this class, so they pair the same frames.
 """
+
 from __future__ import annotations
 
 from collections import Counter, deque
@@ -20,7 +21,6 @@ from partmotion_core.predictor import MAX_JOINT_POSITION, MIN_POINTS
 from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer
 from partmotion_ros.pointcloud2 import CloudFormatError, read_xyz
 
-
 # Defaults of the node's parameters, shared with the offline replay. The pair is renewed with the
 # newest frame as the part moves on, so min_pose_delta only gates the first pair: small enough for
 # a drawer's first centimetres (metres) as for a door's first degrees (radians).
@@ -28,6 +28,7 @@ SYNC_TOLERANCE = 0.05  # s
 MIN_POSE_DELTA = 0.05  # joint units
 MAX_POINTS = 100_000  # per cloud; more are thinned evenly (64 answers of this size stay under 0.3 GB)
 MAX_RANGE = 20.0  # m from the sensor: farther points are no object a robot is about to open
+MAX_EXTRAPOLATION = 1.0  # queries up to this many |φ2 - φ1| outside the observed poses are answered
 PENDING_CLOUDS = 8  # clouds that may wait for a later joint state (a quarter second of a 30 Hz camera)
 
 
@@ -55,17 +56,28 @@ class FrameIntake:
     max_points, max_range, max_position: the bounds above (the node's parameters of those names).
     """
 
-    def __init__(self, sync_tolerance: float, min_pose_delta: float, joint_names: list[str] | None = None,
-                 target_frame: str = "", crop: tuple[np.ndarray, np.ndarray] | None = None,
-                 max_points: int = MAX_POINTS, max_range: float = MAX_RANGE, max_position: float = MAX_JOINT_POSITION):
+    def __init__(
+        self,
+        sync_tolerance: float,
+        min_pose_delta: float,
+        joint_names: list[str] | None = None,
+        target_frame: str = "",
+        crop: tuple[np.ndarray, np.ndarray] | None = None,
+        max_points: int = MAX_POINTS,
+        max_range: float = MAX_RANGE,
+        max_position: float = MAX_JOINT_POSITION,
+    ):
         self.pairer = JointPairer(sync_tolerance, joint_names or None, max_position=max_position)
         self.buffer = TwoFrameBuffer(min_pose_delta)
         self.target_frame = target_frame
         self.crop = crop
         self.max_points, self.max_range = max_points, max_range
-        self.counts: Counter[str] = Counter(clouds=0, dropped_unsynced=0, dropped_bad=0, clouds_thinned=0,
-                                            points_out_of_range=0)
-        self._pending: deque[tuple[int, str, np.ndarray]] = deque()  # (stamp, frame id, points), arrival order
+        self.counts: Counter[str] = Counter(
+            clouds=0, dropped_unsynced=0, dropped_bad=0, clouds_thinned=0, points_out_of_range=0
+        )
+        self._pending: deque[tuple[int, str, np.ndarray]] = (
+            deque()
+        )  # (stamp, frame id, points), arrival order
 
     def joint_state(self, msg: JointState) -> tuple[Frame, Frame] | None:
         """Record a joint state; the new pair when a waiting cloud, paired now, completes or renews
@@ -86,13 +98,15 @@ class FrameIntake:
         if self.crop is not None:
             lo, hi = self.crop
             points = points[np.all((points >= lo) & (points <= hi), axis=1)]
-        near = np.einsum("ij,ij->i", points, points, dtype=np.float64) <= self.max_range ** 2
+        near = np.einsum("ij,ij->i", points, points, dtype=np.float64) <= self.max_range**2
         if not near.all():
             self.counts["points_out_of_range"] += int((~near).sum())
             points = points[near]
         if len(points) < MIN_POINTS:
-            raise CloudDropped(f"{len(points)} finite points within max_range {self.max_range:g} m (and the crop box), "
-                               f"fewer than {MIN_POINTS}")
+            raise CloudDropped(
+                f"{len(points)} finite points within max_range {self.max_range:g} m (and the crop box), "
+                f"fewer than {MIN_POINTS}"
+            )
         if len(points) > self.max_points:
             self.counts["clouds_thinned"] += 1
             points = points[np.linspace(0, len(points) - 1, self.max_points).astype(np.int64)]

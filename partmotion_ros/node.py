@@ -10,6 +10,7 @@ joints found at the encode, which also go out once per pair on ~/articulation_ma
 `min_pose_delta` between the two frames (the other doors of a cabinet when one opens) are held:
 the pair is encoded on the joints that moved, and a query must keep the held ones where they were.
 """
+
 from __future__ import annotations
 
 import queue
@@ -20,7 +21,13 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -29,12 +36,27 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from partmotion.srv import GetArticulation, PredictCloud
-from partmotion_ros.articulation_msgs import SWEEP_STEPS, articulation_markers, far_corner, joint_msgs, segmentation_cloud
+from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.predictor import DEFAULT_METHOD, AnyPredictor, FitState, PairState, load_predictor
-from partmotion_core.refine import RefineConfig
-from partmotion_ros.intake import (MAX_JOINT_POSITION, MAX_POINTS, MAX_RANGE, MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped,
-                                   FrameIntake, stamp_msg)
-from partmotion_ros.pairing import Frame, held_joint_error, moved_joints
+from partmotion_ros.articulation_msgs import (
+    SWEEP_STEPS,
+    articulation_markers,
+    far_corner,
+    joint_msgs,
+    segmentation_cloud,
+)
+from partmotion_ros.intake import (
+    MAX_EXTRAPOLATION,
+    MAX_JOINT_POSITION,
+    MAX_POINTS,
+    MAX_RANGE,
+    MIN_POSE_DELTA,
+    SYNC_TOLERANCE,
+    CloudDropped,
+    FrameIntake,
+    stamp_msg,
+)
+from partmotion_ros.pairing import Frame, check_queries, moved_joints
 from partmotion_ros.pointcloud2 import create_cloud
 
 
@@ -45,38 +67,110 @@ class StartupError(RuntimeError):
 class PartMotionNode(Node):
     def __init__(self, **kwargs):
         super().__init__("partmotion_node", **kwargs)
-        d = self._declare
-        d("method", DEFAULT_METHOD, "hybrid: the learned model's screws finished by the articulation fit; screw-fit: "
-          "the classical axis search finished by the same fit (no learning); model: the learned model alone "
-          "(the fits take joints in radians and metres)")
-        d("model_path", "", "checkpoint to load; empty: the shipped default model")
-        d("device", "cpu", "cpu, cuda or auto")
-        d("refine_steps", 0, "model only: fit a copy of the decoder to each pair's second frame in this many steps "
-          "(30 cost about four encodes); 0: off", integer_range=(0, 10_000))
-        d("num_points", 0, "points per predicted cloud (a subset of the first frame); 0: all of them", integer_range=(0, 10_000_000))
-        d("min_pose_delta", MIN_POSE_DELTA, "least joint change (joint units) between the two frames of a pair", float_range=(1e-6, 1e3))
-        d("sync_tolerance", SYNC_TOLERANCE, "largest time gap (s) between a cloud and its joint state", float_range=(0.0, 10.0))
-        d("joint_names", [""], "joints that make up the part pose; empty: all joints of the first JointState")
-        d("prismatic_joints", [""], "names of joints measured in metres (others are radians)")
-        d("cloud_topic", "points", "PointCloud2 input topic")
-        d("joint_state_topic", "joint_states", "JointState input topic")
-        d("publish_predictions", True, "publish the latest prediction on ~/predicted_points")
-        d("target_frame", "", "if set, clouds in any other frame are dropped (no tf lookup: the node works in the cloud's frame)")
-        d("crop_min", [0.0], "crop box lower corner x, y, z in the cloud frame; one value: no crop")
-        d("crop_max", [0.0], "crop box upper corner x, y, z in the cloud frame; one value: no crop")
-        d("max_extrapolation", 1.0, "refuse targets farther outside the pair's poses than this many times |φ2 - φ1|", float_range=(0.0, 100.0))
-        d("max_queries", 64, "most target poses one ~/predict request may ask for (each answer is a whole cloud)",
-          integer_range=(1, 10_000))
-        d("max_response_points", 2_000_000, "most points one ~/predict answer may hold in all (queries x points per cloud)",
-          integer_range=(1_000, 100_000_000))
-        d("max_points", MAX_POINTS, "points per input cloud; larger clouds are thinned evenly to this many (bounds the "
-          "work per pair and the size of every answer)", integer_range=(64, 10_000_000))
-        d("max_range", MAX_RANGE, "points farther than this from the sensor (m) are dropped and counted", float_range=(0.01, 1e4))
-        d("fit_time_budget", 10.0, "seconds the articulation fit may take per pair (hybrid, screw-fit); past it the fit "
-          "stops with the best motion so far and the status says so", float_range=(0.1, 600.0))
-        d("max_joint_position", MAX_JOINT_POSITION, "joint states with a position beyond ± this (rad or m) are refused "
-          "(at most the Predictor's own bound)", float_range=(1e-3, MAX_JOINT_POSITION))
+        param = self._declare
+        param(
+            "method",
+            DEFAULT_METHOD,
+            "hybrid: the learned model's screws finished by the articulation fit; screw-fit: "
+            "the classical axis search finished by the same fit (no learning); model: the learned model "
+            "alone "
+            "(the fits take joints in radians and metres)",
+            read_only=True,
+        )
+        param("model_path", "", "checkpoint to load; empty: the shipped default model", read_only=True)
+        param("device", "cpu", "cpu, cuda or auto", read_only=True)
+        param(
+            "refine_steps",
+            0,
+            "model only: fit a copy of the decoder to each pair's second frame in this many steps "
+            "(30 cost about four encodes); 0: off",
+            integer_range=(0, 10_000),
+            read_only=True,
+        )
+        param(
+            "num_points",
+            0,
+            "points per predicted cloud (a subset of the first frame); 0: all of them",
+            integer_range=(0, 10_000_000),
+        )
+        param(
+            "min_pose_delta",
+            MIN_POSE_DELTA,
+            "least joint change (joint units) between the two frames of a pair",
+            float_range=(1e-6, 1e3),
+        )
+        param(
+            "sync_tolerance",
+            SYNC_TOLERANCE,
+            "largest time gap (s) between a cloud and its joint state",
+            float_range=(0.0, 10.0),
+        )
+        param(
+            "joint_names",
+            [""],
+            "joints that make up the part pose; empty: all joints of the first JointState",
+            read_only=True,
+        )
+        param("prismatic_joints", [""], "names of joints measured in metres (others are radians)")
+        param("cloud_topic", "points", "PointCloud2 input topic", read_only=True)
+        param("joint_state_topic", "joint_states", "JointState input topic", read_only=True)
+        param("publish_predictions", True, "publish the latest prediction on ~/predicted_points")
+        param(
+            "target_frame",
+            "",
+            "if set, clouds in any other frame are dropped (no tf lookup: the node works in the cloud's "
+            "frame)",
+        )
+        param("crop_min", [0.0], "crop box lower corner x, y, z in the cloud frame; one value: no crop")
+        param("crop_max", [0.0], "crop box upper corner x, y, z in the cloud frame; one value: no crop")
+        param(
+            "max_extrapolation",
+            MAX_EXTRAPOLATION,
+            "refuse targets farther outside the pair's poses than this many times |φ2 - φ1|",
+            float_range=(0.0, 100.0),
+        )
+        param(
+            "max_queries",
+            64,
+            "most target poses one ~/predict request may ask for (each answer is a whole cloud)",
+            integer_range=(1, 10_000),
+        )
+        param(
+            "max_response_points",
+            2_000_000,
+            "most points one ~/predict answer may hold in all (queries x points per cloud)",
+            integer_range=(1_000, 100_000_000),
+        )
+        param(
+            "max_points",
+            MAX_POINTS,
+            "points per input cloud; larger clouds are thinned evenly to this many (bounds the "
+            "work per pair and the size of every answer)",
+            integer_range=(64, 10_000_000),
+        )
+        param(
+            "max_range",
+            MAX_RANGE,
+            "points farther than this from the sensor (m) are dropped and counted",
+            float_range=(0.01, 1e4),
+        )
+        param(
+            "fit_time_budget",
+            10.0,
+            "seconds the articulation fit may take per pair (hybrid, screw-fit); past it the fit "
+            "stops with the best motion so far and the status says so",
+            float_range=(0.1, 600.0),
+            read_only=True,
+        )
+        param(
+            "max_joint_position",
+            MAX_JOINT_POSITION,
+            "joint states with a position beyond ± this (rad or m) are refused "
+            "(at most the Predictor's own bound)",
+            float_range=(1e-3, MAX_JOINT_POSITION),
+        )
         self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
 
         self._lock = threading.Lock()
         names = [n for n in self.get_parameter("joint_names").value if n]
@@ -84,10 +178,16 @@ class PartMotionNode(Node):
             crop = self._crop(self.get_parameter("crop_min").value, self.get_parameter("crop_max").value)
         except ValueError as e:
             raise StartupError(f"cannot start: {e}") from None
-        self.intake = FrameIntake(self.get_parameter("sync_tolerance").value, self.get_parameter("min_pose_delta").value,
-                                  names, self.get_parameter("target_frame").value, crop,
-                                  self.get_parameter("max_points").value, self.get_parameter("max_range").value,
-                                  self.get_parameter("max_joint_position").value)
+        self.intake = FrameIntake(
+            self.get_parameter("sync_tolerance").value,
+            self.get_parameter("min_pose_delta").value,
+            names,
+            self.get_parameter("target_frame").value,
+            crop,
+            self.get_parameter("max_points").value,
+            self.get_parameter("max_range").value,
+            self.get_parameter("max_joint_position").value,
+        )
         self.state: PairState | FitState | None = None
         self.state_pair: tuple[Frame, Frame] | None = None
         self.state_moved: np.ndarray | None = None  # per observed joint: did it move between the frames
@@ -104,9 +204,12 @@ class PartMotionNode(Node):
                 raise ValueError("refine_steps is for method 'model' only")
             path = self.get_parameter("model_path").value or None
             self.predictor: AnyPredictor = load_predictor(
-                method, None if method == "screw-fit" else path, device=self.get_parameter("device").value,
+                method,
+                None if method == "screw-fit" else path,
+                device=self.get_parameter("device").value,
                 refine=RefineConfig(steps=steps) if steps else None,
-                time_budget=None if method == "model" else self.get_parameter("fit_time_budget").value)
+                time_budget=None if method == "model" else self.get_parameter("fit_time_budget").value,
+            )
         except (ValueError, FileNotFoundError) as e:
             # Fail fast: a node that can never predict must not look alive to a launch system.
             raise StartupError(f"cannot start: {e}") from None
@@ -118,7 +221,9 @@ class PartMotionNode(Node):
 
         self.pred_pub = self.create_publisher(PointCloud2, "~/predicted_points", 1)
         # Once per pair, latched: RViz or a planner that starts later still gets the current joints.
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         self.markers_pub = self.create_publisher(MarkerArray, "~/articulation_markers", latched)
         self.segmentation_pub = self.create_publisher(PointCloud2, "~/segmentation", latched)
         self.status_pub = self.create_publisher(DiagnosticArray, "~/status", 10)
@@ -128,26 +233,38 @@ class PartMotionNode(Node):
         self._worker.start()
         # Every callback is short (the encode runs in the worker), so one executor thread serves them
         # all, in arrival order; see main() for why it is not a MultiThreadedExecutor.
-        self.create_subscription(PointCloud2, self.get_parameter("cloud_topic").value, self._on_cloud,
-                                 qos_profile_sensor_data)
-        self.create_subscription(JointState, self.get_parameter("joint_state_topic").value, self._on_joints, 50)
+        self.create_subscription(
+            PointCloud2, self.get_parameter("cloud_topic").value, self._on_cloud, qos_profile_sensor_data
+        )
+        self.create_subscription(
+            JointState, self.get_parameter("joint_state_topic").value, self._on_joints, 50
+        )
         self.create_timer(1.0, self.publish_status)
         # The services last: a client that finds them finds the whole node.
         # A deep request queue: the default (10) drops requests when many clients call at once.
-        service_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        service_qos = QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST
+        )
         self.create_service(PredictCloud, "~/predict", self._on_predict, qos_profile=service_qos)
         self.create_service(GetArticulation, "~/articulation", self._on_articulation)
         self.create_service(Trigger, "~/reset", self._on_reset)
 
     # -- parameters ---------------------------------------------------------------------------
-    def _declare(self, name, default, description, float_range=None, integer_range=None):
-        desc = ParameterDescriptor(description=description)
+    def _declare(self, name, default, description, float_range=None, integer_range=None, read_only=False):
+        """read_only: read at start-up (the model, the topics); rclpy refuses any later change."""
+        desc = ParameterDescriptor(description=description, read_only=read_only)
         if float_range:
-            desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]))]
+            desc.floating_point_range = [
+                FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]))
+            ]
         if integer_range:
             desc.integer_range = [IntegerRange(from_value=integer_range[0], to_value=integer_range[1])]
         if isinstance(default, list):
-            desc.type = ParameterType.PARAMETER_STRING_ARRAY if isinstance(default[0], str) else ParameterType.PARAMETER_DOUBLE_ARRAY
+            desc.type = (
+                ParameterType.PARAMETER_STRING_ARRAY
+                if isinstance(default[0], str)
+                else ParameterType.PARAMETER_DOUBLE_ARRAY
+            )
         self.declare_parameter(name, default, desc)
 
     @staticmethod
@@ -170,18 +287,17 @@ class PartMotionNode(Node):
         values = {p.name: p.value for p in params}
         if "crop_min" in values or "crop_max" in values:
             try:
-                self._crop(values.get("crop_min", self.get_parameter("crop_min").value),
-                           values.get("crop_max", self.get_parameter("crop_max").value))
+                self._crop(
+                    values.get("crop_min", self.get_parameter("crop_min").value),
+                    values.get("crop_max", self.get_parameter("crop_max").value),
+                )
             except ValueError as e:
                 return SetParametersResult(successful=False, reason=str(e))
-        for p in params:
-            if p.name == "device" and p.value not in ("cpu", "cuda", "auto"):
-                return SetParametersResult(successful=False, reason="device must be cpu, cuda or auto")
-            if p.name in ("method", "model_path", "device", "refine_steps", "fit_time_budget", "cloud_topic", "joint_state_topic",
-                          "joint_names"):
-                if self.get_parameter(p.name).value != p.value:
-                    return SetParametersResult(successful=False, reason=f"{p.name} is read at start-up; restart the node to change it")
-        # All checks passed: apply the values the intake reads on every message.
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params) -> None:
+        """After a change passed the checks: the values the intake reads on every message."""
+        values = {p.name: p.value for p in params}
         with self._lock:
             if "min_pose_delta" in values:
                 self.intake.buffer.min_pose_delta = float(values["min_pose_delta"])
@@ -196,9 +312,9 @@ class PartMotionNode(Node):
             if "max_joint_position" in values:
                 self.intake.pairer.max_position = float(values["max_joint_position"])
             if "crop_min" in values or "crop_max" in values:
-                self.intake.crop = self._crop(values.get("crop_min", self.get_parameter("crop_min").value),
-                                              values.get("crop_max", self.get_parameter("crop_max").value))
-        return SetParametersResult(successful=True)
+                self.intake.crop = self._crop(
+                    self.get_parameter("crop_min").value, self.get_parameter("crop_max").value
+                )
 
     # -- inputs -------------------------------------------------------------------------------
     def _on_joints(self, msg: JointState) -> None:
@@ -237,15 +353,22 @@ class PartMotionNode(Node):
             pair, generation = job
             first, second = pair
             names = self.intake.pairer.joint_names or []
-            prismatic = np.array([n in set(self.get_parameter("prismatic_joints").value) for n in names], dtype=bool)
+            prismatic = np.array(
+                [n in set(self.get_parameter("prismatic_joints").value) for n in names], dtype=bool
+            )
             # the pairer guarantees that one joint moved by min_pose_delta; the others are held, with
             # this bound kept beside the state, so a later change of the parameter cannot move it
             bound = self.intake.buffer.min_pose_delta
             moved = moved_joints(first, second, bound)
             t = time.perf_counter()
             try:
-                state = self.predictor.encode(first.points, first.pose[moved], second.points, second.pose[moved],
-                                              prismatic=prismatic[moved] if len(prismatic) == len(moved) else None)
+                state = self.predictor.encode(
+                    first.points,
+                    first.pose[moved],
+                    second.points,
+                    second.pose[moved],
+                    prismatic=prismatic[moved] if len(prismatic) == len(moved) else None,
+                )
                 ms = (time.perf_counter() - t) * 1000
                 joints = self._joints(state, pair, moved, [n for n, m in zip(names, moved) if m])
             except Exception as e:  # a failed encode must not kill the worker
@@ -287,12 +410,17 @@ class PartMotionNode(Node):
             corner = far_corner(state.cloud1, jm.labels == jm.joint + 1, jm.type, jm.axis, jm.pivot)
             if corner is not None:
                 poses = np.repeat(a[None], SWEEP_STEPS, axis=0)
-                poses[:, jm.joint] = np.linspace(lo[jm.joint] - reach[jm.joint], hi[jm.joint] + reach[jm.joint], SWEEP_STEPS)
+                poses[:, jm.joint] = np.linspace(
+                    lo[jm.joint] - reach[jm.joint], hi[jm.joint] + reach[jm.joint], SWEEP_STEPS
+                )
                 sweeps[jm.joint] = self.predictor.predict(state, poses)[:, corner]
         stamp = stamp_msg(first.stamp_ns)
         labels = found[0].labels if found else np.zeros(len(state.cloud1), int)
-        return (joint_msgs(found, names), segmentation_cloud(state.cloud1, labels, first.frame_id, stamp),
-                articulation_markers(found, names, state.cloud1, sweeps, first.frame_id, stamp))
+        return (
+            joint_msgs(found, names),
+            segmentation_cloud(state.cloud1, labels, first.frame_id, stamp),
+            articulation_markers(found, names, state.cloud1, sweeps, first.frame_id, stamp),
+        )
 
     # -- services -----------------------------------------------------------------------------
     def _on_reset(self, request, response):
@@ -320,7 +448,9 @@ class PartMotionNode(Node):
             names = list(self.intake.pairer.joint_names or [])
         if pair is None or joints is None:
             response.success = False
-            response.message = "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
+            response.message = (
+                "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
+            )
             return response
         first, second = pair
         response.joints, response.segmentation = joints[0], joints[1]
@@ -329,7 +459,9 @@ class PartMotionNode(Node):
         response.first_positions, response.second_positions = first.pose.tolist(), second.pose.tolist()
         response.success = True
         held = [n for n, m in zip(names, moved) if not m]
-        response.message = f"{len(response.joints)} moving joint(s)" + (f"; held still: {', '.join(held)}" if held else "")
+        response.message = f"{len(response.joints)} moving joint(s)" + (
+            f"; held still: {', '.join(held)}" if held else ""
+        )
         fell = [j.name for j in response.joints if j.fallback]
         if fell:
             response.message += f"; the fit fell back for {', '.join(fell)}"
@@ -341,7 +473,9 @@ class PartMotionNode(Node):
             state, pair, moved, bound = self.state, self.state_pair, self.state_moved, self.state_bound
             names = self.intake.pairer.joint_names
         if state is None or pair is None:
-            response.message = "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
+            response.message = (
+                "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
+            )
             return response
         order = list(request.joint_names) or list(names)
         if sorted(order) != sorted(names) or len(set(order)) != len(order):
@@ -354,44 +488,47 @@ class PartMotionNode(Node):
             return response
         limit = self.get_parameter("max_queries").value
         if values.size // j > limit:
-            response.message = f"{values.size // j} query poses exceed max_queries ({limit}); ask in smaller batches"
+            response.message = (
+                f"{values.size // j} query poses exceed max_queries ({limit}); ask in smaller batches"
+            )
             return response
         poses = values.reshape(-1, j)[:, [order.index(n) for n in names]]
         if not np.isfinite(poses).all():
             response.message = "positions contain NaN or infinite values"
             return response
         first, second = pair
-        held = held_joint_error(poses, first, moved, bound, names)
-        if held is not None:
-            response.message = held
+        outside, refusal = check_queries(
+            poses, first, second, moved, bound, names, self.get_parameter("max_extrapolation").value
+        )
+        if refusal is not None:
+            response.message = refusal
             return response
         poses = poses[:, moved]
-        lo, hi = np.minimum(first.pose[moved], second.pose[moved]), np.maximum(first.pose[moved], second.pose[moved])
-        reach = self.get_parameter("max_extrapolation").value * (hi - lo)
-        outside = (poses < lo - 1e-9) | (poses > hi + 1e-9)
-        too_far = (poses < lo - reach - 1e-9) | (poses > hi + reach + 1e-9)
-        if too_far.any():
-            q = int(np.flatnonzero(too_far.any(axis=1))[0])
-            response.message = (f"query {q} lies farther outside the observed poses [{lo}, {hi}] than "
-                                f"max_extrapolation x |φ2 - φ1|; refused")
-            return response
         n = self.get_parameter("num_points").value
         per_cloud = len(first.points) if n <= 0 else min(n, len(first.points))
         cap = self.get_parameter("max_response_points").value
         if len(poses) * per_cloud > cap:
-            response.message = (f"{len(poses)} queries x {per_cloud} points exceed max_response_points ({cap}); "
-                                "ask for fewer poses or set num_points")
+            response.message = (
+                f"{len(poses)} queries x {per_cloud} points exceed max_response_points ({cap}); "
+                "ask for fewer poses or set num_points"
+            )
             return response
-        clouds = self.predictor.predict(state, poses)  # ValueError when an answer is not finite or out of reach
-        keep = slice(None) if n <= 0 or n >= clouds.shape[1] else np.linspace(0, clouds.shape[1] - 1, n).astype(int)
+        clouds = self.predictor.predict(
+            state, poses
+        )  # ValueError when an answer is not finite or out of reach
+        keep = (
+            slice(None)
+            if n <= 0 or n >= clouds.shape[1]
+            else np.linspace(0, clouds.shape[1] - 1, n).astype(int)
+        )
         stamp = stamp_msg(first.stamp_ns)
         response.clouds = [create_cloud(c[keep].astype(np.float32), first.frame_id, stamp) for c in clouds]
         response.joint_names = list(names)
         response.first_stamp, response.second_stamp = stamp, stamp_msg(second.stamp_ns)
         response.first_positions, response.second_positions = first.pose.tolist(), second.pose.tolist()
-        response.extrapolated = outside.any(axis=1).tolist()
+        response.extrapolated = outside.tolist()
         response.success = True
-        response.message = "ok" if not outside.any() else f"ok; {int(outside.any(axis=1).sum())} query(ies) extrapolated"
+        response.message = "ok" if not outside.any() else f"ok; {int(outside.sum())} query(ies) extrapolated"
         if self.get_parameter("publish_predictions").value:
             self.pred_pub.publish(response.clouds[-1])
         return response
@@ -417,10 +554,13 @@ class PartMotionNode(Node):
                 **{k.replace("_", " "): str(v) for k, v in self.counts.items()},
                 "last error": self.last_error,
             }
-        status = DiagnosticStatus(name="partmotion", hardware_id="partmotion_node",
-                                  level=DiagnosticStatus.OK if ready else DiagnosticStatus.WARN,
-                                  message="pair ready" if ready else "waiting for a frame pair",
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        status = DiagnosticStatus(
+            name="partmotion",
+            hardware_id="partmotion_node",
+            level=DiagnosticStatus.OK if ready else DiagnosticStatus.WARN,
+            message="pair ready" if ready else "waiting for a frame pair",
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.status_pub.publish(msg)
@@ -433,8 +573,10 @@ class PartMotionNode(Node):
         out = {}
         for jm in self.state.articulation.joints:
             name = names[jm.joint] if jm.joint < len(names) else str(jm.joint)
-            out[f"fit {name}"] = (f"{jm.type}, residual {jm.residual:.3f}, {jm.points} points, rate {jm.rate:.2f}"
-                                  + (", FELL BACK" if jm.fallback else ""))
+            out[f"fit {name}"] = (
+                f"{jm.type}, residual {jm.residual:.3f}, {jm.points} points, rate {jm.rate:.2f}"
+                + (", FELL BACK" if jm.fallback else "")
+            )
         if self.state.articulation.notes:
             out["fit notes"] = "; ".join(self.state.articulation.notes)
         return out

@@ -3,6 +3,7 @@
 The node and the offline bag tools use the same classes, so a bag replayed offline pairs its
 frames exactly as the live node does.
 """
+
 from __future__ import annotations
 
 import bisect
@@ -24,8 +25,13 @@ class Frame:
 class JointPairer:
     """Keeps recent joint states; gives the pose nearest in time to a cloud, within a tolerance."""
 
-    def __init__(self, tolerance_s: float, joint_names: list[str] | None = None, history: int = 512,
-                 max_position: float = float("inf")):
+    def __init__(
+        self,
+        tolerance_s: float,
+        joint_names: list[str] | None = None,
+        history: int = 512,
+        max_position: float = float("inf"),
+    ):
         self.tolerance_ns = int(tolerance_s * 1e9)
         self.max_position = max_position  # |φ| beyond this (rad or m) is no joint's position: refused
         self.joint_names = list(joint_names) if joint_names else None  # None: take the first JointState's
@@ -55,8 +61,10 @@ class JointPairer:
         far = np.flatnonzero(np.abs(pose) > self.max_position)
         if far.size:
             k = int(far[0])
-            raise ValueError(f"joint state position of {self.joint_names[k]}, {pose[k]:g}, is beyond the plausible "
-                             f"±{self.max_position:g} (max_joint_position)")
+            raise ValueError(
+                f"joint state position of {self.joint_names[k]}, {pose[k]:g}, is beyond the plausible "
+                f"±{self.max_position:g} (max_joint_position)"
+            )
         k = bisect.bisect(self._stamps, stamp_ns)  # sorted even if messages arrive out of order
         self._stamps.insert(k, stamp_ns)
         self._poses.insert(k, pose)
@@ -122,13 +130,47 @@ def moved_joints(first: Frame, second: Frame, min_pose_delta: float) -> np.ndarr
     return np.abs(second.pose - first.pose) >= min_pose_delta
 
 
-def held_joint_error(poses: np.ndarray, first: Frame, moved: np.ndarray, min_pose_delta: float,
-                     names: list[str]) -> str | None:
+def held_joint_error(
+    poses: np.ndarray, first: Frame, moved: np.ndarray, min_pose_delta: float, names: list[str]
+) -> str | None:
     """A sentence naming the held joints if any query (K, J) moves one farther than min_pose_delta
     (the bound the pair was split with) from where the first frame saw it; None if none does."""
     held = ~moved
     if not (np.abs(poses[:, held] - first.pose[held]) > min_pose_delta).any():
         return None
     still = [n for n, h in zip(names, held) if h]
-    return (f"joint(s) {', '.join(still)} did not move between the two frames, so their motion cannot "
-            f"be predicted; query them at their observed positions {first.pose[held].round(4).tolist()}")
+    return (
+        f"joint(s) {', '.join(still)} did not move between the two frames, so their motion cannot "
+        f"be predicted; query them at their observed positions {first.pose[held].round(4).tolist()}"
+    )
+
+
+def check_queries(
+    poses: np.ndarray,
+    first: Frame,
+    second: Frame,
+    moved: np.ndarray,
+    min_pose_delta: float,
+    names: list[str],
+    max_extrapolation: float,
+) -> tuple[np.ndarray, str | None]:
+    """Target poses (Q, J) against a pair, as the node and the offline replay both judge them:
+    (Q,) bool, which lie outside the observed poses (extrapolated), and a sentence refusing them
+    when one moves a held joint or lies farther outside than max_extrapolation x |φ2 - φ1| on a
+    moved joint (None when all may be answered)."""
+    a, b = first.pose[moved], second.pose[moved]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    q = poses[:, moved]
+    outside = ((q < lo - 1e-9) | (q > hi + 1e-9)).any(axis=1)
+    held = held_joint_error(poses, first, moved, min_pose_delta, names)
+    if held is not None:
+        return outside, held
+    reach = max_extrapolation * (hi - lo)
+    too_far = ((q < lo - reach - 1e-9) | (q > hi + reach + 1e-9)).any(axis=1)
+    if too_far.any():
+        k = int(np.flatnonzero(too_far)[0])
+        return outside, (
+            f"query {k} lies farther outside the observed poses [{lo}, {hi}] than "
+            "max_extrapolation x |φ2 - φ1|; refused"
+        )
+    return outside, None

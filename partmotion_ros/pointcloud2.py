@@ -6,11 +6,12 @@ Writing packs x, y, z plus any extra fields into one contiguous buffer.
 
 Works on rclpy messages and on any object with the same attributes (e.g. rosbags' dataclasses).
 """
+
 from __future__ import annotations
 
 import array
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
@@ -54,11 +55,15 @@ def cloud_dtype(fields, point_step: int, is_bigendian: bool) -> np.dtype:
         if f.name in names:
             raise CloudFormatError(f"field '{f.name}' appears twice")
         if f.count < 1:
-            raise CloudFormatError(f"field '{f.name}' has count {f.count}; every field holds at least one value")
+            raise CloudFormatError(
+                f"field '{f.name}' has count {f.count}; every field holds at least one value"
+            )
         base = np.dtype(DATATYPES[f.datatype]).newbyteorder(order)
         size = base.itemsize * int(f.count)
         if int(f.offset) + size > point_step:
-            raise CloudFormatError(f"field '{f.name}' (offset {f.offset}, {size} bytes) runs past point_step {point_step}")
+            raise CloudFormatError(
+                f"field '{f.name}' (offset {f.offset}, {size} bytes) runs past point_step {point_step}"
+            )
         names.append(f.name)
         formats.append(base if f.count == 1 else np.dtype((base, (int(f.count),))))
         offsets.append(int(f.offset))
@@ -151,7 +156,14 @@ def create_cloud(
         if np.dtype(values.dtype.type) not in _NUMPY_TO_DATATYPE:
             raise ValueError(f"field '{name}' has dtype {values.dtype}, not a PointField datatype")
         count = 1 if values.ndim == 1 else int(np.prod(values.shape[1:]))
-        fields.append(PointField(name=name, offset=offset, datatype=_NUMPY_TO_DATATYPE[np.dtype(values.dtype.type)], count=count))
+        fields.append(
+            PointField(
+                name=name,
+                offset=offset,
+                datatype=_NUMPY_TO_DATATYPE[np.dtype(values.dtype.type)],
+                count=count,
+            )
+        )
         descr.append((name, base.str, (count,)) if count > 1 else (name, base.str))
         offset += base.itemsize * count
     packed = np.empty(n, dtype=np.dtype(descr))

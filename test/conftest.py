@@ -1,4 +1,5 @@
 """Shared fixtures. ROS tests get their own DDS domain, discovery limited to this host."""
+
 import os
 
 import pytest

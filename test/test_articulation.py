@@ -1,12 +1,13 @@
 """The articulation fit: known screws recovered on clean synthetic pairs, the joint's constraints
 kept exactly, robust starts, and clear fallbacks."""
+
 import numpy as np
 import pytest
 
-from partmotion_core.articulation import PRISMATIC, REVOLUTE, InitialGuess, fit_articulation
 from partmotion_core.data.articulated import rotation_about
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
+from partmotion_core.fit.articulation import PRISMATIC, REVOLUTE, InitialGuess, fit_articulation
 from partmotion_core.metrics import axis_error_deg, line_distance
 
 
@@ -37,7 +38,9 @@ def test_a_door_hinge_is_recovered_exactly_from_a_rough_start():
     rng = np.random.default_rng(0)
     # as the two guess sources give it: an axis some degrees off, a pivot off, a rough part
     rough = moving & (rng.random(len(moving)) < 0.8)
-    start = InitialGuess(0, REVOLUTE, tilted(axis, 8.0, rng), point + 0.05 * extent * rng.normal(size=3), rough)
+    start = InitialGuess(
+        0, REVOLUTE, tilted(axis, 8.0, rng), point + 0.05 * extent * rng.normal(size=3), rough
+    )
     art = fit_articulation(o1.points, q1, o2.points, q2, [start])
     (jm,) = art.joints
     assert not jm.fallback and jm.type == REVOLUTE
@@ -45,7 +48,9 @@ def test_a_door_hinge_is_recovered_exactly_from_a_rough_start():
     # its edges, and on this door the fit stops at 1.1° and 0.7% (measured)
     assert axis_error_deg(jm.axis, axis) <= 2.5
     assert line_distance(jm.pivot, point, axis) <= 0.015 * extent
-    assert ((art.labels == 1) == moving).mean() >= 0.96  # measured 97.3% (the issue: 98%; the hinge post joins)
+    assert (
+        (art.labels == 1) == moving
+    ).mean() >= 0.96  # measured 97.3% (the issue: 98%; the hinge post joins)
     # a hinge: the fitted motion turns by exactly Δφ (the sign of the axis makes it a turn of
     # +Δφ), with no slide along the axis
     rot, t = jm.transform(q2[0] - q1[0])
@@ -65,7 +70,9 @@ def test_an_initial_axis_30_degrees_off_still_converges_on_a_door():
     obj, placement, o1, o2, q1, q2, axis, point, moving, extent = pair("door", 5, 0.3, 1.2)
     rng = np.random.default_rng(1)
     part = o1.points[moving]
-    start = InitialGuess(0, REVOLUTE, tilted(axis, 30.0, rng), point, moving & (rng.random(len(moving)) < 0.7))
+    start = InitialGuess(
+        0, REVOLUTE, tilted(axis, 30.0, rng), point, moving & (rng.random(len(moving)) < 0.7)
+    )
     (jm,) = fit_articulation(o1.points, q1, o2.points, q2, [start]).joints
     assert not jm.fallback
     assert axis_error_deg(jm.axis, axis) <= 2.0  # measured 0.7°
@@ -76,11 +83,19 @@ def test_a_drawer_slides_exactly_its_delta_phi():
     hi = make_object("table", 2).limits[0, 1]  # one drawer
     obj, placement, o1, o2, q1, q2, axis, point, moving, extent = pair("table", 2, 0.1 * hi, 0.7 * hi)
     rng = np.random.default_rng(2)
-    start = InitialGuess(0, PRISMATIC, tilted(axis, 10.0, rng), o1.points[moving].mean(0), moving & (rng.random(len(moving)) < 0.6))
+    start = InitialGuess(
+        0,
+        PRISMATIC,
+        tilted(axis, 10.0, rng),
+        o1.points[moving].mean(0),
+        moving & (rng.random(len(moving)) < 0.6),
+    )
     art = fit_articulation(o1.points, q1, o2.points, q2, [start])
     (jm,) = art.joints
     assert not jm.fallback and jm.type == PRISMATIC
-    assert axis_error_deg(jm.axis, axis) <= 1.5  # measured 0.7° (the issue: 0.5°): its walls slide within themselves
+    assert (
+        axis_error_deg(jm.axis, axis) <= 1.5
+    )  # measured 0.7° (the issue: 0.5°): its walls slide within themselves
     rot, t = jm.transform(q2[0] - q1[0])
     np.testing.assert_allclose(rot, np.eye(3))
     assert np.linalg.norm(t) == pytest.approx(abs(q2[0] - q1[0]), rel=1e-12)
@@ -98,8 +113,12 @@ def test_nothing_moving_falls_back_with_its_flag_set():
     _, _, o1, _, q1, _, axis, point, moving, _ = pair("door", 3, 0.2, 0.2)
     obj = make_object("door", 3)
     rng = np.random.default_rng(4)
-    again = observe(obj, q1, random_placement(np.random.default_rng(3)), ObservationConfig(points=2048), rng)  # same pose
-    art = fit_articulation(o1.points, q1, again.points, q1 + 0.8, [InitialGuess(0, REVOLUTE, axis, point, moving)])
+    again = observe(
+        obj, q1, random_placement(np.random.default_rng(3)), ObservationConfig(points=2048), rng
+    )  # same pose
+    art = fit_articulation(
+        o1.points, q1, again.points, q1 + 0.8, [InitialGuess(0, REVOLUTE, axis, point, moving)]
+    )
     (jm,) = art.joints
     assert jm.fallback and (art.labels == 0).all()
     assert "fit failed" in art.notes[0]
@@ -110,8 +129,13 @@ def test_a_part_of_ten_points_falls_back_without_an_exception():
     keep = np.flatnonzero(~moving)
     few = np.flatnonzero(moving)[:10]
     p1 = o1.points[np.concatenate([keep, few])]
-    art = fit_articulation(p1, q1, o2.points, q2,
-                           [InitialGuess(0, REVOLUTE, axis, point, np.r_[np.zeros(len(keep), bool), np.ones(10, bool)])])
+    art = fit_articulation(
+        p1,
+        q1,
+        o2.points,
+        q2,
+        [InitialGuess(0, REVOLUTE, axis, point, np.r_[np.zeros(len(keep), bool), np.ones(10, bool)])],
+    )
     assert art.joints[0].fallback
     assert np.isfinite(art.predict(p1, np.array([[0.5]]))).all()
 
@@ -149,6 +173,7 @@ def test_load_predictor_gives_every_method_behind_one_api():
         load_predictor("magic")
     with pytest.raises(ValueError, match="refinement belongs to the model"):
         from partmotion_core import RefineConfig
+
         load_predictor("hybrid", refine=RefineConfig())
     with pytest.raises(ValueError, match="takes no checkpoint"):
         load_predictor("screw-fit", checkpoint="x.pt")
@@ -163,4 +188,7 @@ def test_a_fit_past_its_time_budget_stops_with_its_best_and_says_so():
     art = fit_articulation(o1.points, q1, o2.points, q2, [start], time_budget=1e-3)
     assert any("time budget" in n for n in art.notes)
     assert np.isfinite(art.predict(o1.points, np.array([[0.5]]))).all()
-    assert not any("time budget" in n for n in fit_articulation(o1.points, q1, o2.points, q2, [start], time_budget=60).notes)
+    assert not any(
+        "time budget" in n
+        for n in fit_articulation(o1.points, q1, o2.points, q2, [start], time_budget=60).notes
+    )

@@ -1,11 +1,12 @@
 """rosbag2 MCAP write -> read round trips with real rclpy messages."""
+
 import numpy as np
 import pytest
 import yaml
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState, PointCloud2
 
-from partmotion_ros.bag import BagError, BagMessage, bag_info, read_bag, write_bag
+from partmotion_ros.bag.mcap import BagError, BagMessage, bag_info, read_bag, write_bag
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
 TOPICS = {"points": (PointCloud2, "sensor"), "joint_states": (JointState, "reliable")}
@@ -39,7 +40,10 @@ def test_bag_roundtrip_100_clouds_and_joint_states(tmp_path):
     assert meta["storage_identifier"] == "mcap"
     assert meta["message_count"] == 200
     assert all(f.endswith(".mcap") and (path / f).is_file() for f in meta["relative_file_paths"])
-    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"] for t in meta["topics_with_message_count"]}
+    qos = {
+        t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+        for t in meta["topics_with_message_count"]
+    }
     assert qos["points"][0]["reliability"] in (2, "best_effort")
 
     info = bag_info(path)

@@ -1,4 +1,5 @@
 """The committed bags: offline replay with accuracy floors, live replay over DDS, bad bags."""
+
 import json
 import shutil
 from dataclasses import replace
@@ -14,14 +15,14 @@ from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
 from partmotion_core.predictor import DEFAULT_CHECKPOINT, HybridPredictor, Predictor, ScrewFitPredictor
-from partmotion_ros import bag_cli
-from partmotion_ros.bag import BagMessage, bag_info, read_bag, write_bag
-from partmotion_ros.node import PartMotionNode
-from partmotion_ros.player import play, rclpy_qos
-from partmotion_ros.pointcloud2 import read_xyz
-from partmotion_ros.record import CLOUD_TOPIC, JOINT_TOPIC, Recording, record_synthetic
-from partmotion_ros.replay import evaluate_bag, format_bag_report, read_ground_truth, replay_pairs
+from partmotion_ros.bag import cli as bag_cli
+from partmotion_ros.bag.mcap import BagMessage, bag_info, read_bag, write_bag
+from partmotion_ros.bag.player import play, rclpy_qos
+from partmotion_ros.bag.record import CLOUD_TOPIC, JOINT_TOPIC, Recording, record_synthetic
+from partmotion_ros.bag.replay import evaluate_bag, format_bag_report, read_ground_truth, replay_pairs
 from partmotion_ros.harness import wait_for
+from partmotion_ros.node import PartMotionNode
+from partmotion_ros.pointcloud2 import read_xyz
 
 BAGS = Path(__file__).resolve().parent.parent / "bags"
 BUNDLED = sorted(p.name for p in BAGS.iterdir() if (p / "metadata.yaml").is_file())
@@ -58,11 +59,17 @@ def test_bundled_bags_are_listed_small_and_cover_the_cases():
     readme = (BAGS / "README.md").read_text()
     assert all(f"`{name}`" in readme for name in BUNDLED)
     assert sum(f.stat().st_size for f in BAGS.rglob("*") if f.is_file()) <= 10 * 2**20
-    kinds = {name: json.loads(next(read_bag(BAGS / name, ["/ground_truth/description"])).msg.data) for name in BUNDLED}
+    kinds = {
+        name: json.loads(next(read_bag(BAGS / name, ["/ground_truth/description"])).msg.data)
+        for name in BUNDLED
+    }
     assert {"door", "table", "laptop", "refrigerator"} <= {k["category"] for k in kinds.values()}
     assert "prismatic" in kinds["drawer"]["joint_types"]
     assert len(kinds["fridge_two_doors"]["joint_names"]) == 2
-    assert len(kinds["cabinet_one_door"]["joint_names"]) == 1 and len(kinds["cabinet_one_door"]["joint_limits"]) == 1
+    assert (
+        len(kinds["cabinet_one_door"]["joint_names"]) == 1
+        and len(kinds["cabinet_one_door"]["joint_limits"]) == 1
+    )
     joint_counts = {n: bag_info(BAGS / n).topics[JOINT_TOPIC].count for n in BUNDLED}
     cloud_counts = {n: bag_info(BAGS / n).topics[CLOUD_TOPIC].count for n in BUNDLED}
     assert any(joint_counts[n] != cloud_counts[n] for n in BUNDLED)  # a bag with its own joint-state rate
@@ -73,7 +80,10 @@ def test_recording_one_part_of_a_cabinet(tmp_path):
     assert d["joint_names"] == ["part_2_hinge"] and d["joint_types"] == ["revolute"]
     assert all(len(q) == 1 for q in d["query_poses"] + d["frame_poses"] + [d["reference_pose"]])
     states = [m.msg for m in read_bag(tmp_path / "c", [JOINT_TOPIC])]
-    assert all(list(s.name) == ["part_2_hinge"] for s in states) and states[0].position[0] < states[-1].position[0]
+    assert (
+        all(list(s.name) == ["part_2_hinge"] for s in states)
+        and states[0].position[0] < states[-1].position[0]
+    )
     gt = read_ground_truth(tmp_path / "c")
     reference = read_xyz(next(read_bag(tmp_path / "c", [CLOUD_TOPIC])).msg).points
     moving = gt.labels == 0
@@ -93,12 +103,17 @@ def test_a_cabinet_publishing_every_joint_is_scored_on_the_one_that_opened(tmp_p
     states = [m.msg for m in read_bag(tmp_path / "all", [JOINT_TOPIC])]
     assert all(len(s.name) == 6 for s in states)
     assert set(np.unique(read_ground_truth(tmp_path / "all").labels)) == {-1, 2}
-    a, b = evaluate_bag(tmp_path / "one", predictors, with_emd=False), evaluate_bag(tmp_path / "all", predictors, with_emd=False)
+    a, b = (
+        evaluate_bag(tmp_path / "one", predictors, with_emd=False),
+        evaluate_bag(tmp_path / "all", predictors, with_emd=False),
+    )
     assert a["held_joints"] == [] and b["held_joints"] == [n for n in d["joint_names"] if n != "part_2_hinge"]
     assert "held" not in format_bag_report(a) and "held (did not move): part_0" in format_bag_report(b)
     for method in ("hybrid", "model", "screw-fit", "identity"):  # the five held joints change nothing
         for metric, value in a["methods"][method].items():
-            expected = None if value is None else pytest.approx(value, rel=1e-6, abs=1e-9)  # PTE: None on hinges
+            expected = (
+                None if value is None else pytest.approx(value, rel=1e-6, abs=1e-9)
+            )  # PTE: None on hinges
             assert b["methods"][method][metric] == expected, (method, metric)
     with pytest.raises(ValueError, match="publish_all needs open_joint"):
         record_synthetic(tmp_path / "x", Recording("cabinet", seed=11, frames=2, points=64, publish_all=True))
@@ -152,9 +167,14 @@ def test_live_replay_matches_offline(ros, predictors, name, method):
     """Play a bag into a running node, ask ~/predict for the ground-truth poses: the answer is the
     offline replay's prediction, and as accurate against the truth."""
     context, executor = ros
-    node = PartMotionNode(context=context, parameter_overrides=[
-        Parameter("cloud_topic", value=CLOUD_TOPIC), Parameter("joint_state_topic", value=JOINT_TOPIC),
-        Parameter("method", value=method)])
+    node = PartMotionNode(
+        context=context,
+        parameter_overrides=[
+            Parameter("cloud_topic", value=CLOUD_TOPIC),
+            Parameter("joint_state_topic", value=JOINT_TOPIC),
+            Parameter("method", value=method),
+        ],
+    )
     player = Node("partmotion_test_player", context=context)
     client = player.create_client(PredictCloud, "/partmotion_node/predict")
     reset = player.create_client(Trigger, "/partmotion_node/reset")
@@ -162,18 +182,28 @@ def test_live_replay_matches_offline(ros, predictors, name, method):
     executor.add_node(player)
     assert client.wait_for_service(timeout_sec=20)
     gt = read_ground_truth(BAGS / name)
-    last_stamp = gt.description["reference_stamp_ns"] + int((len(gt.description["frame_poses"]) - 1) / gt.description["recording"]["rate_hz"] * 1e9)
+    last_stamp = gt.description["reference_stamp_ns"] + int(
+        (len(gt.description["frame_poses"]) - 1) / gt.description["recording"]["rate_hz"] * 1e9
+    )
     for _ in range(3):  # best-effort clouds: replay if one was lost
         play(BAGS / name, player, rate=4.0, topics=[CLOUD_TOPIC, JOINT_TOPIC], wait_for_subscribers_s=10)
         stamps = (gt.description["reference_stamp_ns"], last_stamp)
-        if wait_for(lambda: node.state_pair is not None and (node.state_pair[0].stamp_ns, node.state_pair[1].stamp_ns) == stamps, 20):
+        if wait_for(
+            lambda: (
+                node.state_pair is not None
+                and (node.state_pair[0].stamp_ns, node.state_pair[1].stamp_ns) == stamps
+            ),
+            20,
+        ):
             break
         done = reset.call_async(Trigger.Request())  # a cloud was lost: start over
         assert wait_for(done.done, 20)
     first, second = node.state_pair
     assert first.stamp_ns == gt.description["reference_stamp_ns"] and second.stamp_ns == last_stamp
 
-    request = PredictCloud.Request(joint_names=gt.description["joint_names"], positions=gt.poses.reshape(-1).tolist())
+    request = PredictCloud.Request(
+        joint_names=gt.description["joint_names"], positions=gt.poses.reshape(-1).tolist()
+    )
     future = client.call_async(request)
     assert wait_for(future.done, 60)
     response = future.result()
@@ -182,7 +212,9 @@ def test_live_replay_matches_offline(ros, predictors, name, method):
     live = np.stack([read_xyz(c).points for c in response.clouds])
 
     offline_predictor = predictors[method]
-    offline = offline_predictor.predict(offline_predictor.encode(first.points, first.pose, second.points, second.pose), gt.poses)
+    offline = offline_predictor.predict(
+        offline_predictor.encode(first.points, first.pose, second.points, second.pose), gt.poses
+    )
     np.testing.assert_allclose(live, offline, atol=1e-4)
     moving = gt.labels >= 0
     epe = np.linalg.norm(live - gt.targets, axis=-1)[:, moving].mean()
@@ -209,7 +241,9 @@ def test_truncated_bag(tmp_path, capsys):
 
 def test_bag_without_joint_states(tmp_path, capsys):
     keep = [m for m in read_bag(BAGS / "door") if m.topic != JOINT_TOPIC]
-    topics = {t: (type(next(m.msg for m in keep if m.topic == t)), "reliable") for t in {m.topic for m in keep}}
+    topics = {
+        t: (type(next(m.msg for m in keep if m.topic == t)), "reliable") for t in {m.topic for m in keep}
+    }
     write_bag(tmp_path / "nojoints", topics, keep)
     assert JOINT_TOPIC in run_cli(capsys, "eval", tmp_path / "nojoints", "--no-emd")
 
@@ -219,7 +253,10 @@ def test_bag_with_clouds_in_an_unexpected_layout(tmp_path, capsys):
         if m.topic != CLOUD_TOPIC:
             return m
         msg = m.msg
-        msg.fields = [PointField(name=n, offset=f.offset, datatype=f.datatype, count=f.count) for n, f in zip("abc", msg.fields)]
+        msg.fields = [
+            PointField(name=n, offset=f.offset, datatype=f.datatype, count=f.count)
+            for n, f in zip("abc", msg.fields)
+        ]
         return BagMessage(m.topic, m.stamp_ns, msg)
 
     messages = [relabel(m) for m in read_bag(BAGS / "door")]

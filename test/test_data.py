@@ -1,4 +1,5 @@
 """Articulated objects, procedural categories, URDF import, observations, datasets."""
+
 import logging
 import subprocess
 import sys
@@ -9,7 +10,14 @@ import pytest
 import trimesh
 
 from partmotion_core.data.articulated import ArticulatedObject, Joint, Link
-from partmotion_core.data.dataset import DatasetSpec, generate, load_split, load_splits, read_manifest, read_manifests
+from partmotion_core.data.dataset import (
+    DatasetSpec,
+    generate,
+    load_split,
+    load_splits,
+    read_manifest,
+    read_manifests,
+)
 from partmotion_core.data.observe import ObservationConfig, observe, random_camera, random_placement
 from partmotion_core.data.procedural import ALL_CATEGORIES, CATEGORIES, make_object
 from partmotion_core.data.samples import SampleConfig, make_sample, sample_poses
@@ -21,13 +29,19 @@ REAL = Path(__file__).resolve().parents[2] / "shared" / "real_objects"
 def chain() -> ArticulatedObject:
     """base -(revolute z)-> arm -(prismatic x)-> slider, plus a fixed sibling on base."""
     box = trimesh.creation.box
-    links = [Link("base", box((1, 1, 0.1))), Link("arm", box((0.5, 0.1, 0.1))),
-             Link("slider", box((0.1, 0.1, 0.1))), Link("cap", box((0.2, 0.2, 0.2)))]
+    links = [
+        Link("base", box((1, 1, 0.1))),
+        Link("arm", box((0.5, 0.1, 0.1))),
+        Link("slider", box((0.1, 0.1, 0.1))),
+        Link("cap", box((0.2, 0.2, 0.2))),
+    ]
     t = np.eye(4)
     t[:3, 3] = [0.3, 0, 0.2]
-    joints = [Joint("hinge", "revolute", "base", "arm", t, (0, 0, 1), -1, 1),
-              Joint("slide", "prismatic", "arm", "slider", t, (1, 0, 0), 0, 0.3),
-              Joint("fix", "fixed", "base", "cap", t)]
+    joints = [
+        Joint("hinge", "revolute", "base", "arm", t, (0, 0, 1), -1, 1),
+        Joint("slide", "prismatic", "arm", "slider", t, (1, 0, 0), 0, 0.3),
+        Joint("fix", "fixed", "base", "cap", t),
+    ]
     return ArticulatedObject("chain", links, joints)
 
 
@@ -42,7 +56,9 @@ def test_forward_kinematics_moves_only_the_child_subtree():
     assert not np.allclose(turned[names.index("slider")], rest[names.index("slider")])
     slid = obj.link_poses([0.0, 0.2])
     np.testing.assert_allclose(slid[names.index("arm")], rest[names.index("arm")])
-    np.testing.assert_allclose(slid[names.index("slider")][:3, 3] - rest[names.index("slider")][:3, 3], [0.2, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(
+        slid[names.index("slider")][:3, 3] - rest[names.index("slider")][:3, 3], [0.2, 0, 0], atol=1e-12
+    )
     assert obj.moved_by(0).tolist() == [False, True, True, False]
     assert obj.link_mover.tolist() == [-1, 0, 1, -1]
     with pytest.raises(ValueError, match="2 movable joints"):
@@ -72,8 +88,17 @@ def test_generators_are_deterministic_and_give_200_distinct_instances():
     for category in ALL_CATEGORIES:
         a, b = make_object(category, 11), make_object(category, 11)
         np.testing.assert_array_equal(a.mesh_at(a.limits[:, 0]).vertices, b.mesh_at(b.limits[:, 0]).vertices)
-        sizes = {tuple(np.round(make_object(category, s).bounds(np.zeros(len(make_object(category, s).movable_joints))).ravel(), 6))
-                 for s in range(200)}
+        sizes = {
+            tuple(
+                np.round(
+                    make_object(category, s)
+                    .bounds(np.zeros(len(make_object(category, s).movable_joints)))
+                    .ravel(),
+                    6,
+                )
+            )
+            for s in range(200)
+        }
         assert len(sizes) == 200, category
 
 
@@ -138,8 +163,10 @@ def test_cabinets_have_several_small_doors_and_drawers():
             else:  # a drawer slides out of the front
                 np.testing.assert_allclose(axis, [0, -1, 0], atol=1e-9)
             part, vertices = obj.link_names.index(joint.child), obj.links[joint.child].mesh.vertices
-            front = [(vertices @ pose[:3, :3].T + pose[:3, 3])[:, 1].min()  # it comes out of the front when opened
-                     for pose in (obj.link_poses(q)[part] for q in (lo, np.where(np.arange(len(lo)) == k, hi, lo)))]
+            front = [
+                (vertices @ pose[:3, :3].T + pose[:3, 3])[:, 1].min()  # it comes out of the front when opened
+                for pose in (obj.link_poses(q)[part] for q in (lo, np.where(np.arange(len(lo)) == k, hi, lo)))
+            ]
             assert front[1] < front[0] - 0.04 and front[0] > closed[0, 1] - 1e-9, (seed, k)
         s = make_sample(obj, SampleConfig(ObservationConfig(points=1024), move="one"), rng)
         shares.append((s.labels1 >= 0).mean())
@@ -179,7 +206,9 @@ def test_sample_canonical_frame_and_targets():
         sel = s.labels1 == k
         if sel.any():
             shift = s.target1[sel] - s.points1[sel]
-            np.testing.assert_allclose(shift, np.tile(s.joint_axis[k] * (s.pose3[k] - s.pose1[k]), (sel.sum(), 1)), atol=1e-5)
+            np.testing.assert_allclose(
+                shift, np.tile(s.joint_axis[k] * (s.pose3[k] - s.pose1[k]), (sel.sum(), 1)), atol=1e-5
+            )
     # back to the sensor frame
     sensor = s.points1 * s.scale + s.center
     assert np.linalg.norm(sensor.mean(0) - s.placement[:3, 3]) < 2.0
@@ -216,7 +245,9 @@ def test_partial_views_contain_only_visible_points():
         def occluded(points):
             d = points - cam
             dist = np.linalg.norm(d, axis=1)
-            hits, ray, _ = intersector.intersects_location(np.repeat(cam[None], len(d), 0), d / dist[:, None], multiple_hits=False)
+            hits, ray, _ = intersector.intersects_location(
+                np.repeat(cam[None], len(d), 0), d / dist[:, None], multiple_hits=False
+            )
             first = np.full(len(d), np.inf)
             first[ray] = np.linalg.norm(hits - cam, axis=1)
             return first < dist - 2e-3 * mesh.scale
@@ -229,7 +260,11 @@ def test_partial_views_contain_only_visible_points():
 
 def test_noise_and_outliers():
     obj = make_object("door", 0)
-    s = make_sample(obj, SampleConfig(ObservationConfig(points=2000, noise=0.005, outliers=0.02)), np.random.default_rng(0))
+    s = make_sample(
+        obj,
+        SampleConfig(ObservationConfig(points=2000, noise=0.005, outliers=0.02)),
+        np.random.default_rng(0),
+    )
     frac = np.mean(s.labels1 == -2)
     assert 0.01 < frac < 0.03
     out = s.labels1 == -2
@@ -287,8 +322,17 @@ def test_urdf_errors(tmp_path):
 
 @pytest.mark.skipif(not REAL.is_dir(), reason="../shared/real_objects is not present")
 def test_urdf_import_of_the_shared_real_objects(caplog):
-    expected = {"door_8867": 2, "door_8893": 2, "door_8897": 2, "door_8903": 2, "door_8983": 1,
-                "cabinet_41003": 4, "cabinet_41083": 4, "scissors_10495": 1, "camera_102442": 12}
+    expected = {
+        "door_8867": 2,
+        "door_8893": 2,
+        "door_8897": 2,
+        "door_8903": 2,
+        "door_8983": 1,
+        "cabinet_41003": 4,
+        "cabinet_41083": 4,
+        "scissors_10495": 1,
+        "camera_102442": 12,
+    }
     rng = np.random.default_rng(0)
     for name, joints in expected.items():
         obj = load_urdf(REAL / name / "mobility.urdf")
@@ -301,19 +345,32 @@ def test_urdf_import_of_the_shared_real_objects(caplog):
 
 
 def test_dataset_generation_splits_by_object(tmp_path):
-    spec = DatasetSpec(categories=["door", "table"], objects_per_category=10, samples_per_object=3, seed=4,
-                       sample=SampleConfig(ObservationConfig(points=256)), holdout_categories=["oven"], shard_size=16)
+    spec = DatasetSpec(
+        categories=["door", "table"],
+        objects_per_category=10,
+        samples_per_object=3,
+        seed=4,
+        sample=SampleConfig(ObservationConfig(points=256)),
+        holdout_categories=["oven"],
+        shard_size=16,
+    )
     manifest = generate(tmp_path / "ds", spec, workers=2, progress=False)
     assert manifest == read_manifest(tmp_path / "ds")
     objects = {s: set(manifest["splits"][s]["objects"]) for s in ("train", "val", "test")}
-    assert not (objects["train"] & objects["val"]) and not (objects["train"] & objects["test"]) and not (objects["val"] & objects["test"])
+    assert (
+        not (objects["train"] & objects["val"])
+        and not (objects["train"] & objects["test"])
+        and not (objects["val"] & objects["test"])
+    )
     assert sum(len(v) for v in objects.values()) == 30
     assert all(o.startswith("oven:") is False for o in objects["train"] | objects["val"])
     data = {s: load_split(tmp_path / "ds", s) for s in ("train", "val", "test")}
     assert sum(len(d["points1"]) for d in data.values()) == 90
     assert set(np.unique(data["test"]["category"])) == {"door", "table", "oven"}
     for split, d in data.items():
-        assert set(np.unique(d["object_id"])) == {f"{o.split(':')[0]}_{int(o.split(':')[1]):05d}" for o in objects[split]}
+        assert set(np.unique(d["object_id"])) == {
+            f"{o.split(':')[0]}_{int(o.split(':')[1]):05d}" for o in objects[split]
+        }
         assert d["points1"].shape[1:] == (256, 3) and d["pose1"].shape[1] == manifest["n_joints"]
         assert (d["joint_mask"].sum(1) == (d["joint_type"] >= 0).sum(1)).all()
     again = generate(tmp_path / "ds2", spec, workers=1, progress=False)
@@ -323,8 +380,13 @@ def test_dataset_generation_splits_by_object(tmp_path):
 
 def test_datasets_load_together_with_joints_padded(tmp_path):
     def make(name, category, points=128, move="all"):
-        spec = DatasetSpec(categories=[category], objects_per_category=6, samples_per_object=2, seed=1,
-                           sample=SampleConfig(ObservationConfig(points=points), move=move))
+        spec = DatasetSpec(
+            categories=[category],
+            objects_per_category=6,
+            samples_per_object=2,
+            seed=1,
+            sample=SampleConfig(ObservationConfig(points=points), move=move),
+        )
         return generate(tmp_path / name, spec, workers=1, progress=False)
 
     tables, cabinets = make("t", "table"), make("c", "cabinet", move="one")
@@ -343,8 +405,13 @@ def test_datasets_load_together_with_joints_padded(tmp_path):
     make("few", "door", points=64)
     with pytest.raises(ValueError, match="different point counts"):
         read_manifests([tmp_path / "t", tmp_path / "few"])
-    spec = DatasetSpec(categories=["door"], objects_per_category=6, samples_per_object=2, seed=1,
-                       sample=SampleConfig(ObservationConfig(points=128), pose_units="fraction"))
+    spec = DatasetSpec(
+        categories=["door"],
+        objects_per_category=6,
+        samples_per_object=2,
+        seed=1,
+        sample=SampleConfig(ObservationConfig(points=128), pose_units="fraction"),
+    )
     generate(tmp_path / "frac", spec, workers=1, progress=False)
     with pytest.raises(ValueError, match="different pose units"):
         read_manifests([tmp_path / "t", tmp_path / "frac"])
@@ -354,19 +421,39 @@ def test_datasets_load_together_with_joints_padded(tmp_path):
         old = dict(np.load(shard))
         del old["joint_rate"]
         np.savez(shard, **old)
-    both, t = load_splits([tmp_path / "frac", tmp_path / "c"], "train"), load_split(tmp_path / "frac", "train")
+    both, t = (
+        load_splits([tmp_path / "frac", tmp_path / "c"], "train"),
+        load_split(tmp_path / "frac", "train"),
+    )
     n = len(t["points1"])
     np.testing.assert_array_equal(both["joint_rate"][:n], t["joint_rate"])
     assert (both["joint_rate"][n:] == 1).all() and not (t["joint_rate"] == 1).all()
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "partmotion_core.data.cli", *args], capture_output=True, text=True)
+    return subprocess.run(
+        [sys.executable, "-m", "partmotion_core.data.cli", *args], capture_output=True, text=True
+    )
 
 
 def test_cli_generate_render_and_errors(tmp_path):
-    r = run_cli("generate", "--out", str(tmp_path / "d"), "--categories", "laptop", "scissors",
-                "--objects-per-category", "3", "--samples-per-object", "2", "--points", "128", "--partial", "--workers", "1")
+    r = run_cli(
+        "generate",
+        "--out",
+        str(tmp_path / "d"),
+        "--categories",
+        "laptop",
+        "scissors",
+        "--objects-per-category",
+        "3",
+        "--samples-per-object",
+        "2",
+        "--points",
+        "128",
+        "--partial",
+        "--workers",
+        "1",
+    )
     assert r.returncode == 0, r.stderr
     assert "train" in r.stdout and (tmp_path / "d" / "manifest.json").is_file()
     r = run_cli("render", str(tmp_path / "d"), "--out", str(tmp_path / "sheet.png"), "--split", "test")

@@ -1,24 +1,50 @@
 """A tiny run of partmotion-experiments, end to end: data, training, every table, figures."""
+
 import json
 
 import pytest
 
-from partmotion_core.experiments import SHIPPED, Budget, main, run
+from partmotion_core.apps.experiments import SHIPPED, Budget, main, run
 
-pytestmark = pytest.mark.skipif(not (SHIPPED / "default.pt").is_file(), reason="the shipped checkpoints are missing")
+pytestmark = pytest.mark.skipif(
+    not (SHIPPED / "default.pt").is_file(), reason="the shipped checkpoints are missing"
+)
 
 
 def test_tiny_run_writes_every_table_and_figure(tmp_path):
-    budget = Budget(objects=3, samples=1, points=128, test_objects=1, test_per_category=1, finetune_steps=1,
-                    pretrain_steps=1, batch_size=2, fewshot_objects=14)
-    report = run(tmp_path, budget, SHIPPED / "default.pt", SHIPPED / "ablation_no_grid.pt", [], workers=1,
-                 conditions=("clean", "fraction"), progress=False)
+    budget = Budget(
+        objects=3,
+        samples=1,
+        points=128,
+        test_objects=1,
+        test_per_category=1,
+        finetune_steps=1,
+        pretrain_steps=1,
+        batch_size=2,
+        fewshot_objects=14,
+    )
+    report = run(
+        tmp_path,
+        budget,
+        SHIPPED / "default.pt",
+        SHIPPED / "ablation_no_grid.pt",
+        [],
+        workers=1,
+        conditions=("clean", "fraction"),
+        progress=False,
+    )
     results = report["results"]
     for c in ("clean", "fraction"):
         unseen = results[f"unseen/{c}"]
         assert set(unseen["overall"]) >= {"hybrid", "model", "w/o NIR", "screw-fit", "identity", "emd_floor"}
         assert len(unseen["per_category"]) == 8
-        for key in ("interpolate", "extrapolate", "multipart", "fewshot/oven_to_refrigerator", "fewshot/door_to_laptop"):
+        for key in (
+            "interpolate",
+            "extrapolate",
+            "multipart",
+            "fewshot/oven_to_refrigerator",
+            "fewshot/door_to_laptop",
+        ):
             assert f"{key}/{c}" in results
     # the identity moves nothing: its moving-part EPE is the motion itself, the model's differs
     o = results["unseen/clean"]["overall"]
@@ -27,7 +53,12 @@ def test_tiny_run_writes_every_table_and_figure(tmp_path):
     for heading in ("Table 1", "Table 2", "Table 3", "Table 4", "Multi-part", "Real objects", "Who wins"):
         assert heading in md
     assert "| method | clean | fraction |" in md
-    for png in ("before_after_clean.png", "motion_field_door.png", "motion_field_laptop.png", "pose_strips.png"):
+    for png in (
+        "before_after_clean.png",
+        "motion_field_door.png",
+        "motion_field_laptop.png",
+        "pose_strips.png",
+    ):
         assert (tmp_path / png).stat().st_size > 10_000
     assert json.loads((tmp_path / "report.json").read_text())["results"].keys() == results.keys()
 
@@ -38,13 +69,28 @@ def test_cli_refuses_a_missing_checkpoint(tmp_path, capsys):
 
 
 def test_verdicts_skip_categories_without_moving_points():
-    from partmotion_core.experiments import verdicts
+    from partmotion_core.apps.experiments import verdicts
 
     def m(hybrid, model, fit):
-        return {"hybrid": {"epe_moving": hybrid}, "model": {"epe_moving": model}, "screw-fit": {"epe_moving": fit}}
+        return {
+            "hybrid": {"epe_moving": hybrid},
+            "model": {"epe_moving": model},
+            "screw-fit": {"epe_moving": fit},
+        }
 
-    results = {"real/clean": {"overall": m(1.5, 2.0, 1.0), "per_category": {
-        "door": m(1.5, 2.0, 1.0), "camera": m(None, None, None), "scissors": m(0.8, 0.5, 1.0), "table": m(1.0, 1.01, 2.0)}}}
+    results = {
+        "real/clean": {
+            "overall": m(1.5, 2.0, 1.0),
+            "per_category": {
+                "door": m(1.5, 2.0, 1.0),
+                "camera": m(None, None, None),
+                "scissors": m(0.8, 0.5, 1.0),
+                "table": m(1.0, 1.01, 2.0),
+            },
+        }
+    }
     (line,) = verdicts(results, "real", ["clean"])
     assert "screw-fit wins overall" in line
-    assert "model 1 of 3 (scissors)" in line and "screw-fit 1 of 3 (door)" in line and "hybrid 0 of 3" in line  # table: a tie
+    assert (
+        "model 1 of 3 (scissors)" in line and "screw-fit 1 of 3 (door)" in line and "hybrid 0 of 3" in line
+    )  # table: a tie

@@ -2,6 +2,7 @@
 requests (malformed layouts, garbage values, implausible poses, bad stamps, huge requests). The node
 must stay up, never answer `success: true` with a point that is not finite or out of reach, keep
 its memory bounded, log no traceback, and still serve a valid pair afterwards."""
+
 import os
 import time
 
@@ -19,9 +20,9 @@ from partmotion.srv import GetArticulation, PredictCloud
 from partmotion_core.data.observe import ObservationConfig, observe, random_placement
 from partmotion_core.data.procedural import make_object
 from partmotion_core.predictor import DEFAULT_CHECKPOINT
+from partmotion_ros.harness import installed_node, memory_mb, wait_for
 from partmotion_ros.intake import MAX_RANGE
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
-from partmotion_ros.harness import installed_node, memory_mb, wait_for
 
 pytestmark = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
 
@@ -32,12 +33,18 @@ MAX_RSS_MB = 1.5 * 1024
 # predictions farther than twice the object's size from it.
 REACH = 5 * MAX_RANGE
 
-floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, 1e300, -1e30, 0.3, 1.1]))
-stamps = st.builds(Time, sec=st.integers(1000, 1003), nanosec=st.sampled_from([0, 1, 4_000_000_000, 999_999_999]))
+floats = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, 1e300, -1e30, 0.3, 1.1])
+)
+stamps = st.builds(
+    Time, sec=st.integers(1000, 1003), nanosec=st.sampled_from([0, 1, 4_000_000_000, 999_999_999])
+)
 
 
 def garbage_layout(fields, point_step, width, height, row_step, bigendian, data, stamp):
-    msg = PointCloud2(height=height, width=width, point_step=point_step, row_step=row_step, is_bigendian=bigendian)
+    msg = PointCloud2(
+        height=height, width=width, point_step=point_step, row_step=row_step, is_bigendian=bigendian
+    )
     msg.fields = [PointField(name=n, offset=o, datatype=d, count=c) for n, o, d, c in fields]
     msg.data = data
     msg.header.frame_id, msg.header.stamp = "camera", stamp
@@ -52,22 +59,50 @@ def garbage_values(seed, n, scale, nan_rate, stamp):
 
 
 clouds = st.one_of(
-    st.builds(garbage_layout,
-              st.lists(st.tuples(st.sampled_from(["x", "y", "z", "intensity", ""]), st.integers(0, 40),
-                                 st.integers(0, 9), st.integers(0, 3)), max_size=5),
-              st.integers(0, 48), st.integers(0, 400), st.integers(0, 3), st.integers(0, 20_000), st.booleans(),
-              st.binary(max_size=20_000), stamps),
-    st.builds(garbage_values, st.integers(0, 2**32 - 1), st.integers(0, 5000),
-              st.sampled_from([1e-9, 0.5, 1.0, 1e3, 1e6, 1e30, 1e300]), st.sampled_from([0.0, 0.5, 1.0]), stamps))
+    st.builds(
+        garbage_layout,
+        st.lists(
+            st.tuples(
+                st.sampled_from(["x", "y", "z", "intensity", ""]),
+                st.integers(0, 40),
+                st.integers(0, 9),
+                st.integers(0, 3),
+            ),
+            max_size=5,
+        ),
+        st.integers(0, 48),
+        st.integers(0, 400),
+        st.integers(0, 3),
+        st.integers(0, 20_000),
+        st.booleans(),
+        st.binary(max_size=20_000),
+        stamps,
+    ),
+    st.builds(
+        garbage_values,
+        st.integers(0, 2**32 - 1),
+        st.integers(0, 5000),
+        st.sampled_from([1e-9, 0.5, 1.0, 1e3, 1e6, 1e30, 1e300]),
+        st.sampled_from([0.0, 0.5, 1.0]),
+        stamps,
+    ),
+)
 joint_states = st.builds(
     lambda names, positions, stamp: _joint_state(names, positions, stamp),
-    st.lists(st.sampled_from([JOINT, "other", ""]), max_size=3), st.lists(floats, max_size=4), stamps)
+    st.lists(st.sampled_from([JOINT, "other", ""]), max_size=3),
+    st.lists(floats, max_size=4),
+    stamps,
+)
 # requests: plausible ones (they must pass or fail cleanly on whatever pair the fuzzing left) and garbage
 requests = st.builds(
     lambda names, positions: PredictCloud.Request(joint_names=names, positions=positions),
     st.one_of(st.just([]), st.just([JOINT]), st.lists(st.sampled_from([JOINT, "other", ""]), max_size=3)),
-    st.one_of(st.lists(st.floats(-0.5, 2.0), min_size=1, max_size=70), st.lists(floats, max_size=80),
-              st.just([0.5] * 100_000)))
+    st.one_of(
+        st.lists(st.floats(-0.5, 2.0), min_size=1, max_size=70),
+        st.lists(floats, max_size=80),
+        st.just([0.5] * 100_000),
+    ),
+)
 
 
 def door_variant(points, offset, scale, flip):
@@ -81,8 +116,15 @@ def door_variant(points, offset, scale, flip):
 # a pair of frames, each cloud the valid door or a variant (offset m, scale, byte-order flag flipped),
 # each at a position (some implausible); drawn by the test's own generator, so that every combination
 # comes up (hypothesis favours the first of a list)
-VARIANTS = [(0.0, 1.0, False), (50.0, 1.0, False), (5e3, 1.0, False), (1e6, 1.0, False), (0.0, 1e3, False),
-            (0.0, 1e30, False), (0.0, 1.0, True)]
+VARIANTS = [
+    (0.0, 1.0, False),
+    (50.0, 1.0, False),
+    (5e3, 1.0, False),
+    (1e6, 1.0, False),
+    (0.0, 1e3, False),
+    (0.0, 1e30, False),
+    (0.0, 1.0, True),
+]
 POSES = [(0.2, 1.1), (0.9, 0.25), (1e300, 1.1), (-50.0, 0.3), (0.2, 1e300)]
 
 
@@ -130,7 +172,9 @@ def fuzz_node(ros, name, proc):
         if response.success:
             for cloud in response.clouds:
                 points = read_xyz(cloud, skip_nans=False).points
-                assert np.isfinite(points).all() and np.linalg.norm(points, axis=1).max() <= REACH, response.message
+                assert np.isfinite(points).all() and np.linalg.norm(points, axis=1).max() <= REACH, (
+                    response.message
+                )
             successes.append(response)
         else:
             assert response.message and "Traceback" not in response.message
@@ -162,16 +206,33 @@ def fuzz_node(ros, name, proc):
     def variant_pair(_):  # a third of them the valid pair, so that requests meet a ready node
         if rng.random() < 1 / 3:
             return VARIANTS[0], VARIANTS[0], POSES[0]
-        return VARIANTS[rng.integers(len(VARIANTS))], VARIANTS[rng.integers(len(VARIANTS))], POSES[rng.integers(len(POSES))]
+        return (
+            VARIANTS[rng.integers(len(VARIANTS))],
+            VARIANTS[rng.integers(len(VARIANTS))],
+            POSES[rng.integers(len(POSES))],
+        )
 
     every_pair = st.integers().map(variant_pair)
-    made = {"cloud": clouds, "joint state": joint_states, "predict": requests, "pair": every_pair,
-            "articulation": st.just(GetArticulation.Request()), "reset": st.just(Trigger.Request())}
+    made = {
+        "cloud": clouds,
+        "joint state": joint_states,
+        "predict": requests,
+        "pair": every_pair,
+        "articulation": st.just(GetArticulation.Request()),
+        "reset": st.just(Trigger.Request()),
+    }
     # interleaved in a fixed order, so garbage frames pair with valid ones and the requests meet those pairs
-    kinds = rng.choice(["cloud"] * 4 + ["joint state"] * 3 + ["predict"] * 4 + ["pair", "articulation", "reset"],
-                                            EXAMPLES)
+    kinds = rng.choice(
+        ["cloud"] * 4 + ["joint state"] * 3 + ["predict"] * 4 + ["pair", "articulation", "reset"], EXAMPLES
+    )
 
-    @settings(max_examples=1, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=1,
+        deadline=None,
+        database=None,
+        derandomize=True,
+        suppress_health_check=list(HealthCheck),
+    )
     @given(st.data())
     def fuzz(data):
         for kind in kinds:
@@ -183,9 +244,14 @@ def fuzz_node(ros, name, proc):
                 joint_pub.publish(msg)
             elif kind == "predict":
                 check(call(predict, msg))
-            elif kind == "pair":  # after a reset, so the pair is this one (it must not be answered as success)
+            elif (
+                kind == "pair"
+            ):  # after a reset, so the pair is this one (it must not be answered as success)
                 assert call(reset, Trigger.Request()).success
-                for cloud, (offset, scale, flip), q in ((door[0], msg[0], msg[2][0]), (door[1], msg[1], msg[2][1])):
+                for cloud, (offset, scale, flip), q in (
+                    (door[0], msg[0], msg[2][0]),
+                    (door[1], msg[1], msg[2][1]),
+                ):
                     clock[0] += 1
                     js = JointState(name=[JOINT], position=[q])
                     js.header.stamp = Time(sec=clock[0])
@@ -194,9 +260,11 @@ def fuzz_node(ros, name, proc):
                     frame = door_variant(cloud, offset, scale, flip)
                     frame.header.stamp = Time(sec=clock[0])
                     cloud_pub.publish(frame)
-                # until the encode lands (an encode takes 1-3 s here), or, for a pair that must be refused, a while
+                # until the encode lands (1-3 s here), or, for a pair that must be refused, a while
                 valid = msg[0] == msg[1] == VARIANTS[0] and max(map(abs, msg[2])) < 100
-                wait_for(lambda: check(call(predict, PredictCloud.Request(positions=[0.6]))), 8 if valid else 1.5)
+                wait_for(
+                    lambda: check(call(predict, PredictCloud.Request(positions=[0.6]))), 8 if valid else 1.5
+                )
             elif kind == "articulation":
                 r = call(articulation, msg)
                 assert r.success or r.message
@@ -215,7 +283,9 @@ def fuzz_node(ros, name, proc):
     assert call(reset, Trigger.Request()).success
     for attempt in range(5):
         send_valid_pair(5000 + 10 * attempt)
-        if wait_for(lambda: call(predict, PredictCloud.Request(joint_names=[JOINT], positions=[0.6])).success, 20):
+        if wait_for(
+            lambda: call(predict, PredictCloud.Request(joint_names=[JOINT], positions=[0.6])).success, 20
+        ):
             break
     r = call(predict, PredictCloud.Request(joint_names=[JOINT], positions=[0.6]))
     assert r.success, r.message

@@ -1,4 +1,5 @@
 """The layout's promises: the torch library imports nothing of the ROS side, and the tree is lint-clean."""
+
 import ast
 import subprocess
 import sys
@@ -27,8 +28,13 @@ def test_the_core_imports_nothing_from_the_ros_side():
     # imports inside functions too, which importing the modules does not run
     for path in sorted((ROOT / "partmotion_core").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
             ros = [n for n in names if n.split(".")[0] in ("partmotion_ros", "rclpy", "partmotion")]
             assert not ros, f"{path.relative_to(ROOT)}:{node.lineno} imports {ros[0]}"
 

@@ -1,4 +1,5 @@
 """Model pieces, losses and metrics, training, DDP, checkpoints, Predictor."""
+
 import itertools
 import json
 import os
@@ -11,13 +12,20 @@ import pytest
 import torch
 
 from partmotion_core import Predictor
+from partmotion_core.apps.train import (
+    TrainConfig,
+    compute_loss,
+    parse_category_weights,
+    sample_weights,
+    spread,
+    train,
+)
 from partmotion_core.checkpoint import load_checkpoint, save_checkpoint
 from partmotion_core.data.articulated import rotation_about
 from partmotion_core.data.dataset import DatasetSpec, generate
 from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.samples import SampleConfig
 from partmotion_core.metrics import chamfer, emd, emd_loss, huber, part_pose_error, sinkhorn_loss
-from partmotion_core.predictor import check_reach
 from partmotion_core.model import (
     ModelConfig,
     PartMotionModel,
@@ -31,10 +39,23 @@ from partmotion_core.model import (
     scatter_to_grid,
     screw_scale,
 )
-from partmotion_core.train import TrainConfig, compute_loss, parse_category_weights, sample_weights, spread, train
+from partmotion_core.predictor import check_reach
 
-TINY = ModelConfig(points=128, sa1_points=32, sa1_k=8, sa1_mlp=(8, 16), sa2_points=16, sa2_k=8, sa2_mlp=(16, 32),
-                   point_dim=16, pose_dim=8, art_channels=8, grid=8, unet_channels=(8, 16), decoder_hidden=(32,))
+TINY = ModelConfig(
+    points=128,
+    sa1_points=32,
+    sa1_k=8,
+    sa1_mlp=(8, 16),
+    sa2_points=16,
+    sa2_k=8,
+    sa2_mlp=(16, 32),
+    point_dim=16,
+    pose_dim=8,
+    art_channels=8,
+    grid=8,
+    unet_channels=(8, 16),
+    decoder_hidden=(32,),
+)
 
 
 def batch(b=2, n=128, j=3, seed=0):
@@ -93,7 +114,9 @@ def test_screw_decoder_is_the_closed_form_joint_motion():
     c_t = torch.tensor(c)
     assert torch.allclose(rot[0, 0] @ c_t + t[0, 0], c_t, atol=1e-6)  # the pivot stays put
     rot, t = screw_decoder((0, 0, 0), (0, 0, 0), (1.0, 2.0, 0))(feat, None, torch.tensor([[0.1]]))
-    assert torch.allclose(rot, torch.eye(3).expand_as(rot)) and torch.allclose(t[0, 0], torch.tensor([0.1, 0.2, 0.0]))
+    assert torch.allclose(rot, torch.eye(3).expand_as(rot)) and torch.allclose(
+        t[0, 0], torch.tensor([0.1, 0.2, 0.0])
+    )
 
 
 def test_local_rotation_recovers_the_rotation_and_its_pivot():
@@ -107,7 +130,11 @@ def test_local_rotation_recovers_the_rotation_and_its_pivot():
     d = torch.cross(w.expand_as(solid), solid - hinge, dim=-1)  # the velocity field of the rotation
     omega, pivot = local_rotation(solid, d).split(3, dim=-1)
     cos = torch.nn.functional.cosine_similarity(omega, w.expand_as(omega), dim=-1)
-    assert cos.min() > 0.98 and 0.5 * w.norm() < omega.norm(dim=-1).min() and omega.norm(dim=-1).max() < 1.1 * w.norm()
+    assert (
+        cos.min() > 0.98
+        and 0.5 * w.norm() < omega.norm(dim=-1).min()
+        and omega.norm(dim=-1).max() < 1.1 * w.norm()
+    )
     to_hinge = hinge - solid
     to_hinge[..., 2] = 0
     assert torch.nn.functional.cosine_similarity(pivot, to_hinge, dim=-1).mean() > 0.95
@@ -124,12 +151,22 @@ def test_moving_cues_match_a_closed_leaf_to_the_open_leaf():
     moved points are the open leaf, which is where it went. Static points keep their nearest match."""
     g = torch.Generator().manual_seed(0)
     u = torch.rand(600, 2, generator=g)
-    leaf = torch.stack([u[:, 0] * 0.5, torch.zeros(600), u[:, 1] * 0.5], -1)  # x along the leaf, hinge at x = 0
-    shelves = torch.stack([torch.rand(600, generator=g) * 0.5, 0.03 + 0.3 * torch.rand(600, generator=g),
-                           torch.randint(0, 5, (600,), generator=g) * 0.125], -1)
+    leaf = torch.stack(
+        [u[:, 0] * 0.5, torch.zeros(600), u[:, 1] * 0.5], -1
+    )  # x along the leaf, hinge at x = 0
+    shelves = torch.stack(
+        [
+            torch.rand(600, generator=g) * 0.5,
+            0.03 + 0.3 * torch.rand(600, generator=g),
+            torch.randint(0, 5, (600,), generator=g) * 0.125,
+        ],
+        -1,
+    )
     open_leaf = leaf @ torch.tensor(rotation_about(np.array([0.0, 0.0, -1.0]), 0.7), dtype=torch.float32).T
     closed = torch.cat([leaf, shelves])[None]
-    opened = torch.cat([open_leaf[torch.randperm(600, generator=g)], shelves[torch.randperm(600, generator=g)]])[None]
+    opened = torch.cat(
+        [open_leaf[torch.randperm(600, generator=g)], shelves[torch.randperm(600, generator=g)]]
+    )[None]
     truth = open_leaf - leaf  # where each leaf point went
     far = leaf[:, 0] > 0.2  # leaf points that moved well beyond the shelves' spacing
 
@@ -140,13 +177,24 @@ def test_moving_cues_match_a_closed_leaf_to_the_open_leaf():
     moving = nearest_displacement(closed, opened, moving=True)[0, :600]
     err = lambda d: (d - truth)[far].norm(dim=-1).mean()
     assert err(moving) < 0.5 * err(near)
-    assert torch.nn.functional.cosine_similarity(moving[far], truth[far], dim=-1).mean() > 0.85  # the open leaf's nearest point, not its own
-    assert torch.equal(nearest_displacement(closed, opened, moving=True)[0, 600:], nearest_displacement(closed, opened)[0, 600:])
+    assert (
+        torch.nn.functional.cosine_similarity(moving[far], truth[far], dim=-1).mean() > 0.85
+    )  # the open leaf's nearest point, not its own
+    assert torch.equal(
+        nearest_displacement(closed, opened, moving=True)[0, 600:],
+        nearest_displacement(closed, opened)[0, 600:],
+    )
     # a small cloud resampled with repeats (as the Predictor does): the duplicates do not shrink the spacing
     twice = torch.cat([closed, closed], dim=1)
-    assert torch.equal(nearest_displacement(twice, opened, moving=True)[0, :1200], nearest_displacement(closed, opened, moving=True)[0])
+    assert torch.equal(
+        nearest_displacement(twice, opened, moving=True)[0, :1200],
+        nearest_displacement(closed, opened, moving=True)[0],
+    )
     # two frames that did not move: every match is the nearest point
-    assert torch.equal(nearest_displacement(closed, closed.flip(1), moving=True), nearest_displacement(closed, closed.flip(1)))
+    assert torch.equal(
+        nearest_displacement(closed, closed.flip(1), moving=True),
+        nearest_displacement(closed, closed.flip(1)),
+    )
 
 
 def test_old_checkpoints_keep_nearest_cues():
@@ -156,21 +204,40 @@ def test_old_checkpoints_keep_nearest_cues():
 
 
 def test_screw_scale_is_the_pose_ratio_for_observed_screws():
-    p1, p2, p3 = torch.tensor([[0.2, 1.0, 0.0]]), torch.tensor([[0.6, 1.0, 0.0]]), torch.tensor([[1.0, 3.0, 9.0]])
+    p1, p2, p3 = (
+        torch.tensor([[0.2, 1.0, 0.0]]),
+        torch.tensor([[0.6, 1.0, 0.0]]),
+        torch.tensor([[1.0, 3.0, 9.0]]),
+    )
     mask = torch.tensor([[True, True, False]])
-    assert torch.allclose(screw_scale(p1, p2, p3, mask, True), torch.tensor([[2.0, 0.0, 0.0]]))  # joint 1 did not move
+    assert torch.allclose(
+        screw_scale(p1, p2, p3, mask, True), torch.tensor([[2.0, 0.0, 0.0]])
+    )  # joint 1 did not move
     assert torch.allclose(screw_scale(p1, p2, p3, mask, False), torch.tensor([[0.8, 2.0, 0.0]]))
 
 
 def test_predictor_scales_prismatic_joints_like_the_points(tmp_path):
     model = PartMotionModel(replace(TINY, n_joints=1, use_grid=False, decoder_cues=False))
-    model.decoder = screw_decoder((0, 0, 0), (0, 0, 0), (1.0, 0, 0), feat_dim=TINY.point_dim)  # slide along x, 1 canonical unit per unit
-    save_checkpoint(tmp_path / "s.pt", model, TrainConfig(), {"spec": {}, "categories": [], "n_joints": 1}, 1, None, {}, 0.0)
+    model.decoder = screw_decoder(
+        (0, 0, 0), (0, 0, 0), (1.0, 0, 0), feat_dim=TINY.point_dim
+    )  # slide along x, 1 canonical unit per unit
+    save_checkpoint(
+        tmp_path / "s.pt",
+        model,
+        TrainConfig(),
+        {"spec": {}, "categories": [], "n_joints": 1},
+        1,
+        None,
+        {},
+        0.0,
+    )
     p = Predictor.load(tmp_path / "s.pt")
     cloud = np.random.default_rng(0).random((500, 3)) * 3.0  # metres; canonical scale is about 3
     state = p.encode(cloud, 0.0, cloud + [0.05, 0, 0], 0.05, prismatic=[True])
     moved = p.predict(state, 0.2)[0]
-    np.testing.assert_allclose(moved - cloud, np.tile([0.2, 0, 0], (500, 1)), atol=1e-5)  # 0.2 m, whatever the scale
+    np.testing.assert_allclose(
+        moved - cloud, np.tile([0.2, 0, 0], (500, 1)), atol=1e-5
+    )  # 0.2 m, whatever the scale
 
 
 def test_rotation_from_6d_is_gram_schmidt():
@@ -255,7 +322,9 @@ def test_emd_loss_uses_the_exact_matching():
     a, b = rng.random((1, 6, 3)), rng.random((1, 6, 3))
     w = torch.ones(1, 6)
     got = emd_loss(torch.tensor(a), torch.tensor(b), w, w)
-    best = min(itertools.permutations(range(6)), key=lambda p: np.linalg.norm(a[0] - b[0][list(p)], axis=1).mean())
+    best = min(
+        itertools.permutations(range(6)), key=lambda p: np.linalg.norm(a[0] - b[0][list(p)], axis=1).mean()
+    )
     d = torch.tensor(np.linalg.norm(a[0] - b[0][list(best)], axis=1))
     assert float(got) == pytest.approx(float(huber(d).mean()))  # Huber of the exact EMD matching
     # the moving-part weight shifts the loss towards the weighted points' matched distances
@@ -268,15 +337,20 @@ def test_emd_loss_uses_the_exact_matching():
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):
     out = tmp_path_factory.mktemp("data")
-    spec = DatasetSpec(categories=["laptop", "door"], objects_per_category=4, samples_per_object=4, seed=3,
-                       sample=SampleConfig(ObservationConfig(points=192)))
+    spec = DatasetSpec(
+        categories=["laptop", "door"],
+        objects_per_category=4,
+        samples_per_object=4,
+        seed=3,
+        sample=SampleConfig(ObservationConfig(points=192)),
+    )
     generate(out, spec, workers=1, progress=False)
     return out
 
 
 def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data):
+    from partmotion_core.apps.train import Batches
     from partmotion_core.data.dataset import load_split
-    from partmotion_core.train import Batches
 
     torch.manual_seed(0)
     model = PartMotionModel(TINY)
@@ -287,8 +361,15 @@ def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data):
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
     for _ in range(40):
-        pred = model(fixed["points1"], fixed["pose1"], fixed["points2"], fixed["pose2"], fixed["pose3"], fixed["mask"],
-                     return_screw=True)
+        pred = model(
+            fixed["points1"],
+            fixed["pose1"],
+            fixed["points2"],
+            fixed["pose2"],
+            fixed["pose3"],
+            fixed["mask"],
+            return_screw=True,
+        )
         loss = compute_loss(pred, fixed, tcfg, torch.Generator().manual_seed(1))
         opt.zero_grad()
         loss.backward()
@@ -298,36 +379,56 @@ def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data):
 
 
 @pytest.mark.parametrize("observed", [True, False])
-@pytest.mark.parametrize("categories,units", [(["laptop", "door"], "joint"), (["table", "refrigerator"], "joint"),
-                                             (["table", "oven"], "fraction")])
+@pytest.mark.parametrize(
+    "categories,units",
+    [(["laptop", "door"], "joint"), (["table", "refrigerator"], "joint"), (["table", "oven"], "fraction")],
+)
 def test_screw_targets_reproduce_the_true_motion(tmp_path, categories, units, observed):
     """The generator's screw for every point, applied by the decoder's own formula and scale, moves
     I1 onto the true positions at φ3: data, targets and decoder agree (rates per unit of φ, or the
     motion observed from φ1 to φ2)."""
+    from partmotion_core.apps.train import Batches, screw_targets
     from partmotion_core.data.dataset import load_split
     from partmotion_core.model import MotionDecoder, screw_scale
-    from partmotion_core.train import Batches, screw_targets
 
-    spec = DatasetSpec(categories=categories, objects_per_category=3, samples_per_object=3, seed=9,
-                       sample=SampleConfig(ObservationConfig(points=256), pose_units=units))
+    spec = DatasetSpec(
+        categories=categories,
+        objects_per_category=3,
+        samples_per_object=3,
+        seed=9,
+        sample=SampleConfig(ObservationConfig(points=256), pose_units=units),
+    )
     generate(tmp_path / "d", spec, workers=1, progress=False)
     data = load_split(tmp_path / "d", "train")
     if units == "fraction":
-        assert data["pose1"].min() >= 0 and data["pose1"].max() <= 1 and (data["joint_rate"][data["joint_mask"]] != 1).all()
+        assert (
+            data["pose1"].min() >= 0
+            and data["pose1"].max() <= 1
+            and (data["joint_rate"][data["joint_mask"]] != 1).all()
+        )
     b = Batches(data, 3)
     x = b.get(torch.arange(b.size), 256, torch.Generator().manual_seed(0))
     target, _ = screw_targets(x, observed)
-    rot, t = MotionDecoder.apply_screw(target, screw_scale(x["pose1"], x["pose2"], x["pose3"], x["mask"], observed))
+    rot, t = MotionDecoder.apply_screw(
+        target, screw_scale(x["pose1"], x["pose2"], x["pose3"], x["mask"], observed)
+    )
     moved = torch.einsum("bmij,bmj->bmi", rot, x["points1"]) + t
     assert torch.allclose(moved, x["target1"], atol=2e-5)
 
 
 def test_train_on_two_datasets_together(tiny_data, tmp_path):
-    spec = DatasetSpec(categories=["cabinet"], objects_per_category=3, samples_per_object=4, seed=3,
-                       sample=SampleConfig(ObservationConfig(points=192), move="one"))
+    spec = DatasetSpec(
+        categories=["cabinet"],
+        objects_per_category=3,
+        samples_per_object=4,
+        seed=3,
+        sample=SampleConfig(ObservationConfig(points=192), move="one"),
+    )
     generate(tmp_path / "cab", spec, workers=1, progress=False)
     # only the second dataset's samples are drawn: they must be there, their one joint padded
-    tcfg = TrainConfig(steps=2, batch_size=2, eval_samples=4, emd_points=64, category_weights="door=0,laptop=0")
+    tcfg = TrainConfig(
+        steps=2, batch_size=2, eval_samples=4, emd_points=64, category_weights="door=0,laptop=0"
+    )
     best = train([tiny_data, tmp_path / "cab"], tmp_path / "run", TINY, tcfg, progress=False)
     _, ckpt = load_checkpoint(best)
     assert ckpt["data"]["categories"] == ["cabinet", "door", "laptop"] and len(ckpt["data"]["specs"]) == 2
@@ -360,9 +461,20 @@ def test_category_weights_parse_and_weigh_the_draws(tiny_data, tmp_path):
     with pytest.raises(ValueError, match="weight 0"):
         sample_weights(cats, "laptop=0,door=0,oven=0")
     with pytest.raises(ValueError, match="lacks: oven"):  # checked against the real split before any step
-        train(tiny_data, tmp_path / "run", TINY, TrainConfig(steps=1, batch_size=2, category_weights="oven=2"), progress=False)
-    best = train(tiny_data, tmp_path / "run", TINY, TrainConfig(steps=2, batch_size=2, eval_samples=4, category_weights="door=0"),
-                 progress=False)
+        train(
+            tiny_data,
+            tmp_path / "run",
+            TINY,
+            TrainConfig(steps=1, batch_size=2, category_weights="oven=2"),
+            progress=False,
+        )
+    best = train(
+        tiny_data,
+        tmp_path / "run",
+        TINY,
+        TrainConfig(steps=2, batch_size=2, eval_samples=4, category_weights="door=0"),
+        progress=False,
+    )
     assert load_checkpoint(best)[1]["train_config"]["category_weights"] == "door=0"
 
 
@@ -371,7 +483,9 @@ def test_fine_tuning_keeps_the_architecture_and_takes_the_cue_matching(tiny_data
     first = train(tiny_data, tmp_path / "a", replace(TINY, moving_cues=False), tcfg, progress=False)
     second = train(tiny_data, tmp_path / "b", replace(TINY, sa1_k=4), tcfg, init_from=first, progress=False)
     cfg = load_checkpoint(second)[0].cfg
-    assert cfg.sa1_k == TINY.sa1_k and cfg.moving_cues  # the checkpoint's weights' shapes; matching has no weights
+    assert (
+        cfg.sa1_k == TINY.sa1_k and cfg.moving_cues
+    )  # the checkpoint's weights' shapes; matching has no weights
 
 
 def test_validation_spreads_over_the_split():
@@ -398,9 +512,31 @@ def test_checkpoint_roundtrip_gives_the_same_outputs(tmp_path):
 
 def test_ddp_two_processes_agree(tiny_data, tmp_path):
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
-           "-m", "partmotion_core.train", "--data", str(tiny_data), "--out", str(tmp_path / "ddp"),
-           "--steps", "3", "--batch-size", "2", "--eval-every", "3", "--eval-samples", "2", "--emd-points", "32", "--threads", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node=2",
+        "-m",
+        "partmotion_core.apps.train",
+        "--data",
+        str(tiny_data),
+        "--out",
+        str(tmp_path / "ddp"),
+        "--steps",
+        "3",
+        "--batch-size",
+        "2",
+        "--eval-every",
+        "3",
+        "--eval-samples",
+        "2",
+        "--emd-points",
+        "32",
+        "--threads",
+        "1",
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     last = json.loads((tmp_path / "ddp" / "log.json").read_text())[-1]
@@ -410,7 +546,16 @@ def test_ddp_two_processes_agree(tiny_data, tmp_path):
 def test_predictor_api_and_errors(tmp_path):
     torch.manual_seed(0)
     model = PartMotionModel(TINY)
-    save_checkpoint(tmp_path / "p.pt", model, TrainConfig(), {"spec": {}, "categories": [], "n_joints": 3}, 1, None, {}, 0.0)
+    save_checkpoint(
+        tmp_path / "p.pt",
+        model,
+        TrainConfig(),
+        {"spec": {}, "categories": [], "n_joints": 3},
+        1,
+        None,
+        {},
+        0.0,
+    )
     p = Predictor.load(tmp_path / "p.pt")
     rng = np.random.default_rng(0)
     c1 = rng.random((5000, 3)) * [2, 1, 1] + [3, 0, 0]  # metres, far from the origin
@@ -418,7 +563,9 @@ def test_predictor_api_and_errors(tmp_path):
     state = p.encode(c1, 0.1, c2, 0.6)
     out = p.predict(state, [0.2, 0.4, 0.9])
     assert out.shape == (3, 5000, 3)
-    np.testing.assert_allclose(out[0], c1, atol=1e-5)  # an untrained decoder is the identity, in the input frame
+    np.testing.assert_allclose(
+        out[0], c1, atol=1e-5
+    )  # an untrained decoder is the identity, in the input frame
     assert p.predict(state, 0.3).shape == (1, 5000, 3)
     two = p.encode(c1, [0.1, 0.0], c2, [0.5, 0.2], prismatic=[False, True])
     assert p.predict(two, [[0.2, 0.1]]).shape == (1, 5000, 3)
@@ -446,7 +593,16 @@ def test_predictor_api_and_errors(tmp_path):
             call()
     # A model whose screws are the observed motion cannot say where a joint that did not move goes.
     observed = PartMotionModel(replace(TINY, observed_screw=True))
-    save_checkpoint(tmp_path / "o.pt", observed, TrainConfig(), {"spec": {}, "categories": [], "n_joints": 3}, 1, None, {}, 0.0)
+    save_checkpoint(
+        tmp_path / "o.pt",
+        observed,
+        TrainConfig(),
+        {"spec": {}, "categories": [], "n_joints": 3},
+        1,
+        None,
+        {},
+        0.0,
+    )
     with pytest.raises(ValueError, match="joint 1 did not move"):
         Predictor.load(tmp_path / "o.pt").encode(c1, [0.1, 0.3], c2, [0.5, 0.3])
     assert p.predict(p.encode(c1, [0.1, 0.3], c2, [0.5, 0.3]), [[0.2, 0.9]]).shape == (1, 5000, 3)
@@ -466,13 +622,39 @@ def test_paper_preset_builds_and_runs():
 
 
 def test_eval_cli_report(tiny_data, tmp_path):
-    from partmotion_core.evaluate import main as eval_main
+    from partmotion_core.apps.evaluate import main as eval_main
 
     model = PartMotionModel(TINY)  # untrained: the decoder starts at the identity
-    save_checkpoint(tmp_path / "m.pt", model, TrainConfig(), {"spec": {}, "categories": [], "n_joints": 3}, 1, None, {}, 0.0)
+    save_checkpoint(
+        tmp_path / "m.pt",
+        model,
+        TrainConfig(),
+        {"spec": {}, "categories": [], "n_joints": 3},
+        1,
+        None,
+        {},
+        0.0,
+    )
     out = tmp_path / "r.json"
-    assert eval_main(["--checkpoint", str(tmp_path / "m.pt"), "--data", str(tiny_data), "--out", str(out),
-                      "--per-category", "2", "--refine-steps", "3", "--figure", str(tmp_path / "f.png")]) == 0
+    assert (
+        eval_main(
+            [
+                "--checkpoint",
+                str(tmp_path / "m.pt"),
+                "--data",
+                str(tiny_data),
+                "--out",
+                str(out),
+                "--per-category",
+                "2",
+                "--refine-steps",
+                "3",
+                "--figure",
+                str(tmp_path / "f.png"),
+            ]
+        )
+        == 0
+    )
     report = json.loads(out.read_text())
     assert set(report["per_category"]) == {"laptop", "door"} and report["overall"]["samples"] == 4
     r = report["overall"]
@@ -482,4 +664,7 @@ def test_eval_cli_report(tiny_data, tmp_path):
     assert r["model + refine"]["epe_moving"] != r["model"]["epe_moving"]  # three steps moved the identity
     assert (tmp_path / "f.png").stat().st_size > 10_000
     assert eval_main(["--checkpoint", str(tmp_path / "none.pt"), "--data", str(tiny_data)]) == 1
-    assert eval_main(["--checkpoint", str(tmp_path / "m.pt"), "--data", str(tiny_data), "--refine-steps", "-1"]) == 1
+    assert (
+        eval_main(["--checkpoint", str(tmp_path / "m.pt"), "--data", str(tiny_data), "--refine-steps", "-1"])
+        == 1
+    )

@@ -1,4 +1,6 @@
-"""The partmotion node over real DDS: pairing, encoding, ~/predict, ~/articulation, errors, concurrency, parameters."""
+"""The partmotion node over real DDS: pairing, encoding, ~/predict, ~/articulation, errors,
+concurrency, parameters."""
+
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -17,15 +19,14 @@ from partmotion_core.data.observe import ObservationConfig, moved_positions, obs
 from partmotion_core.data.procedural import make_object
 from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
 from partmotion_core.predictor import DEFAULT_CHECKPOINT
+from partmotion_ros.harness import wait_for
 from partmotion_ros.node import PartMotionNode, StartupError
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
-from partmotion_ros.harness import wait_for
 
 pytestmark = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
 
 POSES = (0.3, 1.1)
 QUERIES = [0.1, 0.7, 1.3]
-
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +41,13 @@ def scene():
     truth = [moved_positions(obj, o1, [POSES[0]], [q], placement) for q in QUERIES]
     samples = [observe(obj, [q], placement, cfg, rng).points for q in QUERIES]
     moving = obj.link_mover[o1.draw.link] >= 0
-    return {"clouds": (o1.points, o2.points), "truth": truth, "samples": samples, "moving": moving,
-            "scale": float(np.ptp(np.concatenate([o1.points, o2.points]), axis=0).max())}
+    return {
+        "clouds": (o1.points, o2.points),
+        "truth": truth,
+        "samples": samples,
+        "moving": moving,
+        "scale": float(np.ptp(np.concatenate([o1.points, o2.points]), axis=0).max()),
+    }
 
 
 class Rig:
@@ -53,20 +59,34 @@ class Rig:
         self.cloud_pub = self.client_node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
         self.joint_pub = self.client_node.create_publisher(JointState, "joint_states", 50)
         deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        self.predict = self.client_node.create_client(PredictCloud, "/partmotion_node/predict", qos_profile=deep)
+        self.predict = self.client_node.create_client(
+            PredictCloud, "/partmotion_node/predict", qos_profile=deep
+        )
         self.reset = self.client_node.create_client(Trigger, "/partmotion_node/reset")
         self.articulation = self.client_node.create_client(GetArticulation, "/partmotion_node/articulation")
         self.status: list[DiagnosticArray] = []
-        self.client_node.create_subscription(DiagnosticArray, "/partmotion_node/status", self.status.append, 10)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.client_node.create_subscription(
+            DiagnosticArray, "/partmotion_node/status", self.status.append, 10
+        )
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         self.markers: list[MarkerArray] = []
         self.segmentation: list[PointCloud2] = []
-        self.client_node.create_subscription(MarkerArray, "/partmotion_node/articulation_markers", self.markers.append, latched)
-        self.client_node.create_subscription(PointCloud2, "/partmotion_node/segmentation", self.segmentation.append, latched)
+        self.client_node.create_subscription(
+            MarkerArray, "/partmotion_node/articulation_markers", self.markers.append, latched
+        )
+        self.client_node.create_subscription(
+            PointCloud2, "/partmotion_node/segmentation", self.segmentation.append, latched
+        )
         self.executor.add_node(self.node)
         self.executor.add_node(self.client_node)
         assert self.predict.wait_for_service(timeout_sec=20)
-        assert wait_for(lambda: self.cloud_pub.get_subscription_count() > 0 and self.joint_pub.get_subscription_count() > 0)
+        assert wait_for(
+            lambda: (
+                self.cloud_pub.get_subscription_count() > 0 and self.joint_pub.get_subscription_count() > 0
+            )
+        )
         self.t = 1_000
 
     def send(self, points, pose, names=("lid_hinge",), frame="camera", cloud=None):
@@ -87,8 +107,12 @@ class Rig:
         return future.result()
 
     def ready(self):
-        return any(s.status and s.status[0].values and dict((v.key, v.value) for v in s.status[0].values)["pair ready"] == "True"
-                   for s in list(self.status))
+        return any(
+            s.status
+            and s.status[0].values
+            and dict((v.key, v.value) for v in s.status[0].values)["pair ready"] == "True"
+            for s in list(self.status)
+        )
 
     def send_until(self, predicate, *args, tries=5, **kwargs):
         """Clouds go best effort (sensor QoS): send again until the node has taken it."""
@@ -109,7 +133,12 @@ class Rig:
 
 
 # (method, refine steps, moving-part EPE floor as a multiple of the identity's)
-FULL_FLOW = [("hybrid", 0, 0.1), ("screw-fit", 0, 0.1), ("model", 0, 0.3), ("model", 30, 0.3)]  # measured 0.055, 0.055, 0.15, 0.17
+FULL_FLOW = [
+    ("hybrid", 0, 0.1),
+    ("screw-fit", 0, 0.1),
+    ("model", 0, 0.3),
+    ("model", 30, 0.3),
+]  # measured 0.055, 0.055, 0.15, 0.17
 
 
 @pytest.mark.parametrize("method,refine_steps,floor", FULL_FLOW)
@@ -129,13 +158,20 @@ def test_full_flow_predicts_the_laptop(ros, scene, method, refine_steps, floor):
         identity = np.linalg.norm(scene["clouds"][0] - truth, axis=1)[moving].mean()
         assert epe < floor * identity, f"query {q}: moving-part EPE {epe:.3f} m vs identity {identity:.3f} m"
         sub = slice(0, 2048, 4)  # EMD on 512 points beside its sampling floor, reported in the log
-        print(f"φ3={q}: EPE moving {epe / scene['scale'] * 100:.2f} (identity {identity / scene['scale'] * 100:.2f}), "
-              f"EMD {emd(pred[sub], sample[sub]) / scene['scale'] * 100:.2f}, floor {emd(truth[sub], sample[sub]) / scene['scale'] * 100:.2f}")
+        print(
+            f"φ3={q}: EPE moving {epe / scene['scale'] * 100:.2f} (identity "
+            f"{identity / scene['scale'] * 100:.2f}), "
+            f"EMD {emd(pred[sub], sample[sub]) / scene['scale'] * 100:.2f}, floor "
+            f"{emd(truth[sub], sample[sub]) / scene['scale'] * 100:.2f}"
+        )
 
     # the fits say how they went, per joint, in the status
     values = dict((v.key, v.value) for v in rig.status[-1].status[0].values)
     if method != "model":
-        assert values["fit lid_hinge"].startswith("revolute, residual ") and "FELL BACK" not in values["fit lid_hinge"]
+        assert (
+            values["fit lid_hinge"].startswith("revolute, residual ")
+            and "FELL BACK" not in values["fit lid_hinge"]
+        )
     # reset clears the buffer: no pair any more
     assert rig.call(rig.reset, Trigger.Request()).success
     r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
@@ -151,15 +187,22 @@ def observed_pair(category, seed, q1, q2):
     cfg = ObservationConfig(points=2048)
     o1, o2 = observe(obj, q1, placement, cfg, rng), observe(obj, q2, placement, cfg, rng)
     axes, points = obj.joint_frames(q1)
-    return {"clouds": (o1.points, o2.points), "poses": (q1, q2), "names": [j.name for j in obj.movable_joints],
-            "axes": axes @ placement[:3, :3].T, "points": points @ placement[:3, :3].T + placement[:3, 3],
-            "labels": obj.link_mover[o1.draw.link], "extent": float(np.ptp(o1.points, axis=0).max())}
+    return {
+        "clouds": (o1.points, o2.points),
+        "poses": (q1, q2),
+        "names": [j.name for j in obj.movable_joints],
+        "axes": axes @ placement[:3, :3].T,
+        "points": points @ placement[:3, :3].T + placement[:3, 3],
+        "labels": obj.link_mover[o1.draw.link],
+        "extent": float(np.ptp(o1.points, axis=0).max()),
+    }
 
 
 def send_observed_pair(rig, pair):
     """Send the pair until the node has published its joints, and keep the messages that are
     the node's (a latched one of an earlier test's node can still arrive; colours go as float32,
     so markers are matched by their points)."""
+
     def points(markers):
         return [m.points for m in markers.markers]
 
@@ -167,8 +210,10 @@ def send_observed_pair(rig, pair):
         joints = rig.node.state_joints
         if joints is None:
             return [], []
-        return ([m for m in rig.segmentation if m == joints[1]],
-                [m for m in rig.markers if points(m) == points(joints[2])])
+        return (
+            [m for m in rig.segmentation if m == joints[1]],
+            [m for m in rig.markers if points(m) == points(joints[2])],
+        )
 
     for _ in range(5):
         for cloud, pose in zip(pair["clouds"], pair["poses"]):
@@ -238,7 +283,10 @@ def test_two_moving_joints_are_both_answered(ros):
     # measured 7.1° and 3.8° off, IoU 0.53 and 0.41
     for k, joint in enumerate(r.joints):
         axis = np.array([joint.axis.x, joint.axis.y, joint.axis.z])
-        assert axis_error_deg(axis, fridge["axes"][k]) <= 10.0 and part_iou(labels == k + 1, fridge["labels"] == k) >= 0.3
+        assert (
+            axis_error_deg(axis, fridge["axes"][k]) <= 10.0
+            and part_iou(labels == k + 1, fridge["labels"] == k) >= 0.3
+        )
     assert len([m for m in rig.markers[-1].markers[1:] if m.type == Marker.ARROW]) == 2
 
 
@@ -253,7 +301,9 @@ def test_a_joint_that_held_still_is_held(ros, scene):
             rig.send(points, [pose, 0.25], names=names)
         if wait_for(rig.ready, 15):
             break
-    r = rig.call(rig.predict, PredictCloud.Request(joint_names=["drawer_slide", "lid_hinge"], positions=[0.25, 0.7]))
+    r = rig.call(
+        rig.predict, PredictCloud.Request(joint_names=["drawer_slide", "lid_hinge"], positions=[0.25, 0.7])
+    )
     assert r.success, r.message
     assert list(r.joint_names) == list(names) and list(r.extrapolated) == [False]
     pred = read_xyz(r.clouds[0]).points.astype(np.float64)
@@ -302,8 +352,12 @@ def test_concurrent_calls_are_all_answered(ros, scene):
     rig = Rig(ros)
     rig.send_pair(scene)
     with ThreadPoolExecutor(20) as pool:
-        results = list(pool.map(lambda q: rig.call(rig.predict, PredictCloud.Request(positions=[q]), timeout=120),
-                                np.linspace(0.3, 1.1, 20)))
+        results = list(
+            pool.map(
+                lambda q: rig.call(rig.predict, PredictCloud.Request(positions=[q]), timeout=120),
+                np.linspace(0.3, 1.1, 20),
+            )
+        )
     assert all(r.success for r in results) and len(results) == 20
 
 
@@ -312,19 +366,29 @@ def test_a_request_past_max_queries_is_refused_naming_the_bound(ros, scene):
     rig.send_pair(scene)
     r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 9))))
     assert not r.success and "9 query poses exceed max_queries (8)" in r.message and not r.clouds
-    r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 8))))  # 8 x 2048 points
-    assert not r.success and r.message.startswith("8 queries x 2048 points exceed max_response_points (10000)")
+    r = rig.call(
+        rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 8)))
+    )  # 8 x 2048 points
+    assert not r.success and r.message.startswith(
+        "8 queries x 2048 points exceed max_response_points (10000)"
+    )
     r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 4))))
     assert r.success and len(r.clouds) == 4
 
 
-@pytest.mark.parametrize("overrides,message", [
-    ({"crop_min": [0.0, 0.0, 0.0], "crop_max": [1.0, -1.0, 1.0]}, "must lie below crop_max"),
-    ({"crop_min": [float("nan")] * 3, "crop_max": [1.0] * 3}, "must be finite")])
+@pytest.mark.parametrize(
+    "overrides,message",
+    [
+        ({"crop_min": [0.0, 0.0, 0.0], "crop_max": [1.0, -1.0, 1.0]}, "must lie below crop_max"),
+        ({"crop_min": [float("nan")] * 3, "crop_max": [1.0] * 3}, "must be finite"),
+    ],
+)
 def test_a_crop_box_that_cannot_work_is_refused_at_start(ros, overrides, message):
     context, _ = ros
     with pytest.raises(StartupError, match=message):
-        PartMotionNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        PartMotionNode(
+            context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()]
+        )
 
 
 def test_reset_discards_an_encode_in_flight(ros, scene):
@@ -350,17 +414,27 @@ def test_parameter_validation(ros):
     node = rig.node
     assert not node.set_parameters([Parameter("min_pose_delta", value=-1.0)])[0].successful
     assert not node.set_parameters([Parameter("device", value="gpu")])[0].successful
-    assert not node.set_parameters([Parameter("cloud_topic", value="elsewhere")])[0].successful
+    result = node.set_parameters([Parameter("cloud_topic", value="elsewhere")])[0]
+    assert not result.successful and "read-only" in result.reason  # read at start-up
     assert not node.set_parameters([Parameter("refine_steps", value=5)])[0].successful
     assert not node.set_parameters([Parameter("crop_min", value=[0.0, 1.0])])[0].successful
     # a crop box that is not finite, or inverted, would switch the crop off or drop every cloud
-    result = node.set_parameters_atomically([Parameter("crop_min", value=[float("nan")] * 3), Parameter("crop_max", value=[1.0] * 3)])
+    result = node.set_parameters_atomically(
+        [Parameter("crop_min", value=[float("nan")] * 3), Parameter("crop_max", value=[1.0] * 3)]
+    )
     assert not result.successful and result.reason == "crop_min and crop_max must be finite"
-    result = node.set_parameters_atomically([Parameter("crop_min", value=[0.0, 2.0, 0.0]), Parameter("crop_max", value=[1.0] * 3)])
+    result = node.set_parameters_atomically(
+        [Parameter("crop_min", value=[0.0, 2.0, 0.0]), Parameter("crop_max", value=[1.0] * 3)]
+    )
     assert not result.successful and "must lie below crop_max" in result.reason
     assert node.intake.crop is None
-    assert not node.set_parameters([Parameter("max_joint_position", value=1e6)])[0].successful  # beyond the Predictor's bound
-    assert node.set_parameters([Parameter("max_range", value=3.0)])[0].successful and node.intake.max_range == 3.0
+    assert not node.set_parameters([Parameter("max_joint_position", value=1e6)])[
+        0
+    ].successful  # beyond the Predictor's bound
+    assert (
+        node.set_parameters([Parameter("max_range", value=3.0)])[0].successful
+        and node.intake.max_range == 3.0
+    )
     assert node.set_parameters([Parameter("min_pose_delta", value=0.2)])[0].successful
     assert node.intake.buffer.min_pose_delta == 0.2
 
@@ -387,8 +461,13 @@ def test_installed_executable_shuts_down_cleanly(ros, sig):
 
     exe = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
     name = f"partmotion_shutdown_{sig.lower()}_{os.getpid()}"  # not a name earlier tests' nodes used
-    proc = subprocess.Popen([str(exe), "--ros-args", "-r", f"__node:={name}"], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+    proc = subprocess.Popen(
+        [str(exe), "--ros-args", "-r", f"__node:={name}"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ),
+    )
     try:
         context, executor = ros
         client_node = Node("shutdown_probe", context=context)
@@ -404,19 +483,32 @@ def test_installed_executable_shuts_down_cleanly(ros, sig):
             proc.kill()
 
 
-@pytest.mark.parametrize("method,refine_steps,message", [
-    ("magic", 0, "method must be one of hybrid, screw-fit, model"),
-    ("hybrid", 30, "refine_steps is for method 'model' only")])
+@pytest.mark.parametrize(
+    "method,refine_steps,message",
+    [
+        ("magic", 0, "method must be one of hybrid, screw-fit, model"),
+        ("hybrid", 30, "refine_steps is for method 'model' only"),
+    ],
+)
 def test_a_method_that_cannot_work_is_refused_at_start(ros, method, refine_steps, message):
     context, _ = ros
     with pytest.raises(StartupError, match=message):
-        PartMotionNode(context=context, parameter_overrides=[Parameter("method", value=method),
-                                                             Parameter("refine_steps", value=refine_steps)])
+        PartMotionNode(
+            context=context,
+            parameter_overrides=[
+                Parameter("method", value=method),
+                Parameter("refine_steps", value=refine_steps),
+            ],
+        )
 
 
-@pytest.mark.parametrize("param,value,message", [
-    ("method", "magic", "method must be one of hybrid, screw-fit, model, got 'magic'"),
-    ("model_path", "/nonexistent/model.pt", "checkpoint /nonexistent/model.pt does not exist")])
+@pytest.mark.parametrize(
+    "param,value,message",
+    [
+        ("method", "magic", "method must be one of hybrid, screw-fit, model, got 'magic'"),
+        ("model_path", "/nonexistent/model.pt", "checkpoint /nonexistent/model.pt does not exist"),
+    ],
+)
 def test_installed_executable_fails_fast_on_a_setting_that_cannot_work(param, value, message):
     """A launch system or supervisor sees the failure: exit status 1 and one sentence, no traceback."""
     import os
@@ -424,8 +516,13 @@ def test_installed_executable_fails_fast_on_a_setting_that_cannot_work(param, va
     from pathlib import Path
 
     exe = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
-    proc = subprocess.run([str(exe), "--ros-args", "-p", f"{param}:={value}"], capture_output=True, text=True,
-                          env=dict(os.environ), timeout=120)
+    proc = subprocess.run(
+        [str(exe), "--ros-args", "-p", f"{param}:={value}"],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+        timeout=120,
+    )
     assert proc.returncode == 1
     err = proc.stderr.strip().splitlines()
     assert err[-1] == f"partmotion_node: error: cannot start: {message}" and "Traceback" not in proc.stderr

@@ -1,12 +1,20 @@
 """Frame pairing without ROS: nearest joint state within tolerance, the two-frame buffer, held
 joints; the intake's bounds (workspace, points per cloud, plausible positions and stamps)."""
+
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
 from partmotion_ros.intake import PENDING_CLOUDS, CloudDropped, FrameIntake
-from partmotion_ros.pairing import Frame, JointPairer, TwoFrameBuffer, held_joint_error, moved_joints
+from partmotion_ros.pairing import (
+    Frame,
+    JointPairer,
+    TwoFrameBuffer,
+    check_queries,
+    held_joint_error,
+    moved_joints,
+)
 from partmotion_ros.pointcloud2 import create_cloud
 
 S = 1_000_000_000
@@ -56,10 +64,14 @@ def test_joints_that_did_not_move_are_held():
     moved = moved_joints(first, second, 0.05)
     np.testing.assert_array_equal(moved, [True, False, False])
     names = ["door", "left", "right"]
-    assert held_joint_error(np.array([[0.9, 1.0, 0.3], [-0.2, 1.04, 0.26]]), first, moved, 0.05, names) is None
+    assert (
+        held_joint_error(np.array([[0.9, 1.0, 0.3], [-0.2, 1.04, 0.26]]), first, moved, 0.05, names) is None
+    )
     error = held_joint_error(np.array([[0.9, 1.0, 0.3], [0.9, 1.0, 0.4]]), first, moved, 0.05, names)
     assert "left, right did not move" in error and "[1.0, 0.3]" in error
-    assert held_joint_error(np.array([[0.9, 1.0, 0.4]]), first, moved, 0.2, names) is None  # the pair's own bound
+    assert (
+        held_joint_error(np.array([[0.9, 1.0, 0.4]]), first, moved, 0.2, names) is None
+    )  # the pair's own bound
 
 
 def test_joint_states_naming_a_joint_twice_or_beyond_plausible_are_refused():
@@ -79,7 +91,9 @@ def test_intake_bounds_the_workspace_and_the_points_per_cloud():
     intake.joint_state(state)
     rng = np.random.default_rng(0)
     near, far = rng.random((1000, 3)) + [1.0, 0, 0], rng.random((100, 3)) + [1e6, 0, 0]
-    _, points = intake.points(create_cloud(np.concatenate([near, far]).astype(np.float32), "camera", Time(sec=1)))
+    _, points = intake.points(
+        create_cloud(np.concatenate([near, far]).astype(np.float32), "camera", Time(sec=1))
+    )
     assert len(points) == 500 and np.linalg.norm(points, axis=1).max() <= 5.0
     assert intake.counts["points_out_of_range"] == 100 and intake.counts["clouds_thinned"] == 1
     with pytest.raises(CloudDropped, match="within max_range 5 m"):
@@ -126,3 +140,22 @@ def test_waiting_clouds_are_bounded_and_flushed():
     intake.cloud(_cloud(2100))
     intake.reset()  # a waiting cloud is no longer part of any pair
     assert intake.joint_state(_state(2100, 0.9)) is None and intake.pair is None
+
+
+def test_queries_are_judged_on_the_moved_joints():
+    """What the node and the replay share: extrapolation is flagged, and refused past the bound, on
+    the joints that moved; a held joint flags nothing but must stay where it was."""
+    first = Frame(0, "cam", np.zeros((64, 3)), np.array([0.2, 1.0]))
+    second = Frame(1, "cam", np.zeros((64, 3)), np.array([0.6, 1.0]))
+    moved = moved_joints(first, second, 0.05)
+    queries = np.array(
+        [[0.4, 1.0], [0.8, 1.0], [0.4, 1.03]]
+    )  # inside, extrapolated, held joint within the bound
+    outside, refusal = check_queries(queries, first, second, moved, 0.05, ["a", "b"], 1.0)
+    assert refusal is None and outside.tolist() == [False, True, False]
+    _, refusal = check_queries(
+        np.array([[0.4, 1.0], [1.2, 1.0]]), first, second, moved, 0.05, ["a", "b"], 1.0
+    )
+    assert refusal.startswith("query 1 lies farther outside")
+    _, refusal = check_queries(np.array([[0.4, 1.3]]), first, second, moved, 0.05, ["a", "b"], 1.0)
+    assert "b did not move" in refusal

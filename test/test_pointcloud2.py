@@ -1,4 +1,5 @@
 """PointCloud2 converter: odd layouts built independently of our writer, and round trips."""
+
 import array
 
 import numpy as np
@@ -17,31 +18,44 @@ from partmotion_ros.pointcloud2 import (
 )
 
 
-def raw_cloud(columns: dict, offsets: dict, point_step: int, height: int, width: int,
-              bigendian: bool, row_pad: int = 0) -> PointCloud2:
+def raw_cloud(
+    columns: dict, offsets: dict, point_step: int, height: int, width: int, bigendian: bool, row_pad: int = 0
+) -> PointCloud2:
     """Pack columns by hand at the given offsets (independent of create_cloud)."""
     order = ">" if bigendian else "<"
     rev = {np.dtype(v): k for k, v in DATATYPES.items()}
     names = list(columns)
-    dtype = np.dtype({
-        "names": names,
-        "formats": [columns[n].dtype.newbyteorder(order) for n in names],
-        "offsets": [offsets[n] for n in names],
-        "itemsize": point_step,
-    })
+    dtype = np.dtype(
+        {
+            "names": names,
+            "formats": [columns[n].dtype.newbyteorder(order) for n in names],
+            "offsets": [offsets[n] for n in names],
+            "itemsize": point_step,
+        }
+    )
     rows = np.zeros((height, width), dtype=dtype)
     for n in names:
         rows[n] = columns[n].reshape(height, width)
     data = b"".join(rows[r].tobytes() + b"\xab" * row_pad for r in range(height))
-    msg = PointCloud2(height=height, width=width, point_step=point_step,
-                      row_step=point_step * width + row_pad, is_bigendian=bigendian, is_dense=False)
-    msg.fields = [PointField(name=n, offset=offsets[n], datatype=rev[np.dtype(columns[n].dtype.type)], count=1)
-                  for n in names]
+    msg = PointCloud2(
+        height=height,
+        width=width,
+        point_step=point_step,
+        row_step=point_step * width + row_pad,
+        is_bigendian=bigendian,
+        is_dense=False,
+    )
+    msg.fields = [
+        PointField(name=n, offset=offsets[n], datatype=rev[np.dtype(columns[n].dtype.type)], count=1)
+        for n in names
+    ]
     msg.data = data
     return msg
 
 
-scalar_types = st.sampled_from([np.int8, np.uint8, np.int16, np.uint16, np.int32, np.uint32, np.float32, np.float64])
+scalar_types = st.sampled_from(
+    [np.int8, np.uint8, np.int16, np.uint16, np.int32, np.uint32, np.float32, np.float64]
+)
 
 
 @settings(max_examples=60, deadline=None)
@@ -56,8 +70,9 @@ scalar_types = st.sampled_from([np.int8, np.uint8, np.int16, np.uint16, np.int32
     shuffle=st.randoms(use_true_random=False),
     nan_rate=st.sampled_from([0.0, 0.3]),
 )
-def test_reader_on_arbitrary_layouts(xyz_type, extra_types, pads, height, width, bigendian, row_pad,
-                                     shuffle, nan_rate):
+def test_reader_on_arbitrary_layouts(
+    xyz_type, extra_types, pads, height, width, bigendian, row_pad, shuffle, nan_rate
+):
     n = height * width
     rng = np.random.default_rng(n)
     pts = rng.normal(size=(n, 3)).astype(xyz_type)
@@ -66,8 +81,11 @@ def test_reader_on_arbitrary_layouts(xyz_type, extra_types, pads, height, width,
     columns = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
     for i, t in enumerate(extra_types):
         info = np.iinfo(t) if np.dtype(t).kind in "iu" else None
-        columns[f"f{i}"] = (rng.integers(info.min, info.max, size=n, endpoint=True).astype(t)
-                            if info else rng.normal(size=n).astype(t))
+        columns[f"f{i}"] = (
+            rng.integers(info.min, info.max, size=n, endpoint=True).astype(t)
+            if info
+            else rng.normal(size=n).astype(t)
+        )
     order = list(columns)
     shuffle.shuffle(order)  # fields need not come in x, y, z order
     offsets, offset = {}, 0
@@ -75,8 +93,9 @@ def test_reader_on_arbitrary_layouts(xyz_type, extra_types, pads, height, width,
         offset += pads[i % len(pads)]
         offsets[name] = offset
         offset += columns[name].dtype.itemsize
-    msg = raw_cloud({k: columns[k] for k in order}, offsets, offset + pads[-1], height, width,
-                    bigendian, row_pad)
+    msg = raw_cloud(
+        {k: columns[k] for k in order}, offsets, offset + pads[-1], height, width, bigendian, row_pad
+    )
 
     got = read_xyz(msg)
     keep = np.isfinite(pts).all(axis=1)
@@ -126,15 +145,36 @@ def test_missing_xyz_is_a_clear_error():
         read_xyz(msg)
 
 
-@pytest.mark.parametrize("mutate, match", [
-    (lambda m: setattr(m, "data", bytes(m.data)[:-1]), "fewer than"),
-    (lambda m: setattr(m, "point_step", 4), "runs past point_step 4"),
-    (lambda m: m.fields.__setitem__(0, PointField(name="x", offset=2, datatype=PointField.FLOAT32, count=1)), "fields 'x' and 'y' overlap"),
-    (lambda m: m.fields.__setitem__(2, PointField(name="z", offset=10, datatype=PointField.FLOAT32, count=1)), "runs past point_step 12"),
-    (lambda m: m.fields.__setitem__(1, PointField(name="y", offset=4, datatype=PointField.FLOAT32, count=0)), "has count 0"),
-    (lambda m: setattr(m, "row_step", 1), "row_step"),
-    (lambda m: m.fields.__setitem__(0, PointField(name="x", offset=0, datatype=42, count=1)), "unknown PointField datatype"),
-])
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda m: setattr(m, "data", bytes(m.data)[:-1]), "fewer than"),
+        (lambda m: setattr(m, "point_step", 4), "runs past point_step 4"),
+        (
+            lambda m: m.fields.__setitem__(
+                0, PointField(name="x", offset=2, datatype=PointField.FLOAT32, count=1)
+            ),
+            "fields 'x' and 'y' overlap",
+        ),
+        (
+            lambda m: m.fields.__setitem__(
+                2, PointField(name="z", offset=10, datatype=PointField.FLOAT32, count=1)
+            ),
+            "runs past point_step 12",
+        ),
+        (
+            lambda m: m.fields.__setitem__(
+                1, PointField(name="y", offset=4, datatype=PointField.FLOAT32, count=0)
+            ),
+            "has count 0",
+        ),
+        (lambda m: setattr(m, "row_step", 1), "row_step"),
+        (
+            lambda m: m.fields.__setitem__(0, PointField(name="x", offset=0, datatype=42, count=1)),
+            "unknown PointField datatype",
+        ),
+    ],
+)
 def test_malformed_clouds_raise_format_errors(mutate, match):
     msg = create_cloud(np.ones((4, 3), np.float32))
     mutate(msg)

@@ -1,4 +1,5 @@
 """Real rclpy over real DDS: PointCloud2 through a topic, PredictCloud through a service."""
+
 import threading
 
 import numpy as np
@@ -7,10 +8,9 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 
 from partmotion.srv import PredictCloud
+from partmotion_ros.harness import wait_for
 from partmotion_ros.node import PartMotionNode
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
-from partmotion_ros.harness import wait_for
-
 
 
 def test_pointcloud2_over_dds_is_bit_exact(ros):

@@ -1,6 +1,7 @@
 """Carry a checkpoint into a newer architecture option, for fine-tuning with `--init-from`.
 
-  python tools/convert_checkpoint.py OLD.pt NEW.pt [--signed-cues] [--rotation-cues] [--decoder-cues] [--observed-screw]
+  python tools/convert_checkpoint.py OLD.pt NEW.pt \
+      [--signed-cues] [--rotation-cues] [--decoder-cues] [--observed-screw]
 
 --signed-cues, --rotation-cues: the new input columns of the first set-abstraction layer start at
   zero, so the widened model computes exactly what the old one did until fine-tuning teaches it to
@@ -10,14 +11,15 @@
   to φ2 (ModelConfig.observed_screw); fine-tuning re-learns their scale.
 This is how the shipped checkpoint was carried from one option to the next (TRAINING_CARD.md).
 """
+
 import argparse
 from dataclasses import replace
 
 import torch
 
+from partmotion_core.apps.train import TrainConfig
 from partmotion_core.checkpoint import load_checkpoint, save_checkpoint
 from partmotion_core.model import PartMotionModel
-from partmotion_core.train import TrainConfig
 
 
 def main() -> None:
@@ -45,13 +47,24 @@ def main() -> None:
     new = PartMotionModel(cfg)
     state = old.state_dict()
     for key, value in new.state_dict().items():
-        if state[key].shape != value.shape:  # a first layer (set abstraction 1, the decoder): more input columns
+        if (
+            state[key].shape != value.shape
+        ):  # a first layer (set abstraction 1, the decoder): more input columns
             widened = torch.zeros_like(value)
             widened[:, : state[key].shape[1]] = state[key]
             state[key] = widened
     new.load_state_dict(state)
     manifest = {k: ckpt["data"][k] for k in ("spec", "categories", "n_joints")}
-    save_checkpoint(args.new, new, TrainConfig(**ckpt["train_config"]), manifest, ckpt["step"], None, ckpt["metrics"], ckpt["wall_s"])
+    save_checkpoint(
+        args.new,
+        new,
+        TrainConfig(**ckpt["train_config"]),
+        manifest,
+        ckpt["step"],
+        None,
+        ckpt["metrics"],
+        ckpt["wall_s"],
+    )
     print(f"wrote {args.new}")
 
 

@@ -5,6 +5,7 @@ and that machine's numpy include directory; CMake refuses imported targets whose
 directories do not exist, so any package generating Python interfaces fails to configure.
 Idempotent: files already pointing at this venv are left alone.
 """
+
 import re
 import sys
 import sysconfig
@@ -12,7 +13,9 @@ from pathlib import Path
 
 import numpy
 
-BUILD_PREFIX = re.compile(r"/opt/python/cp311-cp311/(include/python3\.11|lib/python3\.11/site-packages/numpy/_core/include)")
+BUILD_PREFIX = re.compile(
+    r"/opt/python/cp311-cp311/(include/python3\.11|lib/python3\.11/site-packages/numpy/_core/include)"
+)
 
 
 def main() -> int:

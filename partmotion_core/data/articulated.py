@@ -5,6 +5,7 @@ the child link's frame is origin · motion(axis, q), and `axis` is a unit vector
 frame. Surface points are drawn once in each link's own frame and then posed, so the same draw
 posed at two joint vectors differs by exactly the links' rigid motions.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -140,7 +141,9 @@ class ArticulatedObject:
     def check_q(self, q) -> np.ndarray:
         q = np.asarray(q, dtype=np.float64).reshape(-1)
         if q.shape[0] != len(self.movable_joints):
-            raise ValueError(f"object '{self.name}' has {len(self.movable_joints)} movable joints, got {q.shape[0]} values")
+            raise ValueError(
+                f"object '{self.name}' has {len(self.movable_joints)} movable joints, got {q.shape[0]} values"
+            )
         return q
 
     def link_poses(self, q) -> np.ndarray:
@@ -180,7 +183,12 @@ class ArticulatedObject:
         if not tris:
             raise ValueError(f"object '{self.name}' has no geometry")
         area = np.concatenate(areas)
-        return np.concatenate(tris), np.cumsum(area) / area.sum(), np.concatenate(normals), np.concatenate(owner)
+        return (
+            np.concatenate(tris),
+            np.cumsum(area) / area.sum(),
+            np.concatenate(normals),
+            np.concatenate(owner),
+        )
 
     def sample_surface(self, n: int, rng: np.random.Generator) -> SurfaceDraw:
         """n points uniformly over the whole surface (area-weighted), each in its link's frame."""

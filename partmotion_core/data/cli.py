@@ -1,9 +1,11 @@
 """partmotion-data: generate datasets and look at them.
 
   partmotion-data generate --out DIR --categories door oven --objects-per-category 20 \\
-      --samples-per-object 10 --points 2048 --seed 0 [--partial | --fixed-camera [--depth-noise M]] [--urdf PATH ...]
+      --samples-per-object 10 --points 2048 --seed 0 \
+      [--partial | --fixed-camera [--depth-noise M]] [--urdf PATH ...]
   partmotion-data render DIR --out sheet.png
 """
+
 from __future__ import annotations
 
 import argparse
@@ -11,11 +13,11 @@ import logging
 import sys
 from pathlib import Path
 
-from .dataset import SPLITS, DatasetSpec, generate, load_split, read_manifest
-from .observe import ObservationConfig
-from .procedural import ALL_CATEGORIES, CATEGORIES
-from .render import contact_sheet
-from .samples import POSE_MODES, POSE_UNITS, SampleConfig
+from partmotion_core.data.dataset import SPLITS, DatasetSpec, generate, load_split, read_manifest
+from partmotion_core.data.observe import ObservationConfig
+from partmotion_core.data.procedural import ALL_CATEGORIES, CATEGORIES
+from partmotion_core.data.render import contact_sheet
+from partmotion_core.data.samples import POSE_MODES, POSE_UNITS, SampleConfig
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -23,26 +25,59 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     g = sub.add_parser("generate", help="write a sharded dataset with manifest.json")
     g.add_argument("--out", required=True, type=Path)
-    g.add_argument("--categories", nargs="*", default=list(CATEGORIES), choices=ALL_CATEGORIES, metavar="CATEGORY",
-                   help="procedural categories, by default the paper's eight (none: URDF objects only); "
-                        "cabinet has up to nine parts: give it --move one")
+    g.add_argument(
+        "--categories",
+        nargs="*",
+        default=list(CATEGORIES),
+        choices=ALL_CATEGORIES,
+        metavar="CATEGORY",
+        help="procedural categories, by default the paper's eight (none: URDF objects only); "
+        "cabinet has up to nine parts: give it --move one",
+    )
     g.add_argument("--objects-per-category", type=int, default=20)
     g.add_argument("--samples-per-object", type=int, default=10)
     g.add_argument("--points", type=int, default=2048)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--partial", action="store_true", help="single-view clouds, a different camera per frame")
-    g.add_argument("--fixed-camera", action="store_true",
-                   help="single-view clouds from one camera for all frames of a sample (a robot standing still)")
-    g.add_argument("--depth-noise", type=float, default=0.0, help="single views: Gaussian sigma (m) along the camera rays")
-    g.add_argument("--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent")
+    g.add_argument(
+        "--fixed-camera",
+        action="store_true",
+        help="single-view clouds from one camera for all frames of a sample (a robot standing still)",
+    )
+    g.add_argument(
+        "--depth-noise",
+        type=float,
+        default=0.0,
+        help="single views: Gaussian sigma (m) along the camera rays",
+    )
+    g.add_argument(
+        "--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent"
+    )
     g.add_argument("--outliers", type=float, default=0.0, help="fraction of outlier points")
-    g.add_argument("--pose-mode", choices=POSE_MODES, default="any", help="where phi3 lies relative to phi1, phi2")
-    g.add_argument("--pose-units", choices=POSE_UNITS, default="joint",
-                   help="phi in joint units (radians, metres scaled like the points) or as a fraction of each joint's range")
-    g.add_argument("--move", choices=["all", "one"], default="all",
-                   help="all joints are phi, or one random joint moves per sample (objects with many joints)")
-    g.add_argument("--holdout-categories", nargs="*", default=[], choices=ALL_CATEGORIES, metavar="CATEGORY",
-                   help="categories whose objects all go to the test split")
+    g.add_argument(
+        "--pose-mode", choices=POSE_MODES, default="any", help="where phi3 lies relative to phi1, phi2"
+    )
+    g.add_argument(
+        "--pose-units",
+        choices=POSE_UNITS,
+        default="joint",
+        help="phi in joint units (radians, metres scaled like the points) or as a fraction of each joint's "
+        "range",
+    )
+    g.add_argument(
+        "--move",
+        choices=["all", "one"],
+        default="all",
+        help="all joints are phi, or one random joint moves per sample (objects with many joints)",
+    )
+    g.add_argument(
+        "--holdout-categories",
+        nargs="*",
+        default=[],
+        choices=ALL_CATEGORIES,
+        metavar="CATEGORY",
+        help="categories whose objects all go to the test split",
+    )
     g.add_argument("--urdf", nargs="*", default=[], type=Path, help="URDF files to add as objects")
     g.add_argument("--urdf-split", choices=SPLITS, default="test")
     g.add_argument("--urdf-scale", type=float, default=1.0)
@@ -72,15 +107,27 @@ def main(argv: list[str] | None = None) -> int:
             if not args.categories and not args.urdf:
                 raise ValueError("give procedural --categories or --urdf objects")
             spec = DatasetSpec(
-                categories=args.categories, objects_per_category=args.objects_per_category,
-                samples_per_object=args.samples_per_object, seed=args.seed,
-                sample=SampleConfig(ObservationConfig(points=args.points, partial=args.partial or args.fixed_camera,
-                                                      fixed_camera=args.fixed_camera, depth_noise=args.depth_noise,
-                                                      noise=args.noise, outliers=args.outliers),
-                                    pose_mode=args.pose_mode, move=args.move,
-                                    pose_units=args.pose_units),
-                holdout_categories=args.holdout_categories, urdf=[str(p) for p in args.urdf],
-                urdf_split=args.urdf_split, urdf_scale=args.urdf_scale,
+                categories=args.categories,
+                objects_per_category=args.objects_per_category,
+                samples_per_object=args.samples_per_object,
+                seed=args.seed,
+                sample=SampleConfig(
+                    ObservationConfig(
+                        points=args.points,
+                        partial=args.partial or args.fixed_camera,
+                        fixed_camera=args.fixed_camera,
+                        depth_noise=args.depth_noise,
+                        noise=args.noise,
+                        outliers=args.outliers,
+                    ),
+                    pose_mode=args.pose_mode,
+                    move=args.move,
+                    pose_units=args.pose_units,
+                ),
+                holdout_categories=args.holdout_categories,
+                urdf=[str(p) for p in args.urdf],
+                urdf_split=args.urdf_split,
+                urdf_scale=args.urdf_scale,
             )
             manifest = generate(args.out, spec, workers=args.workers)
             counts = ", ".join(f"{s} {manifest['splits'][s]['samples']}" for s in SPLITS)

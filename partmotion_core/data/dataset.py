@@ -4,6 +4,7 @@ Splits are by object instance (train / val / test never share an object); held-o
 go to test whole. Joint vectors are padded to the dataset's largest joint count J with
 `joint_mask` marking real joints, so one array holds single- and multi-part objects.
 """
+
 from __future__ import annotations
 
 import json
@@ -16,16 +17,24 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .articulated import ArticulatedObject
-from .procedural import ALL_CATEGORIES, CATEGORIES, make_object
-from .samples import Sample, SampleConfig, make_sample
-from .urdf import load_urdf
+from partmotion_core.data.articulated import ArticulatedObject
+from partmotion_core.data.procedural import ALL_CATEGORIES, CATEGORIES, make_object
+from partmotion_core.data.samples import Sample, SampleConfig, make_sample
+from partmotion_core.data.urdf import load_urdf
 
 SPLITS = ("train", "val", "test")
 FORMAT_VERSION = 1
 # Per-joint arrays padded along their first axis (after the sample axis) to the dataset's J.
-_JOINT_FIELDS = {"pose1": 0.0, "pose2": 0.0, "pose3": 0.0, "joint_type": -1, "joint_axis": 0.0,
-                 "joint_point": 0.0, "joint_limits": 0.0, "joint_rate": 1.0}
+_JOINT_FIELDS = {
+    "pose1": 0.0,
+    "pose2": 0.0,
+    "pose3": 0.0,
+    "joint_type": -1,
+    "joint_axis": 0.0,
+    "joint_point": 0.0,
+    "joint_limits": 0.0,
+    "joint_rate": 1.0,
+}
 
 
 @dataclass
@@ -48,7 +57,7 @@ class DatasetSpec:
         return d
 
     @staticmethod
-    def from_dict(d: dict) -> "DatasetSpec":
+    def from_dict(d: dict) -> DatasetSpec:
         d = dict(d)
         d["sample"] = SampleConfig.from_dict(d["sample"])
         d["fractions"] = tuple(d["fractions"])
@@ -87,7 +96,7 @@ def split_objects(spec: DatasetSpec) -> list[ObjectEntry]:
         n_val, n_test = max(n_val, int(n >= 3)), max(n_test, int(n >= 3))
         split_of = np.array(["train"] * n, dtype=object)
         split_of[order[:n_val]] = "val"
-        split_of[order[n_val:n_val + n_test]] = "test"
+        split_of[order[n_val : n_val + n_test]] = "test"
         entries += [ObjectEntry(category, str(s), str(split_of[i])) for i, s in enumerate(seeds)]
     entries += [ObjectEntry("urdf", str(Path(p)), spec.urdf_split) for p in spec.urdf]
     return entries
@@ -110,7 +119,9 @@ def stack(samples: list[Sample], n_joints: int) -> dict[str, np.ndarray]:
         values = [a[key] for a in arrays]
         if key in _JOINT_FIELDS:
             pad = _JOINT_FIELDS[key]
-            values = [np.concatenate([v, np.full((n_joints - len(v),) + v.shape[1:], pad, v.dtype)]) for v in values]
+            values = [
+                np.concatenate([v, np.full((n_joints - len(v),) + v.shape[1:], pad, v.dtype)]) for v in values
+            ]
         out[key] = np.stack(values)
     out["joint_mask"] = np.stack([np.arange(n_joints) < len(s.pose1) for s in samples])
     return out
@@ -146,7 +157,7 @@ def generate(out: str | Path, spec: DatasetSpec, workers: int | None = None, pro
         shards[split] = []
         for k in range(0, len(samples), spec.shard_size):
             name = f"{split}-{k // spec.shard_size:04d}.npz"
-            np.savez(out / name, **stack(samples[k:k + spec.shard_size], n_joints))
+            np.savez(out / name, **stack(samples[k : k + spec.shard_size], n_joints))
             shards[split].append(name)
     manifest = {
         "format_version": FORMAT_VERSION,
@@ -154,8 +165,14 @@ def generate(out: str | Path, spec: DatasetSpec, workers: int | None = None, pro
         "n_joints": n_joints,
         "points": spec.sample.observation.points,
         "categories": sorted({s.category for samples in by_split.values() for s in samples}),
-        "splits": {s: {"samples": len(by_split[s]), "shards": shards[s],
-                       "objects": [f"{e.source}:{e.ref}" for e in entries if e.split == s]} for s in SPLITS},
+        "splits": {
+            s: {
+                "samples": len(by_split[s]),
+                "shards": shards[s],
+                "objects": [f"{e.source}:{e.ref}" for e in entries if e.split == s],
+            }
+            for s in SPLITS
+        },
     }
     text = json.dumps(manifest, indent=2)
     (out / "manifest.json").write_text(text)
@@ -190,9 +207,13 @@ def read_manifests(roots: Sequence[str | Path]) -> dict:
     units = sorted({m["spec"]["sample"].get("pose_units", "joint") for m in manifests})
     if len(units) > 1:  # φ would mean two things in one model
         raise ValueError(f"the datasets have different pose units ({', '.join(units)}); generate them alike")
-    return {"spec": manifests[0]["spec"], "specs": [m["spec"] for m in manifests], "points": points[0],
-            "n_joints": max(m["n_joints"] for m in manifests),
-            "categories": sorted({c for m in manifests for c in m["categories"]})}
+    return {
+        "spec": manifests[0]["spec"],
+        "specs": [m["spec"] for m in manifests],
+        "points": points[0],
+        "n_joints": max(m["n_joints"] for m in manifests),
+        "categories": sorted({c for m in manifests for c in m["categories"]}),
+    }
 
 
 def pad_joints(data: dict[str, np.ndarray], n_joints: int) -> dict[str, np.ndarray]:

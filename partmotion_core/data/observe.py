@@ -4,13 +4,14 @@ The sensor frame has +z up (gravity along -z). Every observation keeps, for each
 surface draw it came from (link and link-frame position), so the generator knows where any
 observed point goes at another joint vector.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from .articulated import ArticulatedObject, SurfaceDraw, rotation_about
+from partmotion_core.data.articulated import ArticulatedObject, SurfaceDraw, rotation_about
 
 OUTLIER = -2  # label of points that belong to no link
 
@@ -19,7 +20,9 @@ OUTLIER = -2  # label of points that belong to no link
 class ObservationConfig:
     points: int = 2048
     partial: bool = False  # single view from a camera per frame, by ray casting
-    fixed_camera: bool = False  # with partial: one camera for every frame of a sample (a robot standing still)
+    fixed_camera: bool = (
+        False  # with partial: one camera for every frame of a sample (a robot standing still)
+    )
     depth_noise: float = 0.0  # Gaussian sigma (metres) along each single-view point's camera ray
     noise: float = 0.0  # Gaussian sigma as a fraction of the object's largest extent
     outliers: float = 0.0  # fraction of points replaced by uniform outliers around the object
@@ -38,12 +41,16 @@ def random_placement(rng: np.random.Generator, max_tilt_deg: float = 5.0) -> np.
     return t
 
 
-def random_camera(rng: np.random.Generator, placement: np.ndarray, center: np.ndarray, extent: float) -> np.ndarray:
+def random_camera(
+    rng: np.random.Generator, placement: np.ndarray, center: np.ndarray, extent: float
+) -> np.ndarray:
     """A camera position looking at the object's front hemisphere (object front is -y)."""
     azimuth = -np.pi / 2 + rng.uniform(-1.2, 1.2)
     elevation = rng.uniform(0.15, 0.8)
     r = extent * rng.uniform(1.5, 3.0)
-    local = r * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    local = r * np.array(
+        [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+    )
     return center + placement[:3, :3] @ local
 
 
@@ -55,7 +62,9 @@ class Observation:
     camera: np.ndarray | None  # (3,) for single views
 
 
-def _visible(obj: ArticulatedObject, q, placement: np.ndarray, draw: SurfaceDraw, camera: np.ndarray) -> np.ndarray:
+def _visible(
+    obj: ArticulatedObject, q, placement: np.ndarray, draw: SurfaceDraw, camera: np.ndarray
+) -> np.ndarray:
     points, normals = obj.pose_points(draw, q)
     points = points @ placement[:3, :3].T + placement[:3, 3]
     normals = normals @ placement[:3, :3].T
@@ -78,8 +87,14 @@ def _visible(obj: ArticulatedObject, q, placement: np.ndarray, draw: SurfaceDraw
     return visible
 
 
-def observe(obj: ArticulatedObject, q, placement: np.ndarray, cfg: ObservationConfig,
-            rng: np.random.Generator, camera: np.ndarray | None = None) -> Observation:
+def observe(
+    obj: ArticulatedObject,
+    q,
+    placement: np.ndarray,
+    cfg: ObservationConfig,
+    rng: np.random.Generator,
+    camera: np.ndarray | None = None,
+) -> Observation:
     """One cloud of cfg.points points of the object at q, in the sensor frame."""
     n = cfg.points
     if cfg.partial:
@@ -95,7 +110,9 @@ def observe(obj: ArticulatedObject, q, placement: np.ndarray, cfg: ObservationCo
             kept_local.append(draw.local[vis])
             kept_link.append(draw.link[vis])
             kept_normal.append(draw.normal[vis])
-        draw = SurfaceDraw(np.concatenate(kept_local)[:n], np.concatenate(kept_link)[:n], np.concatenate(kept_normal)[:n])
+        draw = SurfaceDraw(
+            np.concatenate(kept_local)[:n], np.concatenate(kept_link)[:n], np.concatenate(kept_normal)[:n]
+        )
     else:
         draw = obj.sample_surface(n, rng)
     points, _ = obj.pose_points(draw, q)
@@ -107,7 +124,9 @@ def observe(obj: ArticulatedObject, q, placement: np.ndarray, cfg: ObservationCo
         points = points + rng.normal(scale=cfg.noise * extent, size=points.shape)
     if cfg.depth_noise > 0 and camera is not None:  # a depth camera errs along its rays
         ray = points - camera
-        points = points + ray / np.linalg.norm(ray, axis=1, keepdims=True) * rng.normal(scale=cfg.depth_noise, size=(n, 1))
+        points = points + ray / np.linalg.norm(ray, axis=1, keepdims=True) * rng.normal(
+            scale=cfg.depth_noise, size=(n, 1)
+        )
     if cfg.outliers > 0:
         outlier = rng.random(n) < cfg.outliers
         margin = 0.1 * extent
@@ -115,7 +134,9 @@ def observe(obj: ArticulatedObject, q, placement: np.ndarray, cfg: ObservationCo
     return Observation(points, draw, outlier, camera)
 
 
-def moved_positions(obj: ArticulatedObject, obs: Observation, q_from, q_to, placement: np.ndarray) -> np.ndarray:
+def moved_positions(
+    obj: ArticulatedObject, obs: Observation, q_from, q_to, placement: np.ndarray
+) -> np.ndarray:
     """Where each observed point is at q_to: its link's rigid motion applied to the observed point
     (noise moves with the surface it sits on; outliers stay where they are)."""
     before, after = obj.link_poses(q_from), obj.link_poses(q_to)
@@ -132,4 +153,3 @@ def point_labels(obj: ArticulatedObject, obs: Observation) -> np.ndarray:
     labels = obj.link_mover[obs.draw.link].astype(np.int8)
     labels[obs.outlier] = OUTLIER
     return labels
-

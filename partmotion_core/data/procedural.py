@@ -4,14 +4,15 @@ Every generator draws dimensions, proportions, thicknesses, handles and joint pl
 numpy Generator, so `make_object(category, seed)` gives a distinct instance per seed. Objects are
 built in metres, z up, front facing -y, resting on z = 0; joint ranges follow real objects.
 """
+
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
 
-from .articulated import PRISMATIC, REVOLUTE, ArticulatedObject, Joint, Link
+from partmotion_core.data.articulated import PRISMATIC, REVOLUTE, ArticulatedObject, Joint, Link
 
 
 def box(size, center) -> trimesh.Trimesh:
@@ -46,10 +47,16 @@ def bar_handle(rng, length: float, center, vertical: bool, out: float = -1.0) ->
     y = cy + out * stand
     if vertical:
         bar = box((thick, thick, length), (cx, y, cz))
-        posts = [box((thick, stand, thick), (cx, cy + out * stand / 2, cz + s * (length / 2 - thick))) for s in (-1, 1)]
+        posts = [
+            box((thick, stand, thick), (cx, cy + out * stand / 2, cz + s * (length / 2 - thick)))
+            for s in (-1, 1)
+        ]
     else:
         bar = box((length, thick, thick), (cx, y, cz))
-        posts = [box((thick, stand, thick), (cx + s * (length / 2 - thick), cy + out * stand / 2, cz)) for s in (-1, 1)]
+        posts = [
+            box((thick, stand, thick), (cx + s * (length / 2 - thick), cy + out * stand / 2, cz))
+            for s in (-1, 1)
+        ]
     return merge(bar, *posts)
 
 
@@ -57,7 +64,9 @@ def knob(center, radius: float) -> trimesh.Trimesh:
     """A round knob sticking out of a front face (towards -y) at `center`."""
     depth = radius * 1.2
     turn = trimesh.transformations.rotation_matrix(np.pi / 2, (1, 0, 0))
-    return trimesh.creation.cylinder(radius=radius, height=depth, transform=at(np.add(center, (0, -depth / 2, 0))) @ turn)
+    return trimesh.creation.cylinder(
+        radius=radius, height=depth, transform=at(np.add(center, (0, -depth / 2, 0))) @ turn
+    )
 
 
 def at(xyz) -> np.ndarray:
@@ -72,7 +81,9 @@ def hinged_door_panel(rng, w, h, t, side: int, handle: bool = True):
     parts = [panel]
     if handle:
         length = rng.uniform(0.15, 0.6) * h
-        parts.append(bar_handle(rng, length, (side * w * rng.uniform(0.8, 0.92), -t, h * rng.uniform(0.45, 0.6)), True))
+        parts.append(
+            bar_handle(rng, length, (side * w * rng.uniform(0.8, 0.92), -t, h * rng.uniform(0.45, 0.6)), True)
+        )
     # side = +1: panel along +x from the hinge; rotating about -z swings +x towards -y.
     return merge(*parts), np.array([0.0, 0.0, -float(side)])
 
@@ -82,12 +93,18 @@ def laptop(rng: np.random.Generator) -> ArticulatedObject:
     tb, tl = rng.uniform(0.012, 0.028), rng.uniform(0.005, 0.012)
     base = merge(
         box((w, d, tb), (0, 0, tb / 2)),
-        box((w * rng.uniform(0.75, 0.92), d * rng.uniform(0.35, 0.5), 0.002), (0, d * 0.15, tb + 0.001)),  # keyboard
+        box(
+            (w * rng.uniform(0.75, 0.92), d * rng.uniform(0.35, 0.5), 0.002), (0, d * 0.15, tb + 0.001)
+        ),  # keyboard
         box((w * 0.3, d * 0.22, 0.001), (0, -d * 0.3, tb + 0.0005)),  # trackpad
     )
     ld = d * rng.uniform(0.95, 1.02)
-    lid = merge(box((w, ld, tl), (0, -ld / 2, tl / 2)), box((w * 0.9, ld * 0.85, 0.001), (0, -ld / 2, -0.0005)))
-    hinge = Joint("lid_hinge", REVOLUTE, "base", "lid", at((0, d / 2, tb)), (-1, 0, 0), 0.0, rng.uniform(1.8, 2.4))
+    lid = merge(
+        box((w, ld, tl), (0, -ld / 2, tl / 2)), box((w * 0.9, ld * 0.85, 0.001), (0, -ld / 2, -0.0005))
+    )
+    hinge = Joint(
+        "lid_hinge", REVOLUTE, "base", "lid", at((0, d / 2, tb)), (-1, 0, 0), 0.0, rng.uniform(1.8, 2.4)
+    )
     return ArticulatedObject("laptop", [Link("base", base), Link("lid", lid)], [hinge], "laptop")
 
 
@@ -104,7 +121,16 @@ def stapler(rng: np.random.Generator) -> ArticulatedObject:
         box((arm_len, width * 0.9, ha), (-arm_len / 2, 0, ha / 2)),
         box((arm_len * 0.85, width * 0.6, ha * 0.4), (-arm_len * 0.5, 0, -ha * 0.2)),  # magazine
     )
-    hinge = Joint("arm_hinge", REVOLUTE, "base", "arm", at((length - 0.01, 0, hb + post_h)), (0, 1, 0), 0.0, rng.uniform(0.5, 1.2))
+    hinge = Joint(
+        "arm_hinge",
+        REVOLUTE,
+        "base",
+        "arm",
+        at((length - 0.01, 0, hb + post_h)),
+        (0, 1, 0),
+        0.0,
+        rng.uniform(0.5, 1.2),
+    )
     return ArticulatedObject("stapler", [Link("base", base), Link("arm", arm)], [hinge], "stapler")
 
 
@@ -148,7 +174,9 @@ def scissors(rng: np.random.Generator) -> ArticulatedObject:
     lower.apply_translation((0, 0, t * 0.75))
     upper = half(-1)
     upper.apply_translation((0, 0, t * 0.75))
-    hinge = Joint("pivot", REVOLUTE, "lower", "upper", at((0, 0, t * 1.5)), (0, 0, 1), 0.0, rng.uniform(0.5, 1.1))
+    hinge = Joint(
+        "pivot", REVOLUTE, "lower", "upper", at((0, 0, t * 1.5)), (0, 0, 1), 0.0, rng.uniform(0.5, 1.1)
+    )
     return ArticulatedObject("scissors", [Link("lower", lower), Link("upper", upper)], [hinge], "scissors")
 
 
@@ -161,21 +189,36 @@ def oven(rng: np.random.Generator) -> ArticulatedObject:
         open_box((w, d, cavity_h), (0, 0, cavity_h / 2), wall, "front"),
         box((w, d * 0.15, panel_h), (0, -d / 2 + d * 0.075, cavity_h + panel_h / 2)),
         box((w, d * 0.85, wall), (0, d * 0.075, h - wall / 2)),
-        *[knob((x, -d / 2, cavity_h + panel_h / 2), rng.uniform(0.012, 0.025)) for x in np.linspace(-w * 0.35, w * 0.35, int(rng.integers(2, 6)))],
+        *[
+            knob((x, -d / 2, cavity_h + panel_h / 2), rng.uniform(0.012, 0.025))
+            for x in np.linspace(-w * 0.35, w * 0.35, int(rng.integers(2, 6)))
+        ],
     )
     dh = cavity_h * rng.uniform(0.92, 0.99)
     door_mesh = merge(
         box((w * 0.98, t, dh), (0, -t / 2, dh / 2)),
         bar_handle(rng, w * rng.uniform(0.5, 0.85), (0, -t, dh * rng.uniform(0.85, 0.93)), False),
     )
-    hinge = Joint("door_hinge", REVOLUTE, "body", "door", at((0, -d / 2, (cavity_h - dh) / 2)), (1, 0, 0), 0.0, rng.uniform(1.35, 1.6))
+    hinge = Joint(
+        "door_hinge",
+        REVOLUTE,
+        "body",
+        "door",
+        at((0, -d / 2, (cavity_h - dh) / 2)),
+        (1, 0, 0),
+        0.0,
+        rng.uniform(1.35, 1.6),
+    )
     return ArticulatedObject("oven", [Link("body", body), Link("door", door_mesh)], [hinge], "oven")
 
 
 def refrigerator(rng: np.random.Generator) -> ArticulatedObject:
     w, d, h = rng.uniform(0.55, 0.95), rng.uniform(0.6, 0.78), rng.uniform(1.4, 1.95)
     wall, t = rng.uniform(0.03, 0.06), rng.uniform(0.04, 0.08)
-    shelves = [box((w - 2 * wall, d - 2 * wall, 0.01), (0, wall / 2, z)) for z in np.sort(rng.uniform(0.2, 0.9, size=int(rng.integers(1, 4)))) * h]
+    shelves = [
+        box((w - 2 * wall, d - 2 * wall, 0.01), (0, wall / 2, z))
+        for z in np.sort(rng.uniform(0.2, 0.9, size=int(rng.integers(1, 4)))) * h
+    ]
     body = merge(open_box((w, d, h), (0, 0, h / 2), wall, "front"), *shelves)
     links, joints = [Link("body", body)], []
     layout = rng.choice(["single", "side_by_side", "top_bottom"], p=[0.5, 0.25, 0.25])
@@ -188,12 +231,26 @@ def refrigerator(rng: np.random.Generator) -> ArticulatedObject:
     else:
         side = int(rng.choice([-1, 1]))
         split = rng.uniform(0.25, 0.4)
-        panels = [(side, w, h * (1 - split), -side * w / 2, 0.0), (side, w, h * split, -side * w / 2, h * (1 - split))]
+        panels = [
+            (side, w, h * (1 - split), -side * w / 2, 0.0),
+            (side, w, h * split, -side * w / 2, h * (1 - split)),
+        ]
     for i, (side, pw, ph, hx, hz) in enumerate(panels):
         mesh, axis = hinged_door_panel(rng, pw - 0.006, ph - 0.006, t, side)
         name = f"door_{i}"
         links.append(Link(name, mesh))
-        joints.append(Joint(f"{name}_hinge", REVOLUTE, "body", name, at((hx + side * 0.003, -d / 2, hz + 0.003)), axis, 0.0, rng.uniform(1.55, 2.1)))
+        joints.append(
+            Joint(
+                f"{name}_hinge",
+                REVOLUTE,
+                "body",
+                name,
+                at((hx + side * 0.003, -d / 2, hz + 0.003)),
+                axis,
+                0.0,
+                rng.uniform(1.55, 2.1),
+            )
+        )
     return ArticulatedObject("refrigerator", links, joints, "refrigerator")
 
 
@@ -205,10 +262,22 @@ def microwave(rng: np.random.Generator) -> ArticulatedObject:
     body = merge(
         open_box((cavity_w, d, h), (-w / 2 + cavity_w / 2, 0, h / 2), wall, "front"),
         box((w - cavity_w, d, h), (w / 2 - (w - cavity_w) / 2, 0, h / 2)),  # control column
-        *[box((0.03, 0.01, 0.012), (w / 2 - (w - cavity_w) / 2, -d / 2 - 0.005, z)) for z in np.linspace(0.3, 0.8, int(rng.integers(2, 6))) * h],
+        *[
+            box((0.03, 0.01, 0.012), (w / 2 - (w - cavity_w) / 2, -d / 2 - 0.005, z))
+            for z in np.linspace(0.3, 0.8, int(rng.integers(2, 6))) * h
+        ],
     )
     mesh, axis = hinged_door_panel(rng, door_w - 0.004, h - 0.004, t, 1, handle=bool(rng.random() < 0.6))
-    hinge = Joint("door_hinge", REVOLUTE, "body", "door", at((-w / 2 + 0.002, -d / 2, 0.002)), axis, 0.0, rng.uniform(1.55, 1.9))
+    hinge = Joint(
+        "door_hinge",
+        REVOLUTE,
+        "body",
+        "door",
+        at((-w / 2 + 0.002, -d / 2, 0.002)),
+        axis,
+        0.0,
+        rng.uniform(1.55, 1.9),
+    )
     return ArticulatedObject("microwave", [Link("body", body), Link("door", mesh)], [hinge], "microwave")
 
 
@@ -218,10 +287,17 @@ def table(rng: np.random.Generator) -> ArticulatedObject:
     n = int(rng.integers(1, 4))
     box_h = rng.uniform(0.1, 0.2)  # drawer housing under the top
     wall = 0.015
-    legs = [box((leg, leg, h - top_t), (sx * (w / 2 - leg / 2), sy * (d / 2 - leg / 2), (h - top_t) / 2)) for sx in (-1, 1) for sy in (-1, 1)]
+    legs = [
+        box((leg, leg, h - top_t), (sx * (w / 2 - leg / 2), sy * (d / 2 - leg / 2), (h - top_t) / 2))
+        for sx in (-1, 1)
+        for sy in (-1, 1)
+    ]
     housing_w = w - 2 * leg
     housing = open_box((housing_w, d - 2 * leg, box_h), (0, 0, h - top_t - box_h / 2), wall, "front")
-    dividers = [box((wall, d - 2 * leg, box_h), (-housing_w / 2 + housing_w * k / n, 0, h - top_t - box_h / 2)) for k in range(1, n)]
+    dividers = [
+        box((wall, d - 2 * leg, box_h), (-housing_w / 2 + housing_w * k / n, 0, h - top_t - box_h / 2))
+        for k in range(1, n)
+    ]
     frame = merge(box((w, d, top_t), (0, 0, h - top_t / 2)), *legs, housing, *dividers)
     links, joints = [Link("table", frame)], []
     slot = housing_w / n
@@ -236,7 +312,18 @@ def table(rng: np.random.Generator) -> ArticulatedObject:
         cx = -housing_w / 2 + slot * (k + 0.5)
         name = f"drawer_{k}"
         links.append(Link(name, drawer))
-        joints.append(Joint(f"{name}_slide", PRISMATIC, "table", name, at((cx, -(d - 2 * leg) / 2, h - top_t - box_h + wall + 0.003)), (0, -1, 0), 0.0, dd * rng.uniform(0.35, 0.5)))
+        joints.append(
+            Joint(
+                f"{name}_slide",
+                PRISMATIC,
+                "table",
+                name,
+                at((cx, -(d - 2 * leg) / 2, h - top_t - box_h + wall + 0.003)),
+                (0, -1, 0),
+                0.0,
+                dd * rng.uniform(0.35, 0.5),
+            )
+        )
     return ArticulatedObject("table", links, joints, "table")
 
 
@@ -260,7 +347,9 @@ def cabinet(rng: np.random.Generator) -> ArticulatedObject:
     frame = [open_box((w, d, body_h), (0, 0, plinth + body_h / 2), wall, "front")]
     if plinth > 0.01:
         frame.append(box((w - 0.04, d - 0.04, plinth), (0, 0.02, plinth / 2)))
-    frame += [box((wall, d - wall, body_h - 2 * wall), (x, wall / 2, plinth + body_h / 2)) for x in edges_x[1:-1]]
+    frame += [
+        box((wall, d - wall, body_h - 2 * wall), (x, wall / 2, plinth + body_h / 2)) for x in edges_x[1:-1]
+    ]
     links, joints = [], []
     for c in range(n_cols):
         x0, x1 = edges_x[c], edges_x[c + 1]
@@ -277,16 +366,38 @@ def cabinet(rng: np.random.Generator) -> ArticulatedObject:
                 mesh = merge(
                     open_box((dw, dd, dh), (0, dd / 2, dh / 2), 0.01, "top"),
                     box((cw - 0.004, 0.018, ch - 0.004), (0, -0.009, dh / 2)),  # front panel
-                    bar_handle(rng, dw * rng.uniform(0.3, 0.6), (0, -0.018, dh * rng.uniform(0.5, 0.8)), False),
+                    bar_handle(
+                        rng, dw * rng.uniform(0.3, 0.6), (0, -0.018, dh * rng.uniform(0.5, 0.8)), False
+                    ),
                 )
-                joints.append(Joint(f"{name}_slide", PRISMATIC, "body", name, at(((x0 + x1) / 2, -d / 2, z0 + wall + 0.003)),
-                                    (0, -1, 0), 0.0, dd * rng.uniform(0.4, 0.8)))
+                joints.append(
+                    Joint(
+                        f"{name}_slide",
+                        PRISMATIC,
+                        "body",
+                        name,
+                        at(((x0 + x1) / 2, -d / 2, z0 + wall + 0.003)),
+                        (0, -1, 0),
+                        0.0,
+                        dd * rng.uniform(0.4, 0.8),
+                    )
+                )
             else:
                 side = int(rng.choice([-1, 1]))
                 mesh, axis = hinged_door_panel(rng, cw - 0.004, ch - 0.004, t, side)
                 hx = x0 + 0.002 if side > 0 else x1 - 0.002
-                joints.append(Joint(f"{name}_hinge", REVOLUTE, "body", name, at((hx, -d / 2, z0 + 0.002)), axis, 0.0,
-                                    rng.uniform(1.3, 1.9)))
+                joints.append(
+                    Joint(
+                        f"{name}_hinge",
+                        REVOLUTE,
+                        "body",
+                        name,
+                        at((hx, -d / 2, z0 + 0.002)),
+                        axis,
+                        0.0,
+                        rng.uniform(1.3, 1.9),
+                    )
+                )
             links.append(Link(name, mesh))
     return ArticulatedObject("cabinet", [Link("body", merge(*frame))] + links, joints, "cabinet")
 
@@ -314,4 +425,3 @@ def make_object(category: str, seed: int) -> ArticulatedObject:
     obj = GENERATORS[category](rng)
     obj.name = f"{category}_{seed:05d}"
     return obj
-

@@ -1,4 +1,5 @@
 """Pictures of samples: a contact sheet of I1, I2, I3 coloured by moving part."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,7 +11,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 # Static part grey, outliers black, movable joints 0.. in distinct colours.
-_PART_COLOURS = np.array([[0.1, 0.45, 0.85], [0.9, 0.35, 0.1], [0.2, 0.7, 0.3], [0.7, 0.2, 0.7], [0.9, 0.75, 0.1]])
+_PART_COLOURS = np.array(
+    [[0.1, 0.45, 0.85], [0.9, 0.35, 0.1], [0.2, 0.7, 0.3], [0.7, 0.2, 0.7], [0.9, 0.75, 0.1]]
+)
 
 
 def part_colours(labels: np.ndarray) -> np.ndarray:
@@ -34,7 +37,9 @@ def draw_cloud(ax, points: np.ndarray, labels: np.ndarray | None, title: str, ma
     ax.set_xticks([]), ax.set_yticks([]), ax.set_zticks([])
 
 
-def contact_sheet(data: dict[str, np.ndarray], out: str | Path, rows: int = 8, per_category: bool = True) -> Path:
+def contact_sheet(
+    data: dict[str, np.ndarray], out: str | Path, rows: int = 8, per_category: bool = True
+) -> Path:
     """Rows of (I1, I2, I3) for up to `rows` samples, one per category first when asked."""
     n = len(data["points1"])
     if n == 0:
@@ -50,8 +55,12 @@ def contact_sheet(data: dict[str, np.ndarray], out: str | Path, rows: int = 8, p
         mask = data["joint_mask"][i]
         for c, k in enumerate("123"):
             pose = np.array2string(data[f"pose{k}"][i][mask], precision=2)
-            draw_cloud(_axes(fig, len(chosen), 3, 3 * r + c), data[f"points{k}"][i], data[f"labels{k}"][i],
-                       f"{data['object_id'][i]}  I{k}  φ{k}={pose}")
+            draw_cloud(
+                _axes(fig, len(chosen), 3, 3 * r + c),
+                data[f"points{k}"][i],
+                data[f"labels{k}"][i],
+                f"{data['object_id'][i]}  I{k}  φ{k}={pose}",
+            )
     return _save(fig, out, dpi=110)
 
 
@@ -70,8 +79,9 @@ def _save(fig, out: str | Path, dpi: int) -> Path:
     return out
 
 
-def prediction_sheet(data: dict[str, np.ndarray], predictions: dict[str, np.ndarray], out: str | Path,
-                     indices: list[int]) -> Path:
+def prediction_sheet(
+    data: dict[str, np.ndarray], predictions: dict[str, np.ndarray], out: str | Path, indices: list[int]
+) -> Path:
     """Rows of I1, I2, each method's prediction at φ3 and the truth (I1's points at φ3)."""
     cols = 3 + len(predictions)
     fig = plt.figure(figsize=(2.5 * cols, 2.5 * len(indices)))
@@ -83,8 +93,12 @@ def prediction_sheet(data: dict[str, np.ndarray], predictions: dict[str, np.ndar
         panels += [(data["target1"][i], "truth at φ3")]
         for c, (pts, title) in enumerate(panels):
             labels = data["labels2"][i] if c == 1 else data["labels1"][i]
-            draw_cloud(_axes(fig, len(indices), cols, r * cols + c), pts, labels,
-                       f"{data['object_id'][i]}\n{title}" if c == 0 else title)
+            draw_cloud(
+                _axes(fig, len(indices), cols, r * cols + c),
+                pts,
+                labels,
+                f"{data['object_id'][i]}\n{title}" if c == 0 else title,
+            )
     return _save(fig, out, dpi=100)
 
 
@@ -94,8 +108,12 @@ def prediction_sheet(data: dict[str, np.ndarray], predictions: dict[str, np.ndar
 Drawing = tuple[np.ndarray, str, str]
 
 
-def articulation_sheet(points: np.ndarray, panels: list[tuple[str, np.ndarray, list[Drawing]]], out: str | Path,
-                       views: tuple[tuple[float, float], ...] = ((25, -60), (70, -90))) -> Path:
+def articulation_sheet(
+    points: np.ndarray,
+    panels: list[tuple[str, np.ndarray, list[Drawing]]],
+    out: str | Path,
+    views: tuple[tuple[float, float], ...] = ((25, -60), (70, -90)),
+) -> Path:
     """The joints drawn on one cloud, panel beside panel (estimated, truth), each from `views`
     (elevation, azimuth): points coloured by part label (0 static, j + 1 moved by joint j), each
     joint's axis as an arrow, its sweep as a line, its name beside it, as RViz shows the node's

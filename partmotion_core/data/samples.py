@@ -6,14 +6,23 @@ divided by the same factor, revolute ones stay in radians. `center` and `scale` 
 sensor = canonical * scale + center. With pose_units "fraction", φ is (q - lo) / (hi - lo) of each
 joint's range instead, and `joint_rate` is the joint motion one unit of φ makes.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from .articulated import PRISMATIC, ArticulatedObject
-from .observe import OUTLIER, ObservationConfig, moved_positions, observe, point_labels, random_camera, random_placement
+from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
+from partmotion_core.data.observe import (
+    OUTLIER,
+    ObservationConfig,
+    moved_positions,
+    observe,
+    point_labels,
+    random_camera,
+    random_placement,
+)
 
 POSE_MODES = ("any", "interpolate", "extrapolate")
 POSE_UNITS = ("joint", "fraction")
@@ -35,7 +44,9 @@ class Sample:
     joint_axis: np.ndarray  # (J, 3) unit axis, canonical frame, at φ1
     joint_point: np.ndarray  # (J, 3) a point on the axis at φ1 (prismatic: the joint origin)
     joint_limits: np.ndarray  # (J, 2) in φ's units
-    joint_rate: np.ndarray  # (J,) joint motion (rad, canonical length) per unit of φ: 1, or the range for fractions
+    joint_rate: (
+        np.ndarray
+    )  # (J,) joint motion (rad, canonical length) per unit of φ: 1, or the range for fractions
     center: np.ndarray  # (3,) sensor-frame position of the canonical origin
     scale: float  # sensor metres per canonical unit
     placement: np.ndarray  # (4, 4) object -> sensor
@@ -61,9 +72,14 @@ class SampleConfig:
         return asdict(self)
 
     @staticmethod
-    def from_dict(d: dict) -> "SampleConfig":
-        return SampleConfig(ObservationConfig(**d["observation"]), d["pose_mode"], d["min_delta"], d.get("move", "all"),
-                            d.get("pose_units", "joint"))
+    def from_dict(d: dict) -> SampleConfig:
+        return SampleConfig(
+            ObservationConfig(**d["observation"]),
+            d["pose_mode"],
+            d["min_delta"],
+            d.get("move", "all"),
+            d.get("pose_units", "joint"),
+        )
 
 
 def canonical_frame(points1: np.ndarray, points2: np.ndarray) -> tuple[np.ndarray, float]:
@@ -102,8 +118,12 @@ def sample_poses(limits: np.ndarray, mode: str, min_delta: float, rng: np.random
     return p1, p2, p3
 
 
-def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Generator,
-                poses: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Sample:
+def make_sample(
+    obj: ArticulatedObject,
+    cfg: SampleConfig,
+    rng: np.random.Generator,
+    poses: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> Sample:
     """One sample of `obj` at a random placement (poses drawn unless given, joint units).
 
     With cfg.move == "one" (objects with many joints, e.g. real cabinets), one random joint k moves
@@ -117,7 +137,9 @@ def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Genera
     active = np.arange(len(limits))
     if cfg.move == "one" and poses is None:
         active = np.array([rng.integers(len(limits))])
-    p1, p2, p3 = poses if poses is not None else sample_poses(limits[active], cfg.pose_mode, cfg.min_delta, rng)
+    p1, p2, p3 = (
+        poses if poses is not None else sample_poses(limits[active], cfg.pose_mode, cfg.min_delta, rng)
+    )
     if len(active) < len(limits):
         rest = limits[:, 0] + rng.random(len(limits)) * (limits[:, 1] - limits[:, 0])
         full = []
@@ -134,7 +156,10 @@ def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Genera
     if ocfg.partial:
         b = obj.bounds(q1)
         center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
-        cams = [random_camera(rng, placement, center, float((b[1] - b[0]).max())) for _ in range(1 if ocfg.fixed_camera else 3)]
+        cams = [
+            random_camera(rng, placement, center, float((b[1] - b[0]).max()))
+            for _ in range(1 if ocfg.fixed_camera else 3)
+        ]
         cams = cams * 3 if ocfg.fixed_camera else cams
     obs = [observe(obj, q, placement, ocfg, rng, cam) for q, cam in zip((q1, q2, q3), cams)]
     target = moved_positions(obj, obs[0], q1, q3, placement)
@@ -163,16 +188,25 @@ def make_sample(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Genera
         return lab
 
     return Sample(
-        points1=canon(obs[0].points), points2=canon(obs[1].points), points3=canon(obs[2].points),
-        pose1=((p1 - offset) / per_phi).astype(np.float32), pose2=((p2 - offset) / per_phi).astype(np.float32),
+        points1=canon(obs[0].points),
+        points2=canon(obs[1].points),
+        points3=canon(obs[2].points),
+        pose1=((p1 - offset) / per_phi).astype(np.float32),
+        pose2=((p2 - offset) / per_phi).astype(np.float32),
         pose3=((p3 - offset) / per_phi).astype(np.float32),
         target1=canon(target),
-        labels1=labels(obs[0]), labels2=labels(obs[1]), labels3=labels(obs[2]),
+        labels1=labels(obs[0]),
+        labels2=labels(obs[1]),
+        labels3=labels(obs[2]),
         joint_type=prismatic.astype(np.int8),
-        joint_axis=axis.astype(np.float32), joint_point=canon(point),
+        joint_axis=axis.astype(np.float32),
+        joint_point=canon(point),
         joint_limits=((limits[active] - offset[:, None]) / per_phi[:, None]).astype(np.float32),
         joint_rate=(per_phi / unit).astype(np.float32),
-        center=center, scale=scale, placement=placement,
+        center=center,
+        scale=scale,
+        placement=placement,
         up=np.array([0.0, 0.0, 1.0], np.float32),  # canonical frame is not rotated: sensor +z
-        category=obj.category, object_id=obj.name,
+        category=obj.category,
+        object_id=obj.name,
     )

@@ -3,6 +3,7 @@
 yourdfpy parses the XML; meshes are loaded here with trimesh so that a missing or empty mesh
 file is skipped with a warning instead of failing the whole object.
 """
+
 from __future__ import annotations
 
 import json
@@ -13,7 +14,7 @@ import numpy as np
 import trimesh
 import yourdfpy
 
-from .articulated import CONTINUOUS, FIXED, MOVABLE, ArticulatedObject, Joint, Link
+from partmotion_core.data.articulated import CONTINUOUS, FIXED, MOVABLE, ArticulatedObject, Joint, Link
 
 log = logging.getLogger(__name__)
 
@@ -22,7 +23,7 @@ def _resolve(filename: str, base: Path) -> Path:
     if filename.startswith("package://"):
         filename = filename.split("/", 3)[-1]  # package://<pkg>/<path> relative to the URDF's folder
     elif filename.startswith("file://"):
-        filename = filename[len("file://"):]
+        filename = filename[len("file://") :]
     path = Path(filename)
     return path if path.is_absolute() else base / path
 
@@ -46,7 +47,7 @@ def _load_mesh(path: Path, scale) -> trimesh.Trimesh | None:
 
 def _link_mesh(link, base: Path, use_collision: bool) -> trimesh.Trimesh | None:
     parts = []
-    for element in (link.collisions if use_collision else link.visuals):
+    for element in link.collisions if use_collision else link.visuals:
         geometry = element.geometry
         mesh = None
         if geometry.mesh is not None:
@@ -75,22 +76,32 @@ def category_of(urdf_path: Path) -> str:
     return urdf_path.parent.name.rsplit("_", 1)[0].lower()
 
 
-def load_urdf(path: str | Path, scale: float = 1.0, use_collision: bool = False,
-              continuous_range: tuple[float, float] = (-np.pi, np.pi),
-              unlimited_revolute_range: tuple[float, float] = (0.0, np.pi / 2)) -> ArticulatedObject:
+def load_urdf(
+    path: str | Path,
+    scale: float = 1.0,
+    use_collision: bool = False,
+    continuous_range: tuple[float, float] = (-np.pi, np.pi),
+    unlimited_revolute_range: tuple[float, float] = (0.0, np.pi / 2),
+) -> ArticulatedObject:
     """An ArticulatedObject from a URDF file.
 
     `scale` multiplies all lengths (meshes, joint origins, prismatic limits). Continuous joints
     get `continuous_range`, revolute joints without a <limit> (hinges restored from PartNet's
-    semantics) get `unlimited_revolute_range`, prismatic ones without limits become fixed; joints with degenerate limits (lower == upper) cannot move and are
-    imported as fixed, with a warning.
+    semantics) get `unlimited_revolute_range`, prismatic ones without limits become fixed;
+    joints with degenerate limits (lower == upper) cannot move and are imported as fixed, with a
+    warning.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"URDF {path} does not exist")
     try:
-        urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
-                                  build_collision_scene_graph=False, load_collision_meshes=False)
+        urdf = yourdfpy.URDF.load(
+            str(path),
+            build_scene_graph=False,
+            load_meshes=False,
+            build_collision_scene_graph=False,
+            load_collision_meshes=False,
+        )
     except Exception as e:  # malformed XML, unknown elements
         raise ValueError(f"URDF {path} could not be parsed: {e}") from None
     robot = urdf.robot
@@ -113,19 +124,29 @@ def load_urdf(path: str | Path, scale: float = 1.0, use_collision: bool = False,
             if j.limit is None or j.limit.lower is None or j.limit.upper is None:
                 if jtype == "revolute":
                     lower, upper = unlimited_revolute_range
-                    log.warning("revolute joint %s in %s has no limits; using [%g, %g]", j.name, path, lower, upper)
+                    log.warning(
+                        "revolute joint %s in %s has no limits; using [%g, %g]", j.name, path, lower, upper
+                    )
                 else:
                     log.warning("prismatic joint %s in %s has no limits; imported as fixed", j.name, path)
                     jtype = FIXED
             else:
                 lower, upper = sorted((float(j.limit.lower), float(j.limit.upper)))
                 if upper - lower < 1e-6:
-                    log.warning("joint %s in %s has degenerate limits [%g, %g]; imported as fixed", j.name, path, lower, upper)
+                    log.warning(
+                        "joint %s in %s has degenerate limits [%g, %g]; imported as fixed",
+                        j.name,
+                        path,
+                        lower,
+                        upper,
+                    )
                     jtype, lower, upper = FIXED, 0.0, 0.0
                 elif jtype == "prismatic":
                     lower, upper = lower * s, upper * s
         elif jtype != FIXED:
-            log.warning("joint %s in %s has type %s, which we do not model; imported as fixed", j.name, path, jtype)
+            log.warning(
+                "joint %s in %s has type %s, which we do not model; imported as fixed", j.name, path, jtype
+            )
             jtype = FIXED
         axis = j.axis if j.axis is not None else (1.0, 0.0, 0.0)
         joints.append(Joint(j.name, jtype, j.parent, j.child, origin, axis, lower, upper))

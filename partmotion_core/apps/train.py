@@ -1,12 +1,13 @@
 """partmotion-train: train the model on a generated dataset, one process or `torchrun` DDP.
 
   partmotion-train --data DIR [DIR ...] --out RUN [--preset default|paper] [--steps S] [--resume]
-  torchrun --nproc_per_node=2 -m partmotion_core.train --data DIR --out RUN
+  torchrun --nproc_per_node=2 -m partmotion_core.apps.train --data DIR --out RUN
 
 Every rank runs the same loop on its own batches (DDP averages gradients; gloo on the CPU,
 nccl on GPUs); rank 0 validates, logs (log.csv, log.json, curves.png) and writes checkpoints
 (last.pt, best.pt by validation moving-part EPE).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,10 +26,10 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from .data.dataset import load_splits, pad_joints, read_manifests
-from .checkpoint import load_checkpoint, save_checkpoint
-from .metrics import emd_loss, epe_loss, sinkhorn_loss
-from .model import PRESETS, ModelConfig, PartMotionModel
+from partmotion_core.checkpoint import load_checkpoint, save_checkpoint
+from partmotion_core.data.dataset import load_splits, pad_joints, read_manifests
+from partmotion_core.metrics import emd_loss, epe_loss, sinkhorn_loss
+from partmotion_core.model import PRESETS, ModelConfig, PartMotionModel
 
 LOSSES = ("emd", "epe", "emd+epe", "epe+screw", "sinkhorn")
 
@@ -96,7 +97,10 @@ class Batches:
         if j > n_joints:
             raise ValueError(f"the data has {j} joints, the model takes {n_joints}")
         data = pad_joints(data, n_joints)
-        self.t = {k: torch.from_numpy(np.ascontiguousarray(data[k])) for k in ("points1", "points2", "points3", "target1", "labels1", "labels3")}
+        self.t = {
+            k: torch.from_numpy(np.ascontiguousarray(data[k]))
+            for k in ("points1", "points2", "points3", "target1", "labels1", "labels3")
+        }
         for k in ("pose1", "pose2", "pose3", "joint_axis", "joint_point", "joint_rate"):
             self.t[k] = torch.from_numpy(data[k].astype(np.float32))
         self.t["mask"] = torch.from_numpy(data["joint_mask"])
@@ -115,13 +119,19 @@ class Batches:
         s1, s2, s3 = subset(), subset(), subset()
         pick = lambda x, s: torch.gather(x[idx], 1, s.unsqueeze(-1).expand(-1, -1, 3) if x.ndim == 3 else s)  # noqa: E731
         return {
-            "points1": pick(self.t["points1"], s1), "target1": pick(self.t["target1"], s1),
+            "points1": pick(self.t["points1"], s1),
+            "target1": pick(self.t["target1"], s1),
             "labels1": pick(self.t["labels1"], s1).long(),
             "points2": pick(self.t["points2"], s2),
-            "points3": pick(self.t["points3"], s3), "labels3": pick(self.t["labels3"], s3).long(),
-            "pose1": self.t["pose1"][idx], "pose2": self.t["pose2"][idx], "pose3": self.t["pose3"][idx],
-            "mask": self.t["mask"][idx], "joint_type": self.t["joint_type"][idx],
-            "joint_axis": self.t["joint_axis"][idx], "joint_point": self.t["joint_point"][idx],
+            "points3": pick(self.t["points3"], s3),
+            "labels3": pick(self.t["labels3"], s3).long(),
+            "pose1": self.t["pose1"][idx],
+            "pose2": self.t["pose2"][idx],
+            "pose3": self.t["pose3"][idx],
+            "mask": self.t["mask"][idx],
+            "joint_type": self.t["joint_type"][idx],
+            "joint_axis": self.t["joint_axis"][idx],
+            "joint_point": self.t["joint_point"][idx],
             "joint_rate": self.t["joint_rate"][idx],
         }
 
@@ -148,13 +158,17 @@ def screw_targets(batch: dict, observed: bool) -> tuple[torch.Tensor, torch.Tens
     if observed:
         rate = rate * (batch["pose2"] - batch["pose1"])
     rate = a * rate.view(b, 1, j, 1)
-    target = torch.cat([rate * revolute.unsqueeze(-1), foot * revolute.unsqueeze(-1), rate * prismatic.unsqueeze(-1)], -1)
+    target = torch.cat(
+        [rate * revolute.unsqueeze(-1), foot * revolute.unsqueeze(-1), rate * prismatic.unsqueeze(-1)], -1
+    )
     weight = torch.ones_like(target)
     weight[..., 3:6] = revolute.unsqueeze(-1).float()
     return target, weight
 
 
-def compute_loss(pred, batch: dict, tcfg: TrainConfig, gen: torch.Generator, observed_screw: bool = False) -> torch.Tensor:
+def compute_loss(
+    pred, batch: dict, tcfg: TrainConfig, gen: torch.Generator, observed_screw: bool = False
+) -> torch.Tensor:
     """The training loss; `pred` is Î3, or (Î3, screw outputs) for the "+screw" losses."""
     if tcfg.loss == "epe+screw":
         pred, screw = pred
@@ -201,10 +215,22 @@ def validate(model: PartMotionModel, batches: Batches, n: int, device: str) -> d
         epe_mov.append((d * mov).sum(1) / mov.sum(1).clamp(min=1))
         id_mov.append((d0 * mov).sum(1) / mov.sum(1).clamp(min=1))
         w = torch.ones_like(d[:, :512])
-        emd_vals.append(torch.stack([emd_loss(pred[i:i + 1, :512], b["points3"][i:i + 1, :512], w[i:i + 1], w[i:i + 1]) for i in range(len(chunk))]))
+        emd_vals.append(
+            torch.stack(
+                [
+                    emd_loss(pred[i : i + 1, :512], b["points3"][i : i + 1, :512], w[i : i + 1], w[i : i + 1])
+                    for i in range(len(chunk))
+                ]
+            )
+        )
     model.train()
     cat = lambda xs: float(torch.cat(xs).mean()) * 100  # noqa: E731
-    return {"val_epe": cat(epe_all), "val_epe_moving": cat(epe_mov), "val_identity_epe_moving": cat(id_mov), "val_emd512": cat(emd_vals)}
+    return {
+        "val_epe": cat(epe_all),
+        "val_epe_moving": cat(epe_mov),
+        "val_identity_epe_moving": cat(id_mov),
+        "val_emd512": cat(emd_vals),
+    }
 
 
 def plot_curves(rows: list[dict], out: Path) -> None:
@@ -243,15 +269,24 @@ def setup_distributed() -> tuple[int, int, str]:
     return rank, world, device
 
 
-def train(data: str | Path | Sequence[str | Path], out: str | Path, mcfg: ModelConfig, tcfg: TrainConfig,
-          resume: bool = False, init_from: str | Path | None = None, progress: bool = True) -> Path:
+def train(
+    data: str | Path | Sequence[str | Path],
+    out: str | Path,
+    mcfg: ModelConfig,
+    tcfg: TrainConfig,
+    resume: bool = False,
+    init_from: str | Path | None = None,
+    progress: bool = True,
+) -> Path:
     """Train on one dataset directory or several together (their splits concatenated)."""
     rank, world, device = setup_distributed()
     out = Path(out)
     roots = [data] if isinstance(data, (str, Path)) else list(data)
     manifest = read_manifests(roots)
     if manifest["n_joints"] > mcfg.n_joints:
-        raise ValueError(f"the dataset has objects with {manifest['n_joints']} joints; the model takes {mcfg.n_joints}")
+        raise ValueError(
+            f"the dataset has objects with {manifest['n_joints']} joints; the model takes {mcfg.n_joints}"
+        )
     train_b = Batches(load_splits(roots, "train"), mcfg.n_joints)
     draw = sample_weights(train_b.categories, tcfg.category_weights)
     val_data = load_splits(roots, "val")
@@ -259,10 +294,15 @@ def train(data: str | Path | Sequence[str | Path], out: str | Path, mcfg: ModelC
 
     torch.manual_seed(tcfg.seed)
     init = load_checkpoint(init_from, device)[0] if init_from is not None else None
-    if init is not None:  # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule;
+    if (
+        init is not None
+    ):  # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule;
         mcfg = replace(init.cfg, moving_cues=mcfg.moving_cues)  # how cues are matched has no weights: mcfg's
         if manifest["n_joints"] > mcfg.n_joints:
-            raise ValueError(f"the dataset has objects with {manifest['n_joints']} joints; {init_from} takes {mcfg.n_joints}")
+            raise ValueError(
+                f"the dataset has objects with {manifest['n_joints']} joints; {init_from} takes "
+                f"{mcfg.n_joints}"
+            )
     model = PartMotionModel(mcfg).to(device)
     if init is not None:
         model.load_state_dict(init.state_dict())
@@ -278,8 +318,9 @@ def train(data: str | Path | Sequence[str | Path], out: str | Path, mcfg: ModelC
         best = min([r["val_epe_moving"] for r in rows if "val_epe_moving" in r], default=float("inf"))
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     if tcfg.steps >= 20:
-        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tcfg.lr, total_steps=tcfg.steps,
-                                                    pct_start=max(0.05, 3.0 / tcfg.steps))
+        sched = torch.optim.lr_scheduler.OneCycleLR(
+            opt, max_lr=tcfg.lr, total_steps=tcfg.steps, pct_start=max(0.05, 3.0 / tcfg.steps)
+        )
     else:  # smoke-test runs: too short for a one-cycle schedule
         sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
     with warnings.catch_warnings():  # replaying the schedule without optimiser steps is intended
@@ -290,15 +331,28 @@ def train(data: str | Path | Sequence[str | Path], out: str | Path, mcfg: ModelC
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter() - wall0
-    bar = tqdm(range(start, tcfg.steps), initial=start, total=tcfg.steps, desc="train", disable=rank != 0 or not progress)
+    bar = tqdm(
+        range(start, tcfg.steps),
+        initial=start,
+        total=tcfg.steps,
+        desc="train",
+        disable=rank != 0 or not progress,
+    )
     for step in bar:
         if draw is None:
             idx = torch.randint(0, train_b.size, (tcfg.batch_size,), generator=gen)
         else:
             idx = torch.multinomial(draw, tcfg.batch_size, replacement=True, generator=gen)
         batch = {k: v.to(device) for k, v in train_b.get(idx, mcfg.points, gen).items()}
-        pred = net(batch["points1"], batch["pose1"], batch["points2"], batch["pose2"], batch["pose3"], batch["mask"],
-                   return_screw=tcfg.loss.endswith("+screw"))
+        pred = net(
+            batch["points1"],
+            batch["pose1"],
+            batch["points2"],
+            batch["pose2"],
+            batch["pose3"],
+            batch["mask"],
+            return_screw=tcfg.loss.endswith("+screw"),
+        )
         loss = compute_loss(pred, batch, tcfg, gen, mcfg.observed_screw)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -307,7 +361,12 @@ def train(data: str | Path | Sequence[str | Path], out: str | Path, mcfg: ModelC
         sched.step()
         if rank != 0:
             continue
-        row = {"step": step + 1, "loss": loss.item(), "lr": sched.get_last_lr()[0], "wall_s": time.perf_counter() - t0}
+        row = {
+            "step": step + 1,
+            "loss": loss.item(),
+            "lr": sched.get_last_lr()[0],
+            "wall_s": time.perf_counter() - t0,
+        }
         done = step + 1 == tcfg.steps
         if val_b is not None and ((step + 1) % tcfg.eval_every == 0 or done):
             row.update(validate(model, val_b, tcfg.eval_samples, device))
@@ -318,7 +377,9 @@ def train(data: str | Path | Sequence[str | Path], out: str | Path, mcfg: ModelC
             save_checkpoint(out / "last.pt", model, tcfg, manifest, step + 1, opt, metrics, row["wall_s"])
             if row.get("val_epe_moving", float("inf")) < best or (val_b is None and done):
                 best = row.get("val_epe_moving", best)
-                save_checkpoint(out / "best.pt", model, tcfg, manifest, step + 1, None, metrics, row["wall_s"])
+                save_checkpoint(
+                    out / "best.pt", model, tcfg, manifest, step + 1, None, metrics, row["wall_s"]
+                )
             write_logs(out, rows)
     bar.close()
     if world > 1:
@@ -348,16 +409,30 @@ def write_logs(out: Path, rows: list[dict]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-train", description=__doc__.splitlines()[0])
-    p.add_argument("--data", required=True, type=Path, nargs="+", help="one dataset directory or several, trained on together")
+    p.add_argument(
+        "--data",
+        required=True,
+        type=Path,
+        nargs="+",
+        help="one dataset directory or several, trained on together",
+    )
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--preset", choices=sorted(PRESETS), default="default")
     p.add_argument("--no-grid", action="store_true", help="the w/o-NIR ablation: decode per-point features")
     p.add_argument("--transform", choices=["rigid", "affine"], default=None)
-    p.add_argument("--no-signed-cues", action="store_true", help="motion cues without the sign of Δφ12 (for ablations)")
-    p.add_argument("--nearest-cues", action="store_true",
-                   help="match every point to its nearest point of the other frame (for ablations; see nearest_displacements)")
+    p.add_argument(
+        "--no-signed-cues", action="store_true", help="motion cues without the sign of Δφ12 (for ablations)"
+    )
+    p.add_argument(
+        "--nearest-cues",
+        action="store_true",
+        help="match every point to its nearest point of the other frame (for ablations; see "
+        "nearest_displacements)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
-    p.add_argument("--init-from", type=Path, default=None, help="start from this checkpoint's weights (fine-tuning)")
+    p.add_argument(
+        "--init-from", type=Path, default=None, help="start from this checkpoint's weights (fine-tuning)"
+    )
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads per process")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     defaults = TrainConfig()
@@ -371,12 +446,24 @@ def main(argv: list[str] | None = None) -> int:
             torch.set_num_threads(args.threads)
         mcfg = PRESETS[args.preset]
         manifest = read_manifests(args.data)
-        mcfg = replace(mcfg, n_joints=max(mcfg.n_joints, manifest["n_joints"]),
-                       use_grid=not args.no_grid, transform=args.transform or mcfg.transform,
-                       signed_cues=mcfg.signed_cues and not args.no_signed_cues,
-                       moving_cues=mcfg.moving_cues and not args.nearest_cues)
+        mcfg = replace(
+            mcfg,
+            n_joints=max(mcfg.n_joints, manifest["n_joints"]),
+            use_grid=not args.no_grid,
+            transform=args.transform or mcfg.transform,
+            signed_cues=mcfg.signed_cues and not args.no_signed_cues,
+            moving_cues=mcfg.moving_cues and not args.nearest_cues,
+        )
         tcfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
-        best = train(args.data, args.out, mcfg, tcfg, resume=args.resume, init_from=args.init_from, progress=not args.quiet)
+        best = train(
+            args.data,
+            args.out,
+            mcfg,
+            tcfg,
+            resume=args.resume,
+            init_from=args.init_from,
+            progress=not args.quiet,
+        )
         if int(os.environ.get("RANK", "0")) == 0:
             print(f"best checkpoint: {best}")
     except (ValueError, FileNotFoundError, RuntimeError) as e:

@@ -4,12 +4,13 @@ Messages are serialised to CDR by rclpy itself, so what we write is byte-for-byt
 publisher sends; the typestore supplies the message definitions that MCAP schemas and
 `ros2 bag play` need. Reading needs rclpy's message classes but no running ROS graph.
 """
+
 from __future__ import annotations
 
 import importlib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
 
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.interfaces import (
@@ -135,15 +136,19 @@ class BagWriter:
     def close(self) -> None:
         self._writer.close()
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
 
-def write_bag(path: str | Path, topics: dict[str, tuple[type, str]], messages: Iterable[BagMessage],
-              overwrite: bool = False) -> Path:
+def write_bag(
+    path: str | Path,
+    topics: dict[str, tuple[type, str]],
+    messages: Iterable[BagMessage],
+    overwrite: bool = False,
+) -> Path:
     """Write `messages` to a new bag; `topics` maps each topic to (message class, qos name)."""
     with BagWriter(path, overwrite=overwrite) as bag:
         for topic, (msg_class, qos) in topics.items():
@@ -169,8 +174,12 @@ def bag_info(path: str | Path) -> BagInfo:
     """Topics, message counts and time span of a bag, from its metadata."""
     reader = _open(path)
     try:
-        offered = {c.topic: (getattr(c.ext, "offered_qos_profiles", None) or [None])[0] for c in reader.connections}
-        topics = {t: TopicSummary(i.msgtype or "", i.msgcount, offered.get(t)) for t, i in reader.topics.items()}
+        offered = {
+            c.topic: (getattr(c.ext, "offered_qos_profiles", None) or [None])[0] for c in reader.connections
+        }
+        topics = {
+            t: TopicSummary(i.msgtype or "", i.msgcount, offered.get(t)) for t, i in reader.topics.items()
+        }
         return BagInfo(Path(path), topics, reader.start_time, reader.end_time)
     finally:
         reader.close()

@@ -1,6 +1,7 @@
 """`make bench`: the library's benchmarks printed as tables (speed goals are checked here, never in
 tests): data generation, the predictor's latency and memory, every method side by side, training
 throughput. The node's own are in partmotion_ros.bench."""
+
 from __future__ import annotations
 
 import argparse
@@ -15,10 +16,10 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from .data.dataset import DatasetSpec, generate
-from .data.observe import ObservationConfig
-from .data.samples import SampleConfig
-from .predictor import METHODS
+from partmotion_core.data.dataset import DatasetSpec, generate
+from partmotion_core.data.observe import ObservationConfig
+from partmotion_core.data.samples import SampleConfig
+from partmotion_core.predictor import METHODS
 
 
 def table(title: str, rows: list[tuple[str, str, str]]) -> None:
@@ -30,22 +31,33 @@ def table(title: str, rows: list[tuple[str, str, str]]) -> None:
 
 def bench_data(samples: int = 1000, points: int = 2048) -> None:
     """Generating `samples` samples of 3 × points, full surface, all categories, all cores."""
-    spec = DatasetSpec(objects_per_category=samples // 40, samples_per_object=5, seed=123,
-                       sample=SampleConfig(ObservationConfig(points=points)))
+    spec = DatasetSpec(
+        objects_per_category=samples // 40,
+        samples_per_object=5,
+        seed=123,
+        sample=SampleConfig(ObservationConfig(points=points)),
+    )
     n = len(spec.categories) * spec.objects_per_category * spec.samples_per_object
     with tempfile.TemporaryDirectory() as out:
         t = time.perf_counter()
         generate(out, spec, progress=False)
         full = time.perf_counter() - t
-        spec_partial = DatasetSpec(objects_per_category=2, samples_per_object=10, seed=123,
-                                   sample=SampleConfig(ObservationConfig(points=points, partial=True)))
+        spec_partial = DatasetSpec(
+            objects_per_category=2,
+            samples_per_object=10,
+            seed=123,
+            sample=SampleConfig(ObservationConfig(points=points, partial=True)),
+        )
         t = time.perf_counter()
         generate(out + "/p", spec_partial, progress=False)
         partial = (time.perf_counter() - t) / (len(spec.categories) * 20)
-    table("Data generation", [
-        (f"{n} samples × 3 × {points} points, full surface (write included)", f"{full:.1f} s", "< 60 s"),
-        ("partial single view, per sample", f"{partial * 1000:.0f} ms", "-"),
-    ])
+    table(
+        "Data generation",
+        [
+            (f"{n} samples × 3 × {points} points, full surface (write included)", f"{full:.1f} s", "< 60 s"),
+            ("partial single view, per sample", f"{partial * 1000:.0f} ms", "-"),
+        ],
+    )
 
 
 def time_calls(p, c1: np.ndarray, q1: float, c2: np.ndarray, q2: float, n: int, poses: np.ndarray):
@@ -67,18 +79,27 @@ def time_calls(p, c1: np.ndarray, q1: float, c2: np.ndarray, q2: float, n: int, 
 
 def _latency_child(checkpoint: str | None) -> None:
     """Runs in a fresh process so that its peak RSS is the model's alone; prints JSON."""
-    from .predictor import DEFAULT_CHECKPOINT, Predictor
-    from .refine import RefineConfig
+    from partmotion_core.fit.refine import RefineConfig
+    from partmotion_core.predictor import DEFAULT_CHECKPOINT, Predictor
 
     torch.set_num_threads(2)
     path = checkpoint or (str(DEFAULT_CHECKPOINT) if DEFAULT_CHECKPOINT.is_file() else None)
     if path is None:  # no trained weights yet: latency does not depend on their values
-        from .checkpoint import save_checkpoint
-        from .model import PRESETS, PartMotionModel
-        from .train import TrainConfig
+        from partmotion_core.apps.train import TrainConfig
+        from partmotion_core.checkpoint import save_checkpoint
+        from partmotion_core.model import PRESETS, PartMotionModel
 
         path = tempfile.mktemp(suffix=".pt")
-        save_checkpoint(path, PartMotionModel(PRESETS["default"]), TrainConfig(), {"spec": {}, "categories": [], "n_joints": 3}, 0, None, {}, 0.0)
+        save_checkpoint(
+            path,
+            PartMotionModel(PRESETS["default"]),
+            TrainConfig(),
+            {"spec": {}, "categories": [], "n_joints": 3},
+            0,
+            None,
+            {},
+            0.0,
+        )
     p = Predictor.load(path)
     rng = np.random.default_rng(0)
     c1, c2 = rng.random((2048, 3)), rng.random((2048, 3))
@@ -90,29 +111,50 @@ def _latency_child(checkpoint: str | None) -> None:
         t = time.perf_counter()
         refined.encode(c1, 0.2, c2, 0.9, seed=i)
         refine.append(time.perf_counter() - t)
-    print(json.dumps({"checkpoint": path, "encode": enc[warm], "one": one[warm], "many": many[warm], "refine": refine[1:],
-                      "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+    print(
+        json.dumps(
+            {
+                "checkpoint": path,
+                "encode": enc[warm],
+                "one": one[warm],
+                "many": many[warm],
+                "refine": refine[1:],
+                "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            }
+        )
+    )
 
 
 def bench_model(checkpoint: str | None = None) -> None:
-    cmd = [sys.executable, "-m", "partmotion_core.bench", "--latency-child"] + (["--checkpoint", checkpoint] if checkpoint else [])
-    r = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
+    cmd = [sys.executable, "-m", "partmotion_core.apps.bench", "--latency-child"] + (
+        ["--checkpoint", checkpoint] if checkpoint else []
+    )
+    r = json.loads(
+        subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
+    )
     ms = lambda xs, q=50: f"{np.percentile(xs, q) * 1000:.1f} ms"  # noqa: E731
-    table("Predictor latency (default preset, 2048 points per frame, 2 threads)", [
-        ("encode p50 / p95", f"{ms(r['encode'])} / {ms(r['encode'], 95)}", "p50 ≤ 250 ms"),
-        ("predict, 1 pose, p50 / p95", f"{ms(r['one'])} / {ms(r['one'], 95)}", "p50 ≤ 15 ms"),
-        ("predict, 16 poses in one call, p50 / p95", f"{ms(r['many'])} / {ms(r['many'], 95)}", "≤ 80 ms"),
-        ("peak RSS of that process", f"{r['rss_mb']:.0f} MB", "≤ 1536 MB"),
-        ("encode with refinement (RefineConfig(): 30 steps, 1024 points), p50", ms(r["refine"]), "opt-in"),
-    ])
+    table(
+        "Predictor latency (default preset, 2048 points per frame, 2 threads)",
+        [
+            ("encode p50 / p95", f"{ms(r['encode'])} / {ms(r['encode'], 95)}", "p50 ≤ 250 ms"),
+            ("predict, 1 pose, p50 / p95", f"{ms(r['one'])} / {ms(r['one'], 95)}", "p50 ≤ 15 ms"),
+            ("predict, 16 poses in one call, p50 / p95", f"{ms(r['many'])} / {ms(r['many'], 95)}", "≤ 80 ms"),
+            ("peak RSS of that process", f"{r['rss_mb']:.0f} MB", "≤ 1536 MB"),
+            (
+                "encode with refinement (RefineConfig(): 30 steps, 1024 points), p50",
+                ms(r["refine"]),
+                "opt-in",
+            ),
+        ],
+    )
 
 
 def bench_methods(repeats: int = 9) -> None:
     """Every method of load_predictor on the same door seen at two poses, in one run, so the
     default's cost is read beside the model's plain encode (its floor: within 5× of it)."""
-    from .data.observe import observe, random_placement
-    from .data.procedural import make_object
-    from .predictor import DEFAULT_METHOD, load_predictor
+    from partmotion_core.data.observe import observe, random_placement
+    from partmotion_core.data.procedural import make_object
+    from partmotion_core.predictor import DEFAULT_METHOD, load_predictor
 
     torch.set_num_threads(2)
     obj = make_object("door", 1)
@@ -129,15 +171,22 @@ def bench_methods(repeats: int = 9) -> None:
         ms = lambda xs, q=50: f"{np.percentile(xs[1:], q) * 1000:.0f}"  # noqa: E731
         goal = "p50 ≤ 400 ms, ≤ 5× model" if method == DEFAULT_METHOD else "-"
         rows.append((f"{method}: encode p50 / max", f"{ms(enc)} / {ms(enc, 100)} ms", goal))
-        rows.append((f"{method}: predict 1 pose / 16 poses, p50", f"{ms(one)} / {ms(many)} ms",
-                     "≤ 5 ms per pose" if method == DEFAULT_METHOD else "-"))
-    rows.append((f"{DEFAULT_METHOD} encode / model encode, p50", f"{p50[DEFAULT_METHOD] / p50['model']:.1f}×", "≤ 5×"))
+        rows.append(
+            (
+                f"{method}: predict 1 pose / 16 poses, p50",
+                f"{ms(one)} / {ms(many)} ms",
+                "≤ 5 ms per pose" if method == DEFAULT_METHOD else "-",
+            )
+        )
+    rows.append(
+        (f"{DEFAULT_METHOD} encode / model encode, p50", f"{p50[DEFAULT_METHOD] / p50['model']:.1f}×", "≤ 5×")
+    )
     table("Every method on one door (2048 points per frame, 2 threads)", rows)
 
 
 def bench_training(steps: int = 6, batch_size: int = 16) -> None:
-    from .model import PRESETS, PartMotionModel
-    from .train import TrainConfig, compute_loss
+    from partmotion_core.apps.train import TrainConfig, compute_loss
+    from partmotion_core.model import PRESETS, PartMotionModel
 
     rows = []
     for name, use_grid in (("default", True), ("w/o NIR", False)):
@@ -146,31 +195,55 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
         opt = torch.optim.AdamW(model.parameters(), 1e-3)
         gen = torch.Generator().manual_seed(0)
         n = cfg.points
-        batch = {"points1": torch.rand(batch_size, n, 3) - 0.5, "points2": torch.rand(batch_size, n, 3) - 0.5,
-                 "points3": torch.rand(batch_size, n, 3) - 0.5, "target1": torch.rand(batch_size, n, 3) - 0.5,
-                 "labels1": torch.randint(-1, 1, (batch_size, n)), "labels3": torch.randint(-1, 1, (batch_size, n)),
-                 "pose1": torch.rand(batch_size, 3), "pose2": torch.rand(batch_size, 3), "pose3": torch.rand(batch_size, 3),
-                 "mask": torch.ones(batch_size, 3, dtype=torch.bool), "joint_type": torch.zeros(batch_size, 3, dtype=torch.long),
-                 "joint_axis": torch.nn.functional.normalize(torch.randn(batch_size, 3, 3), dim=-1),
-                 "joint_point": torch.zeros(batch_size, 3, 3), "joint_rate": torch.ones(batch_size, 3)}
+        batch = {
+            "points1": torch.rand(batch_size, n, 3) - 0.5,
+            "points2": torch.rand(batch_size, n, 3) - 0.5,
+            "points3": torch.rand(batch_size, n, 3) - 0.5,
+            "target1": torch.rand(batch_size, n, 3) - 0.5,
+            "labels1": torch.randint(-1, 1, (batch_size, n)),
+            "labels3": torch.randint(-1, 1, (batch_size, n)),
+            "pose1": torch.rand(batch_size, 3),
+            "pose2": torch.rand(batch_size, 3),
+            "pose3": torch.rand(batch_size, 3),
+            "mask": torch.ones(batch_size, 3, dtype=torch.bool),
+            "joint_type": torch.zeros(batch_size, 3, dtype=torch.long),
+            "joint_axis": torch.nn.functional.normalize(torch.randn(batch_size, 3, 3), dim=-1),
+            "joint_point": torch.zeros(batch_size, 3, 3),
+            "joint_rate": torch.ones(batch_size, 3),
+        }
         times = []
         for _ in range(steps):
             t = time.perf_counter()
-            pred = model(batch["points1"], batch["pose1"], batch["points2"], batch["pose2"], batch["pose3"], batch["mask"],
-                         return_screw=True)
+            pred = model(
+                batch["points1"],
+                batch["pose1"],
+                batch["points2"],
+                batch["pose2"],
+                batch["pose3"],
+                batch["mask"],
+                return_screw=True,
+            )
             loss = compute_loss(pred, batch, TrainConfig(), gen)
             opt.zero_grad()
             loss.backward()
             opt.step()
             times.append(time.perf_counter() - t)
-        rows.append((f"training, {name}, batch {batch_size} × {n} points", f"{batch_size / np.median(times[1:]):.1f} samples/s", "-"))
+        rows.append(
+            (
+                f"training, {name}, batch {batch_size} × {n} points",
+                f"{batch_size / np.median(times[1:]):.1f} samples/s",
+                "-",
+            )
+        )
     table("Training throughput (this machine, all threads)", rows)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-bench", description=__doc__)
     p.add_argument("--only", choices=["data", "model", "methods", "training"], nargs="*", default=None)
-    p.add_argument("--checkpoint", default=None, help="checkpoint for the latency table (default: the shipped one)")
+    p.add_argument(
+        "--checkpoint", default=None, help="checkpoint for the latency table (default: the shipped one)"
+    )
     p.add_argument("--latency-child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.latency_child:

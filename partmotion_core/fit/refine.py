@@ -8,6 +8,7 @@ are anchored to the trained ones, because the Chamfer distance cannot see every 
 drawer's sides slide within their own planes) and should not undo what it cannot see. The grid
 and the shipped weights stay as they are; only a per-pair copy of the decoder changes.
 """
+
 from __future__ import annotations
 
 import copy
@@ -16,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .metrics import chamfer_loss
-from .model import Encoding, MotionDecoder, PartMotionModel
+from partmotion_core.metrics import chamfer_loss
+from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,9 @@ class RefineConfig:
 
     def __post_init__(self):
         if self.steps < 1 or self.points < 16:
-            raise ValueError(f"refinement needs at least 1 step and 16 points, got {self.steps} and {self.points}")
+            raise ValueError(
+                f"refinement needs at least 1 step and 16 points, got {self.steps} and {self.points}"
+            )
         if not (self.lr > 0 and self.anchor >= 0):
             raise ValueError(f"refinement needs lr > 0 and anchor ≥ 0, got {self.lr} and {self.anchor}")
 
@@ -40,8 +43,15 @@ def check_refinable(model: PartMotionModel) -> None:
         raise ValueError("refinement needs a checkpoint with the screw decoder")
 
 
-def refine_decoder(model: PartMotionModel, enc: Encoding, features: torch.Tensor, points1: torch.Tensor,
-                   points2: torch.Tensor, cfg: RefineConfig, seed: int = 0) -> MotionDecoder:
+def refine_decoder(
+    model: PartMotionModel,
+    enc: Encoding,
+    features: torch.Tensor,
+    points1: torch.Tensor,
+    points2: torch.Tensor,
+    cfg: RefineConfig,
+    seed: int = 0,
+) -> MotionDecoder:
     """A copy of model's decoder fitted so that T(φ2) moves points1 onto points2.
 
     features (1, M, C): decoder inputs at points1 (1, M, 3); points2 (1, K, 3); both canonical."""

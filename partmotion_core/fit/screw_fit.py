@@ -1,5 +1,5 @@
 """The classical axis search: free rigid motions fitted to the two frames, the start of the
-screw-fit method (partmotion_core.articulation finishes it with a motion that obeys the joint).
+screw-fit method (partmotion_core.fit.articulation finishes it with a motion that obeys the joint).
 
 No learning. Points of I1 farther than three point spacings from I2 seed the moving part; its
 rigid motion from φ1 to φ2 is fitted by searching hinge axes (the rotation angle taken from φ in
@@ -10,6 +10,7 @@ along its screw axis.
 Known weak spots: a drawer sliding along its own walls leaves few seeds, and two doors on one
 hinge line with similar Δφ are hard to tell apart.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,13 +20,14 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from .metrics import kabsch
+from partmotion_core.metrics import kabsch
+from partmotion_core.model import MOVED_SPACINGS
 
 
 def fibonacci_directions(n: int) -> np.ndarray:
     i = np.arange(n) + 0.5
     phi = np.arccos(1 - 2 * i / n)
-    theta = np.pi * (1 + 5 ** 0.5) * i
+    theta = np.pi * (1 + 5**0.5) * i
     return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], 1)
 
 
@@ -33,8 +35,9 @@ def _trimmed(d: np.ndarray, keep: float = 0.8) -> float:
     return float(np.sort(d)[: max(1, int(keep * len(d)))].mean())
 
 
-def _fit_translation(src: np.ndarray, tree: cKDTree, target: np.ndarray, rot: np.ndarray, iters: int = 6,
-                     keep: float = 0.8):
+def _fit_translation(
+    src: np.ndarray, tree: cKDTree, target: np.ndarray, rot: np.ndarray, iters: int = 6, keep: float = 0.8
+):
     """Best translation for a fixed rotation by nearest-neighbour iterations; returns (t, score)."""
     moved = src @ rot.T
     t = target.mean(0) - moved.mean(0)
@@ -44,15 +47,20 @@ def _fit_translation(src: np.ndarray, tree: cKDTree, target: np.ndarray, rot: np
     return t, _trimmed(tree.query(moved + t)[0], keep)
 
 
-def fit_rigid(src: np.ndarray, dst: np.ndarray, angles: list[float], directions: int = 256,
-              keep: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+def fit_rigid(
+    src: np.ndarray, dst: np.ndarray, angles: list[float], directions: int = 256, keep: float = 0.8
+) -> tuple[np.ndarray, np.ndarray]:
     """(R, t) moving the point set src onto dst (no correspondences) by a search over rotation
     axes at the given angles (0 included: a slide), scored on the best `keep` share of the
     points, then trimmed ICP."""
     tree = cKDTree(dst)
     best = (np.inf, np.eye(3), dst.mean(0) - src.mean(0))
-    candidates = [np.eye(3)] + [Rotation.from_rotvec(a * ang).as_matrix() for ang in angles if abs(ang) > 1e-6
-                                for a in fibonacci_directions(directions)]
+    candidates = [np.eye(3)] + [
+        Rotation.from_rotvec(a * ang).as_matrix()
+        for ang in angles
+        if abs(ang) > 1e-6
+        for a in fibonacci_directions(directions)
+    ]
     for rot in candidates:
         t, score = _fit_translation(src, tree, dst, rot, keep=keep)
         if score < best[0]:
@@ -61,8 +69,9 @@ def fit_rigid(src: np.ndarray, dst: np.ndarray, angles: list[float], directions:
     return refine_rigid(src, tree, dst, rot, t, keep)
 
 
-def fit_slide(src: np.ndarray, dst: np.ndarray, length: float, directions: int = 1024,
-              keep: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+def fit_slide(
+    src: np.ndarray, dst: np.ndarray, length: float, directions: int = 1024, keep: float = 0.8
+) -> tuple[np.ndarray, np.ndarray]:
     """(I, t) with |t| = length (a prismatic joint's Δφ in metres) moving src onto dst: a search
     over slide directions. No ICP after it, which would pull t towards the seeds' mean shift."""
     tree = cKDTree(dst)
@@ -70,8 +79,15 @@ def fit_slide(src: np.ndarray, dst: np.ndarray, length: float, directions: int =
     return np.eye(3), length * fibonacci_directions(directions)[int(np.argmin(scores))]
 
 
-def refine_rigid(src: np.ndarray, tree: cKDTree, dst: np.ndarray, rot: np.ndarray, t: np.ndarray,
-                 keep: float = 0.8, iters: int = 15) -> tuple[np.ndarray, np.ndarray]:
+def refine_rigid(
+    src: np.ndarray,
+    tree: cKDTree,
+    dst: np.ndarray,
+    rot: np.ndarray,
+    t: np.ndarray,
+    keep: float = 0.8,
+    iters: int = 15,
+) -> tuple[np.ndarray, np.ndarray]:
     """Trimmed ICP from (rot, t): each step fits Kabsch to the closest `keep` share of the pairs."""
     for _ in range(iters):
         d, j = tree.query(src @ rot.T + t)
@@ -88,16 +104,15 @@ def screw_power(rot: np.ndarray, t: np.ndarray, s: float) -> tuple[np.ndarray, n
         return np.eye(3), s * t
     k = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / theta
     # t = V(theta) v for the twist (w, v); the power s has twist (s w, s v).
-    v = np.linalg.solve(np.eye(3) + (1 - np.cos(theta)) / theta * k + (theta - np.sin(theta)) / theta * (k @ k), t)
+    v = np.linalg.solve(
+        np.eye(3) + (1 - np.cos(theta)) / theta * k + (theta - np.sin(theta)) / theta * (k @ k), t
+    )
     ts = s * theta
     t_s = (s * np.eye(3) + (1 - np.cos(ts)) / theta * k + (ts - np.sin(ts)) / theta * (k @ k)) @ v
     return Rotation.from_rotvec(w * s).as_matrix(), t_s
 
 
-SEED_SPACINGS = 3.0  # a point farther than this many point spacings from the other frame has moved
-
-
-def moving_mask(points1: np.ndarray, points2: np.ndarray, factor: float = SEED_SPACINGS) -> np.ndarray:
+def moving_mask(points1: np.ndarray, points2: np.ndarray, factor: float = MOVED_SPACINGS) -> np.ndarray:
     """Points of I1 farther from I2 than `factor` times I1's own median point spacing."""
     return cKDTree(points2).query(points1)[0] > factor * spacing(points1)
 
@@ -119,8 +134,14 @@ class ScrewFit:
     part: np.ndarray
 
 
-def fit_screws(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose2: np.ndarray,
-               prismatic: np.ndarray | None = None, angles_known: bool = True) -> ScrewFit:
+def fit_screws(
+    points1: np.ndarray,
+    pose1: np.ndarray,
+    points2: np.ndarray,
+    pose2: np.ndarray,
+    prismatic: np.ndarray | None = None,
+    angles_known: bool = True,
+) -> ScrewFit:
     """Fit one rigid motion per moving joint between the frames and segment I1 by them.
 
     Seeds are the points of I1 far from I2. Joints are fitted one after another, each on the seeds
@@ -133,7 +154,7 @@ def fit_screws(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose
     joints = np.flatnonzero(np.abs(pose2 - pose1) > 1e-9)
     tree2, gap = cKDTree(points2), spacing(points1)
     stay = tree2.query(points1)[0]  # each point's distance to I2 if it did not move
-    seeds, targets = points1[stay > SEED_SPACINGS * gap], points2[moving_mask(points2, points1)]
+    seeds, targets = points1[stay > MOVED_SPACINGS * gap], points2[moving_mask(points2, points1)]
     if len(joints) == 0 or len(seeds) < 10 or len(targets) < 10:
         return ScrewFit(pose1, pose2, [], np.full(len(points1), -1))
     tree_t = cKDTree(targets)
@@ -165,4 +186,3 @@ def fit_screws(points1: np.ndarray, pose1: np.ndarray, points2: np.ndarray, pose
     best = moved.argmin(0)
     part = np.where(moved[best, np.arange(len(points1))] < stay - gap, best, -1)
     return ScrewFit(pose1, pose2, motions, part)
-

@@ -12,6 +12,7 @@ condition they are fine-tuned on that condition's data. Tables (EPE beside the p
   3 CD and PAE summary                               6 real PartNet-Mobility objects, zero-shot
 Writes DIR/report.md, DIR/report.json and the figures beside them.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.dataset import DatasetSpec, generate, load_split
-from .data.observe import ObservationConfig
-from .data.procedural import CATEGORIES
-from .data.samples import SampleConfig
+from partmotion_core.data.dataset import DatasetSpec, generate, load_split
+from partmotion_core.data.observe import ObservationConfig
+from partmotion_core.data.procedural import CATEGORIES
+from partmotion_core.data.samples import SampleConfig
 
 CONDITIONS = {
     "clean": {},
@@ -41,7 +42,8 @@ CONDITIONS = {
 DESCRIPTIONS = {
     "clean": "full surface, exact",
     "partial": "single view, a different camera per frame",
-    "fixed_camera": "single view from one camera for both frames and the targets, depth noise σ = 2 mm (a robot watching from where it stands)",
+    "fixed_camera": "single view from one camera for both frames and the targets, depth noise σ = 2 mm (a "
+    "robot watching from where it stands)",
     "noise": "Gaussian noise σ = 0.5% of the extent plus 2% outliers",
     "fraction": "φ as a fraction of the joint range (0..1): the screw fit must search the angle",
 }
@@ -64,10 +66,26 @@ class Budget:
     fewshot_objects: int = 20  # of the new category: 8 to fine-tune on, the rest to test (and 2 to validate)
 
 
-QUICK = Budget(objects=10, samples=2, points=512, test_objects=2, test_per_category=2, finetune_steps=20,
-               pretrain_steps=40, batch_size=4)
-FULL = Budget(objects=30, samples=6, points=1024, test_objects=4, test_per_category=6, finetune_steps=150,
-              pretrain_steps=200, batch_size=8)
+QUICK = Budget(
+    objects=10,
+    samples=2,
+    points=512,
+    test_objects=2,
+    test_per_category=2,
+    finetune_steps=20,
+    pretrain_steps=40,
+    batch_size=4,
+)
+FULL = Budget(
+    objects=30,
+    samples=6,
+    points=1024,
+    test_objects=4,
+    test_per_category=6,
+    finetune_steps=150,
+    pretrain_steps=200,
+    batch_size=8,
+)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -84,24 +102,61 @@ def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpe
     instances no training set has."""
     s = lambda mode="any": sample_config(condition, b.points, mode)  # noqa: E731
     out = {
-        "main": DatasetSpec(categories=list(CATEGORIES), objects_per_category=b.objects, samples_per_object=b.samples, seed=0, sample=s()),
-        "interpolate": DatasetSpec(categories=[], holdout_categories=list(RANGE_CATEGORIES), objects_per_category=b.test_objects,
-                                   samples_per_object=b.samples, seed=2, sample=s("interpolate")),
-        "extrapolate": DatasetSpec(categories=[], holdout_categories=list(RANGE_CATEGORIES), objects_per_category=b.test_objects,
-                                   samples_per_object=b.samples, seed=2, sample=s("extrapolate")),
+        "main": DatasetSpec(
+            categories=list(CATEGORIES),
+            objects_per_category=b.objects,
+            samples_per_object=b.samples,
+            seed=0,
+            sample=s(),
+        ),
+        "interpolate": DatasetSpec(
+            categories=[],
+            holdout_categories=list(RANGE_CATEGORIES),
+            objects_per_category=b.test_objects,
+            samples_per_object=b.samples,
+            seed=2,
+            sample=s("interpolate"),
+        ),
+        "extrapolate": DatasetSpec(
+            categories=[],
+            holdout_categories=list(RANGE_CATEGORIES),
+            objects_per_category=b.test_objects,
+            samples_per_object=b.samples,
+            seed=2,
+            sample=s("extrapolate"),
+        ),
         # two-door refrigerators and two-drawer tables are drawn from more objects, then kept
-        "multipart": DatasetSpec(categories=[], holdout_categories=list(MULTI_PART), objects_per_category=4 * b.test_objects,
-                                 samples_per_object=b.samples, seed=1, sample=s()),
+        "multipart": DatasetSpec(
+            categories=[],
+            holdout_categories=list(MULTI_PART),
+            objects_per_category=4 * b.test_objects,
+            samples_per_object=b.samples,
+            seed=1,
+            sample=s(),
+        ),
     }
     for a in sorted({a for a, _ in FEW_SHOT}):
-        out[f"pretrain_{a}"] = DatasetSpec(categories=[a], objects_per_category=b.objects, samples_per_object=b.samples, seed=4, sample=s())
+        out[f"pretrain_{a}"] = DatasetSpec(
+            categories=[a], objects_per_category=b.objects, samples_per_object=b.samples, seed=4, sample=s()
+        )
     for new in sorted({n for _, n in FEW_SHOT}):
         n = b.fewshot_objects
-        out[f"fewshot_{new}"] = DatasetSpec(categories=[new], objects_per_category=n, samples_per_object=b.samples, seed=3, sample=s(),
-                                            fractions=((n - 12) / n, 2 / n, 10 / n))  # 8 train, 2 val, 10 test objects
+        out[f"fewshot_{new}"] = DatasetSpec(
+            categories=[new],
+            objects_per_category=n,
+            samples_per_object=b.samples,
+            seed=3,
+            sample=s(),
+            fractions=((n - 12) / n, 2 / n, 10 / n),
+        )  # 8 train, 2 val, 10 test objects
     if real:
-        out["real"] = DatasetSpec(categories=[], urdf=real, samples_per_object=max(2, b.samples // 2), seed=5,
-                                  sample=replace(s(), move="one"))
+        out["real"] = DatasetSpec(
+            categories=[],
+            urdf=real,
+            samples_per_object=max(2, b.samples // 2),
+            seed=5,
+            sample=replace(s(), move="one"),
+        )
     return out
 
 
@@ -118,8 +173,22 @@ class TrainJob:
     no_grid: bool = False
 
     def args(self) -> list[str]:
-        a = ["--data", str(self.data), "--out", str(self.out), "--steps", str(self.steps), "--batch-size", str(self.batch_size),
-             "--eval-every", str(self.steps), "--eval-samples", "16", "--threads", "1"]
+        a = [
+            "--data",
+            str(self.data),
+            "--out",
+            str(self.out),
+            "--steps",
+            str(self.steps),
+            "--batch-size",
+            str(self.batch_size),
+            "--eval-every",
+            str(self.steps),
+            "--eval-samples",
+            "16",
+            "--threads",
+            "1",
+        ]
         if self.init_from is not None:
             a += ["--init-from", str(self.init_from)]
         return a + (["--no-grid"] if self.no_grid else [])
@@ -127,7 +196,7 @@ class TrainJob:
 
 def run_training(jobs: list[TrainJob], workers: int, log: Path) -> None:
     """Each job once (a finished one, with its best.pt, is kept), `workers` at a time."""
-    from .train import main as train_main
+    from partmotion_core.apps.train import main as train_main
 
     todo = [j for j in jobs if not (j.out / "best.pt").is_file()]
     if workers <= 1:  # in this process: no interpreter start per job
@@ -140,7 +209,7 @@ def run_training(jobs: list[TrainJob], workers: int, log: Path) -> None:
         while todo or running:
             while todo and len(running) < workers:
                 j = todo.pop(0)
-                cmd = [sys.executable, "-m", "partmotion_core.train", *j.args(), "--quiet"]
+                cmd = [sys.executable, "-m", "partmotion_core.apps.train", *j.args(), "--quiet"]
                 running.append((j, subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)))
             time.sleep(0.5)
             for j, p in list(running):
@@ -157,9 +226,9 @@ def _evaluate(task: dict) -> dict:
     """One table cell group: methods on a dataset split (run in a worker process)."""
     import torch
 
-    from .checkpoint import load_checkpoint
-    from .evaluate import evaluate, identity_method, predictor_method, select
-    from .predictor import HybridPredictor, Predictor, ScrewFitPredictor
+    from partmotion_core.apps.evaluate import evaluate, identity_method, predictor_method, select
+    from partmotion_core.checkpoint import load_checkpoint
+    from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
 
     torch.set_num_threads(1)
     data = load_split(task["data"], task["split"])
@@ -176,8 +245,10 @@ def _evaluate(task: dict) -> dict:
         elif spec == "screw-fit":
             methods[name] = predictor_method(ScrewFitPredictor(units_known=task["angles_known"]))
         elif spec.startswith("hybrid:"):
-            model, ckpt = load_checkpoint(spec[len("hybrid:"):])
-            methods[name] = predictor_method(HybridPredictor(Predictor(model, ckpt), units_known=task["angles_known"]))
+            model, ckpt = load_checkpoint(spec[len("hybrid:") :])
+            methods[name] = predictor_method(
+                HybridPredictor(Predictor(model, ckpt), units_known=task["angles_known"])
+            )
         else:
             methods[name] = predictor_method(Predictor(*load_checkpoint(spec)))
     return evaluate(data, methods, with_emd=True, progress=False)
@@ -194,8 +265,17 @@ def run_evaluations(tasks: dict[str, dict], workers: int) -> dict[str, dict]:
 # ---------------------------------------------------------------------------------------------
 # the whole run
 # ---------------------------------------------------------------------------------------------
-def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real: list[str], workers: int = 1,
-        conditions: tuple[str, ...] = tuple(CONDITIONS), progress: bool = True, command: str = "") -> dict:
+def run(
+    out: str | Path,
+    budget: Budget,
+    checkpoint: Path,
+    ablation: Path,
+    real: list[str],
+    workers: int = 1,
+    conditions: tuple[str, ...] = tuple(CONDITIONS),
+    progress: bool = True,
+    command: str = "",
+) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -217,19 +297,42 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
         if c == "clean":
             models[c] = {"model": checkpoint, "w/o NIR": ablation}
         else:
-            m = TrainJob(main, out / "runs" / c / "model", budget.finetune_steps, budget.batch_size, checkpoint)
-            a = TrainJob(main, out / "runs" / c / "nonir", budget.finetune_steps, budget.batch_size, ablation, no_grid=True)
+            m = TrainJob(
+                main, out / "runs" / c / "model", budget.finetune_steps, budget.batch_size, checkpoint
+            )
+            a = TrainJob(
+                main,
+                out / "runs" / c / "nonir",
+                budget.finetune_steps,
+                budget.batch_size,
+                ablation,
+                no_grid=True,
+            )
             jobs += [m, a]
             models[c] = {"model": m.out / "best.pt", "w/o NIR": a.out / "best.pt"}
         for a in sorted({a for a, _ in FEW_SHOT}):
-            jobs.append(TrainJob(out / "data" / c / f"pretrain_{a}", out / "runs" / c / f"pretrain_{a}", budget.pretrain_steps, budget.batch_size))
+            jobs.append(
+                TrainJob(
+                    out / "data" / c / f"pretrain_{a}",
+                    out / "runs" / c / f"pretrain_{a}",
+                    budget.pretrain_steps,
+                    budget.batch_size,
+                )
+            )
     run_training(jobs, workers, out / "train.log")
     jobs = []
     for c in conditions:
         for a, new in FEW_SHOT:
             data = out / "data" / c / f"fewshot_{new}"
-            jobs.append(TrainJob(data, out / "runs" / c / f"{a}_to_{new}", ft_steps, budget.batch_size,
-                                 out / "runs" / c / f"pretrain_{a}" / "best.pt"))
+            jobs.append(
+                TrainJob(
+                    data,
+                    out / "runs" / c / f"{a}_to_{new}",
+                    ft_steps,
+                    budget.batch_size,
+                    out / "runs" / c / f"pretrain_{a}" / "best.pt",
+                )
+            )
             jobs.append(TrainJob(data, out / "runs" / c / f"only_{new}", ft_steps, budget.batch_size))
     run_training(jobs, workers, out / "train.log")
     say(f"[{time.perf_counter() - t0:6.0f} s] training done")
@@ -237,8 +340,13 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
     tasks: dict[str, dict] = {}
     for c in conditions:
         base = {"per_category": budget.test_per_category, "split": "test", "angles_known": c != "fraction"}
-        full = {"hybrid": f"hybrid:{models[c]['model']}", "model": str(models[c]["model"]), "w/o NIR": str(models[c]["w/o NIR"]),
-                "screw-fit": "screw-fit", "identity": "identity"}
+        full = {
+            "hybrid": f"hybrid:{models[c]['model']}",
+            "model": str(models[c]["model"]),
+            "w/o NIR": str(models[c]["w/o NIR"]),
+            "screw-fit": "screw-fit",
+            "identity": "identity",
+        }
         d = out / "data" / c
         tasks[f"unseen/{c}"] = {**base, "data": str(d / "main"), "methods": full}
         for mode in ("interpolate", "extrapolate"):
@@ -248,17 +356,31 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
             tasks[f"real/{c}"] = {**base, "data": str(d / "real"), "methods": full, "per_category": None}
         for a, new in FEW_SHOT:
             r = out / "runs" / c
-            tasks[f"fewshot/{a}_to_{new}/{c}"] = {**base, "data": str(d / f"fewshot_{new}"), "per_category": None, "methods": {
-                f"{a} → {new} (fine-tuned)": str(r / f"{a}_to_{new}" / "best.pt"),
-                f"{new} only (same steps)": str(r / f"only_{new}" / "best.pt"),
-                f"{a} only (zero-shot)": str(r / f"pretrain_{a}" / "best.pt"),
-                "screw-fit": "screw-fit", "identity": "identity"}}
+            tasks[f"fewshot/{a}_to_{new}/{c}"] = {
+                **base,
+                "data": str(d / f"fewshot_{new}"),
+                "per_category": None,
+                "methods": {
+                    f"{a} → {new} (fine-tuned)": str(r / f"{a}_to_{new}" / "best.pt"),
+                    f"{new} only (same steps)": str(r / f"only_{new}" / "best.pt"),
+                    f"{a} only (zero-shot)": str(r / f"pretrain_{a}" / "best.pt"),
+                    "screw-fit": "screw-fit",
+                    "identity": "identity",
+                },
+            }
     results = run_evaluations(tasks, workers)
     say(f"[{time.perf_counter() - t0:6.0f} s] evaluation done")
 
-    report = {"budget": asdict(budget), "conditions": {c: CONDITIONS[c] for c in conditions}, "few_shot": FEW_SHOT,
-              "checkpoint": str(checkpoint), "ablation": str(ablation), "command": command, "results": results,
-              "wall_s": time.perf_counter() - t0}
+    report = {
+        "budget": asdict(budget),
+        "conditions": {c: CONDITIONS[c] for c in conditions},
+        "few_shot": FEW_SHOT,
+        "checkpoint": str(checkpoint),
+        "ablation": str(ablation),
+        "command": command,
+        "results": results,
+        "wall_s": time.perf_counter() - t0,
+    }
     (out / "report.json").write_text(json.dumps(report, indent=2, default=str))
     figures = make_figures(out, models, conditions)
     (out / "report.md").write_text(format_markdown(report, figures))
@@ -270,19 +392,25 @@ def run(out: str | Path, budget: Budget, checkpoint: Path, ablation: Path, real:
 # figures and the report
 # ---------------------------------------------------------------------------------------------
 def make_figures(out: Path, models: dict, conditions) -> list[Path]:
-    from .checkpoint import load_checkpoint
-    from .data.render import prediction_sheet
-    from .evaluate import first_per_category, predictor_method
-    from .predictor import HybridPredictor, Predictor, ScrewFitPredictor
-    from .figures import motion_field_figure, pose_strip_figure
+    from partmotion_core.apps.evaluate import first_per_category, predictor_method
+    from partmotion_core.apps.figures import motion_field_figure, pose_strip_figure
+    from partmotion_core.checkpoint import load_checkpoint
+    from partmotion_core.data.render import prediction_sheet
+    from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
 
     paths, loaded = [], {}
     baseline = predictor_method(ScrewFitPredictor())
     for c in [c for c in ("clean", "fixed_camera") if c in conditions]:
-        data, model = loaded[c] = load_split(out / "data" / c / "main", "test"), load_checkpoint(models[c]["model"])[0]
+        data, model = loaded[c] = (
+            load_split(out / "data" / c / "main", "test"),
+            load_checkpoint(models[c]["model"])[0],
+        )
         rows = first_per_category(data)
-        methods = {"hybrid": predictor_method(HybridPredictor(Predictor(model))), "model": predictor_method(Predictor(model)),
-                   "screw-fit": baseline}
+        methods = {
+            "hybrid": predictor_method(HybridPredictor(Predictor(model))),
+            "model": predictor_method(Predictor(model)),
+            "screw-fit": baseline,
+        }
         preds = {name: np.stack([m(data, i)[0] for i in rows]) for name, m in methods.items()}
         paths.append(prediction_sheet(data, preds, out / f"before_after_{c}.png", rows))
     if "clean" in loaded:
@@ -290,7 +418,9 @@ def make_figures(out: Path, models: dict, conditions) -> list[Path]:
         for category in ("door", "laptop"):
             idx = np.flatnonzero(data["category"] == category)
             if len(idx):
-                paths.append(motion_field_figure(model, data, int(idx[0]), out / f"motion_field_{category}.png"))
+                paths.append(
+                    motion_field_figure(model, data, int(idx[0]), out / f"motion_field_{category}.png")
+                )
         strips = load_split(out / "data" / "clean" / "extrapolate", "test")
         paths.append(pose_strip_figure(model, strips, first_per_category(strips), out / "pose_strips.png"))
     return paths
@@ -304,18 +434,40 @@ def _cell(m: dict | None, key: str, ident: dict | None = None) -> str:
     return f"{m[key]:.2f}"
 
 
-def _table(results: dict, prefix: str, conditions, key: str, group: str = "overall", with_ratio: bool = True) -> list[str]:
+def _table(
+    results: dict, prefix: str, conditions, key: str, group: str = "overall", with_ratio: bool = True
+) -> list[str]:
     """Rows: methods; columns: conditions. `group`: "overall" or a category."""
-    present = [c for c in conditions if f"{prefix}/{c}" in results and results[f"{prefix}/{c}"].get("samples", 1)]
+    present = [
+        c for c in conditions if f"{prefix}/{c}" in results and results[f"{prefix}/{c}"].get("samples", 1)
+    ]
     if not present:
         return ["(no samples)"]
-    cells = {c: (results[f"{prefix}/{c}"]["overall"] if group == "overall" else results[f"{prefix}/{c}"]["per_category"].get(group)) for c in present}
+    cells = {
+        c: (
+            results[f"{prefix}/{c}"]["overall"]
+            if group == "overall"
+            else results[f"{prefix}/{c}"]["per_category"].get(group)
+        )
+        for c in present
+    }
     methods = [m for m, v in next(v for v in cells.values() if v).items() if isinstance(v, dict)]
     lines = ["| method | " + " | ".join(present) + " |", "| --- |" + " --- |" * len(present)]
     if key == "emd":
-        lines.append("| *sampling floor* | " + " | ".join(f"{cells[c]['emd_floor']:.2f}" if cells[c] else "-" for c in present) + " |")
+        lines.append(
+            "| *sampling floor* | "
+            + " | ".join(f"{cells[c]['emd_floor']:.2f}" if cells[c] else "-" for c in present)
+            + " |"
+        )
     for m in methods:
-        row = [_cell(cells[c].get(m) if cells[c] else None, key, (cells[c] or {}).get("identity") if with_ratio else None) for c in present]
+        row = [
+            _cell(
+                cells[c].get(m) if cells[c] else None,
+                key,
+                (cells[c] or {}).get("identity") if with_ratio else None,
+            )
+            for c in present
+        ]
         lines.append(f"| {m} | " + " | ".join(row) + " |")
     return lines
 
@@ -335,69 +487,153 @@ def verdicts(results: dict, prefix: str, conditions) -> list[str]:
         overall = {m: r["overall"][m]["epe_moving"] for m in names}
         if len(names) < 2 or any(v is None for v in overall.values()):  # no moving points in these samples
             continue
-        scored = {k: v for k, v in r["per_category"].items() if all(v[m]["epe_moving"] is not None for m in names)}
+        scored = {
+            k: v for k, v in r["per_category"].items() if all(v[m]["epe_moving"] is not None for m in names)
+        }
 
         def lowest(values: dict[str, float]) -> str | None:
             ranked = sorted(values, key=values.get)
             return None if values[ranked[1]] < 1.02 * values[ranked[0]] else ranked[0]
 
         best = lowest(overall)
-        wins = {m: [k for k, v in scored.items() if lowest({n: v[n]["epe_moving"] for n in names}) == m] for m in names}
-        lines.append(f"- **{c}**: " + ("a tie" if best is None else f"{best} wins") + " overall (moving-part EPE: "
-                     + ", ".join(f"{m} {overall[m]:.2f}" for m in names) + "); lowest in "
-                     + "; ".join(f"{m} {len(w)} of {len(scored)}" + (f" ({', '.join(w)})" if w else "") for m, w in wins.items()) + ".")
+        wins = {
+            m: [k for k, v in scored.items() if lowest({n: v[n]["epe_moving"] for n in names}) == m]
+            for m in names
+        }
+        lines.append(
+            f"- **{c}**: "
+            + ("a tie" if best is None else f"{best} wins")
+            + " overall (moving-part EPE: "
+            + ", ".join(f"{m} {overall[m]:.2f}" for m in names)
+            + "); lowest in "
+            + "; ".join(
+                f"{m} {len(w)} of {len(scored)}" + (f" ({', '.join(w)})" if w else "")
+                for m, w in wins.items()
+            )
+            + "."
+        )
     return lines
 
 
 def format_markdown(report: dict, figures: list[Path]) -> str:
     res, conds = report["results"], list(report["conditions"])
     b = report["budget"]
-    md = ["# PartMotion experiments", "",
-          f"Budget: {b['objects']} objects per category × {b['samples']} sample(s) at {b['points']} points per condition; "
-          f"at most {b['test_per_category']} test samples per category; condition fine-tunes {b['finetune_steps']} steps, few-shot "
-          f"pretraining {b['pretrain_steps']} steps and fine-tuning {max(1, b['pretrain_steps'] // 20)} (batch {b['batch_size']}). "
-          f"Wall time {report['wall_s'] / 60:.0f} min. Metrics ×100 in the canonical frame (largest extent 1); PAE in degrees; "
-          "ratios (×) are to the identity (I1 returned unchanged). EPE moving: mean end-point error of the moving part.", "",
-          "Conditions: " + "; ".join(f"**{c}**: {DESCRIPTIONS[c]}" for c in conds) + ".", ""]
+    md = [
+        "# PartMotion experiments",
+        "",
+        f"Budget: {b['objects']} objects per category × {b['samples']} sample(s) at {b['points']} points "
+        "per condition; "
+        f"at most {b['test_per_category']} test samples per category; condition fine-tunes "
+        f"{b['finetune_steps']} steps, few-shot "
+        f"pretraining {b['pretrain_steps']} steps and fine-tuning {max(1, b['pretrain_steps'] // 20)} "
+        f"(batch {b['batch_size']}). "
+        f"Wall time {report['wall_s'] / 60:.0f} min. Metrics ×100 in the canonical frame (largest extent "
+        "1); PAE in degrees; "
+        "ratios (×) are to the identity (I1 returned unchanged). EPE moving: mean end-point error of the "
+        "moving part.",
+        "",
+        "Conditions: " + "; ".join(f"**{c}**: {DESCRIPTIONS[c]}" for c in conds) + ".",
+        "",
+    ]
     if report.get("command"):
         md += ["Produced by:", "", "```bash", report["command"], "```", ""]
-    md += ["## 1. Unseen objects of the training categories (paper Table 1)", "", "### Moving-part EPE, all categories", ""]
-    md += _table(res, "unseen", conds, "epe_moving") + [""] + ["Who wins, per condition:", ""] + verdicts(res, "unseen", conds) + [""]
-    md += ["### EMD (paper metric), all categories", ""] + _table(res, "unseen", conds, "emd", with_ratio=False) + [""]
+    md += [
+        "## 1. Unseen objects of the training categories (paper Table 1)",
+        "",
+        "### Moving-part EPE, all categories",
+        "",
+    ]
+    md += (
+        _table(res, "unseen", conds, "epe_moving")
+        + [""]
+        + ["Who wins, per condition:", ""]
+        + verdicts(res, "unseen", conds)
+        + [""]
+    )
+    md += (
+        ["### EMD (paper metric), all categories", ""]
+        + _table(res, "unseen", conds, "emd", with_ratio=False)
+        + [""]
+    )
     for cat in CATEGORIES:
         if any(cat in res.get(f"unseen/{c}", {}).get("per_category", {}) for c in conds):
-            md += [f"#### {cat}: moving-part EPE / EMD", ""] + _table(res, "unseen", conds, "epe_moving", cat) + [""]
+            md += (
+                [f"#### {cat}: moving-part EPE / EMD", ""]
+                + _table(res, "unseen", conds, "epe_moving", cat)
+                + [""]
+            )
             md += _table(res, "unseen", conds, "emd", cat, with_ratio=False) + [""]
     md += ["## 2. Few-shot transfer to a new category (paper Table 2)", ""]
     for a, new in report["few_shot"]:
-        md += [f"### {a} → {new}: moving-part EPE", ""] + _table(res, f"fewshot/{a}_to_{new}", conds, "epe_moving") + [""]
-        md += [f"### {a} → {new}: EMD", ""] + _table(res, f"fewshot/{a}_to_{new}", conds, "emd", with_ratio=False) + [""]
+        md += (
+            [f"### {a} → {new}: moving-part EPE", ""]
+            + _table(res, f"fewshot/{a}_to_{new}", conds, "epe_moving")
+            + [""]
+        )
+        md += (
+            [f"### {a} → {new}: EMD", ""]
+            + _table(res, f"fewshot/{a}_to_{new}", conds, "emd", with_ratio=False)
+            + [""]
+        )
     md += ["## 3. CD and PAE (paper Table 3), unseen objects", "", "### Chamfer distance", ""]
     md += _table(res, "unseen", conds, "cd", with_ratio=False) + ["", "### PAE (revolute parts, degrees)", ""]
-    md += _table(res, "unseen", conds, "pae", with_ratio=False) + ["", "### Translation error (prismatic parts)", ""]
+    md += _table(res, "unseen", conds, "pae", with_ratio=False) + [
+        "",
+        "### Translation error (prismatic parts)",
+        "",
+    ]
     md += _table(res, "unseen", conds, "pte", with_ratio=False) + [""]
     md += ["## 4. Interpolation and extrapolation of φ (paper Table 4): refrigerator, oven, door, table", ""]
     for mode in ("interpolate", "extrapolate"):
         md += [f"### {mode}: moving-part EPE", ""] + _table(res, mode, conds, "epe_moving") + [""]
         md += [f"### {mode}: EMD", ""] + _table(res, mode, conds, "emd", with_ratio=False) + [""]
         md += ["Who wins:", ""] + verdicts(res, mode, conds) + [""]
-    md += ["## 5. Multi-part objects: two-door refrigerators, two-drawer tables (φ a 2-vector)", "",
-           "### moving-part EPE", ""] + _table(res, "multipart", conds, "epe_moving") + [""]
+    md += (
+        [
+            "## 5. Multi-part objects: two-door refrigerators, two-drawer tables (φ a 2-vector)",
+            "",
+            "### moving-part EPE",
+            "",
+        ]
+        + _table(res, "multipart", conds, "epe_moving")
+        + [""]
+    )
     md += ["### EMD", ""] + _table(res, "multipart", conds, "emd", with_ratio=False) + [""]
     if any(k.startswith("real/") for k in res):
-        md += ["## 6. Real PartNet-Mobility objects, zero-shot (never trained on)", "", "### moving-part EPE", ""]
-        md += _table(res, "real", conds, "epe_moving") + ["", "### EMD", ""] + _table(res, "real", conds, "emd", with_ratio=False) + [""]
+        md += [
+            "## 6. Real PartNet-Mobility objects, zero-shot (never trained on)",
+            "",
+            "### moving-part EPE",
+            "",
+        ]
+        md += (
+            _table(res, "real", conds, "epe_moving")
+            + ["", "### EMD", ""]
+            + _table(res, "real", conds, "emd", with_ratio=False)
+            + [""]
+        )
         md += ["Who wins:", ""] + verdicts(res, "real", conds) + [""]
     else:
         md += ["## 6. Real objects", "", "Skipped: `../shared/real_objects` was not found.", ""]
-    md += ["## 7. The joints read off the two frames (no joint labels): unseen and real objects", "",
-           "Median axis error (degrees; sign-free), median pivot distance from the true axis line (×100, revolute), "
-           "median slide direction error (degrees) and mean moving-part IoU, per method that gives joints.", ""]
+    md += [
+        "## 7. The joints read off the two frames (no joint labels): unseen and real objects",
+        "",
+        "Median axis error (degrees; sign-free), median pivot distance from the true axis line (×100, "
+        "revolute), "
+        "median slide direction error (degrees) and mean moving-part IoU, per method that gives joints.",
+        "",
+    ]
     for prefix in ("unseen", "real"):
         if any(k.startswith(f"{prefix}/") for k in res):
-            for key, title in (("axis", "axis error °"), ("pivot", "pivot distance"), ("slide", "slide direction error °"),
-                               ("iou", "moving-part IoU")):
-                md += [f"### {prefix}: {title}", ""] + _table(res, prefix, conds, key, with_ratio=False) + [""]
+            for key, title in (
+                ("axis", "axis error °"),
+                ("pivot", "pivot distance"),
+                ("slide", "slide direction error °"),
+                ("iou", "moving-part IoU"),
+            ):
+                md += (
+                    [f"### {prefix}: {title}", ""] + _table(res, prefix, conds, key, with_ratio=False) + [""]
+                )
     md += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures] + [""]
     return "\n".join(md)
 
@@ -410,17 +646,38 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-experiments", description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--quick", action="store_true", help="a small budget: minutes on a 2-core CPU")
-    p.add_argument("--checkpoint", type=Path, default=SHIPPED / "default.pt", help="the clean-condition model")
-    p.add_argument("--ablation", type=Path, default=SHIPPED / "ablation_no_grid.pt", help="the clean-condition w/o-NIR model")
-    p.add_argument("--real", type=Path, default=Path("../shared/real_objects"), help="PartNet-Mobility objects (skipped when absent)")
-    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="processes for training and evaluation")
+    p.add_argument(
+        "--checkpoint", type=Path, default=SHIPPED / "default.pt", help="the clean-condition model"
+    )
+    p.add_argument(
+        "--ablation",
+        type=Path,
+        default=SHIPPED / "ablation_no_grid.pt",
+        help="the clean-condition w/o-NIR model",
+    )
+    p.add_argument(
+        "--real",
+        type=Path,
+        default=Path("../shared/real_objects"),
+        help="PartNet-Mobility objects (skipped when absent)",
+    )
+    p.add_argument(
+        "--jobs", type=int, default=min(2, os.cpu_count() or 1), help="processes for training and evaluation"
+    )
     args = p.parse_args(argv)
     try:
         for path in (args.checkpoint, args.ablation):
             if not path.is_file():
                 raise FileNotFoundError(f"checkpoint {path} does not exist")
-        run(args.out, QUICK if args.quick else FULL, args.checkpoint, args.ablation, real_objects(args.real), args.jobs,
-            command="partmotion-experiments " + " ".join(argv if argv is not None else sys.argv[1:]))
+        run(
+            args.out,
+            QUICK if args.quick else FULL,
+            args.checkpoint,
+            args.ablation,
+            real_objects(args.real),
+            args.jobs,
+            command="partmotion-experiments " + " ".join(argv if argv is not None else sys.argv[1:]),
+        )
     except (ValueError, FileNotFoundError, RuntimeError) as e:
         print(f"partmotion-experiments: error: {e}", file=sys.stderr)
         return 1

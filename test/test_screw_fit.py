@@ -1,12 +1,13 @@
 """The classical screw-fit baseline: screw algebra, fits on clean frames, the Predictor-like API."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from partmotion_core.baselines import fit_screws, screw_power
 from partmotion_core.data.articulated import PRISMATIC
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
+from partmotion_core.fit.screw_fit import fit_screws, screw_power
 from partmotion_core.predictor import ScrewFitPredictor
 
 
@@ -34,7 +35,9 @@ def frames(category, seed, q1, q2, q3, points=2048):
     return o1.points, o2.points, moved_positions(obj, o1, q1, q3, placement), moving
 
 
-@pytest.mark.parametrize("category,q", [("door", (0.2, 0.9, 1.3)), ("microwave", (0.3, 1.0, 0.6)), ("table", None)])
+@pytest.mark.parametrize(
+    "category,q", [("door", (0.2, 0.9, 1.3)), ("microwave", (0.3, 1.0, 0.6)), ("table", None)]
+)
 def test_fit_on_clean_full_clouds(category, q):
     obj = make_object(category, 1)
     if q is None:  # a drawer: slide half its range out, predict the far end
@@ -54,7 +57,9 @@ def test_segmentation_finds_the_moving_part():
     p1, p2, _, moving = frames("door", 2, np.array([0.3]), np.array([1.2]), np.array([1.5]))
     fit = fit_screws(p1, np.array([0.3]), p2, np.array([1.2]))
     assert len(fit.motions) == 1
-    truly_moved = np.linalg.norm(frames("door", 2, np.array([0.3]), np.array([1.2]), np.array([1.2]))[2] - p1, axis=1)
+    truly_moved = np.linalg.norm(
+        frames("door", 2, np.array([0.3]), np.array([1.2]), np.array([1.2]))[2] - p1, axis=1
+    )
     far = truly_moved > 0.1 * np.ptp(p1, axis=0).max()  # moved by over a tenth of the object's size
     assert (fit.part[far] >= 0).mean() >= 0.95  # measured 0.96
     assert (fit.part[~moving] >= 0).mean() <= 0.01

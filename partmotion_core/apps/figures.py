@@ -3,6 +3,7 @@
 The decoded transformation is defined at any point of space, not only on the observed surface:
 the motion field draws it on a lattice around the part, in 3D and on a slice across the hinge.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -14,8 +15,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from .data.render import _axes, _save, draw_cloud, part_colours  # noqa: E402
-from .model import PartMotionModel  # noqa: E402
+from partmotion_core.data.render import _axes, _save, draw_cloud, part_colours  # noqa: E402
+from partmotion_core.model import PartMotionModel  # noqa: E402
 
 
 def _padded(model: PartMotionModel, x: np.ndarray, fill=0.0) -> torch.Tensor:
@@ -31,8 +32,13 @@ def _encode(model: PartMotionModel, data: dict, i: int):
     pick = lambda x: torch.as_tensor(x[rng.permutation(len(x))[:n]]).unsqueeze(0)  # noqa: E731
     j = int(data["joint_mask"][i].sum())
     mask = _padded(model, np.ones(j, bool), False)
-    return model.encode(pick(data["points1"][i]), _padded(model, data["pose1"][i][:j]), pick(data["points2"][i]),
-                        _padded(model, data["pose2"][i][:j]), mask), j
+    return model.encode(
+        pick(data["points1"][i]),
+        _padded(model, data["pose1"][i][:j]),
+        pick(data["points2"][i]),
+        _padded(model, data["pose2"][i][:j]),
+        mask,
+    ), j
 
 
 @torch.no_grad()
@@ -60,7 +66,9 @@ def motion_field_figure(model: PartMotionModel, data: dict, i: int, out: str | P
     d = _displacement(model, enc, lattice, pose3)
     step = max(1, len(p1) // 1200)
     ax.scatter(*p1[::step].T, c=part_colours(labels[::step]), s=1, alpha=0.35, depthshade=False)
-    ax.quiver(*lattice.T, *d.T, length=1.0, normalize=False, color="crimson", linewidth=0.6, arrow_length_ratio=0.25)
+    ax.quiver(
+        *lattice.T, *d.T, length=1.0, normalize=False, color="crimson", linewidth=0.6, arrow_length_ratio=0.25
+    )
     ax.plot(*np.stack([hinge - 0.6 * axis, hinge + 0.6 * axis]).T, "k--", lw=1)
     for set_lim in (ax.set_xlim, ax.set_ylim, ax.set_zlim):
         set_lim(-0.55, 0.55)
@@ -80,7 +88,17 @@ def motion_field_figure(model: PartMotionModel, data: dict, i: int, out: str | P
     ax2 = fig.add_subplot(1, 2, 2)
     slab = np.abs((p1 - centre) @ axis) < 0.05
     ax2.scatter((p1[slab] - centre) @ u, (p1[slab] - centre) @ v, c=part_colours(labels[slab]), s=2)
-    ax2.quiver(a.reshape(-1), b.reshape(-1), d @ u, d @ v, color="crimson", angles="xy", scale_units="xy", scale=1.0, width=0.003)
+    ax2.quiver(
+        a.reshape(-1),
+        b.reshape(-1),
+        d @ u,
+        d @ v,
+        color="crimson",
+        angles="xy",
+        scale_units="xy",
+        scale=1.0,
+        width=0.003,
+    )
     h = hinge - centre
     ax2.plot(h @ u, h @ v, "kx", ms=10, mew=2, label="true hinge axis")
     ax2.set_aspect("equal")
@@ -90,7 +108,9 @@ def motion_field_figure(model: PartMotionModel, data: dict, i: int, out: str | P
     return _save(fig, out, dpi=110)
 
 
-def pose_strip_figure(model: PartMotionModel, data: dict, indices: list[int], out: str | Path, steps: int = 6) -> Path:
+def pose_strip_figure(
+    model: PartMotionModel, data: dict, indices: list[int], out: str | Path, steps: int = 6
+) -> Path:
     """Per sample: I1, I2, then the prediction at `steps` poses across the first joint's range,
     each marked interpolation (between φ1 and φ2) or extrapolation."""
     cols = 2 + steps
@@ -99,9 +119,18 @@ def pose_strip_figure(model: PartMotionModel, data: dict, indices: list[int], ou
         enc, j = _encode(model, data, i)
         p1, p2 = data["pose1"][i][:j], data["pose2"][i][:j]
         lo, hi = data["joint_limits"][i][0]
-        draw_cloud(_axes(fig, len(indices), cols, r * cols), data["points1"][i], data["labels1"][i],
-                   f"{data['object_id'][i]}\nI1 φ1={p1[0]:.2f}")
-        draw_cloud(_axes(fig, len(indices), cols, r * cols + 1), data["points2"][i], data["labels2"][i], f"I2 φ2={p2[0]:.2f}")
+        draw_cloud(
+            _axes(fig, len(indices), cols, r * cols),
+            data["points1"][i],
+            data["labels1"][i],
+            f"{data['object_id'][i]}\nI1 φ1={p1[0]:.2f}",
+        )
+        draw_cloud(
+            _axes(fig, len(indices), cols, r * cols + 1),
+            data["points2"][i],
+            data["labels2"][i],
+            f"I2 φ2={p2[0]:.2f}",
+        )
         for c, q in enumerate(np.linspace(lo, hi, steps)):
             pose3 = p1.copy()
             pose3[0] = q
@@ -109,6 +138,10 @@ def pose_strip_figure(model: PartMotionModel, data: dict, indices: list[int], ou
                 pose3[1:] = p1[1:] + (q - p1[0]) / (p2[0] - p1[0]) * (p2[1:] - p1[1:])
             moved = data["points1"][i] + _displacement(model, enc, data["points1"][i], pose3)
             inside = min(p1[0], p2[0]) <= q <= max(p1[0], p2[0])
-            draw_cloud(_axes(fig, len(indices), cols, r * cols + 2 + c), moved, data["labels1"][i],
-                       f"φ3={q:.2f} ({'interp' if inside else 'extrap'})")
+            draw_cloud(
+                _axes(fig, len(indices), cols, r * cols + 2 + c),
+                moved,
+                data["labels1"][i],
+                f"φ3={q:.2f} ({'interp' if inside else 'extrap'})",
+            )
     return _save(fig, out, dpi=90)

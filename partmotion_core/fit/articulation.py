@@ -20,6 +20,7 @@ Several joints are fitted one after another, the largest |Δφ| first, then each
 others at their fits. Initial guesses come from the learned model's decoded screws
 (`guesses_from_decoded_screws`) or the classical axis search (`guess_from_rigid` of its motions).
 """
+
 from __future__ import annotations
 
 import time
@@ -29,8 +30,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from .baselines import spacing
-from .data.articulated import rotation_about
+from partmotion_core.data.articulated import rotation_about
+from partmotion_core.fit.screw_fit import spacing
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
 MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
@@ -93,7 +94,9 @@ class Articulation:
     labels: np.ndarray
     notes: list[str] = field(default_factory=list)
 
-    def predict(self, points1: np.ndarray, poses3: np.ndarray, labels: np.ndarray | None = None) -> np.ndarray:
+    def predict(
+        self, points1: np.ndarray, poses3: np.ndarray, labels: np.ndarray | None = None
+    ) -> np.ndarray:
         """points1 (I1, or a cloud whose labels are given) moved to each row of poses3: (Q, N, 3)."""
         labels = self.labels if labels is None else labels
         poses3 = np.atleast_2d(np.asarray(poses3, dtype=float))
@@ -132,14 +135,32 @@ class EstimatedJoint:
     labels: np.ndarray
 
 
-def estimated_joint(cloud1: np.ndarray, labels: np.ndarray, joint: int, type: str, axis: np.ndarray,
-                    pivot: np.ndarray, rate: float, residual: float = float("nan"),
-                    fallback: bool = False) -> EstimatedJoint:
+def estimated_joint(
+    cloud1: np.ndarray,
+    labels: np.ndarray,
+    joint: int,
+    type: str,
+    axis: np.ndarray,
+    pivot: np.ndarray,
+    rate: float,
+    residual: float = float("nan"),
+    fallback: bool = False,
+) -> EstimatedJoint:
     """An EstimatedJoint, its part's size measured on cloud1's points labelled joint + 1."""
     part = cloud1[labels == joint + 1]
     extent = float((part.max(0) - part.min(0)).max()) if len(part) else 0.0
-    return EstimatedJoint(int(joint), type, np.array(axis, float), np.array(pivot, float), float(rate),
-                          float(residual), len(part), extent, bool(fallback), labels)
+    return EstimatedJoint(
+        int(joint),
+        type,
+        np.array(axis, float),
+        np.array(pivot, float),
+        float(rate),
+        float(residual),
+        len(part),
+        extent,
+        bool(fallback),
+        labels,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -243,7 +264,7 @@ class _Cloud:
             return np.full(len(x), np.inf), np.zeros(len(x), int)
         d, j = self.nearest(x, subset)
         plane = np.abs(np.einsum("ij,ij->i", x - self.points[j], self.normals[j]))
-        return np.sqrt(plane ** 2 + np.maximum(0.0, d - self.local[j]) ** 2), j
+        return np.sqrt(plane**2 + np.maximum(0.0, d - self.local[j]) ** 2), j
 
 
 # ---------------------------------------------------------------------------------------------
@@ -256,7 +277,7 @@ class _Params:
     pivot: np.ndarray
     scale: float
 
-    def perturbed(self, p: np.ndarray, free_scale: bool) -> "_Params":
+    def perturbed(self, p: np.ndarray, free_scale: bool) -> _Params:
         """A step p in the tangent space: 2 for the axis, 2 for the pivot (hinge), 1 for the scale."""
         e1, e2 = tangent_basis(self.axis)
         axis = self.axis + p[0] * e1 + p[1] * e2
@@ -289,8 +310,17 @@ def _inverse(rt: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]
 class _JointFit:
     """EM over the labels of both clouds and Gauss–Newton over one joint's parameters."""
 
-    def __init__(self, c1: _Cloud, c2: _Cloud, active1: np.ndarray, active2: np.ndarray, dphi: float,
-                 free_scale: bool, others: list[tuple[_Params, float]] = (), deadline: float = float("inf")):
+    def __init__(
+        self,
+        c1: _Cloud,
+        c2: _Cloud,
+        active1: np.ndarray,
+        active2: np.ndarray,
+        dphi: float,
+        free_scale: bool,
+        others: list[tuple[_Params, float]] = (),
+        deadline: float = float("inf"),
+    ):
         self.c1, self.c2, self.dphi, self.free_scale = c1, c2, dphi, free_scale
         self.deadline = deadline  # time.monotonic() past which EM stops with what it has
         self.active1, self.active2 = active1, active2  # points not yet explained by another joint
@@ -334,11 +364,17 @@ class _JointFit:
         fwd = params.motion(self.dphi)
         x2_in_1 = _move(self.c2.points, _inverse(fwd))  # I2 in the part's frame at φ1
         hinge = params if to_axis and params.type == REVOLUTE else None
-        new1, clear1 = self._resolve(stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2, hinge)
-        new2, clear2 = self._resolve(stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1, hinge)
+        new1, clear1 = self._resolve(
+            stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2, hinge
+        )
+        new2, clear2 = self._resolve(
+            stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1, hinge
+        )
         return new1, new2, clear1, clear2
 
-    def _resolve(self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o, hinge=None):
+    def _resolve(
+        self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o, hinge=None
+    ):
         """(moving, steering) labels of one cloud. Clear movers: the motion explains them a
         spacing better than staying. Grown from them through connected points (3 spacings) of
         two kinds: those explained about as well both ways that lie inside the clear part's
@@ -359,10 +395,16 @@ class _JointFit:
         _, _, vt = np.linalg.svd(part - centre, full_matrices=False)
         local = (part - centre) @ vt.T
         # a robust box (a stray clear mover must not stretch it), half a spacing wider
-        lo, hi = np.percentile(local, 1, axis=0) - 0.5 * self.gap, np.percentile(local, 99, axis=0) + 0.5 * self.gap
+        lo, hi = (
+            np.percentile(local, 1, axis=0) - 0.5 * self.gap,
+            np.percentile(local, 99, axis=0) + 0.5 * self.gap,
+        )
         if hinge is not None:
             foot = (hinge.pivot + np.outer((part - hinge.pivot) @ hinge.axis, hinge.axis) - centre) @ vt[:2].T
-            lo[:2], hi[:2] = np.minimum(lo[:2], np.percentile(foot, 1, axis=0)), np.maximum(hi[:2], np.percentile(foot, 99, axis=0))
+            lo[:2], hi[:2] = (
+                np.minimum(lo[:2], np.percentile(foot, 1, axis=0)),
+                np.maximum(hi[:2], np.percentile(foot, 99, axis=0)),
+            )
         cand_local = (x_part_frame - centre) @ vt.T
         inside = np.all((cand_local >= lo) & (cand_local <= hi), axis=1)
         moving = _flood(x_own, clear, (ambiguous & inside) | unexplained, 3 * self.gap)
@@ -383,7 +425,9 @@ class _JointFit:
         however low its loss (the better of two explanations is never worse than staying)."""
         stat1, move1, stat2, move2 = self.explain(params, None, None, others=False)
         a1, a2 = self.active1, self.active2
-        return int(min((a1 & (move1 < stat1 - 2 * self.gap)).sum(), (a2 & (move2 < stat2 - 2 * self.gap)).sum()))
+        return int(
+            min((a1 & (move1 < stat1 - 2 * self.gap)).sum(), (a2 & (move2 < stat2 - 2 * self.gap)).sum())
+        )
 
     # --- motion -----------------------------------------------------------------------------
     def _residuals(self, params: _Params, src1, tgt1, n1, src2, tgt2, n2):
@@ -428,8 +472,16 @@ class _JointFit:
         pairs = self._pairs(params, *sets)
         return float(cauchy(self._residuals(params, *pairs), self.sigma).mean()), pairs
 
-    def gauss_newton(self, params: _Params, steer1, steer2, part1=None, part2=None, iters: int = INNER_ITERS,
-                     free_scale: bool | None = None) -> _Params:
+    def gauss_newton(
+        self,
+        params: _Params,
+        steer1,
+        steer2,
+        part1=None,
+        part2=None,
+        iters: int = INNER_ITERS,
+        free_scale: bool | None = None,
+    ) -> _Params:
         """Gauss–Newton (IRLS) on the steering points of both clouds against the other cloud
         (what is left of it to explain, or the given parts); free_scale overrides the fit's."""
         free_scale = self.free_scale if free_scale is None else free_scale
@@ -437,8 +489,12 @@ class _JointFit:
             return params
         if params.type == REVOLUTE:  # the band about the hinge: labels there are unsure either way
             steer1, steer2 = self._off_hinge(params, steer1, steer2)
-        sets = (_at_most(steer1, GN_POINTS), _at_most(steer2, GN_POINTS),
-                self.active1 if part1 is None else part1, self.active2 if part2 is None else part2)
+        sets = (
+            _at_most(steer1, GN_POINTS),
+            _at_most(steer2, GN_POINTS),
+            self.active1 if part1 is None else part1,
+            self.active2 if part2 is None else part2,
+        )
         dof = params.dof(free_scale)
         pairs = self._pairs(params, *sets)
         for _ in range(iters):
@@ -449,7 +505,9 @@ class _JointFit:
             for k in range(dof):
                 step = np.zeros(dof)
                 step[k] = eps
-                jac[:, k] = (self._residuals(params.perturbed(step, free_scale), src1, tgt1, n1, src2, tgt2, n2) - r0) / eps
+                jac[:, k] = (
+                    self._residuals(params.perturbed(step, free_scale), src1, tgt1, n1, src2, tgt2, n2) - r0
+                ) / eps
             w = 1.0 / (1.0 + (r0 / self.sigma) ** 2)  # Cauchy weights (IRLS)
             h = jac.T @ (w[:, None] * jac)
             g = jac.T @ (w * r0)
@@ -478,7 +536,10 @@ class _JointFit:
                 break
             new = self.gauss_newton(params, steer1, steer2, mov1, mov2)
             mov1, mov2, steer1, steer2 = self.label(new, mov1, mov2)
-            change = np.abs(_move(self.c1.points[mov1], new.motion(self.dphi)) - _move(self.c1.points[mov1], params.motion(self.dphi)))
+            change = np.abs(
+                _move(self.c1.points[mov1], new.motion(self.dphi))
+                - _move(self.c1.points[mov1], params.motion(self.dphi))
+            )
             params = new
             if change.size == 0 or change.max() < 0.05 * self.gap:
                 break
@@ -533,8 +594,15 @@ def _from_seeds(g: InitialGuess, seeds1: np.ndarray, seeds2: np.ndarray, dphi: f
     return out
 
 
-def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, guesses: list[InitialGuess],
-                     free_scale: bool = False, time_budget: float | None = None) -> Articulation:
+def fit_articulation(
+    points1: np.ndarray,
+    pose1,
+    points2: np.ndarray,
+    pose2,
+    guesses: list[InitialGuess],
+    free_scale: bool = False,
+    time_budget: float | None = None,
+) -> Articulation:
     """Fit every guessed joint between the two frames (see the module docstring).
 
     guesses: one per moving joint (its index into the pose vectors, its type and a start).
@@ -556,8 +624,10 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
     active1, active2 = np.ones(len(points1), bool), np.ones(len(points2), bool)
     deadline = float("inf") if time_budget is None else time.monotonic() + time_budget
     for n, g in enumerate(order):
-        later = [(_Params(o.type, o.axis, o.pivot, o.scale), dphi[o.joint]) for o in order[n + 1:]]
-        fitted[g.joint] = _fit_joint(c1, c2, quick_clouds, active1, active2, g, dphi[g.joint], later, free_scale, deadline)
+        later = [(_Params(o.type, o.axis, o.pivot, o.scale), dphi[o.joint]) for o in order[n + 1 :]]
+        fitted[g.joint] = _fit_joint(
+            c1, c2, quick_clouds, active1, active2, g, dphi[g.joint], later, free_scale, deadline
+        )
         active1, active2 = active1 & ~fitted[g.joint][1], active2 & ~fitted[g.joint][2]
     if len(order) > 1 and time.monotonic() < deadline:
         for g in order:
@@ -565,8 +635,12 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
             rest1 = ~np.any([fitted[o.joint][1] for o in order if o.joint != g.joint], axis=0)
             rest2 = ~np.any([fitted[o.joint][2] for o in order if o.joint != g.joint], axis=0)
             params, mov1 = fitted[g.joint][:2]
-            again = InitialGuess(g.joint, params.type, params.axis, params.pivot, mov1 if mov1.any() else g.mask, params.scale)
-            fitted[g.joint] = _fit_joint(c1, c2, None, rest1, rest2, again, dphi[g.joint], others, free_scale, deadline)
+            again = InitialGuess(
+                g.joint, params.type, params.axis, params.pivot, mov1 if mov1.any() else g.mask, params.scale
+            )
+            fitted[g.joint] = _fit_joint(
+                c1, c2, None, rest1, rest2, again, dphi[g.joint], others, free_scale, deadline
+            )
     labels = np.zeros(len(points1), int)
     joints, notes = [], []
     if time.monotonic() > deadline:
@@ -581,10 +655,16 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
             params, rate = _Params(g.type, g.axis, g.pivot, g.scale), g.scale
             mov1 = np.zeros(len(points1), bool)
             kept = "nothing moving"
-            if g.mask is not None and g.mask.sum() >= MIN_PART_POINTS and fit.clear_movers(params) >= MIN_CLEAR_POINTS // 4:
+            if (
+                g.mask is not None
+                and g.mask.sum() >= MIN_PART_POINTS
+                and fit.clear_movers(params) >= MIN_CLEAR_POINTS // 4
+            ):
                 mov1, kept = g.mask & (labels == 0), "the initial guess"  # it explains what staying cannot
-            notes.append(f"joint {g.joint}: the fit failed ({n_part} points on the part, {clear} that only moving "
-                         f"explains); kept {kept}")
+            notes.append(
+                f"joint {g.joint}: the fit failed ({n_part} points on the part, {clear} that only moving "
+                f"explains); kept {kept}"
+            )
         mov1 = mov1 & (labels == 0)
         part = c1.points[mov1]
         extent = float((part.max(0) - part.min(0)).max()) if len(part) else 0.0
@@ -593,18 +673,43 @@ def fit_articulation(points1: np.ndarray, pose1, points2: np.ndarray, pose2, gue
             pivot = axis_point(params.pivot, params.axis, part.mean(0))
         elif len(part):
             pivot = part.mean(0)
-        joints.append(JointMotion(g.joint, params.type, params.axis, pivot, params.scale, float(rate),
-                                  float(loss), int(mov1.sum()), extent, failed))
+        joints.append(
+            JointMotion(
+                g.joint,
+                params.type,
+                params.axis,
+                pivot,
+                params.scale,
+                float(rate),
+                float(loss),
+                int(mov1.sum()),
+                extent,
+                failed,
+            )
+        )
         labels[mov1] = g.joint + 1
     return Articulation(pose1, pose2, joints, labels, notes)
 
 
-def _fit_joint(c1: _Cloud, c2: _Cloud, quick_clouds, active1, active2, g: InitialGuess, dphi: float,
-               others: list, free_scale: bool, deadline: float = float("inf")):
+def _fit_joint(
+    c1: _Cloud,
+    c2: _Cloud,
+    quick_clouds,
+    active1,
+    active2,
+    g: InitialGuess,
+    dphi: float,
+    others: list,
+    free_scale: bool,
+    deadline: float = float("inf"),
+):
     """One joint's EM from its guess and (with quick_clouds, the subsampled clouds for one-shot
     scores) the best alternative start: (params, mov1, mov2, loss, fit)."""
     fit = _JointFit(c1, c2, active1, active2, dphi, free_scale, others, deadline)
-    seeds = (c1.points[active1 & (fit.static1 > 3 * fit.gap)], c2.points[active2 & (fit.static2 > 3 * fit.gap)])
+    seeds = (
+        c1.points[active1 & (fit.static1 > 3 * fit.gap)],
+        c2.points[active2 & (fit.static2 > 3 * fit.gap)],
+    )
     mask = None if g.mask is None else g.mask & active1
     starts = [_Params(g.type, g.axis, g.pivot, g.scale)]
     if quick_clouds is not None:  # the guess, and the alternatives with the best one-shot scores
@@ -625,8 +730,9 @@ def _free_rate(fit: _JointFit, params: _Params, mov1, mov2) -> float:
 # ---------------------------------------------------------------------------------------------
 # initial guesses
 # ---------------------------------------------------------------------------------------------
-def guesses_from_decoded_screws(points: np.ndarray, screws: np.ndarray, joints: np.ndarray,
-                                prismatic: np.ndarray) -> list[InitialGuess]:
+def guesses_from_decoded_screws(
+    points: np.ndarray, screws: np.ndarray, joints: np.ndarray, prismatic: np.ndarray
+) -> list[InitialGuess]:
     """Initial guesses from the screw decoder's per-point outputs at `points` (clouds' frame):
     screws (N, J, 9) = rotation rate w, pivot c, slide rate v per unit of φ. The points whose rate
     is large are the part; their sign-aligned mean rate is the axis; their pivots' median, the
@@ -638,8 +744,11 @@ def guesses_from_decoded_screws(points: np.ndarray, screws: np.ndarray, joints: 
         mag = np.linalg.norm(rates, axis=1)
         top = np.quantile(mag, 0.95)
         if top <= 1e-9:  # the decoder moves nothing (untrained): no start but the cloud's centre
-            guesses.append(InitialGuess(int(j), PRISMATIC if prismatic[j] else REVOLUTE, np.array([0.0, 0, 1]),
-                                        points.mean(0)))
+            guesses.append(
+                InitialGuess(
+                    int(j), PRISMATIC if prismatic[j] else REVOLUTE, np.array([0.0, 0, 1]), points.mean(0)
+                )
+            )
             continue
         mask = mag > 0.5 * top
         if mask.sum() < 3:
@@ -654,12 +763,15 @@ def guesses_from_decoded_screws(points: np.ndarray, screws: np.ndarray, joints: 
         else:
             proj = c[mask] - np.outer(c[mask] @ axis, axis)
             pivot = np.median(proj, axis=0)
-        guesses.append(InitialGuess(int(j), PRISMATIC if prismatic[j] else REVOLUTE, axis, pivot, mask, scale))
+        guesses.append(
+            InitialGuess(int(j), PRISMATIC if prismatic[j] else REVOLUTE, axis, pivot, mask, scale)
+        )
     return guesses
 
 
-def guess_from_rigid(joint: int, prismatic: bool, rot: np.ndarray, t: np.ndarray, dphi: float,
-                     mask: np.ndarray | None) -> InitialGuess:
+def guess_from_rigid(
+    joint: int, prismatic: bool, rot: np.ndarray, t: np.ndarray, dphi: float, mask: np.ndarray | None
+) -> InitialGuess:
     """An initial guess from a free rigid motion (R, t) from φ1 to φ2 (the screw fit's)."""
     sign = 1.0 if dphi >= 0 else -1.0
     if prismatic:

@@ -2,36 +2,44 @@
 
   partmotion-eval --checkpoint RUN/best.pt --data DIR --out report.json [--ablation NONIR/best.pt]
 
-Every method on the same samples: hybrid (the node's default: the model's decoded screws
-finished by the articulation fit), the model alone (its encoder sees `points` random points of
-I1 and I2, the decoder moves every point of I1 to φ3), the screw fit (the classical search
-finished by the same fit; --no-baseline skips it) and the identity. Reported ×100 in the canonical frame: EMD beside its sampling floor (EMD
-between two independent samplings at φ3: the true I1 moved to φ3 against I3), CD, EPE over all
-points and over the moving part, PAE (revolute, degrees) and PTE (prismatic translation error).
-Beside them, for the methods that give joints (all of load_predictor's), the joints against the
-truth (metrics.py): the median axis error (degrees), the median pivot distance from the true axis
-line (×100), the median slide direction error (degrees) and the mean moving-part IoU.
+Every method on the same samples: hybrid (the node's default: the model's decoded screws finished
+by the articulation fit), the model alone (its encoder sees `points` random points of I1 and I2,
+the decoder moves every point of I1 to φ3), the screw fit (the classical search finished by the
+same fit; --no-baseline skips it) and the identity. Reported ×100 in the canonical frame: EMD
+beside its sampling floor (EMD between two independent samplings at φ3: the true I1 moved to φ3
+against I3), CD, EPE over all points and over the moving part, PAE (revolute, degrees) and PTE
+(prismatic translation error). Beside them, for the methods that give joints (all of
+load_predictor's), the joints against the truth (metrics.py): the median axis error (degrees), the
+median pivot distance from the true axis line (×100), the median slide direction error (degrees)
+and the mean moving-part IoU.
 """
+
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
 
-from .checkpoint import load_checkpoint
-from .data.dataset import load_split, read_manifest
-from .articulation import MIN_PART_POINTS, EstimatedJoint
-from .data.render import prediction_sheet
-from .metrics import ARTICULATION_METRICS, articulation_metrics, emd, sample_metrics
-from .predictor import HybridPredictor, Predictor, ScrewFitPredictor
-from .refine import RefineConfig
+from partmotion_core.checkpoint import load_checkpoint
+from partmotion_core.data.dataset import load_split, read_manifest
+from partmotion_core.data.render import prediction_sheet
+from partmotion_core.fit.articulation import MIN_PART_POINTS, EstimatedJoint
+from partmotion_core.fit.refine import RefineConfig
+from partmotion_core.metrics import (
+    ARTICULATION_METRICS,
+    POINT_METRICS,
+    articulation_metrics,
+    emd,
+    sample_metrics,
+)
+from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
 
-METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte") + ARTICULATION_METRICS
+METRICS = POINT_METRICS + ARTICULATION_METRICS
 UNSCALED = ("pae", "axis", "slide", "iou")  # degrees and ratios; the rest are lengths, reported ×100
 MEDIANS = ("axis", "pivot", "slide")  # a few joints found on the wrong edge must not hide the typical one
 # (data, sample index) -> (predicted I1 at φ3, the joints the method found or None)
@@ -65,8 +73,14 @@ def predictor_method(predictor) -> Method:
 
     def predict(data, i):
         j = int(data["joint_mask"][i].sum())
-        state = predictor.encode(data["points1"][i], data["pose1"][i][:j], data["points2"][i], data["pose2"][i][:j],
-                                 prismatic=data["joint_type"][i][:j] == 1, seed=i)
+        state = predictor.encode(
+            data["points1"][i],
+            data["pose1"][i][:j],
+            data["points2"][i],
+            data["pose2"][i][:j],
+            prismatic=data["joint_type"][i][:j] == 1,
+            seed=i,
+        )
         return predictor.predict(state, data["pose3"][i][None, :j])[0], predictor.articulation(state)
 
     return predict
@@ -82,21 +96,40 @@ def summary(metric: str, values) -> float | None:
     return float((np.median(v) if metric in MEDIANS else v.mean()) * (1 if metric in UNSCALED else 100))
 
 
-def evaluate(data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: bool = True,
-             progress: bool = True) -> dict:
+def evaluate(
+    data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: bool = True, progress: bool = True
+) -> dict:
     """Per-category and overall means (×100) of every metric for every method, plus the floor."""
     n = len(data["points1"])
     rows: dict[str, list[dict]] = {m: [] for m in methods}
     floor = []
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
-        keys = ("points1", "points3", "target1", "labels1", "joint_type", "joint_axis", "pose1", "pose3", "joint_mask", "joint_rate")
+        keys = (
+            "points1",
+            "points3",
+            "target1",
+            "labels1",
+            "joint_type",
+            "joint_axis",
+            "pose1",
+            "pose3",
+            "joint_mask",
+            "joint_rate",
+        )
         args = {k: data[k][i] for k in keys if k in data}
         for name, method in methods.items():
             pred, joints = method(data, i)
             row = sample_metrics(pred=pred, with_emd=with_emd, **args)
             if joints is not None:
-                row |= articulation_metrics(joints, args["labels1"], args["joint_type"], args["joint_axis"],
-                                            data["joint_point"][i], args["joint_mask"], MIN_PART_POINTS)
+                row |= articulation_metrics(
+                    joints,
+                    args["labels1"],
+                    args["joint_type"],
+                    args["joint_axis"],
+                    data["joint_point"][i],
+                    args["joint_mask"],
+                    MIN_PART_POINTS,
+                )
             rows[name].append(row)
         if with_emd:
             floor.append(emd(args["target1"], args["points3"]))
@@ -112,8 +145,10 @@ def evaluate(data: dict[str, np.ndarray], methods: dict[str, Method], with_emd: 
         out["samples"] = int(np.sum(select_rows))
         return out
 
-    report = {"per_category": {str(c): summarise(categories == c) for c in np.unique(categories)},
-              "overall": summarise(np.ones(n, dtype=bool))}
+    report = {
+        "per_category": {str(c): summarise(categories == c) for c in np.unique(categories)},
+        "overall": summarise(np.ones(n, dtype=bool)),
+    }
     return report
 
 
@@ -121,12 +156,21 @@ def format_report(report: dict) -> str:
     lines = []
     for group, r in list(report["per_category"].items()) + [("overall", report["overall"])]:
         floor = r.get("emd_floor")
-        lines.append(f"\n### {group} ({r['samples']} samples" + (f", EMD floor {floor:.2f})" if floor is not None else ")"))
-        lines.append("| method | EMD | CD | EPE | EPE moving | PAE ° | PTE | axis ° | pivot | slide ° | IoU |")
+        lines.append(
+            f"\n### {group} ({r['samples']} samples"
+            + (f", EMD floor {floor:.2f})" if floor is not None else ")")
+        )
+        lines.append(
+            "| method | EMD | CD | EPE | EPE moving | PAE ° | PTE | axis ° | pivot | slide ° | IoU |"
+        )
         lines.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         for name, m in r.items():
             if isinstance(m, dict):
-                lines.append(f"| {name} | " + " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in METRICS) + " |")
+                lines.append(
+                    f"| {name} | "
+                    + " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in METRICS)
+                    + " |"
+                )
     return "\n".join(lines)
 
 
@@ -137,12 +181,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", required=True, type=Path)
     p.add_argument("--split", default="test")
     p.add_argument("--out", type=Path, default=None)
-    p.add_argument("--per-category", type=int, default=None, help="evaluate at most this many samples per category")
+    p.add_argument(
+        "--per-category", type=int, default=None, help="evaluate at most this many samples per category"
+    )
     p.add_argument("--no-emd", action="store_true", help="skip the exact EMD (slow for large clouds)")
-    p.add_argument("--no-baseline", action="store_true", help="skip the classical screw fit (slow: seconds per sample)")
-    p.add_argument("--refine-steps", type=int, default=0,
-                   help="also report the model with its decoder fitted to each pair's second frame (this many steps)")
-    p.add_argument("--figure", type=Path, default=None, help="PNG of one sample per category: inputs, predictions, truth")
+    p.add_argument(
+        "--no-baseline", action="store_true", help="skip the classical screw fit (slow: seconds per sample)"
+    )
+    p.add_argument(
+        "--refine-steps",
+        type=int,
+        default=0,
+        help="also report the model with its decoder fitted to each pair's second frame (this many steps)",
+    )
+    p.add_argument(
+        "--figure", type=Path, default=None, help="PNG of one sample per category: inputs, predictions, truth"
+    )
     args = p.parse_args(argv)
     try:
         if args.per_category is not None and args.per_category < 1:
@@ -155,9 +209,12 @@ def main(argv: list[str] | None = None) -> int:
         units_known = read_manifest(args.data)["spec"]["sample"].get("pose_units", "joint") == "joint"
         methods: dict[str, Method] = {
             "hybrid": predictor_method(HybridPredictor(Predictor(model, ckpt), units_known)),
-            "model": predictor_method(Predictor(model, ckpt))}
+            "model": predictor_method(Predictor(model, ckpt)),
+        }
         if args.refine_steps:
-            methods["model + refine"] = predictor_method(Predictor(model, ckpt, refine=RefineConfig(steps=args.refine_steps)))
+            methods["model + refine"] = predictor_method(
+                Predictor(model, ckpt, refine=RefineConfig(steps=args.refine_steps))
+            )
         if args.ablation is not None:
             methods["w/o NIR"] = predictor_method(Predictor(*load_checkpoint(args.ablation)))
         if not args.no_baseline:
@@ -169,7 +226,9 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if args.figure is not None:
         rows = first_per_category(data)
-        preds = {name: np.stack([m(data, i)[0] for i in rows]) for name, m in methods.items() if name != "identity"}
+        preds = {
+            name: np.stack([m(data, i)[0] for i in rows]) for name, m in methods.items() if name != "identity"
+        }
         prediction_sheet(data, preds, args.figure, rows)
     print(format_report(report))
     if args.out is not None:

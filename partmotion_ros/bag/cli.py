@@ -1,10 +1,11 @@
 """partmotion-bag: record synthetic bags, inspect, play and score them.
 
-  partmotion-bag record-synthetic --out bags/door --category door --seed 0 [--partial] [--noise S]
-  partmotion-bag info BAG
-  partmotion-bag play BAG [--rate R] [--topics T ...]
-  partmotion-bag eval BAG [--model CKPT] [--out report.json]
+partmotion-bag record-synthetic --out bags/door --category door --seed 0 [--partial] [--noise S]
+partmotion-bag info BAG
+partmotion-bag play BAG [--rate R] [--topics T ...]
+partmotion-bag eval BAG [--model CKPT] [--out report.json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -13,18 +14,31 @@ import sys
 from pathlib import Path
 
 from partmotion_core.data.procedural import ALL_CATEGORIES
-from partmotion_ros.bag import BagError, bag_info
+from partmotion_ros.bag.mcap import BagError, bag_info
+from partmotion_ros.bag.record import Recording, record_synthetic
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE
-from partmotion_ros.record import Recording, record_synthetic
 
 
 def _record(args) -> int:
-    rec = Recording(category=args.category, seed=args.seed, joints=args.joints, frames=args.frames, rate_hz=args.rate,
-                    joint_rate_hz=args.joint_rate, points=args.points, partial=args.partial, noise=args.noise,
-                    outliers=args.outliers, open_joint=args.open_joint, publish_all=args.publish_all)
+    rec = Recording(
+        category=args.category,
+        seed=args.seed,
+        joints=args.joints,
+        frames=args.frames,
+        rate_hz=args.rate,
+        joint_rate_hz=args.joint_rate,
+        points=args.points,
+        partial=args.partial,
+        noise=args.noise,
+        outliers=args.outliers,
+        open_joint=args.open_joint,
+        publish_all=args.publish_all,
+    )
     d = record_synthetic(args.out, rec, overwrite=args.overwrite)
-    print(f"wrote {args.out}: {d['category']} instance {d['instance']}, joints {', '.join(d['joint_names'])}, "
-          f"{rec.frames} clouds, {len(d['query_poses'])} ground-truth queries")
+    print(
+        f"wrote {args.out}: {d['category']} instance {d['instance']}, joints {', '.join(d['joint_names'])}, "
+        f"{rec.frames} clouds, {len(d['query_poses'])} ground-truth queries"
+    )
     return 0
 
 
@@ -42,7 +56,7 @@ def _play(args) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from partmotion_ros.player import play
+    from partmotion_ros.bag.player import play
 
     bag_info(args.bag)  # a bad bag fails before ROS starts
     rclpy.init()
@@ -60,14 +74,22 @@ def _play(args) -> int:
 
 def _eval(args) -> int:
     from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
-    from partmotion_ros.replay import evaluate_bag, format_bag_report
+    from partmotion_ros.bag.replay import evaluate_bag, format_bag_report
 
     model = Predictor.load(args.model)
     predictors = {"hybrid": HybridPredictor(model), "model": model}
     if not args.no_baseline:
         predictors["screw-fit"] = ScrewFitPredictor()
-    reports = [evaluate_bag(b, predictors, sync_tolerance=args.sync_tolerance, min_pose_delta=args.min_pose_delta,
-                            with_emd=not args.no_emd) for b in args.bag]
+    reports = [
+        evaluate_bag(
+            b,
+            predictors,
+            sync_tolerance=args.sync_tolerance,
+            min_pose_delta=args.min_pose_delta,
+            with_emd=not args.no_emd,
+        )
+        for b in args.bag
+    ]
     for r in reports:
         print(format_bag_report(r) + "\n")
     if args.out is not None:
@@ -83,18 +105,34 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, type=Path)
     r.add_argument("--category", required=True, choices=ALL_CATEGORIES)
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--joints", type=int, default=None, help="take the first instance from --seed on with this many joints")
+    r.add_argument(
+        "--joints",
+        type=int,
+        default=None,
+        help="take the first instance from --seed on with this many joints",
+    )
     r.add_argument("--frames", type=int, default=8)
     r.add_argument("--rate", type=float, default=5.0, help="clouds per second")
-    r.add_argument("--joint-rate", type=float, default=None, help="joint states per second (default: one per cloud)")
+    r.add_argument(
+        "--joint-rate", type=float, default=None, help="joint states per second (default: one per cloud)"
+    )
     r.add_argument("--points", type=int, default=2048)
     r.add_argument("--partial", action="store_true", help="single-view clouds from one camera")
-    r.add_argument("--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent")
+    r.add_argument(
+        "--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent"
+    )
     r.add_argument("--outliers", type=float, default=0.0, help="fraction of outlier points")
-    r.add_argument("--open-joint", type=int, default=None,
-                   help="open only this movable joint (the others stay closed) and publish its state alone")
-    r.add_argument("--publish-all", action="store_true",
-                   help="with --open-joint, publish every joint's state (the closed ones held at their limits)")
+    r.add_argument(
+        "--open-joint",
+        type=int,
+        default=None,
+        help="open only this movable joint (the others stay closed) and publish its state alone",
+    )
+    r.add_argument(
+        "--publish-all",
+        action="store_true",
+        help="with --open-joint, publish every joint's state (the closed ones held at their limits)",
+    )
     r.add_argument("--overwrite", action="store_true")
     r.set_defaults(run=_record)
     i = sub.add_parser("info", help="topics, message counts, duration")
@@ -106,7 +144,9 @@ def parser() -> argparse.ArgumentParser:
     pl.add_argument("--topics", nargs="+", default=None)
     pl.add_argument("--wait", type=float, default=2.0, help="seconds to wait for subscribers before playing")
     pl.set_defaults(run=_play)
-    e = sub.add_parser("eval", help="pair frames as the node does, predict, score against the bag's ground truth")
+    e = sub.add_parser(
+        "eval", help="pair frames as the node does, predict, score against the bag's ground truth"
+    )
     e.add_argument("bag", type=Path, nargs="+")
     e.add_argument("--model", type=Path, default=None, help="checkpoint (default: the shipped model)")
     e.add_argument("--sync-tolerance", type=float, default=SYNC_TOLERANCE, help="as the node's parameter")

@@ -14,6 +14,7 @@ Topics (the defaults; clouds in the sensor frame `camera_link`, which is not the
 Every ground-truth message carries the reference cloud's stamp; the k-th message of each
 ground-truth topic belongs to the k-th query pose.
 """
+
 from __future__ import annotations
 
 import json
@@ -25,9 +26,16 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Header, String
 
 from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
-from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, point_labels, random_camera, random_placement
+from partmotion_core.data.observe import (
+    ObservationConfig,
+    moved_positions,
+    observe,
+    point_labels,
+    random_camera,
+    random_placement,
+)
 from partmotion_core.data.procedural import ALL_CATEGORIES, make_object
-from partmotion_ros.bag import BagWriter
+from partmotion_ros.bag.mcap import BagWriter
 from partmotion_ros.intake import stamp_msg
 from partmotion_ros.pointcloud2 import create_cloud
 
@@ -66,7 +74,9 @@ class Recording:
     publish_all: bool = False
 
 
-def find_object(category: str, seed: int, joints: int | None, tries: int = 200) -> tuple[ArticulatedObject, int]:
+def find_object(
+    category: str, seed: int, joints: int | None, tries: int = 200
+) -> tuple[ArticulatedObject, int]:
     """The instance of `category` at `seed`, or the first after it with exactly `joints` movable joints."""
     if category not in ALL_CATEGORIES:
         raise ValueError(f"unknown category '{category}'; choose from {', '.join(ALL_CATEGORIES)}")
@@ -74,7 +84,9 @@ def find_object(category: str, seed: int, joints: int | None, tries: int = 200) 
         obj = make_object(category, s)
         if joints is None or len(obj.movable_joints) == joints:
             return obj, s
-    raise ValueError(f"no {category} with {joints} movable joint(s) among instances {seed}..{seed + tries - 1}")
+    raise ValueError(
+        f"no {category} with {joints} movable joint(s) among instances {seed}..{seed + tries - 1}"
+    )
 
 
 def _header(ns: int, frame: str = SENSOR_FRAME) -> Header:
@@ -95,7 +107,9 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
     rng = np.random.default_rng([rec.seed, 7])
     joints = obj.movable_joints
     if rec.open_joint is not None and not 0 <= rec.open_joint < len(joints):
-        raise ValueError(f"open joint {rec.open_joint} is not one of the {len(joints)} movable joints of {obj.name}")
+        raise ValueError(
+            f"open joint {rec.open_joint} is not one of the {len(joints)} movable joints of {obj.name}"
+        )
     if rec.publish_all and rec.open_joint is None:
         raise ValueError("publish_all needs open_joint (without it every joint is published already)")
     active = np.arange(len(joints)) if rec.open_joint is None else np.array([rec.open_joint])
@@ -104,7 +118,9 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
     lo, hi = obj.limits[:, 0], obj.limits[:, 1]
 
     def pose_at(fraction):  # the active joints open together, each over its own range; the rest stay closed
-        return np.where(np.isin(np.arange(len(lo)), active), lo + np.asarray(fraction)[..., None] * (hi - lo), lo)
+        return np.where(
+            np.isin(np.arange(len(lo)), active), lo + np.asarray(fraction)[..., None] * (hi - lo), lo
+        )
 
     placement = random_placement(rng)
     ocfg = ObservationConfig(points=rec.points, partial=rec.partial, noise=rec.noise, outliers=rec.outliers)
@@ -132,36 +148,61 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
     ref, q_ref = frames[0], pose_at(fraction_at(0.0))
     axis, point = obj.joint_frames(q_ref)
     description = {
-        "category": rec.category, "instance": instance, "recording": asdict(rec),
-        "sensor_frame": SENSOR_FRAME, "joint_names": names,
+        "category": rec.category,
+        "instance": instance,
+        "recording": asdict(rec),
+        "sensor_frame": SENSOR_FRAME,
+        "joint_names": names,
         "joint_types": ["prismatic" if joints[k].type == PRISMATIC else "revolute" for k in shown],
         "joint_limits": obj.limits[shown].tolist(),
         # axes and points on them at the reference pose, in the sensor frame
         "joint_axes": (axis[shown] @ placement[:3, :3].T).tolist(),
         "joint_points": (point[shown] @ placement[:3, :3].T + placement[:3, 3]).tolist(),
-        "reference_stamp_ns": t0, "reference_pose": q_ref[shown].tolist(), "query_poses": queries[:, shown].tolist(),
+        "reference_stamp_ns": t0,
+        "reference_pose": q_ref[shown].tolist(),
+        "query_poses": queries[:, shown].tolist(),
         "frame_poses": [pose_at(fraction_at(t))[shown].tolist() for t in frame_t],
     }
 
     messages: list[tuple[int, str, object]] = []  # (log time, topic, message)
     for t, obs in zip(frame_t, frames):
         ns = t0 + int(round(t * 1e9))
-        messages.append((ns + int(rec.latency_s * 1e9), CLOUD_TOPIC, create_cloud(obs.points.astype(np.float32), header=_header(ns))))
+        messages.append(
+            (
+                ns + int(rec.latency_s * 1e9),
+                CLOUD_TOPIC,
+                create_cloud(obs.points.astype(np.float32), header=_header(ns)),
+            )
+        )
     for t in joint_t:
         ns = t0 + int(round(t * 1e9))
-        messages.append((ns + 2_000_000, JOINT_TOPIC, _joint_state(ns, names, pose_at(fraction_at(t))[shown])))
+        messages.append(
+            (ns + 2_000_000, JOINT_TOPIC, _joint_state(ns, names, pose_at(fraction_at(t))[shown]))
+        )
     end = max(m[0] for m in messages) + 100_000_000
     labels = point_labels(obj, ref).astype(np.int8)
-    if rec.open_joint is not None:  # the opened part's index among the published joints, -1 for every other part
+    if (
+        rec.open_joint is not None
+    ):  # the opened part's index among the published joints, -1 for every other part
         index = rec.open_joint if rec.publish_all else 0
-        labels = np.where(obj.moved_by(rec.open_joint)[ref.draw.link], index, np.minimum(labels, -1)).astype(np.int8)
+        labels = np.where(obj.moved_by(rec.open_joint)[ref.draw.link], index, np.minimum(labels, -1)).astype(
+            np.int8
+        )
     for k, q in enumerate(queries):
         log = end + k * 10_000_000
         truth = observe(obj, q, placement, ObservationConfig(points=rec.points), rng)
         targets = moved_positions(obj, ref, q_ref, q, placement)
         messages.append((log, GT_POSES, _joint_state(t0, names, q[shown])))
-        messages.append((log + 1, GT_CLOUDS, create_cloud(truth.points.astype(np.float32), header=_header(t0))))
-        messages.append((log + 2, GT_TARGETS, create_cloud(targets.astype(np.float32), header=_header(t0), extra={"label": labels})))
+        messages.append(
+            (log + 1, GT_CLOUDS, create_cloud(truth.points.astype(np.float32), header=_header(t0)))
+        )
+        messages.append(
+            (
+                log + 2,
+                GT_TARGETS,
+                create_cloud(targets.astype(np.float32), header=_header(t0), extra={"label": labels}),
+            )
+        )
     messages.sort(key=lambda m: m[0])
 
     with BagWriter(out, overwrite=overwrite) as bag:

@@ -3,17 +3,18 @@
 Each topic is published with the QoS its recorder offered (from the bag's metadata), so a
 best-effort sensor stream stays best-effort and a latched topic stays transient-local.
 """
+
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
-from partmotion_ros.bag import BagError, bag_info, message_class, read_bag
+from partmotion_ros.bag.mcap import BagError, bag_info, message_class, read_bag
 
 
 def rclpy_qos(offered: Qos | None) -> QoSProfile:
@@ -21,13 +22,26 @@ def rclpy_qos(offered: Qos | None) -> QoSProfile:
     qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST)
     if offered is not None:
         qos.depth = max(1, int(offered.depth))
-        qos.reliability = ReliabilityPolicy.BEST_EFFORT if offered.reliability == QosReliability.BEST_EFFORT else ReliabilityPolicy.RELIABLE
-        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL if offered.durability == QosDurability.TRANSIENT_LOCAL else DurabilityPolicy.VOLATILE
+        qos.reliability = (
+            ReliabilityPolicy.BEST_EFFORT
+            if offered.reliability == QosReliability.BEST_EFFORT
+            else ReliabilityPolicy.RELIABLE
+        )
+        qos.durability = (
+            DurabilityPolicy.TRANSIENT_LOCAL
+            if offered.durability == QosDurability.TRANSIENT_LOCAL
+            else DurabilityPolicy.VOLATILE
+        )
     return qos
 
 
-def play(path: str | Path, node: Node, rate: float = 1.0, topics: Iterable[str] | None = None,
-         wait_for_subscribers_s: float = 0.0) -> int:
+def play(
+    path: str | Path,
+    node: Node,
+    rate: float = 1.0,
+    topics: Iterable[str] | None = None,
+    wait_for_subscribers_s: float = 0.0,
+) -> int:
     """Publish the bag's messages (all topics, or the given ones) at their recorded times scaled by
     1/rate; returns how many were published. Waits up to wait_for_subscribers_s for every topic to
     have a subscriber first, so the first messages are not lost to discovery."""
@@ -37,13 +51,20 @@ def play(path: str | Path, node: Node, rate: float = 1.0, topics: Iterable[str] 
     chosen = list(info.topics) if topics is None else list(topics)
     unknown = [t for t in chosen if t not in info.topics]
     if unknown:
-        raise BagError(f"bag {path} has no topic {', '.join(unknown)}; its topics are {', '.join(sorted(info.topics))}")
-    pubs = {t: node.create_publisher(message_class(info.topics[t].msgtype), t, rclpy_qos(info.topics[t].qos)) for t in chosen}
+        raise BagError(
+            f"bag {path} has no topic {', '.join(unknown)}; its topics are {', '.join(sorted(info.topics))}"
+        )
+    pubs = {
+        t: node.create_publisher(message_class(info.topics[t].msgtype), t, rclpy_qos(info.topics[t].qos))
+        for t in chosen
+    }
     deadline = time.monotonic() + wait_for_subscribers_s
     while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in pubs.values()):
         time.sleep(0.02)
     if wait_for_subscribers_s > 0:
-        time.sleep(min(0.5, wait_for_subscribers_s))  # matching is two-sided: let the subscribers' side finish
+        time.sleep(
+            min(0.5, wait_for_subscribers_s)
+        )  # matching is two-sided: let the subscribers' side finish
     start_wall, start_log, count = time.monotonic(), None, 0
     for m in read_bag(path, chosen):
         start_log = m.stamp_ns if start_log is None else start_log

@@ -1,0 +1,1 @@
+"""Applications of the library: training, evaluation, the paper's experiments, figures, benchmarks."""
