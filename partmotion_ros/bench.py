@@ -7,8 +7,9 @@ the time from the second frame's publication to the pair being encoded.
 The stream: a door swings open and shut in front of the node's sensor, `--frames` clouds of 2048
 points at `--rate` Hz, each with its joint state, so the pair renews at every frame and the worker
 encodes without pause, while a client calls ~/predict at 20 Hz at the middle of the current pair.
-Prints the node's RSS at one minute and at the end, ~/predict's p50 / p99 latency, and the
-node's own counts (encodes, discarded, errors, dropped clouds).
+Prints the node's RSS in the second minute and in the last (each the median of a sample a
+second), ~/predict's p50 / p99 latency, and the node's own counts (encodes, discarded, errors,
+dropped clouds).
 
 The largest: two clouds of twice max_points points (thinned to max_points), then one ~/predict of
 as many poses as max_response_points allows at every point; prints the node's peak RSS (VmHWM).
@@ -115,20 +116,25 @@ def soak(method: str, frames: int, rate: float) -> dict:
 
         caller = threading.Thread(target=call_predict, daemon=True)
         caller.start()
-        t0, rss_1min = time.monotonic(), None
+        t0, rss = time.monotonic(), []  # (seconds, MB) once a second
         try:
             for k in range(frames):
                 i = k % (2 * len(ANGLES) - 2)
                 i = i if i < len(ANGLES) else 2 * len(ANGLES) - 2 - i
                 rig.send(clouds[i], ANGLES[i])
-                if rss_1min is None and time.monotonic() - t0 >= 60:
-                    rss_1min = memory_mb(proc.pid)
+                if k % round(rate) == 0:
+                    rss.append((time.monotonic() - t0, memory_mb(proc.pid)))
                 time.sleep(max(0.0, t0 + (k + 1) / rate - time.monotonic()))
             time.sleep(2)
         finally:
             stop.set()
             caller.join(timeout=40)
-        seconds, rss_end, status = time.monotonic() - t0, memory_mb(proc.pid), dict(rig.status)
+        seconds, status = time.monotonic() - t0, dict(rig.status)
+    # RSS swings by ±30 MB from one encode to the next (the allocator), so each end of the run is
+    # the median of a minute of samples: the second minute, and the last.
+    t, mb = np.array(rss).T
+    rss_1min = float(np.median(mb[(t >= 60) & (t < 120)])) if seconds >= 180 else None
+    rss_end = float(np.median(mb[t >= t[-1] - 60]))
     ms = np.array(latencies) * 1000
     return {
         "method": method,
@@ -244,9 +250,8 @@ def main(argv: list[str] | None = None) -> int:
                 round_trips(method)
         if "stream" in args.only:
             print(
-                "| method | frames | s | RSS at 1 min | RSS at end | growth | predict p50 / p99 | answers "
-                "| refused | "
-                "encodes | discarded | encode errors | dropped bad / unsynced |"
+                "| method | frames | s | RSS, minute 2 | RSS, last minute | growth | predict p50 / p99 "
+                "| answers | refused | encodes | discarded | encode errors | dropped bad / unsynced |"
             )
             print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
             for method in args.methods:

@@ -31,16 +31,23 @@ def spinning() -> Iterator[tuple[Context, MultiThreadedExecutor]]:
     context = Context()
     rclpy.init(context=context)
     executor = MultiThreadedExecutor(context=context)
-    thread = threading.Thread(target=executor.spin, daemon=True)
+    stop = threading.Event()
+
+    def spin() -> None:  # in short turns, so that the thread has stopped before the executor shuts down
+        while not stop.is_set() and context.ok():
+            executor.spin_once(timeout_sec=0.05)
+
+    thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     try:
         yield context, executor
     finally:
+        stop.set()
+        thread.join(timeout=10)
         executor.shutdown()
         for node in list(executor.get_nodes()):
             node.destroy_node()
         rclpy.shutdown(context=context)
-        thread.join(timeout=10)
 
 
 @contextmanager
