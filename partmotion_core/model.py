@@ -509,6 +509,11 @@ class Encoding:
     cues1: torch.Tensor | None = None
 
 
+def move(rot: torch.Tensor, t: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """Points (..., M, 3) moved by per-point rigid motions: R (..., M, 3, 3) times each point, plus t."""
+    return torch.einsum("...ij,...j->...i", rot, points) + t
+
+
 class PartMotionModel(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -568,27 +573,27 @@ class PartMotionModel(nn.Module):
     def transforms(
         self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None
     ):
-        """Per-point (R, t) moving each point from φ1 to φ3 (decoder: see transforms_of)."""
-        return self.transforms_of(enc, self.query(enc, xyz), pose3, decoder)
+        """Per-point (R, t) moving each point from φ1 to φ3 (decoder: see transforms_from_features)."""
+        return self.transforms_from_features(enc, self.query(enc, xyz), pose3, decoder)
 
-    def delta(self, enc: Encoding, pose3: torch.Tensor) -> torch.Tensor:
+    def motion_scale(self, enc: Encoding, pose3: torch.Tensor) -> torch.Tensor:
         """What the screw decoder's motion is scaled by, per joint (B, J); padded joints are 0."""
         return screw_scale(enc.pose1, enc.pose2, pose3, enc.mask, self.cfg.observed_screw)
 
-    def transforms_of(
+    def transforms_from_features(
         self, enc: Encoding, feat: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None
     ):
         """(R, t) from decoder features already queried; pose3 (B, J), B may broadcast enc's 1.
         decoder: a refined copy (partmotion_core.fit.refine) in place of the trained one."""
         mu3 = self.pose(pose3, enc.mask.expand(len(pose3), -1))
-        return (decoder or self.decoder)(feat.expand(len(pose3), -1, -1), mu3, self.delta(enc, pose3))
+        return (decoder or self.decoder)(feat.expand(len(pose3), -1, -1), mu3, self.motion_scale(enc, pose3))
 
     def decode(
         self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None
     ) -> torch.Tensor:
-        """Î3 = T·xyz for points (B, M, 3) at target poses (B, J) (decoder: see transforms_of)."""
+        """Î3 = T·xyz for points (B, M, 3) at target poses (B, J) (decoder: see transforms_from_features)."""
         rot, t = self.transforms(enc, xyz, pose3, decoder)
-        return torch.einsum("bmij,bmj->bmi", rot, xyz) + t
+        return move(rot, t, xyz)
 
     def forward(self, points1, pose1, points2, pose2, pose3, mask, return_screw: bool = False):
         """Î3 for the points of I1; with return_screw (screw decoder) also its (B, N, J, 9) outputs."""
@@ -598,5 +603,5 @@ class PartMotionModel(nn.Module):
         if self.decoder.kind != "screw":
             raise ValueError("return_screw needs the screw decoder")
         y = self.decoder.screw(self.query(enc, points1))
-        rot, t = self.decoder.apply_screw(y, self.delta(enc, pose3))
-        return torch.einsum("bmij,bmj->bmi", rot, points1) + t, y
+        rot, t = self.decoder.apply_screw(y, self.motion_scale(enc, pose3))
+        return move(rot, t, points1), y

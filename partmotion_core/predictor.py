@@ -37,7 +37,7 @@ from partmotion_core.fit.articulation import (
 )
 from partmotion_core.fit.refine import RefineConfig, check_refinable, refine_decoder
 from partmotion_core.fit.screw_fit import fit_screws
-from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel
+from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel, move
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "default.pt"
 MIN_POINTS = 64
@@ -252,10 +252,10 @@ class Predictor:
         out = np.empty((len(q), len(x), 3))
         step = max(1024, _CHUNK // len(q))  # all poses of a chunk in one pass
         for start in range(0, len(x), step):
-            rot, t = self.model.transforms_of(
+            rot, t = self.model.transforms_from_features(
                 state.encoding, state.features[:, start : start + step], targets, state.decoder
             )
-            moved = torch.einsum("qmij,mj->qmi", rot, x[start : start + step]) + t
+            moved = move(rot, t, x[start : start + step])
             out[:, start : start + step] = moved.double().cpu().numpy() * state.scale + state.center
         return check_reach(out, state.cloud1)
 

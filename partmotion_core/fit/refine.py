@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from partmotion_core.metrics import chamfer_loss
-from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel
+from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel, move
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ def refine_decoder(
     take1 = torch.as_tensor(rng.permutation(points1.shape[1])[: cfg.points], device=points1.device)
     take2 = torch.as_tensor(rng.permutation(points2.shape[1])[: cfg.points], device=points2.device)
     x1, f1, x2 = points1[:, take1], features[:, take1].detach(), points2[0, take2]
-    delta2 = model.delta(enc, enc.pose2)
+    delta2 = model.motion_scale(enc, enc.pose2)
     decoder = copy.deepcopy(model.decoder).train()
     opt = torch.optim.Adam(decoder.parameters(), lr=cfg.lr)
     with torch.enable_grad():
@@ -70,7 +70,7 @@ def refine_decoder(
             opt.zero_grad()
             y = decoder.screw(f1)
             rot, t = decoder.apply_screw(y, delta2)
-            moved = torch.einsum("bmij,bmj->bmi", rot, x1)[0] + t[0]
+            moved = move(rot, t, x1)[0]
             loss = chamfer_loss(moved, x2) + cfg.anchor * (y - y0).pow(2).mean()
             loss.backward()
             opt.step()
