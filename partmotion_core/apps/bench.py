@@ -185,7 +185,7 @@ def bench_methods(repeats: int = 9) -> None:
 
 
 def bench_training(steps: int = 6, batch_size: int = 16) -> None:
-    from partmotion_core.apps.train import TrainConfig, compute_loss
+    from partmotion_core.apps.train import MODEL_INPUTS, TrainConfig, compute_loss
     from partmotion_core.model import PRESETS, PartMotionModel
 
     rows = []
@@ -214,15 +214,7 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
         times = []
         for _ in range(steps):
             t = time.perf_counter()
-            pred = model(
-                batch["points1"],
-                batch["pose1"],
-                batch["points2"],
-                batch["pose2"],
-                batch["pose3"],
-                batch["mask"],
-                return_screw=True,
-            )
+            pred = model(*(batch[k] for k in MODEL_INPUTS), return_screw=True)
             loss = compute_loss(pred, batch, TrainConfig(), gen)
             opt.zero_grad()
             loss.backward()

@@ -34,6 +34,10 @@ from partmotion_core.model import PRESETS, ModelConfig, PartMotionModel
 LOSSES = ("emd", "epe", "emd+epe", "epe+screw", "sinkhorn")
 
 
+# a batch's tensors that PartMotionModel.forward takes, in its order
+MODEL_INPUTS = ("points1", "pose1", "points2", "pose2", "pose3", "mask")
+
+
 @dataclass
 class TrainConfig:
     steps: int = 3000
@@ -207,7 +211,7 @@ def validate(model: PartMotionModel, batches: Batches, n: int, device: str) -> d
     epe_all, epe_mov, id_mov, emd_vals = [], [], [], []
     for chunk in idx.split(16):
         b = {k: v.to(device) for k, v in batches.get(chunk, model.cfg.points, gen).items()}
-        pred = model(b["points1"], b["pose1"], b["points2"], b["pose2"], b["pose3"], b["mask"])
+        pred = model(*(b[k] for k in MODEL_INPUTS))
         d = (pred - b["target1"]).norm(dim=-1)
         d0 = (b["points1"] - b["target1"]).norm(dim=-1)
         mov = b["labels1"] >= 0
@@ -344,15 +348,7 @@ def train(
         else:
             idx = torch.multinomial(draw, tcfg.batch_size, replacement=True, generator=gen)
         batch = {k: v.to(device) for k, v in train_b.get(idx, mcfg.points, gen).items()}
-        pred = net(
-            batch["points1"],
-            batch["pose1"],
-            batch["points2"],
-            batch["pose2"],
-            batch["pose3"],
-            batch["mask"],
-            return_screw=tcfg.loss.endswith("+screw"),
-        )
+        pred = net(*(batch[k] for k in MODEL_INPUTS), return_screw=tcfg.loss.endswith("+screw"))
         loss = compute_loss(pred, batch, tcfg, gen, mcfg.observed_screw)
         opt.zero_grad(set_to_none=True)
         loss.backward()
