@@ -131,8 +131,7 @@ def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int | None =
     if max(e1, e2) > MAX_EXTENT_RATIO * max(min(e1, e2), 1e-9):
         raise ValueError(
             f"the clouds' extents ({e1:.3g} m and {e2:.3g} m) differ by more than {MAX_EXTENT_RATIO:g} "
-            "times: "
-            "the two frames do not show one object"
+            "times: the two frames do not show one object"
         )
     if (np.maximum(lo1, lo2) > np.minimum(hi1, hi2)).any():
         raise ValueError(

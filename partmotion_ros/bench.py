@@ -263,11 +263,9 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 print(
                     f"| {method} | {r['frames']} | {r['seconds']:.0f} | "
-                    f"{'-' if first is None else f'{first:.0f} MB'} | "
-                    f"{r['rss_end']:.0f} MB | {growth} | {lat} | {r['answers']} | {r['refused']} | "
-                    f"{r['encodes']} | "
-                    f"{r['encodes discarded']} | {r['encode errors']} | {r['dropped bad']} / "
-                    f"{r['dropped unsynced']} |",
+                    f"{'-' if first is None else f'{first:.0f} MB'} | {r['rss_end']:.0f} MB | {growth} | "
+                    f"{lat} | {r['answers']} | {r['refused']} | {r['encodes']} | {r['encodes discarded']} | "
+                    f"{r['encode errors']} | {r['dropped bad']} / {r['dropped unsynced']} |",
                     flush=True,
                 )
         if "largest" in args.only:
@@ -278,9 +276,9 @@ def main(argv: list[str] | None = None) -> int:
             for method in args.methods:
                 r = largest(method)
                 print(
-                    f"| {method} | 2 x {2 * MAX_POINTS} points | {r['thinned']} | {r['points']} points "
-                    f"({r['message']}) | "
-                    f"{r['seconds']:.1f} | {r['idle']:.0f} MB | {r['peak']:.0f} MB |",
+                    f"| {method} | 2 x {2 * MAX_POINTS} points | {r['thinned']} | "
+                    f"{r['points']} points ({r['message']}) | {r['seconds']:.1f} | "
+                    f"{r['idle']:.0f} MB | {r['peak']:.0f} MB |",
                     flush=True,
                 )
     except (RuntimeError, FileNotFoundError) as e:

@@ -154,8 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     scale = float(np.ptp(np.concatenate([f.points for f in frames]), axis=0).max())
     moving = obj.link_mover[frames[0].draw.link] >= 0
     print(
-        f"{obj.name}: frames at {[float(q[0]) for q in poses]} {names}; errors ×100 of the object's extent "
-        f"({scale:.2f} m)\n"
+        f"{obj.name}: frames at {[float(q[0]) for q in poses]} {names}; errors ×100 of the object's "
+        f"extent ({scale:.2f} m)\n"
     )
     who = args.method
     print(f"| φ3 | EPE moving ({who}) | EPE moving (identity) | EMD ({who}) | EMD (identity) | EMD floor |")

@@ -75,9 +75,8 @@ class FrameIntake:
         self.counts: Counter[str] = Counter(
             clouds=0, dropped_unsynced=0, dropped_bad=0, clouds_thinned=0, points_out_of_range=0
         )
-        self._pending: deque[tuple[int, str, np.ndarray]] = (
-            deque()
-        )  # (stamp, frame id, points), arrival order
+        # (stamp, frame id, points), arrival order
+        self._pending: deque[tuple[int, str, np.ndarray]] = deque()
 
     def joint_state(self, msg: JointState) -> tuple[Frame, Frame] | None:
         """Record a joint state; the new pair when a waiting cloud, paired now, completes or renews

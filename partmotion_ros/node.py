@@ -71,10 +71,9 @@ class PartMotionNode(Node):
         param(
             "method",
             DEFAULT_METHOD,
-            "hybrid: the learned model's screws finished by the articulation fit; screw-fit: "
-            "the classical axis search finished by the same fit (no learning); model: the learned model "
-            "alone "
-            "(the fits take joints in radians and metres)",
+            "hybrid: the learned model's screws finished by the articulation fit; screw-fit: the "
+            "classical axis search finished by the same fit (no learning); model: the learned "
+            "model alone (the fits take joints in radians and metres)",
             read_only=True,
         )
         param("model_path", "", "checkpoint to load; empty: the shipped default model", read_only=True)
@@ -118,8 +117,8 @@ class PartMotionNode(Node):
         param(
             "target_frame",
             "",
-            "if set, clouds in any other frame are dropped (no tf lookup: the node works in the cloud's "
-            "frame)",
+            "if set, clouds in any other frame are dropped (no tf lookup: the node works in the "
+            "cloud's frame)",
         )
         param("crop_min", [0.0], "crop box lower corner x, y, z in the cloud frame; one value: no crop")
         param("crop_max", [0.0], "crop box upper corner x, y, z in the cloud frame; one value: no crop")
@@ -513,9 +512,8 @@ class PartMotionNode(Node):
                 "ask for fewer poses or set num_points"
             )
             return response
-        clouds = self.predictor.predict(
-            state, poses
-        )  # ValueError when an answer is not finite or out of reach
+        # ValueError when an answer is not finite or out of reach
+        clouds = self.predictor.predict(state, poses)
         keep = (
             slice(None)
             if n <= 0 or n >= clouds.shape[1]
@@ -607,7 +605,7 @@ def main(args=None) -> None:
         return  # SIGINT or SIGTERM came while the node was being built: a clean stop
     # One thread: rclpy's MultiThreadedExecutor spent a core re-polling callbacks it could not yet
     # run, so on 2 cores a 30 Hz stream lost most clouds' joint states and ~/predict's p99 passed
-    # 100 ms while pairs encoded (`make soak`; README, "Hardening").
+    # 100 ms while pairs encoded (`make soak`; README, "The node").
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

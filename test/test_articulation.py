@@ -93,9 +93,8 @@ def test_a_drawer_slides_exactly_its_delta_phi():
     art = fit_articulation(o1.points, q1, o2.points, q2, [start])
     (jm,) = art.joints
     assert not jm.fallback and jm.type == PRISMATIC
-    assert (
-        axis_error_deg(jm.axis, axis) <= 1.5
-    )  # measured 0.7° (the issue: 0.5°): its walls slide within themselves
+    # measured 0.7° (the issue: 0.5°): its walls slide within themselves
+    assert axis_error_deg(jm.axis, axis) <= 1.5
     rot, t = jm.transform(q2[0] - q1[0])
     np.testing.assert_allclose(rot, np.eye(3))
     assert np.linalg.norm(t) == pytest.approx(abs(q2[0] - q1[0]), rel=1e-12)
@@ -113,9 +112,8 @@ def test_nothing_moving_falls_back_with_its_flag_set():
     _, _, o1, _, q1, _, axis, point, moving, _ = pair("door", 3, 0.2, 0.2)
     obj = make_object("door", 3)
     rng = np.random.default_rng(4)
-    again = observe(
-        obj, q1, random_placement(np.random.default_rng(3)), ObservationConfig(points=2048), rng
-    )  # same pose
+    # same pose
+    again = observe(obj, q1, random_placement(np.random.default_rng(3)), ObservationConfig(points=2048), rng)
     art = fit_articulation(
         o1.points, q1, again.points, q1 + 0.8, [InitialGuess(0, REVOLUTE, axis, point, moving)]
     )

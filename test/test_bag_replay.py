@@ -111,9 +111,8 @@ def test_a_cabinet_publishing_every_joint_is_scored_on_the_one_that_opened(tmp_p
     assert "held" not in format_bag_report(a) and "held (did not move): part_0" in format_bag_report(b)
     for method in ("hybrid", "model", "screw-fit", "identity"):  # the five held joints change nothing
         for metric, value in a["methods"][method].items():
-            expected = (
-                None if value is None else pytest.approx(value, rel=1e-6, abs=1e-9)
-            )  # PTE: None on hinges
+            # PTE: None on hinges
+            expected = None if value is None else pytest.approx(value, rel=1e-6, abs=1e-9)
             assert b["methods"][method][metric] == expected, (method, metric)
     with pytest.raises(ValueError, match="publish_all needs open_joint"):
         record_synthetic(tmp_path / "x", Recording("cabinet", seed=11, frames=2, points=64, publish_all=True))

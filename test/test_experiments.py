@@ -91,6 +91,5 @@ def test_verdicts_skip_categories_without_moving_points():
     }
     (line,) = verdicts(results, "real", ["clean"])
     assert "screw-fit wins overall" in line
-    assert (
-        "model 1 of 3 (scissors)" in line and "screw-fit 1 of 3 (door)" in line and "hybrid 0 of 3" in line
-    )  # table: a tie
+    # table: a tie
+    assert "model 1 of 3 (scissors)" in line and "screw-fit 1 of 3 (door)" in line and "hybrid 0 of 3" in line

@@ -244,9 +244,8 @@ def fuzz_node(ros, name, proc):
                 joint_pub.publish(msg)
             elif kind == "predict":
                 check(call(predict, msg))
-            elif (
-                kind == "pair"
-            ):  # after a reset, so the pair is this one (it must not be answered as success)
+            elif kind == "pair":
+                # after a reset, so the pair is this one (it must not be answered as success)
                 assert call(reset, Trigger.Request()).success
                 for cloud, (offset, scale, flip), q in (
                     (door[0], msg[0], msg[2][0]),

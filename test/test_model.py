@@ -151,9 +151,8 @@ def test_moving_cues_match_a_closed_leaf_to_the_open_leaf():
     moved points are the open leaf, which is where it went. Static points keep their nearest match."""
     g = torch.Generator().manual_seed(0)
     u = torch.rand(600, 2, generator=g)
-    leaf = torch.stack(
-        [u[:, 0] * 0.5, torch.zeros(600), u[:, 1] * 0.5], -1
-    )  # x along the leaf, hinge at x = 0
+    # x along the leaf, hinge at x = 0
+    leaf = torch.stack([u[:, 0] * 0.5, torch.zeros(600), u[:, 1] * 0.5], -1)
     shelves = torch.stack(
         [
             torch.rand(600, generator=g) * 0.5,
@@ -177,9 +176,8 @@ def test_moving_cues_match_a_closed_leaf_to_the_open_leaf():
     moving = nearest_displacement(closed, opened, moving=True)[0, :600]
     err = lambda d: (d - truth)[far].norm(dim=-1).mean()
     assert err(moving) < 0.5 * err(near)
-    assert (
-        torch.nn.functional.cosine_similarity(moving[far], truth[far], dim=-1).mean() > 0.85
-    )  # the open leaf's nearest point, not its own
+    # the open leaf's nearest point, not its own
+    assert torch.nn.functional.cosine_similarity(moving[far], truth[far], dim=-1).mean() > 0.85
     assert torch.equal(
         nearest_displacement(closed, opened, moving=True)[0, 600:],
         nearest_displacement(closed, opened)[0, 600:],
@@ -210,17 +208,15 @@ def test_screw_scale_is_the_pose_ratio_for_observed_screws():
         torch.tensor([[1.0, 3.0, 9.0]]),
     )
     mask = torch.tensor([[True, True, False]])
-    assert torch.allclose(
-        screw_scale(p1, p2, p3, mask, True), torch.tensor([[2.0, 0.0, 0.0]])
-    )  # joint 1 did not move
+    # joint 1 did not move
+    assert torch.allclose(screw_scale(p1, p2, p3, mask, True), torch.tensor([[2.0, 0.0, 0.0]]))
     assert torch.allclose(screw_scale(p1, p2, p3, mask, False), torch.tensor([[0.8, 2.0, 0.0]]))
 
 
 def test_predictor_scales_prismatic_joints_like_the_points(tmp_path):
     model = PartMotionModel(replace(TINY, n_joints=1, use_grid=False, decoder_cues=False))
-    model.decoder = screw_decoder(
-        (0, 0, 0), (0, 0, 0), (1.0, 0, 0), feat_dim=TINY.point_dim
-    )  # slide along x, 1 canonical unit per unit
+    # slide along x, 1 canonical unit per unit
+    model.decoder = screw_decoder((0, 0, 0), (0, 0, 0), (1.0, 0, 0), feat_dim=TINY.point_dim)
     save_checkpoint(
         tmp_path / "s.pt",
         model,
@@ -235,9 +231,8 @@ def test_predictor_scales_prismatic_joints_like_the_points(tmp_path):
     cloud = np.random.default_rng(0).random((500, 3)) * 3.0  # metres; canonical scale is about 3
     state = p.encode(cloud, 0.0, cloud + [0.05, 0, 0], 0.05, prismatic=[True])
     moved = p.predict(state, 0.2)[0]
-    np.testing.assert_allclose(
-        moved - cloud, np.tile([0.2, 0, 0], (500, 1)), atol=1e-5
-    )  # 0.2 m, whatever the scale
+    # 0.2 m, whatever the scale
+    np.testing.assert_allclose(moved - cloud, np.tile([0.2, 0, 0], (500, 1)), atol=1e-5)
 
 
 def test_rotation_from_6d_is_gram_schmidt():
@@ -483,9 +478,8 @@ def test_fine_tuning_keeps_the_architecture_and_takes_the_cue_matching(tiny_data
     first = train(tiny_data, tmp_path / "a", replace(TINY, moving_cues=False), tcfg, progress=False)
     second = train(tiny_data, tmp_path / "b", replace(TINY, sa1_k=4), tcfg, init_from=first, progress=False)
     cfg = load_checkpoint(second)[0].cfg
-    assert (
-        cfg.sa1_k == TINY.sa1_k and cfg.moving_cues
-    )  # the checkpoint's weights' shapes; matching has no weights
+    # the checkpoint's weights' shapes; matching has no weights
+    assert cfg.sa1_k == TINY.sa1_k and cfg.moving_cues
 
 
 def test_validation_spreads_over_the_split():
@@ -563,9 +557,8 @@ def test_predictor_api_and_errors(tmp_path):
     state = p.encode(c1, 0.1, c2, 0.6)
     out = p.predict(state, [0.2, 0.4, 0.9])
     assert out.shape == (3, 5000, 3)
-    np.testing.assert_allclose(
-        out[0], c1, atol=1e-5
-    )  # an untrained decoder is the identity, in the input frame
+    # an untrained decoder is the identity, in the input frame
+    np.testing.assert_allclose(out[0], c1, atol=1e-5)
     assert p.predict(state, 0.3).shape == (1, 5000, 3)
     two = p.encode(c1, [0.1, 0.0], c2, [0.5, 0.2], prismatic=[False, True])
     assert p.predict(two, [[0.2, 0.1]]).shape == (1, 5000, 3)

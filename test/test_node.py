@@ -366,9 +366,8 @@ def test_a_request_past_max_queries_is_refused_naming_the_bound(ros, scene):
     rig.send_pair(scene)
     r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 9))))
     assert not r.success and "9 query poses exceed max_queries (8)" in r.message and not r.clouds
-    r = rig.call(
-        rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 8)))
-    )  # 8 x 2048 points
+    # 8 x 2048 points
+    r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 8))))
     assert not r.success and r.message.startswith(
         "8 queries x 2048 points exceed max_response_points (10000)"
     )

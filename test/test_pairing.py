@@ -69,9 +69,8 @@ def test_joints_that_did_not_move_are_held():
     )
     error = held_joint_error(np.array([[0.9, 1.0, 0.3], [0.9, 1.0, 0.4]]), first, moved, 0.05, names)
     assert "left, right did not move" in error and "[1.0, 0.3]" in error
-    assert (
-        held_joint_error(np.array([[0.9, 1.0, 0.4]]), first, moved, 0.2, names) is None
-    )  # the pair's own bound
+    # the pair's own bound
+    assert held_joint_error(np.array([[0.9, 1.0, 0.4]]), first, moved, 0.2, names) is None
 
 
 def test_joint_states_naming_a_joint_twice_or_beyond_plausible_are_refused():
@@ -148,9 +147,8 @@ def test_queries_are_judged_on_the_moved_joints():
     first = Frame(0, "cam", np.zeros((64, 3)), np.array([0.2, 1.0]))
     second = Frame(1, "cam", np.zeros((64, 3)), np.array([0.6, 1.0]))
     moved = moved_joints(first, second, 0.05)
-    queries = np.array(
-        [[0.4, 1.0], [0.8, 1.0], [0.4, 1.03]]
-    )  # inside, extrapolated, held joint within the bound
+    # inside, extrapolated, held joint within the bound
+    queries = np.array([[0.4, 1.0], [0.8, 1.0], [0.4, 1.03]])
     outside, refusal = check_queries(queries, first, second, moved, 0.05, ["a", "b"], 1.0)
     assert refusal is None and outside.tolist() == [False, True, False]
     _, refusal = check_queries(

@@ -47,9 +47,8 @@ def main() -> None:
     new = PartMotionModel(cfg)
     state = old.state_dict()
     for key, value in new.state_dict().items():
-        if (
-            state[key].shape != value.shape
-        ):  # a first layer (set abstraction 1, the decoder): more input columns
+        if state[key].shape != value.shape:
+            # a first layer (set abstraction 1, the decoder): more input columns
             widened = torch.zeros_like(value)
             widened[:, : state[key].shape[1]] = state[key]
             state[key] = widened

@@ -60,15 +60,12 @@ def main() -> None:
         f"- model: `{ckpt['model_config']}`",
         f"- training: `{ckpt['train_config']}`",
         f"- steps: {ckpt['step']}, wall time {ckpt['wall_s'] / 60:.0f} min on the 2-core CPU development "
-        "machine "
-        "(one torch thread; a second run shared the machine)",
+        "machine (one torch thread; a second run shared the machine)",
         *[
             f"- data{f' {i + 1} of {len(specs)}' if len(specs) > 1 else ''}: procedural categories "
-            f"{spec['categories']}, "
-            f"{spec['objects_per_category']} objects per category, {spec['samples_per_object']} samples "
-            "per object, "
-            f"seed {spec['seed']}, observation {spec['sample']['observation']}, pose mode "
-            f"`{spec['sample']['pose_mode']}`, "
+            f"{spec['categories']}, {spec['objects_per_category']} objects per category, "
+            f"{spec['samples_per_object']} samples per object, seed {spec['seed']}, "
+            f"observation {spec['sample']['observation']}, pose mode `{spec['sample']['pose_mode']}`, "
             f"moving `{spec['sample'].get('move', 'all')}` joints; splits by object instance (80/10/10)"
             for i, spec in enumerate(specs)
         ],

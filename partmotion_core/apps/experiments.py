@@ -147,8 +147,8 @@ def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpe
             samples_per_object=b.samples,
             seed=3,
             sample=s(),
-            fractions=((n - 12) / n, 2 / n, 10 / n),
-        )  # 8 train, 2 val, 10 test objects
+            fractions=((n - 12) / n, 2 / n, 10 / n),  # 8 train, 2 val, 10 test objects
+        )
     if real:
         out["real"] = DatasetSpec(
             categories=[],
@@ -521,16 +521,13 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
     md = [
         "# PartMotion experiments",
         "",
-        f"Budget: {b['objects']} objects per category × {b['samples']} sample(s) at {b['points']} points "
-        "per condition; "
-        f"at most {b['test_per_category']} test samples per category; condition fine-tunes "
-        f"{b['finetune_steps']} steps, few-shot "
-        f"pretraining {b['pretrain_steps']} steps and fine-tuning {max(1, b['pretrain_steps'] // 20)} "
-        f"(batch {b['batch_size']}). "
-        f"Wall time {report['wall_s'] / 60:.0f} min. Metrics ×100 in the canonical frame (largest extent "
-        "1); PAE in degrees; "
-        "ratios (×) are to the identity (I1 returned unchanged). EPE moving: mean end-point error of the "
-        "moving part.",
+        f"Budget: {b['objects']} objects per category × {b['samples']} sample(s) at {b['points']} "
+        f"points per condition; at most {b['test_per_category']} test samples per category; condition "
+        f"fine-tunes {b['finetune_steps']} steps, few-shot pretraining {b['pretrain_steps']} steps "
+        f"and fine-tuning {max(1, b['pretrain_steps'] // 20)} (batch {b['batch_size']}). Wall time "
+        f"{report['wall_s'] / 60:.0f} min. Metrics ×100 in the canonical frame (largest extent "
+        "1); PAE in degrees; ratios (×) are to the identity (I1 returned unchanged). EPE moving: "
+        "mean end-point error of the moving part.",
         "",
         "Conditions: " + "; ".join(f"**{c}**: {DESCRIPTIONS[c]}" for c in conds) + ".",
         "",
@@ -618,9 +615,9 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
     md += [
         "## 7. The joints read off the two frames (no joint labels): unseen and real objects",
         "",
-        "Median axis error (degrees; sign-free), median pivot distance from the true axis line (×100, "
-        "revolute), "
-        "median slide direction error (degrees) and mean moving-part IoU, per method that gives joints.",
+        "Median axis error (degrees; sign-free), median pivot distance from the true axis line "
+        "(×100, revolute), median slide direction error (degrees) and mean moving-part IoU, per "
+        "method that gives joints.",
         "",
     ]
     for prefix in ("unseen", "real"):

@@ -298,9 +298,8 @@ def train(
 
     torch.manual_seed(tcfg.seed)
     init = load_checkpoint(init_from, device)[0] if init_from is not None else None
-    if (
-        init is not None
-    ):  # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule;
+    if init is not None:
+        # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule;
         mcfg = replace(init.cfg, moving_cues=mcfg.moving_cues)  # how cues are matched has no weights: mcfg's
         if manifest["n_joints"] > mcfg.n_joints:
             raise ValueError(

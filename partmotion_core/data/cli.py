@@ -61,8 +61,8 @@ def _parser() -> argparse.ArgumentParser:
         "--pose-units",
         choices=POSE_UNITS,
         default="joint",
-        help="phi in joint units (radians, metres scaled like the points) or as a fraction of each joint's "
-        "range",
+        help="phi in joint units (radians, metres scaled like the points) or as a fraction of each "
+        "joint's range",
     )
     g.add_argument(
         "--move",

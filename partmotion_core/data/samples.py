@@ -44,9 +44,8 @@ class Sample:
     joint_axis: np.ndarray  # (J, 3) unit axis, canonical frame, at φ1
     joint_point: np.ndarray  # (J, 3) a point on the axis at φ1 (prismatic: the joint origin)
     joint_limits: np.ndarray  # (J, 2) in φ's units
-    joint_rate: (
-        np.ndarray
-    )  # (J,) joint motion (rad, canonical length) per unit of φ: 1, or the range for fractions
+    # (J,) joint motion (rad, canonical length) per unit of φ: 1, or the range for fractions
+    joint_rate: np.ndarray
     center: np.ndarray  # (3,) sensor-frame position of the canonical origin
     scale: float  # sensor metres per canonical unit
     placement: np.ndarray  # (4, 4) object -> sensor

@@ -62,9 +62,8 @@ def play(
     while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in pubs.values()):
         time.sleep(0.02)
     if wait_for_subscribers_s > 0:
-        time.sleep(
-            min(0.5, wait_for_subscribers_s)
-        )  # matching is two-sided: let the subscribers' side finish
+        # matching is two-sided: let the subscribers' side finish
+        time.sleep(min(0.5, wait_for_subscribers_s))
     start_wall, start_log, count = time.monotonic(), None, 0
     for m in read_bag(path, chosen):
         start_log = m.stamp_ns if start_log is None else start_log

@@ -181,9 +181,8 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
         )
     end = max(m[0] for m in messages) + 100_000_000
     labels = point_labels(obj, ref).astype(np.int8)
-    if (
-        rec.open_joint is not None
-    ):  # the opened part's index among the published joints, -1 for every other part
+    if rec.open_joint is not None:
+        # the opened part's index among the published joints, -1 for every other part
         index = rec.open_joint if rec.publish_all else 0
         labels = np.where(obj.moved_by(rec.open_joint)[ref.draw.link], index, np.minimum(labels, -1)).astype(
             np.int8
