@@ -319,30 +319,27 @@ class PartMotionNode(Node):
     def _on_joints(self, msg: JointState) -> None:
         try:
             with self._lock:  # a cloud that waited for this joint state may complete a pair
-                pair, generation = self.intake.joint_state(msg), self._generation
+                self._submit(self.intake.joint_state(msg))
         except ValueError as e:
             self._warn(f"joint state ignored: {e}")
-            return
-        self._submit(pair, generation)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         try:
-            with self._lock:  # the pair and its generation together: a reset cannot come between
-                pair, generation = self.intake.cloud(msg), self._generation
+            with self._lock:
+                self._submit(self.intake.cloud(msg))
         except CloudDropped as e:
             self._warn(f"cloud dropped: {e}")
-            return
-        self._submit(pair, generation)
 
-    def _submit(self, pair: tuple[Frame, Frame] | None, generation: int) -> None:
+    def _submit(self, pair: tuple[Frame, Frame] | None) -> None:
+        """Hand a new pair to the worker, with the generation it belongs to (called under the lock:
+        a reset cannot come between). The worker takes the newest; an older waiting one is replaced."""
         if pair is None:
             return
-        with self._lock:  # the worker takes the newest pair; an older waiting one is replaced
-            try:
-                self._jobs.get_nowait()
-            except queue.Empty:
-                pass
-            self._jobs.put((pair, generation))
+        try:
+            self._jobs.get_nowait()
+        except queue.Empty:
+            pass
+        self._jobs.put((pair, self._generation))
 
     def _encode_loop(self) -> None:
         while True:
