@@ -36,11 +36,10 @@ from partmotion_core.data.observe import ObservationConfig, observe, random_plac
 from partmotion_core.data.procedural import make_object
 from partmotion_core.predictor import METHODS
 from partmotion_ros.harness import installed_node, memory_mb, spinning, wait_for
-from partmotion_ros.intake import MAX_POINTS
+from partmotion_ros.intake import MAX_POINTS, MAX_RESPONSE_POINTS
 from partmotion_ros.pointcloud2 import create_cloud
 
 ANGLES = np.linspace(0.1, 1.2, 12)  # the swing; frames go up and down it
-MAX_RESPONSE_POINTS = 2_000_000  # the node's default max_response_points
 
 
 class Rig:

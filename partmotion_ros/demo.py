@@ -36,6 +36,7 @@ from partmotion_core.fit.articulation import PRISMATIC
 from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
 from partmotion_core.predictor import DEFAULT_METHOD, METHODS
 from partmotion_ros.articulation_msgs import SWEEP_STEPS, far_corner
+from partmotion_ros.harness import INSTALLED_NODE
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
 
 
@@ -53,9 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("out/demo"))
     p.add_argument(
         "--node",
-        default=str(
-            Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
-        ),
+        default=str(INSTALLED_NODE),
     )
     p.add_argument(
         "--category",

@@ -28,6 +28,7 @@ SYNC_TOLERANCE = 0.05  # s
 MIN_POSE_DELTA = 0.05  # joint units
 MAX_POINTS = 100_000  # per cloud; more are thinned evenly (64 answers of this size stay under 0.3 GB)
 MAX_RANGE = 20.0  # m from the sensor: farther points are no object a robot is about to open
+MAX_RESPONSE_POINTS = 2_000_000  # per ~/predict answer, queries x points per cloud (20 clouds of MAX_POINTS)
 MAX_EXTRAPOLATION = 1.0  # queries up to this many |φ2 - φ1| outside the observed poses are answered
 PENDING_CLOUDS = 8  # clouds that may wait for a later joint state (a quarter second of a 30 Hz camera)
 

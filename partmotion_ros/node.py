@@ -50,6 +50,7 @@ from partmotion_ros.intake import (
     MAX_JOINT_POSITION,
     MAX_POINTS,
     MAX_RANGE,
+    MAX_RESPONSE_POINTS,
     MIN_POSE_DELTA,
     SYNC_TOLERANCE,
     CloudDropped,
@@ -136,7 +137,7 @@ class PartMotionNode(Node):
         )
         param(
             "max_response_points",
-            2_000_000,
+            MAX_RESPONSE_POINTS,
             "most points one ~/predict answer may hold in all (queries x points per cloud)",
             integer_range=(1_000, 100_000_000),
         )

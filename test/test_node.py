@@ -19,7 +19,7 @@ from partmotion_core.data.observe import ObservationConfig, moved_positions, obs
 from partmotion_core.data.procedural import make_object
 from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
 from partmotion_core.predictor import DEFAULT_CHECKPOINT
-from partmotion_ros.harness import wait_for
+from partmotion_ros.harness import INSTALLED_NODE, wait_for
 from partmotion_ros.node import PartMotionNode, StartupError
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
 
@@ -456,9 +456,8 @@ def test_installed_executable_shuts_down_cleanly(ros, sig):
     import os
     import signal
     import subprocess
-    from pathlib import Path
 
-    exe = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
+    exe = INSTALLED_NODE
     name = f"partmotion_shutdown_{sig.lower()}_{os.getpid()}"  # not a name earlier tests' nodes used
     proc = subprocess.Popen(
         [str(exe), "--ros-args", "-r", f"__node:={name}"],
@@ -512,9 +511,8 @@ def test_installed_executable_fails_fast_on_a_setting_that_cannot_work(param, va
     """A launch system or supervisor sees the failure: exit status 1 and one sentence, no traceback."""
     import os
     import subprocess
-    from pathlib import Path
 
-    exe = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
+    exe = INSTALLED_NODE
     proc = subprocess.run(
         [str(exe), "--ros-args", "-p", f"{param}:={value}"],
         capture_output=True,
