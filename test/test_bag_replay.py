@@ -162,21 +162,22 @@ def test_player_keeps_the_recorded_qos():
 
 @needs_model
 @pytest.mark.parametrize("name,method", [("laptop_partial", "model"), ("door", "hybrid")])
-def test_live_replay_matches_offline(ros, predictors, name, method):
+def test_live_replay_matches_offline(ros, namespace, predictors, name, method):
     """Play a bag into a running node, ask ~/predict for the ground-truth poses: the answer is the
     offline replay's prediction, and as accurate against the truth."""
     context, executor = ros
     node = PartMotionNode(
         context=context,
+        namespace=namespace,
         parameter_overrides=[
             Parameter("cloud_topic", value=CLOUD_TOPIC),
             Parameter("joint_state_topic", value=JOINT_TOPIC),
             Parameter("method", value=method),
         ],
     )
-    player = Node("partmotion_test_player", context=context)
-    client = player.create_client(PredictCloud, "/partmotion_node/predict")
-    reset = player.create_client(Trigger, "/partmotion_node/reset")
+    player = Node("partmotion_test_player", context=context, namespace=namespace)
+    client = player.create_client(PredictCloud, "partmotion_node/predict")
+    reset = player.create_client(Trigger, "partmotion_node/reset")
     executor.add_node(node)
     executor.add_node(player)
     assert client.wait_for_service(timeout_sec=20)

@@ -51,22 +51,24 @@ def scene():
 
 
 class Rig:
-    def __init__(self, ros, **params):
+    """The node and a client node, both under a namespace of their own (the `namespace` fixture)."""
+
+    def __init__(self, ros, namespace, **params):
         context, self.executor = ros
         overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.node = PartMotionNode(context=context, parameter_overrides=overrides)
-        self.client_node = Node("partmotion_test_client", context=context)
+        self.node = PartMotionNode(context=context, namespace=namespace, parameter_overrides=overrides)
+        self.client_node = Node("partmotion_test_client", context=context, namespace=namespace)
         self.cloud_pub = self.client_node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
         self.joint_pub = self.client_node.create_publisher(JointState, "joint_states", 50)
         deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.predict = self.client_node.create_client(
-            PredictCloud, "/partmotion_node/predict", qos_profile=deep
+            PredictCloud, "partmotion_node/predict", qos_profile=deep
         )
-        self.reset = self.client_node.create_client(Trigger, "/partmotion_node/reset")
-        self.articulation = self.client_node.create_client(GetArticulation, "/partmotion_node/articulation")
+        self.reset = self.client_node.create_client(Trigger, "partmotion_node/reset")
+        self.articulation = self.client_node.create_client(GetArticulation, "partmotion_node/articulation")
         self.status: list[DiagnosticArray] = []
         self.client_node.create_subscription(
-            DiagnosticArray, "/partmotion_node/status", self.status.append, 10
+            DiagnosticArray, "partmotion_node/status", self.status.append, 10
         )
         latched = QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -74,14 +76,14 @@ class Rig:
         self.markers: list[MarkerArray] = []
         self.segmentation: list[PointCloud2] = []
         self.client_node.create_subscription(
-            MarkerArray, "/partmotion_node/articulation_markers", self.markers.append, latched
+            MarkerArray, "partmotion_node/articulation_markers", self.markers.append, latched
         )
         self.client_node.create_subscription(
-            PointCloud2, "/partmotion_node/segmentation", self.segmentation.append, latched
+            PointCloud2, "partmotion_node/segmentation", self.segmentation.append, latched
         )
         self.executor.add_node(self.node)
         self.executor.add_node(self.client_node)
-        assert self.predict.wait_for_service(timeout_sec=20)
+        assert self.predict.wait_for_service(timeout_sec=20), f"{namespace}/partmotion_node/predict is not up"
         assert wait_for(
             lambda: (
                 self.cloud_pub.get_subscription_count() > 0 and self.joint_pub.get_subscription_count() > 0
@@ -142,8 +144,8 @@ FULL_FLOW = [
 
 
 @pytest.mark.parametrize("method,refine_steps,floor", FULL_FLOW)
-def test_full_flow_predicts_the_laptop(ros, scene, method, refine_steps, floor):
-    rig = Rig(ros, method=method, refine_steps=refine_steps)
+def test_full_flow_predicts_the_laptop(ros, namespace, scene, method, refine_steps, floor):
+    rig = Rig(ros, namespace, method=method, refine_steps=refine_steps)
     rig.send_pair(scene)
     r = rig.call(rig.predict, PredictCloud.Request(joint_names=["lid_hinge"], positions=QUERIES))
     assert r.success, r.message
@@ -224,8 +226,8 @@ def send_observed_pair(rig, pair):
     raise AssertionError("no joints were published for the pair")
 
 
-def test_articulation_service_and_topics_give_the_door_hinge(ros):
-    rig = Rig(ros)  # the default method
+def test_articulation_service_and_topics_give_the_door_hinge(ros, namespace):
+    rig = Rig(ros, namespace)  # the default method
     r = rig.call(rig.articulation, GetArticulation.Request())
     assert not r.success and "no frame pair" in r.message and not r.joints
     # doors 0-7 opened 0.2 -> 1.1 rad: the default's axis median 0.97° off, max 2.5° (doors 1 and
@@ -271,8 +273,8 @@ def test_articulation_service_and_topics_give_the_door_hinge(ros):
     assert not rig.call(rig.articulation, GetArticulation.Request()).success
 
 
-def test_two_moving_joints_are_both_answered(ros):
-    rig = Rig(ros)
+def test_two_moving_joints_are_both_answered(ros, namespace):
+    rig = Rig(ros, namespace)
     fridge = observed_pair("refrigerator", 4, [0.1, 0.2], [0.9, 1.2])
     send_observed_pair(rig, fridge)
     r = rig.call(rig.articulation, GetArticulation.Request())
@@ -290,10 +292,10 @@ def test_two_moving_joints_are_both_answered(ros):
     assert len([m for m in rig.markers[-1].markers[1:] if m.type == Marker.ARROW]) == 2
 
 
-def test_a_joint_that_held_still_is_held(ros, scene):
+def test_a_joint_that_held_still_is_held(ros, namespace, scene):
     """A JointState with a second joint that does not move (a cabinet's other doors): the pair is
     encoded on the lid alone, and queries must keep the other joint where it was."""
-    rig = Rig(ros, method="model")
+    rig = Rig(ros, namespace, method="model")
     names = ("lid_hinge", "drawer_slide")
     rig.status.clear()
     for _ in range(5):
@@ -318,8 +320,8 @@ def test_a_joint_that_held_still_is_held(ros, scene):
     assert not r.success and "drawer_slide did not move" in r.message
 
 
-def test_bad_inputs_are_refused_and_the_node_keeps_serving(ros, scene):
-    rig = Rig(ros, max_extrapolation=0.5)
+def test_bad_inputs_are_refused_and_the_node_keeps_serving(ros, namespace, scene):
+    rig = Rig(ros, namespace, max_extrapolation=0.5)
     c1, _ = scene["clouds"]
     # φ1 == φ2: no pair forms
     rig.send(c1, POSES[0])
@@ -348,8 +350,8 @@ def test_bad_inputs_are_refused_and_the_node_keeps_serving(ros, scene):
     assert rig.call(rig.predict, PredictCloud.Request(positions=[0.6])).success  # still serving
 
 
-def test_concurrent_calls_are_all_answered(ros, scene):
-    rig = Rig(ros)
+def test_concurrent_calls_are_all_answered(ros, namespace, scene):
+    rig = Rig(ros, namespace)
     rig.send_pair(scene)
     with ThreadPoolExecutor(20) as pool:
         results = list(
@@ -361,8 +363,8 @@ def test_concurrent_calls_are_all_answered(ros, scene):
     assert all(r.success for r in results) and len(results) == 20
 
 
-def test_a_request_past_max_queries_is_refused_naming_the_bound(ros, scene):
-    rig = Rig(ros, max_queries=8, max_response_points=10_000)
+def test_a_request_past_max_queries_is_refused_naming_the_bound(ros, namespace, scene):
+    rig = Rig(ros, namespace, max_queries=8, max_response_points=10_000)
     rig.send_pair(scene)
     r = rig.call(rig.predict, PredictCloud.Request(positions=list(np.linspace(0.3, 1.1, 9))))
     assert not r.success and "9 query poses exceed max_queries (8)" in r.message and not r.clouds
@@ -390,10 +392,10 @@ def test_a_crop_box_that_cannot_work_is_refused_at_start(ros, overrides, message
         )
 
 
-def test_reset_discards_an_encode_in_flight(ros, scene):
+def test_reset_discards_an_encode_in_flight(ros, namespace, scene):
     """~/reset while a pair encodes (the screw fit takes seconds): the finished encode is thrown
     away, so no pair is ready afterwards and predict refuses."""
-    rig = Rig(ros, method="screw-fit")
+    rig = Rig(ros, namespace, method="screw-fit")
     node = rig.node
     for _ in range(5):
         for points, pose in zip(scene["clouds"], POSES):
@@ -408,8 +410,8 @@ def test_reset_discards_an_encode_in_flight(ros, scene):
     assert not r.success and "no frame pair" in r.message
 
 
-def test_parameter_validation(ros):
-    rig = Rig(ros)
+def test_parameter_validation(ros, namespace):
+    rig = Rig(ros, namespace)
     node = rig.node
     assert not node.set_parameters([Parameter("min_pose_delta", value=-1.0)])[0].successful
     assert not node.set_parameters([Parameter("device", value="gpu")])[0].successful
@@ -438,10 +440,10 @@ def test_parameter_validation(ros):
     assert node.intake.buffer.min_pose_delta == 0.2
 
 
-def test_target_frame_and_crop_box(ros, scene):
+def test_target_frame_and_crop_box(ros, namespace, scene):
     c1, c2 = scene["clouds"]
     lo, hi = np.minimum(c1.min(0), c2.min(0)) - 0.05, np.maximum(c1.max(0), c2.max(0)) + 0.05
-    rig = Rig(ros, target_frame="camera", crop_min=lo.tolist(), crop_max=hi.tolist())
+    rig = Rig(ros, namespace, target_frame="camera", crop_min=lo.tolist(), crop_max=hi.tolist())
     before = rig.node.counts["dropped_bad"]
     assert rig.send_until(lambda: rig.node.counts["dropped_bad"] > before, c1, POSES[0], frame="elsewhere")
     far = np.concatenate([c1, c1 + 50.0])  # the copy far away lies outside the crop box

@@ -44,15 +44,17 @@ def test_pointcloud2_over_dds_is_bit_exact(ros):
     assert read_field(back, "intensity").tobytes() == intensity.tobytes()
 
 
-def test_predict_cloud_service_roundtrip(ros):
+def test_predict_cloud_service_roundtrip(ros, namespace):
     context, executor = ros
     from rclpy.parameter import Parameter
 
-    server = PartMotionNode(context=context, parameter_overrides=[Parameter("method", value="screw-fit")])
-    client_node = Node("client", context=context)
+    server = PartMotionNode(
+        context=context, namespace=namespace, parameter_overrides=[Parameter("method", value="screw-fit")]
+    )
+    client_node = Node("client", context=context, namespace=namespace)
     executor.add_node(server)
     executor.add_node(client_node)
-    client = client_node.create_client(PredictCloud, "/partmotion_node/predict")
+    client = client_node.create_client(PredictCloud, "partmotion_node/predict")
     assert client.wait_for_service(timeout_sec=15)
     request = PredictCloud.Request(joint_names=["hinge"], positions=[0.1, 0.5])
     future = client.call_async(request)
