@@ -9,7 +9,9 @@ import torch
 
 from partmotion_core.model import ModelConfig, PartMotionModel
 
-FORMAT = "partmotion-checkpoint-1"
+# 2: ModelConfig without the options no shipped model used, the propagation layers renamed, one
+# training loss. tools/convert_checkpoint.py carries format 1 over.
+FORMAT = "partmotion-checkpoint-2"
 
 
 def save_checkpoint(
@@ -40,7 +42,8 @@ def save_checkpoint(
     )
 
 
-def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[PartMotionModel, dict]:
+def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
+    """A checkpoint file's plain contents, of any format."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
@@ -50,8 +53,19 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[PartMotionMo
             ckpt = torch.load(path, map_location=device, weights_only=True)
     except Exception as e:  # torch raises several types for files that are not checkpoints
         raise ValueError(f"{path} is not a readable PartMotion checkpoint ({type(e).__name__})") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+    if not isinstance(ckpt, dict) or not str(ckpt.get("format", "")).startswith("partmotion-checkpoint-"):
         raise ValueError(f"{path} is not a PartMotion checkpoint")
+    return ckpt
+
+
+def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[PartMotionModel, dict]:
+    """The model and the checkpoint's contents; ValueError for a file of another format."""
+    ckpt = read_checkpoint(path, device)
+    if ckpt["format"] != FORMAT:
+        raise ValueError(
+            f"{path} is a {ckpt['format']} file and this version reads {FORMAT}; carry it over with "
+            f"`python tools/convert_checkpoint.py {path} NEW.pt`"
+        )
     model = PartMotionModel(ModelConfig.from_dict(ckpt["model_config"])).to(device)
     model.load_state_dict(ckpt["model"])
     return model, ckpt

@@ -210,26 +210,6 @@ def emd_loss(
     return (w * huber(d)).sum() / w.sum()
 
 
-def sinkhorn_loss(
-    pred: torch.Tensor, target: torch.Tensor, weight_pred: torch.Tensor, eps: float = 0.01, iters: int = 50
-) -> torch.Tensor:
-    """Entropic optimal transport (log-domain Sinkhorn), for large GPU batches where exact
-    assignment on the CPU is the bottleneck. Uniform marginals; pairs weighted by the moving mask."""
-    cost = torch.cdist(pred, target)
-    n = pred.shape[1]
-    log_mu = torch.full(pred.shape[:2], -np.log(n), device=pred.device, dtype=pred.dtype)
-    f = torch.zeros_like(log_mu)
-    g = torch.zeros_like(log_mu)
-    for _ in range(iters):
-        f = -eps * torch.logsumexp((g.unsqueeze(1) - cost) / eps + log_mu.unsqueeze(1), dim=2)
-        g = -eps * torch.logsumexp((f.unsqueeze(2) - cost) / eps + log_mu.unsqueeze(2), dim=1)
-    plan = torch.exp(
-        (f.unsqueeze(2) + g.unsqueeze(1) - cost) / eps + log_mu.unsqueeze(2) + log_mu.unsqueeze(1)
-    )
-    per_point = (plan * cost).sum(-1) * n  # transport cost of each predicted point
-    return (weight_pred * per_point).sum() / weight_pred.sum()
-
-
 def chamfer_loss(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Differentiable Chamfer distance between (M, 3) and (K, 3): the sum of the two directions'
     mean nearest-neighbour distances (test-time refinement, where no correspondences exist)."""

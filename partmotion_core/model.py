@@ -6,22 +6,31 @@ Reads top to bottom like the paper:
   3. propagation        features back to the points of I1
   4. grid               scatter-mean into a K×K×K grid, z_art = [μ1, μ2] joins, 3D U-Net → G
   5. query              trilinear interpolation of G at any point (F.grid_sample)
-  6. motion decoder     MLP([G(p), μ3]) → a rigid (or free affine) transform per point;  Î3 = T·I1
+  6. motion decoder     MLP([G(p), cues(p), p]) → a screw per point and joint, scaled by φ3 - φ1;
+                        Î3 = T·I1
 
 No part masks go in. Clouds are in the canonical frame of the data (centred, largest extent 1).
 
-One addition to the paper (`motion_cues`, on by default): each point enters the encoder with its
-displacement to the nearest point of the other frame. Static surface has near-zero cues, a moving
+Where this departs from the paper, and why:
+- Motion cues (motion_cues): each point enters the encoder with its displacement to its match in
+  the other frame. Static surface has near-zero cues, a moving
 part large ones, and a rotating part's cues grow with the distance from its hinge; the network
 otherwise has to discover this from the cross attention alone, which did not happen within a CPU
 training budget (validation EPE stayed at the identity's after 500 steps without the cues).
-Signed and rotation cues (`signed_cues`, `rotation_cues`) add which way the part moves per unit of
-positive joint motion, and the local rotation and hinge of the displacement field (local_rotation);
-with `decoder_cues` the decoder reads them at the query point as well, so the screw's axis and
-pivot are a short path from the cues (a per-point MLP on the cues alone took doors to 0.64× the
-identity's error in 600 steps, where the full model had stayed at 1.0× for 1800). With
-`moving_cues`, a point that moved is matched among the other frame's moved points only (see
-nearest_displacements), which fixes the cues of a part that is closed in one frame.
+  The cues also say which way the part moves per unit of positive joint motion, and the local
+  rotation and hinge of the displacement field (local_rotation); the decoder reads them at the
+  query point as well, so the screw's axis and pivot are a short path from the cues (a per-point
+  MLP on the cues alone took doors to 0.64× the identity's error in 600 steps, where the full
+  model had stayed at 1.0× for 1800). A point that moved is matched among the other frame's moved
+  points only (nearest_displacements), which fixes the cues of a part closed in one frame.
+- The screw decoder (MotionDecoder) in place of the paper's free 3×3 + t read from [G(p), μ3]:
+  a 1-DoF joint's motion in closed form, learned within the CPU budget where a rigid 6D-rotation
+  head stayed at the identity. μ1 and μ2 still enter the grid as z_art.
+- The loss (partmotion_core.apps.train) is the end-point error on the generator's correspondences
+  plus a regression of the screws onto its joints, in place of the paper's EMD.
+
+Checkpoints from before this file lost its options (format 1) are carried over by
+tools/convert_checkpoint.py.
 """
 
 from __future__ import annotations
@@ -53,31 +62,14 @@ class ModelConfig:
     grid_extent: float = 0.6  # the grid spans [-extent, extent]³ of the canonical frame
     unet_channels: tuple[int, ...] = (24, 48, 96)
     decoder_hidden: tuple[int, ...] = (128, 128)
-    # "screw" (see MotionDecoder) learned within the CPU budget where "rigid" (6D rotation + t, read
-    # from μ3) stayed at the identity; "affine" is the paper's free 3×3 + t.
-    transform: str = "screw"
-    use_grid: bool = True  # False: the "w/o NIR" ablation, decoding per-point features directly
-    motion_cues: bool = True  # nearest-neighbour displacement to the other frame as point features
-    signed_cues: bool = True  # also each displacement times sign(Δφ12) per joint (see motion_cues)
-    rotation_cues: bool = True  # also the local rotation and hinge of the displacements (local_rotation)
-    decoder_cues: bool = True  # the decoder also reads I1's cues at the query point (interpolated)
-    moving_cues: bool = True  # a point that moved looks for its match among the other frame's moved points
-    # The screw decoder's outputs are the motion observed from φ1 to φ2, and φ3 enters as the ratio
-    # (φ3 - φ1) / (φ2 - φ1) (see PartMotionModel.delta); False: rates per unit of φ.
-    observed_screw: bool = False
+    use_grid: bool = True  # False: the paper's "w/o NIR" ablation, decoding per-point features directly
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @staticmethod
     def from_dict(d: dict) -> ModelConfig:
-        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        d.setdefault("signed_cues", False)  # checkpoints from before the options
-        d.setdefault("observed_screw", False)
-        d.setdefault("rotation_cues", False)
-        d.setdefault("decoder_cues", False)
-        d.setdefault("moving_cues", False)
-        return ModelConfig(**d)
+        return ModelConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
 PRESETS = {
@@ -200,12 +192,10 @@ def point_spacing(xyz: torch.Tensor) -> torch.Tensor:
     return own.masked_fill(own == 0, float("inf")).min(dim=-1).values.median(dim=-1).values
 
 
-def nearest_displacements(
-    points1: torch.Tensor, points2: torch.Tensor, moving: bool = False
-) -> tuple[torch.Tensor, torch.Tensor]:
+def nearest_displacements(points1: torch.Tensor, points2: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Displacement from each point of either frame to its match in the other: (B, N1, 3), (B, N2, 3).
 
-    The match is the nearest point. With moving, a point that moved (farther than MOVED_SPACINGS
+    The match is the nearest point, except that a point that moved (farther than MOVED_SPACINGS
     point spacings of its own frame from the other frame) is matched among the other frame's moved
     points only: a closed door leaf's nearest points in a frame where it is open are the cabinet's
     edges and shelves around the hole it left, while its nearest moved points are the open leaf
@@ -216,49 +206,36 @@ def nearest_displacements(
     dist12, dist21 = torch.cdist(points1, points2), torch.cdist(points2, points1)
     gap1, near1 = dist12.min(dim=-1)
     gap2, near2 = dist21.min(dim=-1)
-    if moving:
 
-        def among_moved(dist, gap, gap_other, nearest, tau):
-            moved, moved_other = gap > tau, gap_other > tau
-            among = dist.masked_fill(~moved_other.unsqueeze(1), float("inf")).argmin(dim=-1)
-            return torch.where(moved & moved_other.any(dim=-1, keepdim=True), among, nearest)
+    def among_moved(dist, gap, gap_other, nearest, tau):
+        moved, moved_other = gap > tau, gap_other > tau
+        among = dist.masked_fill(~moved_other.unsqueeze(1), float("inf")).argmin(dim=-1)
+        return torch.where(moved & moved_other.any(dim=-1, keepdim=True), among, nearest)
 
-        tau1 = MOVED_SPACINGS * point_spacing(points1).view(-1, 1)
-        tau2 = MOVED_SPACINGS * point_spacing(points2).view(-1, 1)
-        near1, near2 = (
-            among_moved(dist12, gap1, gap2, near1, tau1),
-            among_moved(dist21, gap2, gap1, near2, tau2),
-        )
+    tau1 = MOVED_SPACINGS * point_spacing(points1).view(-1, 1)
+    tau2 = MOVED_SPACINGS * point_spacing(points2).view(-1, 1)
+    near1 = among_moved(dist12, gap1, gap2, near1, tau1)
+    near2 = among_moved(dist21, gap2, gap1, near2, tau2)
     return gather(points2, near1) - points1, gather(points1, near2) - points2
 
 
-def motion_cues(
-    xyz: torch.Tensor, d: torch.Tensor, sign: torch.Tensor | None = None, rotation: bool = False
-) -> torch.Tensor:
-    """The displacement d from each point to its match in the other frame (nearest_displacements),
-    and |d|: (B, N, 4).
+def motion_cues(xyz: torch.Tensor, d: torch.Tensor, sign: torch.Tensor) -> torch.Tensor:
+    """Per point (B, N, 10 + 6J): the displacement d to its match in the other frame
+    (nearest_displacements) and |d|; d·sign_j per joint, with sign (B, J) the sign of the other
+    frame's joint motion; the local rotation ω and hinge offset of d (local_rotation); and ω·sign_j.
 
-    With sign (B, J), the sign of the other frame's joint motion, also d·sign_j per joint (3J more):
-    the direction a point moves per unit of positive joint motion. Where the shape alone does not
-    tell which way a part turns (a door hinged left or right), the screw's axis sign is this
-    product, which a ReLU network otherwise has to learn from φ entering far downstream.
-    With rotation, also the local rotation ω and hinge offset of d (6 more, see local_rotation), and with
-    sign ω·sign_j (3J more): the rotation per unit of positive joint motion, the screw decoder's w."""
-    cues = [d, d.norm(dim=-1, keepdim=True)]
-    if sign is not None:
-        cues.append((d.unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2))
-    if rotation:
-        rot = local_rotation(xyz, d)
-        cues.append(rot)
-        if sign is not None:
-            cues.append((rot[..., :3].unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2))
-    return torch.cat(cues, dim=-1)
+    d·sign_j is the direction a point moves per unit of positive joint motion: where the shape
+    alone does not tell which way a part turns (a door hinged left or right), the screw's axis sign
+    is this product, which a ReLU network otherwise has to learn from φ entering far downstream.
+    ω·sign_j is the rotation per unit of positive joint motion, the screw decoder's w."""
+    per_joint = lambda v: (v.unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2)  # noqa: E731
+    rot = local_rotation(xyz, d)
+    return torch.cat([d, d.norm(dim=-1, keepdim=True), per_joint(d), rot, per_joint(rot[..., :3])], dim=-1)
 
 
 def cue_dim(cfg: ModelConfig) -> int:
-    """Channels motion_cues gives under cfg."""
-    per_sign = 3 * cfg.n_joints * cfg.signed_cues
-    return (4 + per_sign + (6 + per_sign) * cfg.rotation_cues) if cfg.motion_cues else 0
+    """Channels motion_cues gives."""
+    return 10 + 6 * cfg.n_joints
 
 
 class GeometryEncoder(nn.Module):
@@ -298,12 +275,12 @@ class FeaturePropagation(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         attended = 2 * cfg.sa2_mlp[-1]
-        self.fp2 = mlp([attended + cfg.sa1_mlp[-1], 128, 128])
-        self.fp1 = mlp([128 + 3, cfg.point_dim, cfg.point_dim])
+        self.to_level1 = mlp([attended + cfg.sa1_mlp[-1], 128, 128])
+        self.to_points = mlp([128 + 3, cfg.point_dim, cfg.point_dim])
 
     def forward(self, l1_xyz, l1_f, l2_xyz, h, query_xyz):
-        f1 = self.fp2(torch.cat([interpolate(l2_xyz, h, l1_xyz), l1_f], dim=-1))
-        return self.fp1(torch.cat([interpolate(l1_xyz, f1, query_xyz), query_xyz], dim=-1))
+        f1 = self.to_level1(torch.cat([interpolate(l2_xyz, h, l1_xyz), l1_f], dim=-1))
+        return self.to_points(torch.cat([interpolate(l1_xyz, f1, query_xyz), query_xyz], dim=-1))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -387,14 +364,6 @@ class PoseEncoder(nn.Module):
         return self.net(torch.cat([phi * m, m], dim=-1))
 
 
-def rotation_from_6d(x: torch.Tensor) -> torch.Tensor:
-    """Gram–Schmidt on two 3-vectors (Zhou et al. 2019): (..., 6) -> (..., 3, 3) in SO(3)."""
-    a1, a2 = x[..., :3], x[..., 3:]
-    b1 = F.normalize(a1, dim=-1)
-    b2 = F.normalize(a2 - (b1 * a2).sum(-1, keepdim=True) * b1, dim=-1)
-    return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
-
-
 def skew(w: torch.Tensor) -> torch.Tensor:
     zero = torch.zeros_like(w[..., 0])
     return torch.stack(
@@ -414,31 +383,17 @@ def exp_so3(w: torch.Tensor) -> torch.Tensor:
 
 
 class MotionDecoder(nn.Module):
-    """MLP([feature, μ3]) -> per-point (A, t), starting at the identity transform.
-
-    "screw": instead of reading μ3, the MLP gives each point, per joint j, a rotation w_j, a pivot
-    c_j and a slide v_j, and the transform composes x -> exp(s_j [w_j]×)(x - c_j) + c_j + s_j v_j
-    over the joints: a 1-DoF joint's motion in closed form, so the field to learn does not depend
-    on the target pose. With observed_screw, (w_j, v_j) is the motion from φ1 to φ2 and s_j the
-    ratio Δφ13 / Δφ12; without, they are rates per unit of φ and s_j = Δφ13 (see screw_scale).
-    """
+    """MLP(feature) -> per point and joint j a rotation rate w_j, a pivot c_j and a slide rate v_j;
+    the transform composes x -> exp(Δφ_j [w_j]×)(x - c_j) + c_j + Δφ_j v_j over the joints, with
+    Δφ = φ3 - φ1 (screw_scale). A 1-DoF joint's motion in closed form, so the field to learn does
+    not depend on the target pose. The last layer starts at zero: the identity transform."""
 
     def __init__(self, cfg: ModelConfig, feat_dim: int):
         super().__init__()
-        if cfg.transform not in ("rigid", "affine", "screw"):
-            raise ValueError(f"transform must be 'rigid', 'affine' or 'screw', got '{cfg.transform}'")
-        self.kind, self.n_joints = cfg.transform, cfg.n_joints
-        out = {"rigid": 6 + 3, "affine": 9 + 3, "screw": 9 * cfg.n_joints}[self.kind]
-        cond = 0 if self.kind == "screw" else cfg.pose_dim
-        self.net = mlp([feat_dim + cond, *cfg.decoder_hidden, out], last_act=False)
+        self.n_joints = cfg.n_joints
+        self.net = mlp([feat_dim, *cfg.decoder_hidden, 9 * cfg.n_joints], last_act=False)
         nn.init.zeros_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
-        identity = {
-            "rigid": torch.tensor([1.0, 0, 0, 0, 1, 0]),
-            "affine": torch.eye(3).T.reshape(-1),
-            "screw": torch.zeros(0),
-        }[self.kind]
-        self.register_buffer("identity", identity, persistent=False)
 
     def screw(self, feat: torch.Tensor) -> torch.Tensor:
         """(B, M, J, 9): per point and joint the rotation rate w, pivot c and slide rate v."""
@@ -458,35 +413,17 @@ class MotionDecoder(nn.Module):
             rot, t = r @ rot, (r @ t.unsqueeze(-1)).squeeze(-1) + tj
         return rot, t
 
-    def forward(self, feat: torch.Tensor, mu3: torch.Tensor, delta: torch.Tensor):
-        """feat (B, M, C), mu3 (B, P), delta = φ3 - φ1 masked (B, J) -> R (B, M, 3, 3), t (B, M, 3)."""
-        if self.kind == "screw":
-            return self.apply_screw(self.screw(feat), delta)
-        y = self.net(torch.cat([feat, mu3.unsqueeze(1).expand(-1, feat.shape[1], -1)], dim=-1))
-        a = y[..., :-3] + self.identity
-        rot = (
-            rotation_from_6d(a) if self.kind == "rigid" else a.reshape(*a.shape[:-1], 3, 3).transpose(-1, -2)
-        )
-        return rot, y[..., -3:]
+    def forward(self, feat: torch.Tensor, delta: torch.Tensor):
+        """feat (B, M, C), delta = φ3 - φ1 masked (B, J) -> R (B, M, 3, 3), t (B, M, 3)."""
+        return self.apply_screw(self.screw(feat), delta)
 
 
-def screw_scale(
-    pose1: torch.Tensor, pose2: torch.Tensor, pose3: torch.Tensor, mask: torch.Tensor, observed: bool
-) -> torch.Tensor:
-    """Δφ = φ3 - φ1, or with `observed` the ratio Δφ13 / Δφ12, per joint (B, J); masked joints 0.
+def screw_scale(pose1: torch.Tensor, pose3: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Δφ = φ3 - φ1 per joint (B, J), masked joints 0: what the screws' rates are scaled by.
 
-    With the ratio the screw is what the two frames show, with no sign convention to learn (which
-    way positive φ turns) and no units (radians or fractions of the range cancel). Fine-tuning the
-    1800-step model into it cost more than it gained within 400 CPU steps (validation moving-part
-    EPE 10.9 against 5.7 before), so it is off by default. A joint that did not move between the
-    frames has no observed motion; it gets 0 (the Predictor refuses it)."""
-    m = mask.to(pose3.dtype).expand(len(pose3), -1)
-    d13 = (pose3 - pose1) * m
-    if not observed:
-        return d13
-    d12 = (pose2 - pose1).expand_as(d13)
-    moved = d12.abs() > 1e-9
-    return torch.where(moved, d13 / torch.where(moved, d12, torch.ones_like(d12)), torch.zeros_like(d13))
+    (Screws read as the motion from φ1 to φ2, scaled by Δφ13 / Δφ12, cost more than they gained
+    when fine-tuned into within 400 CPU steps: validation moving-part EPE 10.9 against 5.7.)"""
+    return (pose3 - pose1) * mask.to(pose3.dtype).expand(len(pose3), -1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -505,8 +442,8 @@ class Encoding:
     mask: torch.Tensor  # (B, J)
     pose1: torch.Tensor  # (B, J)
     pose2: torch.Tensor  # (B, J)
-    points1: torch.Tensor | None = None  # (B, N, 3) I1 and its motion cues, for decoder_cues
-    cues1: torch.Tensor | None = None
+    points1: torch.Tensor  # (B, N, 3) I1 and its motion cues, which the decoder reads at each query
+    cues1: torch.Tensor
 
 
 def move(rot: torch.Tensor, t: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
@@ -529,26 +466,17 @@ class PartMotionModel(nn.Module):
         else:
             self.point_head = mlp([cfg.point_dim + z, cfg.point_dim, cfg.point_dim])
             feat_dim = cfg.point_dim
-        if cfg.decoder_cues:
-            if not cfg.motion_cues:
-                raise ValueError("decoder_cues needs motion_cues")
-            feat_dim += cue_dim(cfg) + 3
-        self.decoder = MotionDecoder(cfg, feat_dim)
+        self.decoder = MotionDecoder(cfg, feat_dim + cue_dim(cfg) + 3)
 
     def encode(self, points1, pose1, points2, pose2, mask) -> Encoding:
-        sign = torch.sign(pose2 - pose1) * mask.to(pose1.dtype) if self.cfg.signed_cues else None
-        cues1 = cues2 = None
-        if self.cfg.motion_cues:
-            d12, d21 = nearest_displacements(points1, points2, self.cfg.moving_cues)
-            cues1 = motion_cues(points1, d12, sign, self.cfg.rotation_cues)
-            cues2 = motion_cues(points2, d21, None if sign is None else -sign, self.cfg.rotation_cues)
+        sign = torch.sign(pose2 - pose1) * mask.to(pose1.dtype)
+        d12, d21 = nearest_displacements(points1, points2)
+        cues1, cues2 = motion_cues(points1, d12, sign), motion_cues(points2, d21, -sign)
         l1_xyz, l1_f, c1, h1 = self.encoder(points1, cues1)
         _, _, _, h2 = self.encoder(points2, cues2)
         h = cross_attention(h1, h2)
         z_art = torch.cat([self.pose(pose1, mask), self.pose(pose2, mask)], dim=-1)
-        enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask, pose1, pose2)
-        if self.cfg.decoder_cues:
-            enc.points1, enc.cues1 = points1, cues1
+        enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask, pose1, pose2, points1, cues1)
         if self.cfg.use_grid:
             k, e = self.cfg.grid, self.cfg.grid_extent
             feats = self.propagate(l1_xyz, l1_f, c1, h, points1)
@@ -564,8 +492,6 @@ class PartMotionModel(nn.Module):
         else:
             f = self.propagate(enc.point_xyz, enc.point_f, enc.l2_xyz, enc.h, xyz)
             f = self.point_head(torch.cat([f, enc.z_art.unsqueeze(1).expand(-1, f.shape[1], -1)], -1))
-        if not self.cfg.decoder_cues:
-            return f
         # The cues at the point itself, next to its position: the hinge cue is an offset from it,
         # and the screw's pivot an absolute position.
         return torch.cat([f, interpolate(enc.points1, enc.cues1, xyz), xyz], dim=-1)
@@ -578,15 +504,14 @@ class PartMotionModel(nn.Module):
 
     def motion_scale(self, enc: Encoding, pose3: torch.Tensor) -> torch.Tensor:
         """What the screw decoder's motion is scaled by, per joint (B, J); padded joints are 0."""
-        return screw_scale(enc.pose1, enc.pose2, pose3, enc.mask, self.cfg.observed_screw)
+        return screw_scale(enc.pose1, pose3, enc.mask)
 
     def transforms_from_features(
         self, enc: Encoding, feat: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None
     ):
         """(R, t) from decoder features already queried; pose3 (B, J), B may broadcast enc's 1.
         decoder: a refined copy (partmotion_core.fit.refine) in place of the trained one."""
-        mu3 = self.pose(pose3, enc.mask.expand(len(pose3), -1))
-        return (decoder or self.decoder)(feat.expand(len(pose3), -1, -1), mu3, self.motion_scale(enc, pose3))
+        return (decoder or self.decoder)(feat.expand(len(pose3), -1, -1), self.motion_scale(enc, pose3))
 
     def decode(
         self, enc: Encoding, xyz: torch.Tensor, pose3: torch.Tensor, decoder: MotionDecoder | None = None
@@ -596,12 +521,10 @@ class PartMotionModel(nn.Module):
         return move(rot, t, xyz)
 
     def forward(self, points1, pose1, points2, pose2, pose3, mask, return_screw: bool = False):
-        """Î3 for the points of I1; with return_screw (screw decoder) also its (B, N, J, 9) outputs."""
+        """Î3 for the points of I1; with return_screw also the decoder's (B, N, J, 9) screws."""
         enc = self.encode(points1, pose1, points2, pose2, mask)
         if not return_screw:
             return self.decode(enc, points1, pose3)
-        if self.decoder.kind != "screw":
-            raise ValueError("return_screw needs the screw decoder")
         y = self.decoder.screw(self.query(enc, points1))
         rot, t = self.decoder.apply_screw(y, self.motion_scale(enc, pose3))
         return move(rot, t, points1), y

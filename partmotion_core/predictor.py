@@ -35,7 +35,7 @@ from partmotion_core.fit.articulation import (
     guesses_from_decoded_screws,
     with_known_units,
 )
-from partmotion_core.fit.refine import RefineConfig, check_refinable, refine_decoder
+from partmotion_core.fit.refine import RefineConfig, refine_decoder
 from partmotion_core.fit.screw_fit import fit_screws
 from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel, move
 
@@ -163,8 +163,6 @@ class Predictor:
         device: str = "cpu",
         refine: RefineConfig | None = None,
     ):
-        if refine is not None:
-            check_refinable(model)  # at load time, not at the first pair
         self.model = model.eval().to(device)
         self.device = device
         self.checkpoint = checkpoint or {}
@@ -205,14 +203,6 @@ class Predictor:
     ) -> PairState:
         """Encode the two observed frames once. prismatic[j] marks joints measured in metres."""
         c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
-        if self.model.cfg.observed_screw:
-            still = np.flatnonzero(np.isclose(p1, p2, rtol=0, atol=1e-9))
-            if still.size:
-                raise ValueError(
-                    f"joint {still[0]} did not move between the two frames, so this model cannot "
-                    "predict its motion; pass only the joints that moved"
-                )
-
         center, scale = canonical_frame(c1, c2)
         if scale <= 0:
             raise ValueError("the clouds have zero extent")
@@ -241,18 +231,27 @@ class Predictor:
         return PairState(enc, c1, center, scale, p1, p2, unit, prism, features, decoder)
 
     @torch.no_grad()
-    def predict(self, state: PairState, poses) -> np.ndarray:
-        """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
+    def predict(self, state: PairState, poses, points=None) -> np.ndarray:
+        """cloud1 moved to each target pose: (Q, N1, 3) in the input frame. With points (M, 3), those
+        points instead: the decoded motion is defined anywhere in space, not only on cloud1 (the
+        motion field figure draws it on a lattice)."""
         q = check_poses(state.n_joints, poses)
         targets = torch.stack([self._pad(row / state.unit) for row in q])
         x = torch.as_tensor(
-            (state.cloud1 - state.center) / state.scale, dtype=torch.float32, device=self.device
+            (_cloud(points, "points") if points is not None else state.cloud1) - state.center,
+            dtype=torch.float32,
+            device=self.device,
+        ) / float(state.scale)
+        features = (
+            state.features
+            if points is None
+            else torch.cat([self.model.query(state.encoding, c[None]) for c in x.split(_CHUNK)], dim=1)
         )
         out = np.empty((len(q), len(x), 3))
         step = max(1024, _CHUNK // len(q))  # all poses of a chunk in one pass
         for start in range(0, len(x), step):
             rot, t = self.model.transforms_from_features(
-                state.encoding, state.features[:, start : start + step], targets, state.decoder
+                state.encoding, features[:, start : start + step], targets, state.decoder
             )
             moved = move(rot, t, x[start : start + step])
             out[:, start : start + step] = moved.double().cpu().numpy() * state.scale + state.center

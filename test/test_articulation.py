@@ -140,10 +140,8 @@ def test_a_part_of_ten_points_falls_back_without_an_exception():
 
 def test_load_predictor_gives_every_method_behind_one_api():
     from partmotion_core import DEFAULT_METHOD, METHODS, load_predictor
-    from partmotion_core.predictor import DEFAULT_CHECKPOINT, FitState
+    from partmotion_core.predictor import FitState
 
-    if not DEFAULT_CHECKPOINT.is_file():
-        pytest.skip("the shipped checkpoint is missing")
     assert DEFAULT_METHOD == "hybrid" and set(METHODS) == {"hybrid", "screw-fit", "model"}
     obj, placement, o1, o2, q1, q2, axis, point, moving, extent = pair("door", 7, 0.3, 1.0, points=1024)
     target = moved_positions(obj, o1, q1, np.array([1.2]), placement)

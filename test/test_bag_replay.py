@@ -14,7 +14,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
-from partmotion_core.predictor import DEFAULT_CHECKPOINT, HybridPredictor, Predictor, ScrewFitPredictor
+from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
 from partmotion_ros.bag import cli as bag_cli
 from partmotion_ros.bag.mcap import BagMessage, bag_info, read_bag, write_bag
 from partmotion_ros.bag.player import play, rclpy_qos
@@ -39,8 +39,6 @@ FLOORS = {
     "oven_noisy": {"hybrid": 0.11, "model": 0.45, "screw-fit": 0.10},
     "cabinet_one_door": {"hybrid": 0.10, "model": 0.42, "screw-fit": 0.15},
 }
-
-needs_model = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
 
 
 @pytest.fixture(scope="module")
@@ -142,7 +140,6 @@ def test_offline_replay_pairs_the_recorded_frames(name):
     np.testing.assert_allclose(second.pose, truth["frame_poses"][-1], atol=tol)
 
 
-@needs_model
 @pytest.mark.parametrize("name", BUNDLED)
 def test_offline_replay_meets_the_floors(name, predictors):
     report = evaluate_bag(BAGS / name, predictors, with_emd=False)
@@ -160,7 +157,6 @@ def test_player_keeps_the_recorded_qos():
     assert rclpy_qos(topics[JOINT_TOPIC].qos).reliability == ReliabilityPolicy.RELIABLE
 
 
-@needs_model
 @pytest.mark.parametrize("name,method", [("laptop_partial", "model"), ("door", "hybrid")])
 def test_live_replay_matches_offline(ros, namespace, predictors, name, method):
     """Play a bag into a running node, ask ~/predict for the ground-truth poses: the answer is the

@@ -2,13 +2,7 @@
 
 import json
 
-import pytest
-
 from partmotion_core.apps.experiments import SHIPPED, Budget, main, run
-
-pytestmark = pytest.mark.skipif(
-    not (SHIPPED / "default.pt").is_file(), reason="the shipped checkpoints are missing"
-)
 
 
 def test_tiny_run_writes_every_table_and_figure(tmp_path):

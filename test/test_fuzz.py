@@ -7,7 +7,6 @@ import os
 import time
 
 import numpy as np
-import pytest
 from builtin_interfaces.msg import Time
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -19,12 +18,9 @@ from std_srvs.srv import Trigger
 from partmotion.srv import GetArticulation, PredictCloud
 from partmotion_core.data.observe import ObservationConfig, observe, random_placement
 from partmotion_core.data.procedural import make_object
-from partmotion_core.predictor import DEFAULT_CHECKPOINT
 from partmotion_ros.harness import installed_node, memory_mb, wait_for
 from partmotion_ros.intake import MAX_RANGE
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
-
-pytestmark = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="the shipped checkpoint is missing")
 
 JOINT = "door_hinge"
 EXAMPLES = 600  # inputs of all kinds (clouds, joint states, requests, resets, pairs), about a minute

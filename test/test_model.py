@@ -14,18 +14,18 @@ import torch
 from partmotion_core import Predictor
 from partmotion_core.apps.train import (
     TrainConfig,
-    compute_loss,
     parse_category_weights,
     sample_weights,
     spread,
     train,
+    training_loss,
 )
 from partmotion_core.checkpoint import load_checkpoint, save_checkpoint
 from partmotion_core.data.articulated import rotation_about
 from partmotion_core.data.dataset import DatasetSpec, generate
 from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.samples import SampleConfig
-from partmotion_core.metrics import chamfer, emd, emd_loss, huber, part_pose_error, sinkhorn_loss
+from partmotion_core.metrics import chamfer, emd, emd_loss, huber, part_pose_error
 from partmotion_core.model import (
     ModelConfig,
     PartMotionModel,
@@ -35,7 +35,6 @@ from partmotion_core.model import (
     local_rotation,
     nearest_displacements,
     query_grid,
-    rotation_from_6d,
     scatter_to_grid,
     screw_scale,
 )
@@ -68,10 +67,9 @@ def batch(b=2, n=128, j=3, seed=0):
 
 
 @pytest.mark.parametrize("use_grid", [True, False])
-@pytest.mark.parametrize("transform", ["rigid", "affine", "screw"])
-def test_shapes_and_rigidity(use_grid, transform):
+def test_shapes_and_rigidity(use_grid):
     torch.manual_seed(0)
-    model = PartMotionModel(replace(TINY, use_grid=use_grid, transform=transform))
+    model = PartMotionModel(replace(TINY, use_grid=use_grid))
     for p in model.decoder.net[-1].parameters():  # leave the identity start to see real transforms
         torch.nn.init.normal_(p, std=0.5)
     p1, ph1, p2, ph2, ph3, mask = batch()
@@ -80,12 +78,10 @@ def test_shapes_and_rigidity(use_grid, transform):
     enc = model.encode(p1, ph1, p2, ph2, mask)
     rot, t = model.transforms(enc, p1, ph3)
     assert rot.shape == (2, 128, 3, 3) and t.shape == (2, 128, 3)
-    if transform != "affine":
-        eye = torch.eye(3).expand_as(rot)
-        assert torch.allclose(rot @ rot.transpose(-1, -2), eye, atol=1e-5)
-        assert torch.allclose(torch.linalg.det(rot), torch.ones(2, 128), atol=1e-5)
-    else:
-        assert not torch.allclose(rot @ rot.transpose(-1, -2), torch.eye(3).expand_as(rot), atol=1e-3)
+    assert not torch.allclose(t, torch.zeros_like(t), atol=1e-3)  # a real motion, not the identity
+    eye = torch.eye(3).expand_as(rot)
+    assert torch.allclose(rot @ rot.transpose(-1, -2), eye, atol=1e-5)
+    assert torch.allclose(torch.linalg.det(rot), torch.ones(2, 128), atol=1e-5)
 
 
 def test_untrained_decoder_starts_at_identity():
@@ -108,12 +104,12 @@ def test_screw_decoder_is_the_closed_form_joint_motion():
     w, c, v = (0.0, 0.0, 1.0), (0.3, -0.2, 0.0), (0.0, 0.0, 0.0)
     dec = screw_decoder(w, c, v)
     feat = torch.randn(1, 10, 4)
-    rot, t = dec(feat, None, torch.tensor([[0.7]]))
+    rot, t = dec(feat, torch.tensor([[0.7]]))
     expect = torch.tensor(rotation_about(np.array(w), 0.7), dtype=torch.float32)
     assert torch.allclose(rot[0, 0], expect, atol=1e-6)
     c_t = torch.tensor(c)
     assert torch.allclose(rot[0, 0] @ c_t + t[0, 0], c_t, atol=1e-6)  # the pivot stays put
-    rot, t = screw_decoder((0, 0, 0), (0, 0, 0), (1.0, 2.0, 0))(feat, None, torch.tensor([[0.1]]))
+    rot, t = screw_decoder((0, 0, 0), (0, 0, 0), (1.0, 2.0, 0))(feat, torch.tensor([[0.1]]))
     assert torch.allclose(rot, torch.eye(3).expand_as(rot)) and torch.allclose(
         t[0, 0], torch.tensor([0.1, 0.2, 0.0])
     )
@@ -170,7 +166,9 @@ def test_moving_cues_match_a_closed_leaf_to_the_open_leaf():
     far = leaf[:, 0] > 0.2  # leaf points that moved well beyond the shelves' spacing
 
     def nearest_displacement(a, b, moving=False):  # frame a's side of the pair
-        return nearest_displacements(a, b, moving)[0]
+        if not moving:  # the plain nearest point, for comparison
+            return b[:, torch.cdist(a, b).argmin(dim=-1)[0]] - a
+        return nearest_displacements(a, b)[0]
 
     near = nearest_displacement(closed, opened)[0, :600]
     moving = nearest_displacement(closed, opened, moving=True)[0, :600]
@@ -195,28 +193,18 @@ def test_moving_cues_match_a_closed_leaf_to_the_open_leaf():
     )
 
 
-def test_old_checkpoints_keep_nearest_cues():
-    d = ModelConfig().to_dict()
-    del d["moving_cues"]
-    assert ModelConfig.from_dict(d).moving_cues is False and ModelConfig().moving_cues is True
-
-
-def test_screw_scale_is_the_pose_ratio_for_observed_screws():
-    p1, p2, p3 = (
-        torch.tensor([[0.2, 1.0, 0.0]]),
-        torch.tensor([[0.6, 1.0, 0.0]]),
-        torch.tensor([[1.0, 3.0, 9.0]]),
-    )
+def test_screw_scale_is_the_masked_pose_change():
+    p1, p3 = torch.tensor([[0.2, 1.0, 0.0]]), torch.tensor([[1.0, 3.0, 9.0]])
     mask = torch.tensor([[True, True, False]])
-    # joint 1 did not move
-    assert torch.allclose(screw_scale(p1, p2, p3, mask, True), torch.tensor([[2.0, 0.0, 0.0]]))
-    assert torch.allclose(screw_scale(p1, p2, p3, mask, False), torch.tensor([[0.8, 2.0, 0.0]]))
+    assert torch.allclose(screw_scale(p1, p3, mask), torch.tensor([[0.8, 2.0, 0.0]]))
 
 
 def test_predictor_scales_prismatic_joints_like_the_points(tmp_path):
-    model = PartMotionModel(replace(TINY, n_joints=1, use_grid=False, decoder_cues=False))
+    model = PartMotionModel(replace(TINY, n_joints=1, use_grid=False))
     # slide along x, 1 canonical unit per unit
-    model.decoder = screw_decoder((0, 0, 0), (0, 0, 0), (1.0, 0, 0), feat_dim=TINY.point_dim)
+    model.decoder = screw_decoder(
+        (0, 0, 0), (0, 0, 0), (1.0, 0, 0), feat_dim=model.decoder.net[0].in_features
+    )
     save_checkpoint(
         tmp_path / "s.pt",
         model,
@@ -233,13 +221,6 @@ def test_predictor_scales_prismatic_joints_like_the_points(tmp_path):
     moved = p.predict(state, 0.2)[0]
     # 0.2 m, whatever the scale
     np.testing.assert_allclose(moved - cloud, np.tile([0.2, 0, 0], (500, 1)), atol=1e-5)
-
-
-def test_rotation_from_6d_is_gram_schmidt():
-    x = torch.randn(100, 6)
-    r = rotation_from_6d(x)
-    assert torch.allclose(r[:, :, 0], torch.nn.functional.normalize(x[:, :3], dim=-1), atol=1e-6)
-    assert torch.allclose(torch.linalg.det(r), torch.ones(100), atol=1e-5)
 
 
 def test_grid_query_is_exact_on_linear_fields():
@@ -325,8 +306,6 @@ def test_emd_loss_uses_the_exact_matching():
     # the moving-part weight shifts the loss towards the weighted points' matched distances
     heavy = torch.tensor([[10.0, 1, 1, 1, 1, 1]])
     assert float(emd_loss(torch.tensor(a), torch.tensor(b), heavy, w)) != pytest.approx(float(got))
-    sk = sinkhorn_loss(torch.tensor(a), torch.tensor(b), w, eps=0.002, iters=500)
-    assert float(sk) == pytest.approx(brute_emd(a[0], b[0]), rel=0.1)
 
 
 @pytest.fixture(scope="module")
@@ -352,7 +331,7 @@ def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data):
     b = Batches(load_split(tiny_data, "train"), TINY.n_joints)
     gen = torch.Generator().manual_seed(0)
     fixed = b.get(torch.arange(4), TINY.points, gen)
-    tcfg = TrainConfig(emd_points=64)
+    tcfg = TrainConfig()
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
     for _ in range(40):
@@ -365,7 +344,7 @@ def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data):
             fixed["mask"],
             return_screw=True,
         )
-        loss = compute_loss(pred, fixed, tcfg, torch.Generator().manual_seed(1))
+        loss = training_loss(*pred, fixed, tcfg)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -373,15 +352,13 @@ def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data):
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:3])
 
 
-@pytest.mark.parametrize("observed", [True, False])
 @pytest.mark.parametrize(
     "categories,units",
     [(["laptop", "door"], "joint"), (["table", "refrigerator"], "joint"), (["table", "oven"], "fraction")],
 )
-def test_screw_targets_reproduce_the_true_motion(tmp_path, categories, units, observed):
+def test_screw_targets_reproduce_the_true_motion(tmp_path, categories, units):
     """The generator's screw for every point, applied by the decoder's own formula and scale, moves
-    I1 onto the true positions at φ3: data, targets and decoder agree (rates per unit of φ, or the
-    motion observed from φ1 to φ2)."""
+    I1 onto the true positions at φ3: data, targets and decoder agree."""
     from partmotion_core.apps.train import Batches, screw_targets
     from partmotion_core.data.dataset import load_split
     from partmotion_core.model import MotionDecoder, screw_scale
@@ -403,10 +380,8 @@ def test_screw_targets_reproduce_the_true_motion(tmp_path, categories, units, ob
         )
     b = Batches(data, 3)
     x = b.get(torch.arange(b.size), 256, torch.Generator().manual_seed(0))
-    target, _ = screw_targets(x, observed)
-    rot, t = MotionDecoder.apply_screw(
-        target, screw_scale(x["pose1"], x["pose2"], x["pose3"], x["mask"], observed)
-    )
+    target, _ = screw_targets(x)
+    rot, t = MotionDecoder.apply_screw(target, screw_scale(x["pose1"], x["pose3"], x["mask"]))
     moved = torch.einsum("bmij,bmj->bmi", rot, x["points1"]) + t
     assert torch.allclose(moved, x["target1"], atol=2e-5)
 
@@ -421,9 +396,7 @@ def test_train_on_two_datasets_together(tiny_data, tmp_path):
     )
     generate(tmp_path / "cab", spec, workers=1, progress=False)
     # only the second dataset's samples are drawn: they must be there, their one joint padded
-    tcfg = TrainConfig(
-        steps=2, batch_size=2, eval_samples=4, emd_points=64, category_weights="door=0,laptop=0"
-    )
+    tcfg = TrainConfig(steps=2, batch_size=2, eval_samples=4, category_weights="door=0,laptop=0")
     best = train([tiny_data, tmp_path / "cab"], tmp_path / "run", TINY, tcfg, progress=False)
     _, ckpt = load_checkpoint(best)
     assert ckpt["data"]["categories"] == ["cabinet", "door", "laptop"] and len(ckpt["data"]["specs"]) == 2
@@ -431,7 +404,7 @@ def test_train_on_two_datasets_together(tiny_data, tmp_path):
 
 
 def test_train_writes_logs_and_checkpoints_and_resumes(tiny_data, tmp_path):
-    tcfg = TrainConfig(steps=4, batch_size=2, eval_every=2, eval_samples=4, emd_points=64)
+    tcfg = TrainConfig(steps=4, batch_size=2, eval_every=2, eval_samples=4)
     best = train(tiny_data, tmp_path / "run", TINY, tcfg, progress=False)
     assert best.is_file()
     for name in ("last.pt", "log.csv", "log.json", "curves.png"):
@@ -473,13 +446,11 @@ def test_category_weights_parse_and_weigh_the_draws(tiny_data, tmp_path):
     assert load_checkpoint(best)[1]["train_config"]["category_weights"] == "door=0"
 
 
-def test_fine_tuning_keeps_the_architecture_and_takes_the_cue_matching(tiny_data, tmp_path):
-    tcfg = TrainConfig(steps=1, batch_size=2, eval_samples=4, emd_points=64)
-    first = train(tiny_data, tmp_path / "a", replace(TINY, moving_cues=False), tcfg, progress=False)
+def test_fine_tuning_keeps_the_checkpoint_architecture(tiny_data, tmp_path):
+    tcfg = TrainConfig(steps=1, batch_size=2, eval_samples=4)
+    first = train(tiny_data, tmp_path / "a", TINY, tcfg, progress=False)
     second = train(tiny_data, tmp_path / "b", replace(TINY, sa1_k=4), tcfg, init_from=first, progress=False)
-    cfg = load_checkpoint(second)[0].cfg
-    # the checkpoint's weights' shapes; matching has no weights
-    assert cfg.sa1_k == TINY.sa1_k and cfg.moving_cues
+    assert load_checkpoint(second)[0].cfg == TINY
 
 
 def test_validation_spreads_over_the_split():
@@ -487,21 +458,6 @@ def test_validation_spreads_over_the_split():
     assert spread(1280, 8).tolist() == [0, 183, 365, 548, 731, 914, 1096, 1279]
     assert spread(3, 8).tolist() == [0, 1, 2]
     assert spread(5, 1).tolist() == [0]
-
-
-def test_checkpoint_roundtrip_gives_the_same_outputs(tmp_path):
-    torch.manual_seed(0)
-    model = PartMotionModel(replace(TINY, transform="affine")).eval()
-    manifest = {"spec": {}, "categories": ["door"], "n_joints": 3}
-    save_checkpoint(tmp_path / "c.pt", model, TrainConfig(), manifest, 7, None, {}, 1.0)
-    loaded, ckpt = load_checkpoint(tmp_path / "c.pt")
-    assert ckpt["step"] == 7 and loaded.cfg == model.cfg
-    args = batch()
-    with torch.no_grad():
-        assert torch.equal(model(*args), loaded.eval()(*args))
-    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="not a readable PartMotion checkpoint"):
-        load_checkpoint(tmp_path / "junk.pt")
 
 
 def test_ddp_two_processes_agree(tiny_data, tmp_path):
@@ -526,8 +482,6 @@ def test_ddp_two_processes_agree(tiny_data, tmp_path):
         "3",
         "--eval-samples",
         "2",
-        "--emd-points",
-        "32",
         "--threads",
         "1",
     ]
@@ -584,20 +538,6 @@ def test_predictor_api_and_errors(tmp_path):
     for call, match in errors:
         with pytest.raises((ValueError, FileNotFoundError), match=match):
             call()
-    # A model whose screws are the observed motion cannot say where a joint that did not move goes.
-    observed = PartMotionModel(replace(TINY, observed_screw=True))
-    save_checkpoint(
-        tmp_path / "o.pt",
-        observed,
-        TrainConfig(),
-        {"spec": {}, "categories": [], "n_joints": 3},
-        1,
-        None,
-        {},
-        0.0,
-    )
-    with pytest.raises(ValueError, match="joint 1 did not move"):
-        Predictor.load(tmp_path / "o.pt").encode(c1, [0.1, 0.3], c2, [0.5, 0.3])
     assert p.predict(p.encode(c1, [0.1, 0.3], c2, [0.5, 0.3]), [[0.2, 0.9]]).shape == (1, 5000, 3)
 
 

@@ -1,7 +1,5 @@
 """Test-time refinement of the decoder against the pair's own second frame."""
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 import torch
@@ -11,7 +9,6 @@ from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.samples import SampleConfig, make_sample
 from partmotion_core.metrics import chamfer_loss
-from partmotion_core.model import ModelConfig, PartMotionModel
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +56,3 @@ def test_refinement_settings_are_checked():
         RefineConfig(steps=0)
     with pytest.raises(ValueError, match="lr > 0"):
         RefineConfig(lr=0.0)
-    rigid = PartMotionModel(replace(ModelConfig(), transform="rigid"))
-    with pytest.raises(ValueError, match="screw decoder"):
-        Predictor(rigid, refine=RefineConfig())

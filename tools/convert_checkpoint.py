@@ -1,71 +1,80 @@
-"""Carry a checkpoint into a newer architecture option, for fine-tuning with `--init-from`.
+"""Carry a checkpoint of an older format over to the one this version reads.
 
-  python tools/convert_checkpoint.py OLD.pt NEW.pt \
-      [--signed-cues] [--rotation-cues] [--decoder-cues] [--observed-screw]
+  python tools/convert_checkpoint.py OLD.pt NEW.pt
 
---signed-cues, --rotation-cues: the new input columns of the first set-abstraction layer start at
-  zero, so the widened model computes exactly what the old one did until fine-tuning teaches it to
-  use them. (Signed cues go in before rotation cues: add both at once to a model with neither.)
---decoder-cues: likewise for the decoder's first layer, which gains I1's cues and position.
---observed-screw: the same weights, with the screw decoder's outputs read as the motion from φ1
-  to φ2 (ModelConfig.observed_screw); fine-tuning re-learns their scale.
-This is how the shipped checkpoint was carried from one option to the next (TRAINING_CARD.md).
+1 -> 2: ModelConfig lost the options no shipped model used (transform, motion_cues, signed_cues,
+  rotation_cues, decoder_cues, moving_cues, observed_screw), so a format-1 checkpoint converts
+  only if it had the values that are now the model (the screw decoder, every cue on, screws as
+  rates); the feature propagation's fp2/fp1 are named to_level1/to_points; the training config
+  loses loss and emd_points (one training loss is left: EPE + screw). The weights are unchanged,
+  so the converted model computes exactly what the old one did.
 """
 
 import argparse
-from dataclasses import replace
+import sys
 
 import torch
 
-from partmotion_core.apps.train import TrainConfig
-from partmotion_core.checkpoint import load_checkpoint, save_checkpoint
-from partmotion_core.model import PartMotionModel
+from partmotion_core.checkpoint import FORMAT, read_checkpoint
+from partmotion_core.model import ModelConfig, PartMotionModel
+
+# format 1's options and the only values format 2 can hold
+FORMAT_1_FIXED = {
+    "transform": "screw",
+    "motion_cues": True,
+    "signed_cues": True,
+    "rotation_cues": True,
+    "decoder_cues": True,
+    "moving_cues": True,
+    "observed_screw": False,
+}
+FORMAT_1_RENAMED = {"propagate.fp2.": "propagate.to_level1.", "propagate.fp1.": "propagate.to_points."}
 
 
-def main() -> None:
+def from_format_1(ckpt: dict) -> dict:
+    """Format 1 contents as format 2; ValueError naming the option a model of format 2 cannot hold."""
+    config = dict(ckpt["model_config"])
+    for option, value in FORMAT_1_FIXED.items():
+        # absent: a checkpoint from before the option, which meant it off
+        got = config.pop(option, False if option != "transform" else "screw")
+        if got != value:
+            raise ValueError(f"its model has {option}={got!r}; this version's model is {option}={value!r}")
+    state = {}
+    for key, weight in ckpt["model"].items():
+        for old, new in FORMAT_1_RENAMED.items():
+            key = key.replace(old, new)
+        state[key] = weight
+    train = {k: v for k, v in ckpt["train_config"].items() if k not in ("loss", "emd_points")}
+    # the model must take the weights as they are
+    PartMotionModel(ModelConfig.from_dict(config)).load_state_dict(state)
+    return {
+        **ckpt,
+        "format": FORMAT,
+        "model_config": config,
+        "train_config": train,
+        "model": state,
+        "converted_from": ckpt["format"],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("old")
     p.add_argument("new")
-    p.add_argument("--signed-cues", action="store_true")
-    p.add_argument("--rotation-cues", action="store_true")
-    p.add_argument("--decoder-cues", action="store_true")
-    p.add_argument("--observed-screw", action="store_true")
-    args = p.parse_args()
-    old, ckpt = load_checkpoint(args.old)
-    options = ("signed_cues", "rotation_cues", "decoder_cues", "observed_screw")
-    for option in options:
-        if getattr(args, option) and getattr(old.cfg, option):
-            raise SystemExit(f"{args.old} already has {option}")
-    # New columns are appended at the end of a layer's input, so they must be the last columns of
-    # the new layout: signed cues come before rotation cues, and the decoder's cue block before its
-    # position columns.
-    if args.signed_cues and old.cfg.rotation_cues:
-        raise SystemExit("signed cues go in before rotation cues; this checkpoint has rotation cues already")
-    if (args.signed_cues or args.rotation_cues) and old.cfg.decoder_cues:
-        raise SystemExit("cues go in before decoder cues; this checkpoint's decoder reads its cues already")
-    cfg = replace(old.cfg, **{o: getattr(old.cfg, o) or getattr(args, o) for o in options})
-    new = PartMotionModel(cfg)
-    state = old.state_dict()
-    for key, value in new.state_dict().items():
-        if state[key].shape != value.shape:
-            # a first layer (set abstraction 1, the decoder): more input columns
-            widened = torch.zeros_like(value)
-            widened[:, : state[key].shape[1]] = state[key]
-            state[key] = widened
-    new.load_state_dict(state)
-    manifest = {k: ckpt["data"][k] for k in ("spec", "categories", "n_joints")}
-    save_checkpoint(
-        args.new,
-        new,
-        TrainConfig(**ckpt["train_config"]),
-        manifest,
-        ckpt["step"],
-        None,
-        ckpt["metrics"],
-        ckpt["wall_s"],
-    )
-    print(f"wrote {args.new}")
+    args = p.parse_args(argv)
+    try:
+        ckpt = read_checkpoint(args.old)
+        if ckpt["format"] == FORMAT:
+            raise ValueError(f"it is {FORMAT} already")
+        if ckpt["format"] != "partmotion-checkpoint-1":
+            raise ValueError(f"its format {ckpt['format']} is not one this tool knows")
+        torch.save(from_format_1(ckpt), args.new)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"convert_checkpoint: cannot convert {args.old}: {e}", file=sys.stderr)
+        return 1
+    print(f"wrote {args.new} ({FORMAT})")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

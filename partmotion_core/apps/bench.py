@@ -185,7 +185,7 @@ def bench_methods(repeats: int = 9) -> None:
 
 
 def bench_training(steps: int = 6, batch_size: int = 16) -> None:
-    from partmotion_core.apps.train import MODEL_INPUTS, TrainConfig, compute_loss
+    from partmotion_core.apps.train import MODEL_INPUTS, TrainConfig, training_loss
     from partmotion_core.model import PRESETS, PartMotionModel
 
     rows = []
@@ -193,15 +193,12 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
         cfg = replace(PRESETS["default"], use_grid=use_grid)
         model = PartMotionModel(cfg)
         opt = torch.optim.AdamW(model.parameters(), 1e-3)
-        gen = torch.Generator().manual_seed(0)
         n = cfg.points
         batch = {
             "points1": torch.rand(batch_size, n, 3) - 0.5,
             "points2": torch.rand(batch_size, n, 3) - 0.5,
-            "points3": torch.rand(batch_size, n, 3) - 0.5,
             "target1": torch.rand(batch_size, n, 3) - 0.5,
             "labels1": torch.randint(-1, 1, (batch_size, n)),
-            "labels3": torch.randint(-1, 1, (batch_size, n)),
             "pose1": torch.rand(batch_size, 3),
             "pose2": torch.rand(batch_size, 3),
             "pose3": torch.rand(batch_size, 3),
@@ -214,8 +211,8 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
         times = []
         for _ in range(steps):
             t = time.perf_counter()
-            pred = model(*(batch[k] for k in MODEL_INPUTS), return_screw=True)
-            loss = compute_loss(pred, batch, TrainConfig(), gen)
+            pred, screw = model(*(batch[k] for k in MODEL_INPUTS), return_screw=True)
+            loss = training_loss(pred, screw, batch, TrainConfig())
             opt.zero_grad()
             loss.backward()
             opt.step()

@@ -68,20 +68,26 @@ def identity_method(data, i) -> tuple[np.ndarray, None]:
     return data["points1"][i], None
 
 
+def encode_sample(predictor, data: dict[str, np.ndarray], i: int):
+    """Any method of load_predictor's encode of sample i's two frames (its joints, seed i)."""
+    j = int(data["joint_mask"][i].sum())
+    return predictor.encode(
+        data["points1"][i],
+        data["pose1"][i][:j],
+        data["points2"][i],
+        data["pose2"][i][:j],
+        prismatic=data["joint_type"][i][:j] == 1,
+        seed=i,
+    )
+
+
 def predictor_method(predictor) -> Method:
     """Any method of load_predictor on the sample's two frames, through its encode/predict calls."""
 
     def predict(data, i):
-        j = int(data["joint_mask"][i].sum())
-        state = predictor.encode(
-            data["points1"][i],
-            data["pose1"][i][:j],
-            data["points2"][i],
-            data["pose2"][i][:j],
-            prismatic=data["joint_type"][i][:j] == 1,
-            seed=i,
-        )
-        return predictor.predict(state, data["pose3"][i][None, :j])[0], predictor.articulation(state)
+        state = encode_sample(predictor, data, i)
+        pose3 = data["pose3"][i][None, : state.n_joints]
+        return predictor.predict(state, pose3)[0], predictor.articulation(state)
 
     return predict
 

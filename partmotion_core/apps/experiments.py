@@ -50,7 +50,7 @@ DESCRIPTIONS = {
 FEW_SHOT = (("oven", "refrigerator"), ("refrigerator", "oven"), ("door", "laptop"))
 RANGE_CATEGORIES = ("refrigerator", "oven", "door", "table")
 MULTI_PART = ("refrigerator", "table")
-SHIPPED = Path(__file__).resolve().parent / "checkpoints"
+SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints"  # partmotion_core/checkpoints
 
 
 @dataclass(frozen=True)
@@ -415,14 +415,17 @@ def make_figures(out: Path, models: dict, conditions) -> list[Path]:
         paths.append(prediction_sheet(data, preds, out / f"before_after_{c}.png", rows))
     if "clean" in loaded:
         data, model = loaded["clean"]
+        predictor = Predictor(model)
         for category in ("door", "laptop"):
             idx = np.flatnonzero(data["category"] == category)
             if len(idx):
                 paths.append(
-                    motion_field_figure(model, data, int(idx[0]), out / f"motion_field_{category}.png")
+                    motion_field_figure(predictor, data, int(idx[0]), out / f"motion_field_{category}.png")
                 )
         strips = load_split(out / "data" / "clean" / "extrapolate", "test")
-        paths.append(pose_strip_figure(model, strips, first_per_category(strips), out / "pose_strips.png"))
+        paths.append(
+            pose_strip_figure(predictor, strips, first_per_category(strips), out / "pose_strips.png")
+        )
     return paths
 
 

@@ -13,46 +13,23 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
 
+from partmotion_core.apps.evaluate import encode_sample  # noqa: E402
 from partmotion_core.data.render import _axes, _save, draw_cloud, part_colours  # noqa: E402
-from partmotion_core.model import PartMotionModel  # noqa: E402
+from partmotion_core.predictor import PairState, Predictor  # noqa: E402
 
 
-def _padded(model: PartMotionModel, x: np.ndarray, fill=0.0) -> torch.Tensor:
-    out = np.full(model.cfg.n_joints, fill, dtype=np.asarray(x).dtype)
-    out[: len(x)] = x
-    return torch.as_tensor(out).unsqueeze(0)
+def _displacement(predictor: Predictor, state: PairState, xyz: np.ndarray, pose3: np.ndarray) -> np.ndarray:
+    """Where the decoded motion takes each of the points xyz at pose3, less where they are."""
+    return predictor.predict(state, pose3[None], points=xyz)[0] - xyz
 
 
-@torch.no_grad()
-def _encode(model: PartMotionModel, data: dict, i: int):
-    n = model.cfg.points
-    rng = np.random.default_rng(i)
-    pick = lambda x: torch.as_tensor(x[rng.permutation(len(x))[:n]]).unsqueeze(0)  # noqa: E731
-    j = int(data["joint_mask"][i].sum())
-    mask = _padded(model, np.ones(j, bool), False)
-    return model.encode(
-        pick(data["points1"][i]),
-        _padded(model, data["pose1"][i][:j]),
-        pick(data["points2"][i]),
-        _padded(model, data["pose2"][i][:j]),
-        mask,
-    ), j
-
-
-@torch.no_grad()
-def _displacement(model: PartMotionModel, enc, xyz: np.ndarray, pose3: np.ndarray) -> np.ndarray:
-    x = torch.as_tensor(xyz, dtype=torch.float32).unsqueeze(0)
-    return (model.decode(enc, x, _padded(model, pose3.astype(np.float32)))[0] - x[0]).numpy()
-
-
-def motion_field_figure(model: PartMotionModel, data: dict, i: int, out: str | Path) -> Path:
+def motion_field_figure(predictor: Predictor, data: dict, i: int, out: str | Path) -> Path:
     """Arrows of the decoded motion from φ1 to φ2 of sample i: on lattice points near the object
     (3D), and on the plane across the first joint's axis through the object's centre (2D)."""
-    enc, j = _encode(model, data, i)
+    state = encode_sample(predictor, data, i)
     p1, labels = data["points1"][i], data["labels1"][i]
-    pose3 = data["pose2"][i][:j]
+    pose3 = data["pose2"][i][: state.n_joints]
     axis = data["joint_axis"][i][0] / np.linalg.norm(data["joint_axis"][i][0])
     hinge = data["joint_point"][i][0]
 
@@ -63,7 +40,7 @@ def motion_field_figure(model: PartMotionModel, data: dict, i: int, out: str | P
     lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
     near = np.min(np.linalg.norm(lattice[:, None] - p1[None, ::8], axis=-1), axis=1) < 0.12
     lattice = lattice[near]
-    d = _displacement(model, enc, lattice, pose3)
+    d = _displacement(predictor, state, lattice, pose3)
     step = max(1, len(p1) // 1200)
     ax.scatter(*p1[::step].T, c=part_colours(labels[::step]), s=1, alpha=0.35, depthshade=False)
     ax.quiver(
@@ -84,7 +61,7 @@ def motion_field_figure(model: PartMotionModel, data: dict, i: int, out: str | P
     s = np.linspace(-0.5, 0.5, 21)  # inside the grid (its extent is 0.6)
     a, b = np.meshgrid(s, s, indexing="ij")
     plane = centre + a.reshape(-1, 1) * u + b.reshape(-1, 1) * v
-    d = _displacement(model, enc, plane, pose3)
+    d = _displacement(predictor, state, plane, pose3)
     ax2 = fig.add_subplot(1, 2, 2)
     slab = np.abs((p1 - centre) @ axis) < 0.05
     ax2.scatter((p1[slab] - centre) @ u, (p1[slab] - centre) @ v, c=part_colours(labels[slab]), s=2)
@@ -109,14 +86,15 @@ def motion_field_figure(model: PartMotionModel, data: dict, i: int, out: str | P
 
 
 def pose_strip_figure(
-    model: PartMotionModel, data: dict, indices: list[int], out: str | Path, steps: int = 6
+    predictor: Predictor, data: dict, indices: list[int], out: str | Path, steps: int = 6
 ) -> Path:
     """Per sample: I1, I2, then the prediction at `steps` poses across the first joint's range,
     each marked interpolation (between φ1 and φ2) or extrapolation."""
     cols = 2 + steps
     fig = plt.figure(figsize=(1.9 * cols, 2.1 * len(indices)))
     for r, i in enumerate(indices):
-        enc, j = _encode(model, data, i)
+        state = encode_sample(predictor, data, i)
+        j = state.n_joints
         p1, p2 = data["pose1"][i][:j], data["pose2"][i][:j]
         lo, hi = data["joint_limits"][i][0]
         draw_cloud(
@@ -136,7 +114,7 @@ def pose_strip_figure(
             pose3[0] = q
             if j > 1:  # other joints move in proportion, as between the two frames
                 pose3[1:] = p1[1:] + (q - p1[0]) / (p2[0] - p1[0]) * (p2[1:] - p1[1:])
-            moved = data["points1"][i] + _displacement(model, enc, data["points1"][i], pose3)
+            moved = data["points1"][i] + _displacement(predictor, state, data["points1"][i], pose3)
             inside = min(p1[0], p2[0]) <= q <= max(p1[0], p2[0])
             draw_cloud(
                 _axes(fig, len(indices), cols, r * cols + 2 + c),

@@ -28,11 +28,8 @@ from tqdm import tqdm
 
 from partmotion_core.checkpoint import load_checkpoint, save_checkpoint
 from partmotion_core.data.dataset import load_splits, pad_joints, read_manifests
-from partmotion_core.metrics import emd_loss, epe_loss, sinkhorn_loss
+from partmotion_core.metrics import emd_loss, epe_loss
 from partmotion_core.model import PRESETS, ModelConfig, PartMotionModel
-
-LOSSES = ("emd", "epe", "emd+epe", "epe+screw", "sinkhorn")
-
 
 # a batch's tensors that PartMotionModel.forward takes, in its order
 MODEL_INPUTS = ("points1", "pose1", "points2", "pose2", "pose3", "mask")
@@ -44,11 +41,7 @@ class TrainConfig:
     batch_size: int = 16
     lr: float = 1e-3
     weight_decay: float = 1e-5
-    # "emd": the paper's loss alone; "epe" uses the generator's point correspondences; "+screw" also
-    # regresses the screw decoder's outputs onto the generator's joint axes (see screw_targets)
-    loss: str = "epe+screw"
-    moving_weight: float = 3.0  # extra weight of moving-part points in the loss
-    emd_points: int = 512  # points per cloud in the exact matching (a random subset each step)
+    moving_weight: float = 3.0  # extra weight of moving-part points in the loss (see training_loss)
     eval_every: int = 250
     eval_samples: int = 128
     seed: int = 0
@@ -57,8 +50,6 @@ class TrainConfig:
     category_weights: str = ""
 
     def __post_init__(self):
-        if self.loss not in LOSSES:
-            raise ValueError(f"loss must be one of {LOSSES}, got '{self.loss}'")
         parse_category_weights(self.category_weights)
 
 
@@ -103,7 +94,7 @@ class Batches:
         data = pad_joints(data, n_joints)
         self.t = {
             k: torch.from_numpy(np.ascontiguousarray(data[k]))
-            for k in ("points1", "points2", "points3", "target1", "labels1", "labels3")
+            for k in ("points1", "points2", "points3", "target1", "labels1")
         }
         for k in ("pose1", "pose2", "pose3", "joint_axis", "joint_point", "joint_rate"):
             self.t[k] = torch.from_numpy(data[k].astype(np.float32))
@@ -128,7 +119,6 @@ class Batches:
             "labels1": pick(self.t["labels1"], s1).long(),
             "points2": pick(self.t["points2"], s2),
             "points3": pick(self.t["points3"], s3),
-            "labels3": pick(self.t["labels3"], s3).long(),
             "pose1": self.t["pose1"][idx],
             "pose2": self.t["pose2"][idx],
             "pose3": self.t["pose3"][idx],
@@ -140,14 +130,13 @@ class Batches:
         }
 
 
-def screw_targets(batch: dict, observed: bool) -> tuple[torch.Tensor, torch.Tensor]:
+def screw_targets(batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
     """Per point and joint, the screw the generator knows: (target (B, N, J, 9), weight (B, N, J, 9)).
 
     A point moved by revolute joint j has w_j = axis, c_j = its foot on the axis, v_j = 0; by
     prismatic joint j, w_j = 0, v_j = axis (c free); for every other joint w = v = 0 (c free).
     Rates are per unit of φ: times joint_rate, the joint motion one unit of φ makes (1 for φ in
-    radians and canonical lengths, the joint's range for φ as a fraction of it). With `observed`
-    (ModelConfig.observed_screw) they are the motion from φ1 to φ2: the rates times Δφ12."""
+    radians and canonical lengths, the joint's range for φ as a fraction of it)."""
     x, labels = batch["points1"], batch["labels1"]
     axis, point, jtype = batch["joint_axis"], batch["joint_point"], batch["joint_type"]
     b, n = labels.shape
@@ -158,10 +147,7 @@ def screw_targets(batch: dict, observed: bool) -> tuple[torch.Tensor, torch.Tens
     a = axis.unsqueeze(1).expand(b, n, j, 3)
     rel = x.unsqueeze(2) - point.unsqueeze(1)
     foot = point.unsqueeze(1) + (rel * a).sum(-1, keepdim=True) * a
-    rate = batch["joint_rate"]
-    if observed:
-        rate = rate * (batch["pose2"] - batch["pose1"])
-    rate = a * rate.view(b, 1, j, 1)
+    rate = a * batch["joint_rate"].view(b, 1, j, 1)
     target = torch.cat(
         [rate * revolute.unsqueeze(-1), foot * revolute.unsqueeze(-1), rate * prismatic.unsqueeze(-1)], -1
     )
@@ -170,30 +156,15 @@ def screw_targets(batch: dict, observed: bool) -> tuple[torch.Tensor, torch.Tens
     return target, weight
 
 
-def compute_loss(
-    pred, batch: dict, tcfg: TrainConfig, gen: torch.Generator, observed_screw: bool = False
-) -> torch.Tensor:
-    """The training loss; `pred` is Î3, or (Î3, screw outputs) for the "+screw" losses."""
-    if tcfg.loss == "epe+screw":
-        pred, screw = pred
-        target, weight = screw_targets(batch, observed_screw)
-        w1 = 1.0 + (tcfg.moving_weight - 1.0) * (batch["labels1"] >= 0).float()
-        per_point = (weight * (screw - target) ** 2).sum((-1, -2))
-        return epe_loss(pred, batch["target1"], w1) + (w1 * per_point).sum() / w1.sum()
+def training_loss(pred: torch.Tensor, screw: torch.Tensor, batch: dict, tcfg: TrainConfig) -> torch.Tensor:
+    """End-point error of Î3 against the generator's correspondences plus the screws' squared error
+    against its joints (screw_targets), moving points weighted moving_weight. The paper trains with
+    EMD alone; with correspondences known, the EPE and the screw targets are a shorter path within
+    the CPU budget (the model's departures are listed in partmotion_core.model)."""
+    target, weight = screw_targets(batch)
     w1 = 1.0 + (tcfg.moving_weight - 1.0) * (batch["labels1"] >= 0).float()
-    w3 = 1.0 + (tcfg.moving_weight - 1.0) * (batch["labels3"] >= 0).float()
-    loss = pred.new_zeros(())
-    if tcfg.loss in ("emd", "emd+epe", "sinkhorn"):
-        m = min(tcfg.emd_points, pred.shape[1], batch["points3"].shape[1])
-        sel = torch.randperm(pred.shape[1], generator=gen)[:m]
-        sel3 = torch.randperm(batch["points3"].shape[1], generator=gen)[:m]
-        if tcfg.loss == "sinkhorn":
-            loss = loss + sinkhorn_loss(pred[:, sel], batch["points3"][:, sel3], w1[:, sel])
-        else:
-            loss = loss + emd_loss(pred[:, sel], batch["points3"][:, sel3], w1[:, sel], w3[:, sel3])
-    if tcfg.loss in ("epe", "emd+epe"):
-        loss = loss + epe_loss(pred, batch["target1"], w1)
-    return loss
+    per_point = (weight * (screw - target) ** 2).sum((-1, -2))
+    return epe_loss(pred, batch["target1"], w1) + (w1 * per_point).sum() / w1.sum()
 
 
 def spread(size: int, n: int) -> torch.Tensor:
@@ -299,8 +270,8 @@ def train(
     torch.manual_seed(tcfg.seed)
     init = load_checkpoint(init_from, device)[0] if init_from is not None else None
     if init is not None:
-        # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule;
-        mcfg = replace(init.cfg, moving_cues=mcfg.moving_cues)  # how cues are matched has no weights: mcfg's
+        # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule
+        mcfg = init.cfg
         if manifest["n_joints"] > mcfg.n_joints:
             raise ValueError(
                 f"the dataset has objects with {manifest['n_joints']} joints; {init_from} takes "
@@ -347,8 +318,8 @@ def train(
         else:
             idx = torch.multinomial(draw, tcfg.batch_size, replacement=True, generator=gen)
         batch = {k: v.to(device) for k, v in train_b.get(idx, mcfg.points, gen).items()}
-        pred = net(*(batch[k] for k in MODEL_INPUTS), return_screw=tcfg.loss.endswith("+screw"))
-        loss = compute_loss(pred, batch, tcfg, gen, mcfg.observed_screw)
+        pred, screw = net(*(batch[k] for k in MODEL_INPUTS), return_screw=True)
+        loss = training_loss(pred, screw, batch, tcfg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -414,16 +385,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--preset", choices=sorted(PRESETS), default="default")
     p.add_argument("--no-grid", action="store_true", help="the w/o-NIR ablation: decode per-point features")
-    p.add_argument("--transform", choices=["rigid", "affine"], default=None)
-    p.add_argument(
-        "--no-signed-cues", action="store_true", help="motion cues without the sign of Δφ12 (for ablations)"
-    )
-    p.add_argument(
-        "--nearest-cues",
-        action="store_true",
-        help="match every point to its nearest point of the other frame (for ablations; see "
-        "nearest_displacements)",
-    )
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument(
         "--init-from", type=Path, default=None, help="start from this checkpoint's weights (fine-tuning)"
@@ -433,8 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     defaults = TrainConfig()
     for name in asdict(defaults):
         value = getattr(defaults, name)
-        kw = {"choices": LOSSES} if name == "loss" else {}
-        p.add_argument(f"--{name.replace('_', '-')}", type=type(value), default=value, **kw)
+        p.add_argument(f"--{name.replace('_', '-')}", type=type(value), default=value)
     args = p.parse_args(argv)
     try:
         if args.threads:
@@ -445,9 +405,6 @@ def main(argv: list[str] | None = None) -> int:
             mcfg,
             n_joints=max(mcfg.n_joints, manifest["n_joints"]),
             use_grid=not args.no_grid,
-            transform=args.transform or mcfg.transform,
-            signed_cues=mcfg.signed_cues and not args.no_signed_cues,
-            moving_cues=mcfg.moving_cues and not args.nearest_cues,
         )
         tcfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
         best = train(

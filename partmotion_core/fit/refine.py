@@ -37,12 +37,6 @@ class RefineConfig:
             raise ValueError(f"refinement needs lr > 0 and anchor ≥ 0, got {self.lr} and {self.anchor}")
 
 
-def check_refinable(model: PartMotionModel) -> None:
-    """ValueError unless the model's decoder is the screw decoder (its outputs are what is anchored)."""
-    if model.decoder.kind != "screw":
-        raise ValueError("refinement needs a checkpoint with the screw decoder")
-
-
 def refine_decoder(
     model: PartMotionModel,
     enc: Encoding,
@@ -55,7 +49,6 @@ def refine_decoder(
     """A copy of model's decoder fitted so that T(φ2) moves points1 onto points2.
 
     features (1, M, C): decoder inputs at points1 (1, M, 3); points2 (1, K, 3); both canonical."""
-    check_refinable(model)
     rng = np.random.default_rng(seed)
     take1 = torch.as_tensor(rng.permutation(points1.shape[1])[: cfg.points], device=points1.device)
     take2 = torch.as_tensor(rng.permutation(points2.shape[1])[: cfg.points], device=points2.device)
