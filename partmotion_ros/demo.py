@@ -11,11 +11,9 @@ the joints' errors.
 from __future__ import annotations
 
 import argparse
-import os
-import signal
-import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +27,7 @@ from sensor_msgs.msg import JointState, PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from partmotion.srv import GetArticulation, PredictCloud
+from partmotion_core.data.articulated import ArticulatedObject
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.render import articulation_sheet, prediction_sheet
@@ -36,7 +35,7 @@ from partmotion_core.fit.articulation import PRISMATIC
 from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
 from partmotion_core.predictor import DEFAULT_METHOD, METHODS
 from partmotion_ros.articulation_msgs import SWEEP_STEPS, far_corner
-from partmotion_ros.harness import INSTALLED_NODE
+from partmotion_ros.harness import INSTALLED_NODE, installed_node
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
 
 
@@ -49,13 +48,144 @@ def spin_until(executor, predicate, timeout: float) -> bool:
     return False
 
 
+@dataclass
+class Scene:
+    """One procedural object seen at two poses, the poses asked about, and the truth there."""
+
+    obj: ArticulatedObject
+    placement: np.ndarray  # object to sensor
+    poses: list[np.ndarray]  # the two frames' joint positions
+    frames: list  # their Observations
+    queries: list[np.ndarray]
+    truths: list[np.ndarray]  # where the first frame's points go at each query
+    samples: list[np.ndarray]  # a fresh observation at each query (the EMD's reference)
+
+    @property
+    def names(self) -> list[str]:
+        return [j.name for j in self.obj.movable_joints]
+
+
+def make_scene(category: str, seed: int) -> Scene:
+    obj = make_object(category, seed)
+    lo, hi = obj.limits[:, 0], obj.limits[:, 1]
+    poses = [lo + 0.15 * (hi - lo), lo + 0.6 * (hi - lo)]
+    queries = [lo + f * (hi - lo) for f in (0.0, 0.35, 0.8, 1.0)]
+    rng = np.random.default_rng(seed)
+    placement = random_placement(rng)
+    cfg = ObservationConfig(points=2048)
+    frames = [observe(obj, q, placement, cfg, rng) for q in poses]
+    truths = [moved_positions(obj, frames[0], poses[0], q, placement) for q in queries]
+    samples = [observe(obj, q, placement, cfg, rng).points for q in queries]
+    return Scene(obj, placement, poses, frames, queries, truths, samples)
+
+
+def ask_node(executable: Path, method: str, scene: Scene):
+    """Start the node, send it the two frames, ask ~/predict for the queries and ~/articulation:
+    (the predicted clouds, the GetArticulation response, the last MarkerArray). RuntimeError with
+    one sentence when a step does not happen."""
+    with installed_node("partmotion_node", {"method": method}, executable=executable):
+        rclpy.init()
+        node = Node("partmotion_demo")
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        status = {}
+        node.create_subscription(
+            DiagnosticArray,
+            "/partmotion_node/status",
+            lambda m: status.update({v.key: v.value for v in m.status[0].values}),
+            10,
+        )
+        cloud_pub = node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
+        joint_pub = node.create_publisher(JointState, "joint_states", 10)
+        client = node.create_client(PredictCloud, "/partmotion_node/predict")
+        joints_client = node.create_client(GetArticulation, "/partmotion_node/articulation")
+        markers: list[MarkerArray] = []
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
+        node.create_subscription(
+            MarkerArray, "/partmotion_node/articulation_markers", markers.append, latched
+        )
+        try:
+            if not client.wait_for_service(timeout_sec=60):
+                raise RuntimeError("partmotion_node did not come up")
+            spin_until(executor, lambda: cloud_pub.get_subscription_count() > 0, 20)
+            for frame, q in zip(scene.frames, scene.poses):
+                stamp = node.get_clock().now().to_msg()
+                js = JointState(name=scene.names, position=[float(v) for v in q])
+                js.header.stamp = stamp
+                joint_pub.publish(js)
+                spin_until(executor, lambda: False, 0.1)
+                cloud_pub.publish(create_cloud(frame.points.astype(np.float32), "camera", stamp))
+                spin_until(executor, lambda: False, 0.2)
+            if not spin_until(executor, lambda: status.get("pair ready") == "True", 60):
+                raise RuntimeError(f"no frame pair became ready (status: {status})")
+            future = client.call_async(
+                PredictCloud.Request(
+                    joint_names=scene.names, positions=np.concatenate(scene.queries).tolist()
+                )
+            )
+            if not spin_until(executor, future.done, 60):
+                raise RuntimeError("~/predict did not answer")
+            response = future.result()
+            if not response.success:
+                raise RuntimeError(f"~/predict failed: {response.message}")
+            future = joints_client.call_async(GetArticulation.Request())
+            if not spin_until(executor, future.done, 60) or not spin_until(
+                executor, lambda: bool(markers), 10
+            ):
+                raise RuntimeError("~/articulation or its markers did not come")
+            joints = future.result()
+            if not joints.success:
+                raise RuntimeError(f"~/articulation failed: {joints.message}")
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
+    return [read_xyz(c).points.astype(np.float64) for c in response.clouds], joints, markers[-1]
+
+
+def report_predictions(scene: Scene, preds: list[np.ndarray], who: str, out: Path) -> None:
+    """Print each query's errors beside the identity's, write the clouds (.ply) and demo.png."""
+    frames, obj = scene.frames, scene.obj
+    scale = float(np.ptp(np.concatenate([f.points for f in frames]), axis=0).max())
+    moving = obj.link_mover[frames[0].draw.link] >= 0
+    print(
+        f"{obj.name}: frames at {[float(q[0]) for q in scene.poses]} {scene.names}; errors ×100 of the "
+        f"object's extent ({scale:.2f} m)\n"
+    )
+    print(f"| φ3 | EPE moving ({who}) | EPE moving (identity) | EMD ({who}) | EMD (identity) | EMD floor |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for q, pred, truth, sample in zip(scene.queries, preds, scene.truths, scene.samples):
+        e = lambda a: np.linalg.norm(a - truth, axis=1)[moving].mean() / scale * 100  # noqa: E731
+        m = lambda a: emd(a, sample) / scale * 100  # noqa: E731
+        print(
+            f"| {float(q[0]):.2f} | {e(pred):.2f} | {e(frames[0].points):.2f} | {m(pred):.2f} | "
+            f"{m(frames[0].points):.2f} | {m(truth):.2f} |"
+        )
+        trimesh.PointCloud(pred).export(out / f"predicted_{float(q[0]):.2f}.ply")
+    both = np.concatenate([f.points for f in frames])
+    c = (both.min(0) + both.max(0)) / 2
+    canon = lambda x: (x - c) / scale  # noqa: E731
+    q_n = len(scene.queries)
+    rows = {
+        "points1": np.repeat(canon(frames[0].points)[None], q_n, 0),
+        "points2": np.repeat(canon(frames[1].points)[None], q_n, 0),
+        "labels1": np.repeat(np.where(moving, 0, -1)[None], q_n, 0),
+        "labels2": np.repeat(np.where(obj.link_mover[frames[1].draw.link] >= 0, 0, -1)[None], q_n, 0),
+        "pose1": np.repeat([scene.poses[0]], q_n, 0),
+        "pose2": np.repeat([scene.poses[1]], q_n, 0),
+        "pose3": np.array(scene.queries),
+        "joint_mask": np.ones((q_n, len(scene.names)), bool),
+        "object_id": np.array([obj.name] * q_n),
+        "target1": np.stack([canon(t) for t in scene.truths]),
+    }
+    prediction_sheet(rows, {who: np.stack([canon(x) for x in preds])}, out / "demo.png", list(range(q_n)))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-demo", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("out/demo"))
-    p.add_argument(
-        "--node",
-        default=str(INSTALLED_NODE),
-    )
+    p.add_argument("--node", type=Path, default=INSTALLED_NODE, help="the node's executable")
     p.add_argument(
         "--category",
         default="laptop",
@@ -64,136 +194,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help="the node's method")
     args = p.parse_args(argv)
-    if not Path(args.node).is_file():
+    if not args.node.is_file():
         print(f"partmotion-demo: error: {args.node} not found; run `make setup` first", file=sys.stderr)
         return 1
     args.out.mkdir(parents=True, exist_ok=True)
-
-    obj = make_object(args.category, args.seed)
-    lo, hi = obj.limits[:, 0], obj.limits[:, 1]
-    poses = [lo + 0.15 * (hi - lo), lo + 0.6 * (hi - lo)]
-    queries = [lo + f * (hi - lo) for f in (0.0, 0.35, 0.8, 1.0)]
-    rng = np.random.default_rng(args.seed)
-    placement = random_placement(rng)
-    cfg = ObservationConfig(points=2048)
-    frames = [observe(obj, q, placement, cfg, rng) for q in poses]
-    truths = [moved_positions(obj, frames[0], poses[0], q, placement) for q in queries]
-    samples = [observe(obj, q, placement, cfg, rng).points for q in queries]
-    names = [j.name for j in obj.movable_joints]
-
-    node_args = ["--ros-args", "-p", f"method:={args.method}"]
-    node_proc = subprocess.Popen(
-        [args.node, *node_args],
-        env=dict(os.environ),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    rclpy.init()
-    node = Node("partmotion_demo")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    status = {}
-    node.create_subscription(
-        DiagnosticArray,
-        "/partmotion_node/status",
-        lambda m: status.update({v.key: v.value for v in m.status[0].values}),
-        10,
-    )
-    cloud_pub = node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
-    joint_pub = node.create_publisher(JointState, "joint_states", 10)
-    client = node.create_client(PredictCloud, "/partmotion_node/predict")
-    joints_client = node.create_client(GetArticulation, "/partmotion_node/articulation")
-    markers: list[MarkerArray] = []
-    latched = QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-    )
-    node.create_subscription(MarkerArray, "/partmotion_node/articulation_markers", markers.append, latched)
+    scene = make_scene(args.category, args.seed)
     try:
-        if not client.wait_for_service(timeout_sec=60):
-            raise RuntimeError("partmotion_node did not come up")
-        spin_until(executor, lambda: cloud_pub.get_subscription_count() > 0, 20)
-        for frame, q in zip(frames, poses):
-            stamp = node.get_clock().now().to_msg()
-            js = JointState(name=names, position=[float(v) for v in q])
-            js.header.stamp = stamp
-            joint_pub.publish(js)
-            spin_until(executor, lambda: False, 0.1)
-            cloud_pub.publish(create_cloud(frame.points.astype(np.float32), "camera", stamp))
-            spin_until(executor, lambda: False, 0.2)
-        if not spin_until(executor, lambda: status.get("pair ready") == "True", 60):
-            raise RuntimeError(f"no frame pair became ready (status: {status})")
-        future = client.call_async(
-            PredictCloud.Request(joint_names=names, positions=np.concatenate(queries).tolist())
-        )
-        if not spin_until(executor, future.done, 60):
-            raise RuntimeError("~/predict did not answer")
-        response = future.result()
-        if not response.success:
-            raise RuntimeError(f"~/predict failed: {response.message}")
-        future = joints_client.call_async(GetArticulation.Request())
-        if not spin_until(executor, future.done, 60) or not spin_until(executor, lambda: bool(markers), 10):
-            raise RuntimeError("~/articulation or its markers did not come")
-        joints = future.result()
-        if not joints.success:
-            raise RuntimeError(f"~/articulation failed: {joints.message}")
+        preds, joints, markers = ask_node(args.node, args.method, scene)
     except RuntimeError as e:
         print(f"partmotion-demo: error: {e}", file=sys.stderr)
         return 1
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-        node_proc.send_signal(signal.SIGINT)
-        try:
-            node_proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            node_proc.kill()
-
-    preds = [read_xyz(c).points.astype(np.float64) for c in response.clouds]
-    scale = float(np.ptp(np.concatenate([f.points for f in frames]), axis=0).max())
-    moving = obj.link_mover[frames[0].draw.link] >= 0
-    print(
-        f"{obj.name}: frames at {[float(q[0]) for q in poses]} {names}; errors ×100 of the object's "
-        f"extent ({scale:.2f} m)\n"
-    )
-    who = args.method
-    print(f"| φ3 | EPE moving ({who}) | EPE moving (identity) | EMD ({who}) | EMD (identity) | EMD floor |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    for q, pred, truth, sample in zip(queries, preds, truths, samples):
-        e = lambda a: np.linalg.norm(a - truth, axis=1)[moving].mean() / scale * 100  # noqa: E731
-        m = lambda a: emd(a, sample) / scale * 100  # noqa: E731
-        print(
-            f"| {float(q[0]):.2f} | {e(pred):.2f} | {e(frames[0].points):.2f} | {m(pred):.2f} | "
-            f"{m(frames[0].points):.2f} | {m(truth):.2f} |"
-        )
-        trimesh.PointCloud(pred).export(args.out / f"predicted_{float(q[0]):.2f}.ply")
-    both = np.concatenate([f.points for f in frames])
-    c = (both.min(0) + both.max(0)) / 2
-    canon = lambda x: (x - c) / scale  # noqa: E731
-    q_n = len(queries)
-    rows = {
-        "points1": np.repeat(canon(frames[0].points)[None], q_n, 0),
-        "points2": np.repeat(canon(frames[1].points)[None], q_n, 0),
-        "labels1": np.repeat(np.where(moving, 0, -1)[None], q_n, 0),
-        "labels2": np.repeat(np.where(obj.link_mover[frames[1].draw.link] >= 0, 0, -1)[None], q_n, 0),
-        "pose1": np.repeat([poses[0]], q_n, 0),
-        "pose2": np.repeat([poses[1]], q_n, 0),
-        "pose3": np.array(queries),
-        "joint_mask": np.ones((q_n, len(names)), bool),
-        "object_id": np.array([obj.name] * q_n),
-        "target1": np.stack([canon(t) for t in truths]),
-    }
-    prediction_sheet(
-        rows, {who: np.stack([canon(x) for x in preds])}, args.out / "demo.png", list(range(q_n))
-    )
-    draw_joints(obj, frames[0], poses, placement, joints, markers[-1], who, args.out / "joints.png")
+    report_predictions(scene, preds, args.method, args.out)
+    draw_joints(scene, joints, markers, args.method, args.out / "joints.png")
     print(f"\nwrote {len(preds)} predicted clouds (.ply) and pictures to {args.out}/")
     return 0
 
 
-def draw_joints(obj, frame, poses, placement, joints, markers: MarkerArray, who: str, out: Path) -> None:
+def draw_joints(scene: Scene, joints, markers: MarkerArray, who: str, out: Path) -> None:
     """Print each joint's errors and draw the node's markers and labelled cloud beside the truth
     (the true axis through its part, the true sweep of that part's far corner)."""
+    obj, frame, poses, placement = scene.obj, scene.frames[0], scene.poses, scene.placement
     points = frame.points
     true_labels = obj.link_mover[frame.draw.link] + 1  # 0 static, j + 1 moved by joint j
     estimated = read_field(joints.segmentation, "label").astype(int)

@@ -52,14 +52,17 @@ def spinning() -> Iterator[tuple[Context, MultiThreadedExecutor]]:
 
 @contextmanager
 def installed_node(
-    name: str, parameters: dict[str, object] | None = None, log: IO | None = None
+    name: str,
+    parameters: dict[str, object] | None = None,
+    log: IO | None = None,
+    executable: Path = INSTALLED_NODE,
 ) -> Iterator[subprocess.Popen]:
     """The installed node as a child process named `name` (parameters as -p name:=value), its
     output to log (default: discarded). On leaving, SIGINT, then a kill after 20 s; the
     process's returncode is then set."""
-    if not INSTALLED_NODE.is_file():
-        raise FileNotFoundError(f"{INSTALLED_NODE} not found; run `make setup` first")
-    args = [str(INSTALLED_NODE), "--ros-args", "-r", f"__node:={name}"]
+    if not executable.is_file():
+        raise FileNotFoundError(f"{executable} not found; run `make setup` first")
+    args = [str(executable), "--ros-args", "-r", f"__node:={name}"]
     for key, value in (parameters or {}).items():
         args += ["-p", f"{key}:={value}"]
     out = log if log is not None else subprocess.DEVNULL
