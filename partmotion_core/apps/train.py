@@ -244,6 +244,68 @@ def setup_distributed() -> tuple[int, int, str]:
     return rank, world, device
 
 
+def initial_model(
+    mcfg: ModelConfig, n_joints: int, init_from: str | Path | None, device: str
+) -> PartMotionModel:
+    """A fresh model of mcfg, or for fine-tuning init_from's architecture and weights; ValueError
+    if the data has more joints than the model takes."""
+    init = load_checkpoint(init_from, device)[0] if init_from is not None else None
+    if init is not None:
+        mcfg = init.cfg
+    if n_joints > mcfg.n_joints:
+        takes = "the model" if init is None else str(init_from)
+        raise ValueError(f"the dataset has objects with {n_joints} joints; {takes} takes {mcfg.n_joints}")
+    model = PartMotionModel(mcfg).to(device)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
+    return model
+
+
+def one_cycle(
+    opt: torch.optim.Optimizer, tcfg: TrainConfig, start: int
+) -> torch.optim.lr_scheduler.LRScheduler:
+    """The learning-rate schedule, replayed to step `start` when resuming (cheap, and exact)."""
+    if tcfg.steps >= 20:
+        sched = torch.optim.lr_scheduler.OneCycleLR(
+            opt, max_lr=tcfg.lr, total_steps=tcfg.steps, pct_start=max(0.05, 3.0 / tcfg.steps)
+        )
+    else:  # smoke-test runs: too short for a one-cycle schedule
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
+    with warnings.catch_warnings():  # replaying the schedule without optimiser steps is intended
+        warnings.simplefilter("ignore", UserWarning)
+        for _ in range(start):
+            sched.step()
+    return sched
+
+
+def resume_from(out: Path, model: PartMotionModel, opt: torch.optim.Optimizer, device: str):
+    """out/last.pt's weights and optimiser into model and opt: (its step, wall time, log rows up to
+    it, best validation moving-part EPE so far)."""
+    _, ckpt = load_checkpoint(out / "last.pt", device)
+    model.load_state_dict(ckpt["model"])
+    opt.load_state_dict(ckpt["optimizer"])
+    start = ckpt["step"]
+    rows = []
+    if (out / "log.json").is_file():
+        rows = [r for r in json.loads((out / "log.json").read_text()) if r["step"] <= start]
+    best = min([r["val_epe_moving"] for r in rows if "val_epe_moving" in r], default=float("inf"))
+    return start, ckpt["wall_s"], rows, best
+
+
+def check_replicas(model: PartMotionModel, world: int, rank: int, rows: list[dict], out: Path) -> None:
+    """DDP keeps replicas identical; check it rather than trust it (logged, RuntimeError if not)."""
+    checksum = torch.stack([p.detach().double().sum() for p in model.parameters()]).sum().reshape(1).cpu()
+    gathered = [torch.zeros_like(checksum) for _ in range(world)]
+    dist.all_gather(gathered, checksum)
+    agree = all(torch.equal(g, gathered[0]) for g in gathered)
+    if rank == 0:
+        rows[-1]["ranks_agree"] = agree
+        rows[-1]["world_size"] = world
+        write_logs(out, rows)
+    if not agree:
+        raise RuntimeError(f"DDP ranks ended with different weights: {[float(g) for g in gathered]}")
+
+
 def train(
     data: str | Path | Sequence[str | Path],
     out: str | Path,
@@ -253,54 +315,24 @@ def train(
     init_from: str | Path | None = None,
     progress: bool = True,
 ) -> Path:
-    """Train on one dataset directory or several together (their splits concatenated)."""
+    """Train on one dataset directory or several together (their splits concatenated); the path of
+    the best checkpoint (by validation moving-part EPE)."""
     rank, world, device = setup_distributed()
     out = Path(out)
     roots = [data] if isinstance(data, (str, Path)) else list(data)
     manifest = read_manifests(roots)
-    if manifest["n_joints"] > mcfg.n_joints:
-        raise ValueError(
-            f"the dataset has objects with {manifest['n_joints']} joints; the model takes {mcfg.n_joints}"
-        )
-    train_b = Batches(load_splits(roots, "train"), mcfg.n_joints)
+    torch.manual_seed(tcfg.seed)
+    model = initial_model(mcfg, manifest["n_joints"], init_from, device)
+    train_b = Batches(load_splits(roots, "train"), model.cfg.n_joints)
     draw = sample_weights(train_b.categories, tcfg.category_weights)
     val_data = load_splits(roots, "val")
-    val_b = Batches(val_data, mcfg.n_joints) if val_data else None
-
-    torch.manual_seed(tcfg.seed)
-    init = load_checkpoint(init_from, device)[0] if init_from is not None else None
-    if init is not None:
-        # fine-tuning: the checkpoint's architecture and weights, a fresh optimiser and schedule
-        mcfg = init.cfg
-        if manifest["n_joints"] > mcfg.n_joints:
-            raise ValueError(
-                f"the dataset has objects with {manifest['n_joints']} joints; {init_from} takes "
-                f"{mcfg.n_joints}"
-            )
-    model = PartMotionModel(mcfg).to(device)
-    if init is not None:
-        model.load_state_dict(init.state_dict())
+    val_b = Batches(val_data, model.cfg.n_joints) if val_data else None
     opt = torch.optim.AdamW(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
-    start, rows, best, wall0 = 0, [], float("inf"), 0.0
+    start, wall0, rows, best = 0, 0.0, [], float("inf")
     if resume and (out / "last.pt").is_file():
-        _, ckpt = load_checkpoint(out / "last.pt", device)
-        model.load_state_dict(ckpt["model"])
-        opt.load_state_dict(ckpt["optimizer"])
-        start, wall0 = ckpt["step"], ckpt["wall_s"]
-        if (out / "log.json").is_file():
-            rows = [r for r in json.loads((out / "log.json").read_text()) if r["step"] <= start]
-        best = min([r["val_epe_moving"] for r in rows if "val_epe_moving" in r], default=float("inf"))
+        start, wall0, rows, best = resume_from(out, model, opt, device)
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    if tcfg.steps >= 20:
-        sched = torch.optim.lr_scheduler.OneCycleLR(
-            opt, max_lr=tcfg.lr, total_steps=tcfg.steps, pct_start=max(0.05, 3.0 / tcfg.steps)
-        )
-    else:  # smoke-test runs: too short for a one-cycle schedule
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
-    with warnings.catch_warnings():  # replaying the schedule without optimiser steps is intended
-        warnings.simplefilter("ignore", UserWarning)
-        for _ in range(start):  # replay the schedule when resuming (cheap, and exact)
-            sched.step()
+    sched = one_cycle(opt, tcfg, start)
     gen = torch.Generator().manual_seed(tcfg.seed * 1000 + rank + start)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
@@ -317,7 +349,7 @@ def train(
             idx = torch.randint(0, train_b.size, (tcfg.batch_size,), generator=gen)
         else:
             idx = torch.multinomial(draw, tcfg.batch_size, replacement=True, generator=gen)
-        batch = {k: v.to(device) for k, v in train_b.get(idx, mcfg.points, gen).items()}
+        batch = {k: v.to(device) for k, v in train_b.get(idx, model.cfg.points, gen).items()}
         pred, screw = net(*(batch[k] for k in MODEL_INPUTS), return_screw=True)
         loss = training_loss(pred, screw, batch, tcfg)
         opt.zero_grad(set_to_none=True)
@@ -349,17 +381,7 @@ def train(
             write_logs(out, rows)
     bar.close()
     if world > 1:
-        # DDP keeps replicas identical; check it rather than trust it.
-        checksum = torch.stack([p.detach().double().sum() for p in model.parameters()]).sum().reshape(1).cpu()
-        gathered = [torch.zeros_like(checksum) for _ in range(world)]
-        dist.all_gather(gathered, checksum)
-        agree = all(torch.equal(g, gathered[0]) for g in gathered)
-        if rank == 0:
-            rows[-1]["ranks_agree"] = agree
-            rows[-1]["world_size"] = world
-            write_logs(out, rows)
-        if not agree:
-            raise RuntimeError(f"DDP ranks ended with different weights: {[float(g) for g in gathered]}")
+        check_replicas(model, world, rank, rows, out)
     return out / "best.pt"
 
 
