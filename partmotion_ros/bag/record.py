@@ -97,55 +97,121 @@ def _joint_state(ns: int, names: list[str], q: np.ndarray) -> JointState:
     return JointState(header=_header(ns, ""), name=names, position=[float(v) for v in q])
 
 
-def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -> dict:
-    """Simulate the recording and write the bag; returns the ground-truth description."""
+@dataclass
+class Opening:
+    """The recording's motion: the active joints open together, each over its own range, linearly
+    in time from OPEN_FROM to OPEN_TO; the other joints stay closed."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    active: np.ndarray  # indices of the joints that open
+    duration: float  # seconds from the first frame to the last
+
+    def pose_at(self, fraction) -> np.ndarray:
+        opened = self.lo + np.asarray(fraction)[..., None] * (self.hi - self.lo)
+        return np.where(np.isin(np.arange(len(self.lo)), self.active), opened, self.lo)
+
+    def pose_at_time(self, t_s: float) -> np.ndarray:
+        return self.pose_at(OPEN_FROM + (OPEN_TO - OPEN_FROM) * np.clip(t_s / self.duration, 0.0, 1.0))
+
+
+def _check_recording(rec: Recording, obj: ArticulatedObject) -> None:
     if rec.frames < 2:
         raise ValueError("a recording needs at least 2 frames")
     if rec.rate_hz <= 0 or (rec.joint_rate_hz is not None and rec.joint_rate_hz <= 0):
         raise ValueError("rates must be positive")
-    obj, instance = find_object(rec.category, rec.seed, rec.joints)
-    rng = np.random.default_rng([rec.seed, 7])
-    joints = obj.movable_joints
-    if rec.open_joint is not None and not 0 <= rec.open_joint < len(joints):
-        raise ValueError(
-            f"open joint {rec.open_joint} is not one of the {len(joints)} movable joints of {obj.name}"
-        )
+    n = len(obj.movable_joints)
+    if rec.open_joint is not None and not 0 <= rec.open_joint < n:
+        raise ValueError(f"open joint {rec.open_joint} is not one of the {n} movable joints of {obj.name}")
     if rec.publish_all and rec.open_joint is None:
         raise ValueError("publish_all needs open_joint (without it every joint is published already)")
+
+
+def _sensor_messages(rec, opening, frames, frame_t, shown, names, t0) -> list[tuple[int, str, object]]:
+    """(log time, topic, message) of every cloud (after rec.latency_s) and joint state (2 ms after
+    its stamp; at the frames' stamps, or a stream of its own at rec.joint_rate_hz that starts
+    before the first cloud and ends after the last)."""
+    if rec.joint_rate_hz is None:
+        joint_t = frame_t
+    else:
+        joint_t = np.arange(-0.2, opening.duration + 0.2, 1.0 / rec.joint_rate_hz)
+    messages = []
+    for t, obs in zip(frame_t, frames):
+        ns = t0 + int(round(t * 1e9))
+        cloud = create_cloud(obs.points.astype(np.float32), header=_header(ns))
+        messages.append((ns + int(rec.latency_s * 1e9), CLOUD_TOPIC, cloud))
+    for t in joint_t:
+        ns = t0 + int(round(t * 1e9))
+        messages.append(
+            (ns + 2_000_000, JOINT_TOPIC, _joint_state(ns, names, opening.pose_at_time(t)[shown]))
+        )
+    return messages
+
+
+def _truth_messages(rec, obj, placement, ref, q_ref, queries, shown, names, t0, start, rng):
+    """From log time `start` on, per query pose: the pose, a fresh observation there, and where
+    the reference frame's points go (labelled by the part that moves them)."""
+    labels = point_labels(obj, ref).astype(np.int8)
+    if rec.open_joint is not None:
+        # the opened part's index among the published joints, -1 for every other part
+        index = rec.open_joint if rec.publish_all else 0
+        opened = obj.moved_by(rec.open_joint)[ref.draw.link]
+        labels = np.where(opened, index, np.minimum(labels, -1)).astype(np.int8)
+    messages = []
+    for k, q in enumerate(queries):
+        log = start + k * 10_000_000
+        truth = observe(obj, q, placement, ObservationConfig(points=rec.points), rng)
+        targets = moved_positions(obj, ref, q_ref, q, placement)
+        messages += [
+            (log, GT_POSES, _joint_state(t0, names, q[shown])),
+            (log + 1, GT_CLOUDS, create_cloud(truth.points.astype(np.float32), header=_header(t0))),
+            (
+                log + 2,
+                GT_TARGETS,
+                create_cloud(targets.astype(np.float32), header=_header(t0), extra={"label": labels}),
+            ),
+        ]
+    return messages
+
+
+def _write_bag(out: str | Path, messages: list, description: dict, overwrite: bool) -> None:
+    messages = sorted(messages, key=lambda m: m[0])
+    with BagWriter(out, overwrite=overwrite) as bag:
+        bag.add_topic(CLOUD_TOPIC, PointCloud2, "sensor")
+        bag.add_topic(JOINT_TOPIC, JointState, "reliable")
+        for topic in (GT_POSES, GT_CLOUDS, GT_TARGETS):
+            bag.add_topic(topic, JointState if topic == GT_POSES else PointCloud2, "reliable")
+        bag.add_topic(GT_DESCRIPTION, String, "latched")
+        bag.write(GT_DESCRIPTION, messages[0][0] - 1, String(data=json.dumps(description)))
+        for log, topic, msg in messages:
+            bag.write(topic, log, msg)
+
+
+def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -> dict:
+    """Simulate the recording and write the bag; returns the ground-truth description."""
+    obj, instance = find_object(rec.category, rec.seed, rec.joints)
+    _check_recording(rec, obj)
+    rng = np.random.default_rng([rec.seed, 7])
+    joints = obj.movable_joints
     active = np.arange(len(joints)) if rec.open_joint is None else np.array([rec.open_joint])
     shown = np.arange(len(joints)) if rec.publish_all else active  # the joints the bag publishes
     names = [joints[k].name for k in shown]
-    lo, hi = obj.limits[:, 0], obj.limits[:, 1]
-
-    def pose_at(fraction):  # the active joints open together, each over its own range; the rest stay closed
-        return np.where(
-            np.isin(np.arange(len(lo)), active), lo + np.asarray(fraction)[..., None] * (hi - lo), lo
-        )
+    period = 1.0 / rec.rate_hz
+    opening = Opening(obj.limits[:, 0], obj.limits[:, 1], active, (rec.frames - 1) * period)
 
     placement = random_placement(rng)
     ocfg = ObservationConfig(points=rec.points, partial=rec.partial, noise=rec.noise, outliers=rec.outliers)
     camera = None
     if rec.partial:
-        b = obj.bounds(pose_at(OPEN_FROM))
+        b = obj.bounds(opening.pose_at(OPEN_FROM))
         center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
         camera = random_camera(rng, placement, center, float((b[1] - b[0]).max()))
-
-    period = 1.0 / rec.rate_hz
-    duration = (rec.frames - 1) * period
-    t0 = int(rec.start_s * 1e9)
-
-    def fraction_at(t_s):  # the opening, linear in time
-        return OPEN_FROM + (OPEN_TO - OPEN_FROM) * np.clip(t_s / duration, 0.0, 1.0)
-
     frame_t = np.arange(rec.frames) * period
-    frames = [observe(obj, pose_at(fraction_at(t)), placement, ocfg, rng, camera) for t in frame_t]
-    if rec.joint_rate_hz is None:
-        joint_t = frame_t
-    else:  # a joint-state stream of its own, starting before the first cloud and ending after the last
-        joint_t = np.arange(-0.2, duration + 0.2, 1.0 / rec.joint_rate_hz)
+    frames = [observe(obj, opening.pose_at_time(t), placement, ocfg, rng, camera) for t in frame_t]
 
-    queries = pose_at(np.array(QUERY_FRACTIONS))
-    ref, q_ref = frames[0], pose_at(fraction_at(0.0))
+    t0 = int(rec.start_s * 1e9)
+    queries = opening.pose_at(np.array(QUERY_FRACTIONS))
+    ref, q_ref = frames[0], opening.pose_at_time(0.0)
     axis, point = obj.joint_frames(q_ref)
     description = {
         "category": rec.category,
@@ -161,56 +227,10 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
         "reference_stamp_ns": t0,
         "reference_pose": q_ref[shown].tolist(),
         "query_poses": queries[:, shown].tolist(),
-        "frame_poses": [pose_at(fraction_at(t))[shown].tolist() for t in frame_t],
+        "frame_poses": [opening.pose_at_time(t)[shown].tolist() for t in frame_t],
     }
-
-    messages: list[tuple[int, str, object]] = []  # (log time, topic, message)
-    for t, obs in zip(frame_t, frames):
-        ns = t0 + int(round(t * 1e9))
-        messages.append(
-            (
-                ns + int(rec.latency_s * 1e9),
-                CLOUD_TOPIC,
-                create_cloud(obs.points.astype(np.float32), header=_header(ns)),
-            )
-        )
-    for t in joint_t:
-        ns = t0 + int(round(t * 1e9))
-        messages.append(
-            (ns + 2_000_000, JOINT_TOPIC, _joint_state(ns, names, pose_at(fraction_at(t))[shown]))
-        )
+    messages = _sensor_messages(rec, opening, frames, frame_t, shown, names, t0)
     end = max(m[0] for m in messages) + 100_000_000
-    labels = point_labels(obj, ref).astype(np.int8)
-    if rec.open_joint is not None:
-        # the opened part's index among the published joints, -1 for every other part
-        index = rec.open_joint if rec.publish_all else 0
-        labels = np.where(obj.moved_by(rec.open_joint)[ref.draw.link], index, np.minimum(labels, -1)).astype(
-            np.int8
-        )
-    for k, q in enumerate(queries):
-        log = end + k * 10_000_000
-        truth = observe(obj, q, placement, ObservationConfig(points=rec.points), rng)
-        targets = moved_positions(obj, ref, q_ref, q, placement)
-        messages.append((log, GT_POSES, _joint_state(t0, names, q[shown])))
-        messages.append(
-            (log + 1, GT_CLOUDS, create_cloud(truth.points.astype(np.float32), header=_header(t0)))
-        )
-        messages.append(
-            (
-                log + 2,
-                GT_TARGETS,
-                create_cloud(targets.astype(np.float32), header=_header(t0), extra={"label": labels}),
-            )
-        )
-    messages.sort(key=lambda m: m[0])
-
-    with BagWriter(out, overwrite=overwrite) as bag:
-        bag.add_topic(CLOUD_TOPIC, PointCloud2, "sensor")
-        bag.add_topic(JOINT_TOPIC, JointState, "reliable")
-        for topic in (GT_POSES, GT_CLOUDS, GT_TARGETS):
-            bag.add_topic(topic, JointState if topic == GT_POSES else PointCloud2, "reliable")
-        bag.add_topic(GT_DESCRIPTION, String, "latched")
-        bag.write(GT_DESCRIPTION, messages[0][0] - 1, String(data=json.dumps(description)))
-        for log, topic, msg in messages:
-            bag.write(topic, log, msg)
+    messages += _truth_messages(rec, obj, placement, ref, q_ref, queries, shown, names, t0, end, rng)
+    _write_bag(out, messages, description, overwrite)
     return description
