@@ -117,6 +117,47 @@ def sample_poses(limits: np.ndarray, mode: str, min_delta: float, rng: np.random
     return p1, p2, p3
 
 
+def _joint_poses(obj: ArticulatedObject, cfg: SampleConfig, rng: np.random.Generator, poses):
+    """(the joints that move, their three poses p1..p3, every joint's three poses q1..q3)."""
+    limits = obj.limits
+    active = np.arange(len(limits))
+    if cfg.move == "one" and poses is None:
+        active = np.array([rng.integers(len(limits))])
+    p = poses if poses is not None else sample_poses(limits[active], cfg.pose_mode, cfg.min_delta, rng)
+    if len(active) == len(limits):
+        return active, p, p
+    rest = limits[:, 0] + rng.random(len(limits)) * (limits[:, 1] - limits[:, 0])
+    q = []
+    for pose in p:
+        full = rest.copy()
+        full[active] = pose
+        q.append(full)
+    return active, p, q
+
+
+def _cameras(obj, ocfg: ObservationConfig, placement, q1, rng) -> list:
+    """The three frames' cameras: None for whole-object clouds, one camera for all three with
+    fixed_camera, else one each, all looking at the object's centre at q1."""
+    if not ocfg.partial:
+        return [None] * 3
+    b = obj.bounds(q1)
+    center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
+    cams = [
+        random_camera(rng, placement, center, float((b[1] - b[0]).max()))
+        for _ in range(1 if ocfg.fixed_camera else 3)
+    ]
+    return cams * 3 if ocfg.fixed_camera else cams
+
+
+def _labels(obj: ArticulatedObject, active: np.ndarray, o) -> np.ndarray:
+    """Per point: the index among the active joints of the one that moves it, -1 static."""
+    if len(active) == len(obj.limits):
+        return point_labels(obj, o)
+    lab = np.where(obj.moved_by(int(active[0]))[o.draw.link], 0, -1).astype(np.int8)
+    lab[o.outlier] = OUTLIER
+    return lab
+
+
 def make_sample(
     obj: ArticulatedObject,
     cfg: SampleConfig,
@@ -133,34 +174,10 @@ def make_sample(
     if cfg.pose_units not in POSE_UNITS:
         raise ValueError(f"pose_units must be one of {POSE_UNITS}, got '{cfg.pose_units}'")
     limits = obj.limits
-    active = np.arange(len(limits))
-    if cfg.move == "one" and poses is None:
-        active = np.array([rng.integers(len(limits))])
-    p1, p2, p3 = (
-        poses if poses is not None else sample_poses(limits[active], cfg.pose_mode, cfg.min_delta, rng)
-    )
-    if len(active) < len(limits):
-        rest = limits[:, 0] + rng.random(len(limits)) * (limits[:, 1] - limits[:, 0])
-        full = []
-        for p in (p1, p2, p3):
-            q = rest.copy()
-            q[active] = p
-            full.append(q)
-        q1, q2, q3 = full
-    else:
-        q1, q2, q3 = p1, p2, p3
+    active, (p1, p2, p3), (q1, q2, q3) = _joint_poses(obj, cfg, rng, poses)
     placement = random_placement(rng, cfg.observation.max_tilt_deg)
-    ocfg = cfg.observation
-    cams = [None] * 3
-    if ocfg.partial:
-        b = obj.bounds(q1)
-        center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
-        cams = [
-            random_camera(rng, placement, center, float((b[1] - b[0]).max()))
-            for _ in range(1 if ocfg.fixed_camera else 3)
-        ]
-        cams = cams * 3 if ocfg.fixed_camera else cams
-    obs = [observe(obj, q, placement, ocfg, rng, cam) for q, cam in zip((q1, q2, q3), cams)]
+    cams = _cameras(obj, cfg.observation, placement, q1, rng)
+    obs = [observe(obj, q, placement, cfg.observation, rng, cam) for q, cam in zip((q1, q2, q3), cams)]
     target = moved_positions(obj, obs[0], q1, q3, placement)
 
     center, scale = canonical_frame(obs[0].points, obs[1].points)
@@ -179,13 +196,6 @@ def make_sample(
     def canon(x):
         return ((x - center) / scale).astype(np.float32)
 
-    def labels(o):
-        if len(active) == len(limits):
-            return point_labels(obj, o)
-        lab = np.where(obj.moved_by(int(active[0]))[o.draw.link], 0, -1).astype(np.int8)
-        lab[o.outlier] = OUTLIER
-        return lab
-
     return Sample(
         points1=canon(obs[0].points),
         points2=canon(obs[1].points),
@@ -194,9 +204,9 @@ def make_sample(
         pose2=((p2 - offset) / per_phi).astype(np.float32),
         pose3=((p3 - offset) / per_phi).astype(np.float32),
         target1=canon(target),
-        labels1=labels(obs[0]),
-        labels2=labels(obs[1]),
-        labels3=labels(obs[2]),
+        labels1=_labels(obj, active, obs[0]),
+        labels2=_labels(obj, active, obs[1]),
+        labels3=_labels(obj, active, obs[2]),
         joint_type=prismatic.astype(np.int8),
         joint_axis=axis.astype(np.float32),
         joint_point=canon(point),
