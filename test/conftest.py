@@ -2,7 +2,9 @@
 
 import itertools
 import os
+from dataclasses import dataclass
 
+import numpy as np
 import pytest
 
 # Set before rclpy initialises anything; subprocess nodes inherit them.
@@ -30,3 +32,70 @@ def namespace():
     that drew the same ROS_DOMAIN_ID, or a participant whose lease has not yet run out), which
     once kept a client's wait_for_service false for 20 s in CI."""
     return f"/test_{os.getpid()}_{next(_namespaces)}"
+
+
+@dataclass
+class ObservedPair:
+    """Two clean full-surface frames of a procedural object in a sensor frame, and its truth."""
+
+    obj: object  # the ArticulatedObject
+    placement: np.ndarray  # object to sensor
+    o1: object  # the two Observations
+    o2: object
+    q1: np.ndarray  # their joint positions
+    q2: np.ndarray
+    axes: np.ndarray  # (J, 3) every joint's axis at q1, sensor frame
+    points: np.ndarray  # (J, 3) a point on each axis
+    labels: np.ndarray  # (N1,) the joint moving each point of the first frame, -1 static
+    extent: float  # the first frame's largest extent
+
+    @property
+    def clouds(self):
+        return self.o1.points, self.o2.points
+
+    @property
+    def names(self) -> list[str]:
+        return [j.name for j in self.obj.movable_joints]
+
+    @property
+    def axis(self) -> np.ndarray:  # the first joint's
+        return self.axes[0]
+
+    @property
+    def point(self) -> np.ndarray:
+        return self.points[0]
+
+    @property
+    def moving(self) -> np.ndarray:
+        return self.labels >= 0
+
+
+@pytest.fixture
+def observed_pair():
+    """observed_pair(category, seed, q1, q2, points=2048) -> ObservedPair: the object `seed` of
+    the category, placed and observed with a generator seeded by `seed`."""
+    from partmotion_core.data.observe import ObservationConfig, observe, random_placement
+    from partmotion_core.data.procedural import make_object
+
+    def make(category: str, seed: int, q1, q2, points: int = 2048) -> ObservedPair:
+        obj = make_object(category, seed)
+        rng = np.random.default_rng(seed)
+        placement = random_placement(rng)
+        cfg = ObservationConfig(points=points)
+        q1, q2 = np.atleast_1d(np.asarray(q1, float)), np.atleast_1d(np.asarray(q2, float))
+        o1, o2 = observe(obj, q1, placement, cfg, rng), observe(obj, q2, placement, cfg, rng)
+        axes, on_axes = obj.joint_frames(q1)
+        return ObservedPair(
+            obj,
+            placement,
+            o1,
+            o2,
+            q1,
+            q2,
+            axes @ placement[:3, :3].T,
+            on_axes @ placement[:3, :3].T + placement[:3, 3],
+            obj.link_mover[o1.draw.link],
+            float(np.ptp(o1.points, axis=0).max()),
+        )
+
+    return make

@@ -177,26 +177,6 @@ def test_full_flow_predicts_the_laptop(ros, namespace, scene, method, refine_ste
     assert not r.success and "no frame pair" in r.message
 
 
-def observed_pair(category, seed, q1, q2):
-    """Two clean frames of a procedural object in a sensor frame, with its true joints at q1 (axes,
-    points on them), the joint index moving each point of the first frame (-1 static) and its extent."""
-    obj = make_object(category, seed)
-    rng = np.random.default_rng(seed)
-    placement = random_placement(rng)
-    cfg = ObservationConfig(points=2048)
-    o1, o2 = observe(obj, q1, placement, cfg, rng), observe(obj, q2, placement, cfg, rng)
-    axes, points = obj.joint_frames(q1)
-    return {
-        "clouds": (o1.points, o2.points),
-        "poses": (q1, q2),
-        "names": [j.name for j in obj.movable_joints],
-        "axes": axes @ placement[:3, :3].T,
-        "points": points @ placement[:3, :3].T + placement[:3, 3],
-        "labels": obj.link_mover[o1.draw.link],
-        "extent": float(np.ptp(o1.points, axis=0).max()),
-    }
-
-
 def send_observed_pair(rig, pair):
     """Send the pair until the node has published its joints, and keep the messages that are
     the node's (a latched one of an earlier test's node can still arrive; colours go as float32,
@@ -215,15 +195,15 @@ def send_observed_pair(rig, pair):
         )
 
     for _ in range(5):
-        for cloud, pose in zip(pair["clouds"], pair["poses"]):
-            rig.send(cloud, pose, names=pair["names"])
+        for cloud, pose in zip(pair.clouds, (pair.q1, pair.q2)):
+            rig.send(cloud, pose, names=pair.names)
         if wait_for(lambda: all(mine()), 20):
             rig.segmentation[:], rig.markers[:] = mine()
             return
     raise AssertionError("no joints were published for the pair")
 
 
-def test_articulation_service_and_topics_give_the_door_hinge(ros, namespace):
+def test_articulation_service_and_topics_give_the_door_hinge(ros, namespace, observed_pair):
     rig = Rig(ros, namespace)  # the default method
     r = rig.call(rig.articulation, GetArticulation.Request())
     assert not r.success and "no frame pair" in r.message and not r.joints
@@ -237,8 +217,8 @@ def test_articulation_service_and_topics_give_the_door_hinge(ros, namespace):
     assert joint.name == "door_hinge" and joint.type == "revolute" and not joint.fallback
     axis = np.array([joint.axis.x, joint.axis.y, joint.axis.z])
     pivot = np.array([joint.pivot.x, joint.pivot.y, joint.pivot.z])
-    assert axis_error_deg(axis, door["axes"][0]) <= 2.0  # measured 1.06°
-    assert line_distance(pivot, door["points"][0], door["axes"][0]) <= 0.02 * door["extent"]
+    assert axis_error_deg(axis, door.axes[0]) <= 2.0  # measured 1.06°
+    assert line_distance(pivot, door.points[0], door.axes[0]) <= 0.02 * door.extent
     assert abs(joint.rate - 1.0) < 0.05 and joint.residual >= 0 and joint.part_extent > 0
     assert list(r.joint_names) == ["door_hinge"] and list(r.first_positions) == [0.2]
     # the labelled first cloud: a uint32 label per point, 1 on the leaf
@@ -246,7 +226,7 @@ def test_articulation_service_and_topics_give_the_door_hinge(ros, namespace):
         labels = read_field(cloud, "label")
         assert cloud.header.frame_id == "camera" and labels.dtype == np.uint32 and len(labels) == 2048
         assert set(np.unique(labels)) <= {0, 1} and joint.part_points == int((labels == 1).sum())
-        assert part_iou(labels == 1, door["labels"] == 0) >= 0.9  # measured 0.96
+        assert part_iou(labels == 1, door.labels == 0) >= 0.9  # measured 0.96
     # the markers: the previous pair's cleared, an arrow along the hinge, its sweep, its name
     markers = rig.markers[-1].markers
     assert markers[0].action == Marker.DELETEALL
@@ -256,26 +236,26 @@ def test_articulation_service_and_topics_give_the_door_hinge(ros, namespace):
     (text,) = [m for m in markers if m.type == Marker.TEXT_VIEW_FACING]
     assert all(m.header.frame_id == "camera" for m in markers)
     ends = np.array([[q.x, q.y, q.z] for q in arrow.points])
-    assert axis_error_deg(ends[1] - ends[0], door["axes"][0]) <= 2.0
-    assert line_distance(ends.mean(0), door["points"][0], door["axes"][0]) <= 0.02 * door["extent"]
+    assert axis_error_deg(ends[1] - ends[0], door.axes[0]) <= 2.0
+    assert line_distance(ends.mean(0), door.points[0], door.axes[0]) <= 0.02 * door.extent
     # the far corner swings on a circle about the true hinge, over 2.7 rad (the observed 0.9 rad
     # and as much again either side): its radius stays within 5% of the extent (measured 3.3%:
     # the axis is 1° off)
     swept = np.array([[q.x, q.y, q.z] for q in sweep.points])
-    radii = [line_distance(x, door["points"][0], door["axes"][0]) for x in swept]
-    assert len(swept) > 10 and np.ptp(radii) <= 0.05 * door["extent"] and min(radii) > 0.3 * door["extent"]
+    radii = [line_distance(x, door.points[0], door.axes[0]) for x in swept]
+    assert len(swept) > 10 and np.ptp(radii) <= 0.05 * door.extent and min(radii) > 0.3 * door.extent
     assert "door_hinge" in text.text and "revolute" in text.text
     # after a reset no joints are given
     assert rig.call(rig.reset, Trigger.Request()).success
     assert not rig.call(rig.articulation, GetArticulation.Request()).success
 
 
-def test_two_moving_joints_are_both_answered(ros, namespace):
+def test_two_moving_joints_are_both_answered(ros, namespace, observed_pair):
     rig = Rig(ros, namespace)
     fridge = observed_pair("refrigerator", 4, [0.1, 0.2], [0.9, 1.2])
     send_observed_pair(rig, fridge)
     r = rig.call(rig.articulation, GetArticulation.Request())
-    assert r.success and [j.name for j in r.joints] == fridge["names"], r.message
+    assert r.success and [j.name for j in r.joints] == fridge.names, r.message
     labels = read_field(r.segmentation, "label")
     assert {1, 2} <= set(np.unique(labels))
     # two doors that open together are the fit's hard case (README, "Where it falls short"):
@@ -283,8 +263,8 @@ def test_two_moving_joints_are_both_answered(ros, namespace):
     for k, joint in enumerate(r.joints):
         axis = np.array([joint.axis.x, joint.axis.y, joint.axis.z])
         assert (
-            axis_error_deg(axis, fridge["axes"][k]) <= 10.0
-            and part_iou(labels == k + 1, fridge["labels"] == k) >= 0.3
+            axis_error_deg(axis, fridge.axes[k]) <= 10.0
+            and part_iou(labels == k + 1, fridge.labels == k) >= 0.3
         )
     assert len([m for m in rig.markers[-1].markers[1:] if m.type == Marker.ARROW]) == 2
 
