@@ -109,22 +109,17 @@ def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpe
             seed=0,
             sample=s(),
         ),
-        "interpolate": DatasetSpec(
-            categories=[],
-            holdout_categories=list(RANGE_CATEGORIES),
-            objects_per_category=b.test_objects,
-            samples_per_object=b.samples,
-            seed=2,
-            sample=s("interpolate"),
-        ),
-        "extrapolate": DatasetSpec(
-            categories=[],
-            holdout_categories=list(RANGE_CATEGORIES),
-            objects_per_category=b.test_objects,
-            samples_per_object=b.samples,
-            seed=2,
-            sample=s("extrapolate"),
-        ),
+        **{
+            mode: DatasetSpec(
+                categories=[],
+                holdout_categories=list(RANGE_CATEGORIES),
+                objects_per_category=b.test_objects,
+                samples_per_object=b.samples,
+                seed=2,
+                sample=s(mode),
+            )
+            for mode in ("interpolate", "extrapolate")
+        },
         # two-door refrigerators and two-drawer tables are drawn from more objects, then kept
         "multipart": DatasetSpec(
             categories=[],

@@ -88,6 +88,13 @@ def hinged_door_panel(rng, w, h, t, side: int, handle: bool = True):
     return merge(*parts), np.array([0.0, 0.0, -float(side)])
 
 
+def one_hinge(category: str, parent, child, name: str, origin, axis, upper: float) -> ArticulatedObject:
+    """An object of two links, (name, mesh) each, the child turning on one revolute joint from 0
+    to `upper` rad about `axis` through `origin`."""
+    joint = Joint(name, REVOLUTE, parent[0], child[0], origin, axis, 0.0, upper)
+    return ArticulatedObject(category, [Link(*parent), Link(*child)], [joint], category)
+
+
 def laptop(rng: np.random.Generator) -> ArticulatedObject:
     w, d = rng.uniform(0.28, 0.42), rng.uniform(0.19, 0.29)
     tb, tl = rng.uniform(0.012, 0.028), rng.uniform(0.005, 0.012)
@@ -102,10 +109,10 @@ def laptop(rng: np.random.Generator) -> ArticulatedObject:
     lid = merge(
         box((w, ld, tl), (0, -ld / 2, tl / 2)), box((w * 0.9, ld * 0.85, 0.001), (0, -ld / 2, -0.0005))
     )
-    hinge = Joint(
-        "lid_hinge", REVOLUTE, "base", "lid", at((0, d / 2, tb)), (-1, 0, 0), 0.0, rng.uniform(1.8, 2.4)
+    upper = rng.uniform(1.8, 2.4)
+    return one_hinge(
+        "laptop", ("base", base), ("lid", lid), "lid_hinge", at((0, d / 2, tb)), (-1, 0, 0), upper
     )
-    return ArticulatedObject("laptop", [Link("base", base), Link("lid", lid)], [hinge], "laptop")
 
 
 def stapler(rng: np.random.Generator) -> ArticulatedObject:
@@ -121,17 +128,10 @@ def stapler(rng: np.random.Generator) -> ArticulatedObject:
         box((arm_len, width * 0.9, ha), (-arm_len / 2, 0, ha / 2)),
         box((arm_len * 0.85, width * 0.6, ha * 0.4), (-arm_len * 0.5, 0, -ha * 0.2)),  # magazine
     )
-    hinge = Joint(
-        "arm_hinge",
-        REVOLUTE,
-        "base",
-        "arm",
-        at((length - 0.01, 0, hb + post_h)),
-        (0, 1, 0),
-        0.0,
-        rng.uniform(0.5, 1.2),
+    origin = at((length - 0.01, 0, hb + post_h))
+    return one_hinge(
+        "stapler", ("base", base), ("arm", arm), "arm_hinge", origin, (0, 1, 0), rng.uniform(0.5, 1.2)
     )
-    return ArticulatedObject("stapler", [Link("base", base), Link("arm", arm)], [hinge], "stapler")
 
 
 def door(rng: np.random.Generator) -> ArticulatedObject:
@@ -150,8 +150,10 @@ def door(rng: np.random.Generator) -> ArticulatedObject:
         bar_handle(rng, rng.uniform(0.1, 0.16), (side * hx, 0.0, hz), False, out=1.0),
     )
     hinge_origin = at((-side * w / 2 + side * 0.005, t / 2, 0.005))
-    hinge = Joint("door_hinge", REVOLUTE, "frame", "leaf", hinge_origin, axis, 0.0, rng.uniform(1.4, 1.9))
-    return ArticulatedObject("door", [Link("frame", frame), Link("leaf", merge(leaf, knob))], [hinge], "door")
+    upper = rng.uniform(1.4, 1.9)
+    return one_hinge(
+        "door", ("frame", frame), ("leaf", merge(leaf, knob)), "door_hinge", hinge_origin, axis, upper
+    )
 
 
 def scissors(rng: np.random.Generator) -> ArticulatedObject:
@@ -174,10 +176,8 @@ def scissors(rng: np.random.Generator) -> ArticulatedObject:
     lower.apply_translation((0, 0, t * 0.75))
     upper = half(-1)
     upper.apply_translation((0, 0, t * 0.75))
-    hinge = Joint(
-        "pivot", REVOLUTE, "lower", "upper", at((0, 0, t * 1.5)), (0, 0, 1), 0.0, rng.uniform(0.5, 1.1)
-    )
-    return ArticulatedObject("scissors", [Link("lower", lower), Link("upper", upper)], [hinge], "scissors")
+    origin, limit = at((0, 0, t * 1.5)), rng.uniform(0.5, 1.1)
+    return one_hinge("scissors", ("lower", lower), ("upper", upper), "pivot", origin, (0, 0, 1), limit)
 
 
 def oven(rng: np.random.Generator) -> ArticulatedObject:
@@ -199,17 +199,10 @@ def oven(rng: np.random.Generator) -> ArticulatedObject:
         box((w * 0.98, t, dh), (0, -t / 2, dh / 2)),
         bar_handle(rng, w * rng.uniform(0.5, 0.85), (0, -t, dh * rng.uniform(0.85, 0.93)), False),
     )
-    hinge = Joint(
-        "door_hinge",
-        REVOLUTE,
-        "body",
-        "door",
-        at((0, -d / 2, (cavity_h - dh) / 2)),
-        (1, 0, 0),
-        0.0,
-        rng.uniform(1.35, 1.6),
+    origin = at((0, -d / 2, (cavity_h - dh) / 2))
+    return one_hinge(
+        "oven", ("body", body), ("door", door_mesh), "door_hinge", origin, (1, 0, 0), rng.uniform(1.35, 1.6)
     )
-    return ArticulatedObject("oven", [Link("body", body), Link("door", door_mesh)], [hinge], "oven")
 
 
 def refrigerator(rng: np.random.Generator) -> ArticulatedObject:
@@ -268,17 +261,10 @@ def microwave(rng: np.random.Generator) -> ArticulatedObject:
         ],
     )
     mesh, axis = hinged_door_panel(rng, door_w - 0.004, h - 0.004, t, 1, handle=bool(rng.random() < 0.6))
-    hinge = Joint(
-        "door_hinge",
-        REVOLUTE,
-        "body",
-        "door",
-        at((-w / 2 + 0.002, -d / 2, 0.002)),
-        axis,
-        0.0,
-        rng.uniform(1.55, 1.9),
+    origin = at((-w / 2 + 0.002, -d / 2, 0.002))
+    return one_hinge(
+        "microwave", ("body", body), ("door", mesh), "door_hinge", origin, axis, rng.uniform(1.55, 1.9)
     )
-    return ArticulatedObject("microwave", [Link("body", body), Link("door", mesh)], [hinge], "microwave")
 
 
 def table(rng: np.random.Generator) -> ArticulatedObject:
