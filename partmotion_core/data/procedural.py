@@ -88,6 +88,13 @@ def hinged_door_panel(rng, w, h, t, side: int, handle: bool = True):
     return merge(*parts), np.array([0.0, 0.0, -float(side)])
 
 
+def part_joint(child: str, kind: str, parent: str, origin, axis, upper: float) -> Joint:
+    """The joint moving link `child` from 0 to `upper` (named child_hinge or child_slide)."""
+    return Joint(
+        f"{child}_{'hinge' if kind == REVOLUTE else 'slide'}", kind, parent, child, origin, axis, 0.0, upper
+    )
+
+
 def one_hinge(category: str, parent, child, name: str, origin, axis, upper: float) -> ArticulatedObject:
     """An object of two links, (name, mesh) each, the child turning on one revolute joint from 0
     to `upper` rad about `axis` through `origin`."""
@@ -233,14 +240,12 @@ def refrigerator(rng: np.random.Generator) -> ArticulatedObject:
         name = f"door_{i}"
         links.append(Link(name, mesh))
         joints.append(
-            Joint(
-                f"{name}_hinge",
+            part_joint(
+                name,
                 REVOLUTE,
                 "body",
-                name,
                 at((hx + side * 0.003, -d / 2, hz + 0.003)),
                 axis,
-                0.0,
                 rng.uniform(1.55, 2.1),
             )
         )
@@ -299,14 +304,12 @@ def table(rng: np.random.Generator) -> ArticulatedObject:
         name = f"drawer_{k}"
         links.append(Link(name, drawer))
         joints.append(
-            Joint(
-                f"{name}_slide",
+            part_joint(
+                name,
                 PRISMATIC,
                 "table",
-                name,
                 at((cx, -(d - 2 * leg) / 2, h - top_t - box_h + wall + 0.003)),
                 (0, -1, 0),
-                0.0,
                 dd * rng.uniform(0.35, 0.5),
             )
         )
@@ -357,14 +360,12 @@ def cabinet(rng: np.random.Generator) -> ArticulatedObject:
                     ),
                 )
                 joints.append(
-                    Joint(
-                        f"{name}_slide",
+                    part_joint(
+                        name,
                         PRISMATIC,
                         "body",
-                        name,
                         at(((x0 + x1) / 2, -d / 2, z0 + wall + 0.003)),
                         (0, -1, 0),
-                        0.0,
                         dd * rng.uniform(0.4, 0.8),
                     )
                 )
@@ -373,15 +374,8 @@ def cabinet(rng: np.random.Generator) -> ArticulatedObject:
                 mesh, axis = hinged_door_panel(rng, cw - 0.004, ch - 0.004, t, side)
                 hx = x0 + 0.002 if side > 0 else x1 - 0.002
                 joints.append(
-                    Joint(
-                        f"{name}_hinge",
-                        REVOLUTE,
-                        "body",
-                        name,
-                        at((hx, -d / 2, z0 + 0.002)),
-                        axis,
-                        0.0,
-                        rng.uniform(1.3, 1.9),
+                    part_joint(
+                        name, REVOLUTE, "body", at((hx, -d / 2, z0 + 0.002)), axis, rng.uniform(1.3, 1.9)
                     )
                 )
             links.append(Link(name, mesh))
