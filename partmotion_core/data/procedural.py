@@ -239,16 +239,8 @@ def refrigerator(rng: np.random.Generator) -> ArticulatedObject:
         mesh, axis = hinged_door_panel(rng, pw - 0.006, ph - 0.006, t, side)
         name = f"door_{i}"
         links.append(Link(name, mesh))
-        joints.append(
-            part_joint(
-                name,
-                REVOLUTE,
-                "body",
-                at((hx + side * 0.003, -d / 2, hz + 0.003)),
-                axis,
-                rng.uniform(1.55, 2.1),
-            )
-        )
+        origin = at((hx + side * 0.003, -d / 2, hz + 0.003))
+        joints.append(part_joint(name, REVOLUTE, "body", origin, axis, rng.uniform(1.55, 2.1)))
     return ArticulatedObject("refrigerator", links, joints, "refrigerator")
 
 
@@ -303,16 +295,8 @@ def table(rng: np.random.Generator) -> ArticulatedObject:
         cx = -housing_w / 2 + slot * (k + 0.5)
         name = f"drawer_{k}"
         links.append(Link(name, drawer))
-        joints.append(
-            part_joint(
-                name,
-                PRISMATIC,
-                "table",
-                at((cx, -(d - 2 * leg) / 2, h - top_t - box_h + wall + 0.003)),
-                (0, -1, 0),
-                dd * rng.uniform(0.35, 0.5),
-            )
-        )
+        origin = at((cx, -(d - 2 * leg) / 2, h - top_t - box_h + wall + 0.003))
+        joints.append(part_joint(name, PRISMATIC, "table", origin, (0, -1, 0), dd * rng.uniform(0.35, 0.5)))
     return ArticulatedObject("table", links, joints, "table")
 
 
@@ -359,15 +343,9 @@ def cabinet(rng: np.random.Generator) -> ArticulatedObject:
                         rng, dw * rng.uniform(0.3, 0.6), (0, -0.018, dh * rng.uniform(0.5, 0.8)), False
                     ),
                 )
+                origin = at(((x0 + x1) / 2, -d / 2, z0 + wall + 0.003))
                 joints.append(
-                    part_joint(
-                        name,
-                        PRISMATIC,
-                        "body",
-                        at(((x0 + x1) / 2, -d / 2, z0 + wall + 0.003)),
-                        (0, -1, 0),
-                        dd * rng.uniform(0.4, 0.8),
-                    )
+                    part_joint(name, PRISMATIC, "body", origin, (0, -1, 0), dd * rng.uniform(0.4, 0.8))
                 )
             else:
                 side = int(rng.choice([-1, 1]))
