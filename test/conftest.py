@@ -99,3 +99,63 @@ def observed_pair():
         )
 
     return make
+
+
+@pytest.fixture(scope="session")
+def tiny():
+    """A ModelConfig small enough to train and run in seconds."""
+    from partmotion_core.model import ModelConfig
+
+    return ModelConfig(
+        points=128,
+        sa1_points=32,
+        sa1_k=8,
+        sa1_mlp=(8, 16),
+        sa2_points=16,
+        sa2_k=8,
+        sa2_mlp=(16, 32),
+        point_dim=16,
+        pose_dim=8,
+        art_channels=8,
+        grid=8,
+        unet_channels=(8, 16),
+        decoder_hidden=(32,),
+    )
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory):
+    """A dataset of 4 laptops and 4 doors, 4 samples each, 192 points per cloud."""
+    from partmotion_core.data.dataset import DatasetSpec, generate
+    from partmotion_core.data.observe import ObservationConfig
+    from partmotion_core.data.samples import SampleConfig
+
+    out = tmp_path_factory.mktemp("data")
+    spec = DatasetSpec(
+        categories=["laptop", "door"],
+        objects_per_category=4,
+        samples_per_object=4,
+        seed=3,
+        sample=SampleConfig(ObservationConfig(points=192)),
+    )
+    generate(out, spec, workers=1, progress=False)
+    return out
+
+
+@pytest.fixture
+def screw_decoder(tiny):
+    """screw_decoder(w, c, v, feat_dim=4): a 1-joint screw decoder whose output is the constant
+    (w, c, v) for every point."""
+    from dataclasses import replace
+
+    import torch
+
+    from partmotion_core.model import MotionDecoder
+
+    def make(w, c, v, feat_dim=4):
+        dec = MotionDecoder(replace(tiny, n_joints=1), feat_dim=feat_dim)
+        with torch.no_grad():
+            dec.net[-1].bias.copy_(torch.tensor([*w, *c, *v], dtype=torch.float32))
+        return dec
+
+    return make

@@ -1,11 +1,25 @@
-"""The metrics of the joints a method finds: sign-free axis angles, pivot-line distances, part IoU."""
+"""Metrics: EMD, Chamfer and part pose against brute force, the training's EMD loss, and the
+metrics of the joints a method finds (sign-free axis angles, pivot-line distances, part IoU)."""
+
+import itertools
 
 import numpy as np
 import pytest
+import torch
 
 from partmotion_core.data.articulated import rotation_about
 from partmotion_core.fit.articulation import EstimatedJoint
-from partmotion_core.metrics import articulation_metrics, axis_error_deg, line_distance, part_iou
+from partmotion_core.metrics import (
+    articulation_metrics,
+    axis_error_deg,
+    chamfer,
+    emd,
+    emd_loss,
+    huber,
+    line_distance,
+    part_iou,
+    part_pose_error,
+)
 
 
 def test_an_axis_and_its_negative_are_one_joint():
@@ -71,3 +85,37 @@ def test_articulation_metrics_score_found_missing_and_unseeable_joints():
         [], truth, np.array([0, 0]), axes, points, np.array([True, False]), min_points=30
     )
     assert m["axis"] == 90.0 and m["iou"] == 0.0 and np.isnan(m["pivot"])
+
+
+def brute_emd(a, b):
+    return min(np.linalg.norm(a - b[list(p)], axis=1).mean() for p in itertools.permutations(range(len(b))))
+
+
+def test_metrics_against_brute_force():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        a, b = rng.random((6, 3)), rng.random((6, 3))
+        assert emd(a, b) == pytest.approx(brute_emd(a, b))
+        d = np.linalg.norm(a[:, None] - b[None], axis=-1)
+        assert chamfer(a, b) == pytest.approx((d.min(1).mean() + d.min(0).mean()) / 2)
+    pts = rng.random((50, 3))
+    axis = np.array([0.0, 0.6, 0.8])
+    moved = pts @ rotation_about(axis, 0.5).T + [0.1, 0, 0]
+    assert part_pose_error(pts, moved, False, axis, 0.5) == pytest.approx(0, abs=1e-5)
+    assert part_pose_error(pts, moved, False, axis, 0.4) == pytest.approx(np.degrees(0.1), abs=1e-4)
+    assert part_pose_error(pts, pts + axis * 0.2, True, axis, 0.25) == pytest.approx(0.05)
+
+
+def test_emd_loss_uses_the_exact_matching():
+    rng = np.random.default_rng(1)
+    a, b = rng.random((1, 6, 3)), rng.random((1, 6, 3))
+    w = torch.ones(1, 6)
+    got = emd_loss(torch.tensor(a), torch.tensor(b), w, w)
+    best = min(
+        itertools.permutations(range(6)), key=lambda p: np.linalg.norm(a[0] - b[0][list(p)], axis=1).mean()
+    )
+    d = torch.tensor(np.linalg.norm(a[0] - b[0][list(best)], axis=1))
+    assert float(got) == pytest.approx(float(huber(d).mean()))  # Huber of the exact EMD matching
+    # the moving-part weight shifts the loss towards the weighted points' matched distances
+    heavy = torch.tensor([[10.0, 1, 1, 1, 1, 1]])
+    assert float(emd_loss(torch.tensor(a), torch.tensor(b), heavy, w)) != pytest.approx(float(got))
