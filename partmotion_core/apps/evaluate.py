@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from partmotion_core.checkpoint import load_checkpoint
 from partmotion_core.data.dataset import load_split, read_manifest
 from partmotion_core.data.render import prediction_sheet
 from partmotion_core.fit.articulation import MIN_PART_POINTS, EstimatedJoint
@@ -37,7 +36,7 @@ from partmotion_core.metrics import (
     emd,
     sample_metrics,
 )
-from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
+from partmotion_core.predictor import load_predictor
 
 METRICS = POINT_METRICS + ARTICULATION_METRICS
 UNSCALED = ("pae", "axis", "slide", "iou")  # degrees and ratios; the rest are lengths, reported ×100
@@ -211,20 +210,20 @@ def main(argv: list[str] | None = None) -> int:
         data = select(load_split(args.data, args.split), args.per_category)
         if not data:
             raise ValueError(f"split '{args.split}' of {args.data} is empty")
-        model, ckpt = load_checkpoint(args.checkpoint)
         units_known = read_manifest(args.data)["spec"]["sample"].get("pose_units", "joint") == "joint"
         methods: dict[str, Method] = {
-            "hybrid": predictor_method(HybridPredictor(Predictor(model, ckpt), units_known)),
-            "model": predictor_method(Predictor(model, ckpt)),
+            "hybrid": predictor_method(load_predictor("hybrid", args.checkpoint, units_known=units_known)),
+            "model": predictor_method(load_predictor("model", args.checkpoint)),
         }
         if args.refine_steps:
+            refine = RefineConfig(steps=args.refine_steps)
             methods["model + refine"] = predictor_method(
-                Predictor(model, ckpt, refine=RefineConfig(steps=args.refine_steps))
+                load_predictor("model", args.checkpoint, refine=refine)
             )
         if args.ablation is not None:
-            methods["w/o NIR"] = predictor_method(Predictor(*load_checkpoint(args.ablation)))
+            methods["w/o NIR"] = predictor_method(load_predictor("model", args.ablation))
         if not args.no_baseline:
-            methods["screw-fit"] = predictor_method(ScrewFitPredictor(units_known))
+            methods["screw-fit"] = predictor_method(load_predictor("screw-fit", units_known=units_known))
         methods["identity"] = identity_method
         report = evaluate(data, methods, with_emd=not args.no_emd)
     except (ValueError, FileNotFoundError) as e:

@@ -222,8 +222,7 @@ def _evaluate(task: dict) -> dict:
     import torch
 
     from partmotion_core.apps.evaluate import evaluate, identity_method, predictor_method, select
-    from partmotion_core.checkpoint import load_checkpoint
-    from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
+    from partmotion_core.predictor import load_predictor
 
     torch.set_num_threads(1)
     data = load_split(task["data"], task["split"])
@@ -238,14 +237,12 @@ def _evaluate(task: dict) -> dict:
         if spec == "identity":
             methods[name] = identity_method
         elif spec == "screw-fit":
-            methods[name] = predictor_method(ScrewFitPredictor(units_known=task["angles_known"]))
+            methods[name] = predictor_method(load_predictor("screw-fit", units_known=task["angles_known"]))
         elif spec.startswith("hybrid:"):
-            model, ckpt = load_checkpoint(spec[len("hybrid:") :])
-            methods[name] = predictor_method(
-                HybridPredictor(Predictor(model, ckpt), units_known=task["angles_known"])
-            )
+            hybrid = load_predictor("hybrid", spec[len("hybrid:") :], units_known=task["angles_known"])
+            methods[name] = predictor_method(hybrid)
         else:
-            methods[name] = predictor_method(Predictor(*load_checkpoint(spec)))
+            methods[name] = predictor_method(load_predictor("model", spec))
     return evaluate(data, methods, with_emd=True, progress=False)
 
 
@@ -389,38 +386,34 @@ def run(
 def make_figures(out: Path, models: dict, conditions) -> list[Path]:
     from partmotion_core.apps.evaluate import first_per_category, predictor_method
     from partmotion_core.apps.figures import motion_field_figure, pose_strip_figure
-    from partmotion_core.checkpoint import load_checkpoint
     from partmotion_core.data.render import prediction_sheet
-    from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
+    from partmotion_core.predictor import load_predictor
 
     paths, loaded = [], {}
-    baseline = predictor_method(ScrewFitPredictor())
+    baseline = predictor_method(load_predictor("screw-fit"))
     for c in [c for c in ("clean", "fixed_camera") if c in conditions]:
         data, model = loaded[c] = (
             load_split(out / "data" / c / "main", "test"),
-            load_checkpoint(models[c]["model"])[0],
+            load_predictor("model", models[c]["model"]),
         )
         rows = first_per_category(data)
         methods = {
-            "hybrid": predictor_method(HybridPredictor(Predictor(model))),
-            "model": predictor_method(Predictor(model)),
+            "hybrid": predictor_method(load_predictor("hybrid", models[c]["model"])),
+            "model": predictor_method(model),
             "screw-fit": baseline,
         }
         preds = {name: np.stack([m(data, i)[0] for i in rows]) for name, m in methods.items()}
         paths.append(prediction_sheet(data, preds, out / f"before_after_{c}.png", rows))
     if "clean" in loaded:
         data, model = loaded["clean"]
-        predictor = Predictor(model)
         for category in ("door", "laptop"):
             idx = np.flatnonzero(data["category"] == category)
             if len(idx):
                 paths.append(
-                    motion_field_figure(predictor, data, int(idx[0]), out / f"motion_field_{category}.png")
+                    motion_field_figure(model, data, int(idx[0]), out / f"motion_field_{category}.png")
                 )
         strips = load_split(out / "data" / "clean" / "extrapolate", "test")
-        paths.append(
-            pose_strip_figure(predictor, strips, first_per_category(strips), out / "pose_strips.png")
-        )
+        paths.append(pose_strip_figure(model, strips, first_per_category(strips), out / "pose_strips.png"))
     return paths
 
 
