@@ -80,32 +80,16 @@ def time_calls(p, c1: np.ndarray, q1: float, c2: np.ndarray, q2: float, n: int, 
 def _latency_child(checkpoint: str | None) -> None:
     """Runs in a fresh process so that its peak RSS is the model's alone; prints JSON."""
     from partmotion_core.fit.refine import RefineConfig
-    from partmotion_core.predictor import DEFAULT_CHECKPOINT, Predictor
+    from partmotion_core.predictor import DEFAULT_CHECKPOINT, load_predictor
 
     torch.set_num_threads(2)
-    path = checkpoint or (str(DEFAULT_CHECKPOINT) if DEFAULT_CHECKPOINT.is_file() else None)
-    if path is None:  # no trained weights yet: latency does not depend on their values
-        from partmotion_core.apps.train import TrainConfig
-        from partmotion_core.checkpoint import save_checkpoint
-        from partmotion_core.model import PRESETS, PartMotionModel
-
-        path = tempfile.mktemp(suffix=".pt")
-        save_checkpoint(
-            path,
-            PartMotionModel(PRESETS["default"]),
-            TrainConfig(),
-            {"spec": {}, "categories": [], "n_joints": 3},
-            0,
-            None,
-            {},
-            0.0,
-        )
-    p = Predictor.load(path)
+    path = str(checkpoint or DEFAULT_CHECKPOINT)
+    p = load_predictor("model", path)
     rng = np.random.default_rng(0)
     c1, c2 = rng.random((2048, 3)), rng.random((2048, 3))
     enc, one, many = time_calls(p, c1, 0.2, c2, 0.9, 23, np.linspace(0, 1, 16))
     warm = slice(3, None)  # the first calls pay for lazy initialisation
-    refined = Predictor(p.model, p.checkpoint, refine=RefineConfig())
+    refined = load_predictor("model", path, refine=RefineConfig())
     refine = []
     for i in range(6):
         t = time.perf_counter()

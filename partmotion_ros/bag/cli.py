@@ -73,13 +73,15 @@ def _play(args) -> int:
 
 
 def _eval(args) -> int:
-    from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
+    from partmotion_core.predictor import load_predictor
     from partmotion_ros.bag.replay import evaluate_bag, format_bag_report
 
-    model = Predictor.load(args.model)
-    predictors = {"hybrid": HybridPredictor(model), "model": model}
+    predictors = {
+        "hybrid": load_predictor("hybrid", args.model),
+        "model": load_predictor("model", args.model),
+    }
     if not args.no_baseline:
-        predictors["screw-fit"] = ScrewFitPredictor()
+        predictors["screw-fit"] = load_predictor("screw-fit")
     reports = [
         evaluate_bag(
             b,
