@@ -206,11 +206,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.per_category is not None and args.per_category < 1:
             raise ValueError("--per-category must be positive")
-        read_manifest(args.data)
+        manifest = read_manifest(args.data)
         data = select(load_split(args.data, args.split), args.per_category)
         if not data:
             raise ValueError(f"split '{args.split}' of {args.data} is empty")
-        units_known = read_manifest(args.data)["spec"]["sample"].get("pose_units", "joint") == "joint"
+        units_known = manifest["spec"]["sample"].get("pose_units", "joint") == "joint"
         methods: dict[str, Method] = {
             "hybrid": predictor_method(load_predictor("hybrid", args.checkpoint, units_known=units_known)),
             "model": predictor_method(load_predictor("model", args.checkpoint)),

@@ -114,7 +114,7 @@ def pose_strip_figure(
             pose3[0] = q
             if j > 1:  # other joints move in proportion, as between the two frames
                 pose3[1:] = p1[1:] + (q - p1[0]) / (p2[0] - p1[0]) * (p2[1:] - p1[1:])
-            moved = data["points1"][i] + _displacement(predictor, state, data["points1"][i], pose3)
+            moved = predictor.predict(state, pose3[None])[0]  # cloud1: its features are cached
             inside = min(p1[0], p2[0]) <= q <= max(p1[0], p2[0])
             draw_cloud(
                 _axes(fig, len(indices), cols, r * cols + 2 + c),
