@@ -64,23 +64,23 @@ class PairState:
     unit: np.ndarray  # (J,) joint units per canonical unit (scale for prismatic, 1 for revolute)
     prismatic: np.ndarray  # (J,) bool: joints measured in metres
     features: torch.Tensor  # (1, N1, C) decoder inputs of cloud1's points, computed once
-    decoder: MotionDecoder | None = (
-        None  # this pair's refined decoder (Predictor.refine), else the trained one
-    )
+    # this pair's refined decoder (Predictor.refine), else the trained one
+    decoder: MotionDecoder | None = None
 
     @property
     def n_joints(self) -> int:
         return len(self.pose1)
 
 
-def _cloud(x, name: str) -> np.ndarray:
+def _cloud(x, name: str, min_points: int = MIN_POINTS) -> np.ndarray:
+    """x as an (N, 3) float array of finite points, at least min_points of them."""
     a = np.asarray(x, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 3:
         raise ValueError(f"{name} must be an (N, 3) array of points, got shape {a.shape}")
     if not np.isfinite(a).all():
         raise ValueError(f"{name} contains NaN or infinite coordinates")
-    if len(a) < MIN_POINTS:
-        raise ValueError(f"{name} has {len(a)} points; at least {MIN_POINTS} are needed")
+    if len(a) < min_points:
+        raise ValueError(f"{name} has {len(a)} points; at least {min_points} are needed")
     return a
 
 
@@ -238,7 +238,7 @@ class Predictor:
         q = check_poses(state.n_joints, poses)
         targets = torch.stack([self._pad(row / state.unit) for row in q])
         x = torch.as_tensor(
-            (_cloud(points, "points") if points is not None else state.cloud1) - state.center,
+            (_cloud(points, "points", 1) if points is not None else state.cloud1) - state.center,
             dtype=torch.float32,
             device=self.device,
         ) / float(state.scale)

@@ -4,13 +4,9 @@ import json
 
 import pytest
 
-from partmotion_core.apps.train import (
-    TrainConfig,
-)
+from partmotion_core.apps.train import TrainConfig
 from partmotion_core.checkpoint import save_checkpoint
-from partmotion_core.model import (
-    PartMotionModel,
-)
+from partmotion_core.model import PartMotionModel
 
 
 def test_eval_cli_report(tiny_data, tmp_path, tiny):

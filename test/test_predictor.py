@@ -7,13 +7,9 @@ import pytest
 import torch
 
 from partmotion_core import Predictor
-from partmotion_core.apps.train import (
-    TrainConfig,
-)
+from partmotion_core.apps.train import TrainConfig
 from partmotion_core.checkpoint import save_checkpoint
-from partmotion_core.model import (
-    PartMotionModel,
-)
+from partmotion_core.model import PartMotionModel
 from partmotion_core.predictor import check_reach
 
 
@@ -39,6 +35,13 @@ def test_predictor_scales_prismatic_joints_like_the_points(tmp_path, tiny, screw
     moved = p.predict(state, 0.2)[0]
     # 0.2 m, whatever the scale
     np.testing.assert_allclose(moved - cloud, np.tile([0.2, 0, 0], (500, 1)), atol=1e-5)
+    # the motion is defined anywhere in space: any few points, not only cloud1's, move the same way
+    elsewhere = cloud[:7] + [0.5, -0.3, 0.2]
+    np.testing.assert_allclose(
+        p.predict(state, 0.2, points=elsewhere)[0] - elsewhere, [[0.2, 0, 0]] * 7, atol=1e-5
+    )
+    with pytest.raises(ValueError, match="points contains NaN"):
+        p.predict(state, 0.2, points=np.full((3, 3), np.nan))
 
 
 def test_predictor_api_and_errors(tmp_path, tiny):

@@ -23,10 +23,7 @@ from partmotion_core.checkpoint import load_checkpoint
 from partmotion_core.data.dataset import DatasetSpec, generate
 from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.samples import SampleConfig
-from partmotion_core.model import (
-    PartMotionModel,
-    screw_scale,
-)
+from partmotion_core.model import PartMotionModel, screw_scale
 
 
 def test_training_lowers_the_loss_on_a_fixed_batch(tiny_data, tiny):
