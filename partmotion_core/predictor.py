@@ -405,7 +405,7 @@ class ScrewFitPredictor(_FitPredictor):
 
 METHODS = ("hybrid", "screw-fit", "model")
 # hybrid: the lowest moving-part error of the three on the procedural test split (clean and
-# fixed camera) and on the real objects from a fixed camera, level with the screw fit on clean
+# fixed camera) and on the real objects from a fixed camera, within 6 % of the screw fit on clean
 # real objects at a seventh of its time (README, "Why the default is hybrid").
 DEFAULT_METHOD = "hybrid"
 AnyPredictor = Predictor | HybridPredictor | ScrewFitPredictor
