@@ -19,8 +19,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 ament_python_install_package(partmotion_core)
 ament_python_install_package(partmotion_ros)
 
-# `ros2 run partmotion partmotion_node` looks in lib/<package>/.
-install(PROGRAMS scripts/partmotion_node DESTINATION lib/${PROJECT_NAME})
+# `ros2 run partmotion partmotion_node` (and partmotion_lifecycle_node, the managed one) looks in lib/<package>/.
+install(PROGRAMS scripts/partmotion_node scripts/partmotion_lifecycle_node DESTINATION lib/${PROJECT_NAME})
 install(DIRECTORY config launch DESTINATION share/${PROJECT_NAME})
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -19,7 +19,7 @@ ROS_ENV := PATH=$(VENV)/bin:$$PATH \
 REQ_STAMP := $(VENV)/.requirements-installed
 BUILD_STAMP := $(INSTALL)/.partmotion-built
 # Every file of the Python packages: a new module or checkpoint must be linked into install/.
-PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard srv/* msg/*) scripts/partmotion_node \
+PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard srv/* msg/* scripts/*) \
 	$(wildcard config/*) $(wildcard launch/*) \
 	$(shell find partmotion_core partmotion_ros -type f -not -path '*/__pycache__/*' -not -name '*.pyc')
 

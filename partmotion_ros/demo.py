@@ -79,6 +79,29 @@ def make_scene(category: str, seed: int) -> Scene:
     return Scene(obj, placement, poses, frames, queries, truths, samples)
 
 
+def send_frames(executor, node: Node, cloud_pub, joint_pub, scene: Scene) -> None:
+    """The scene's frames, each cloud a moment after its joint state."""
+    for frame, q in zip(scene.frames, scene.poses):
+        stamp = node.get_clock().now().to_msg()
+        js = JointState(name=scene.names, position=[float(v) for v in q])
+        js.header.stamp = stamp
+        joint_pub.publish(js)
+        spin_until(executor, lambda: False, 0.1)
+        cloud_pub.publish(create_cloud(frame.points.astype(np.float32), "camera", stamp))
+        spin_until(executor, lambda: False, 0.2)
+
+
+def call(executor, client, request, service: str):
+    """The service's successful answer; RuntimeError naming it when it fails or does not answer."""
+    future = client.call_async(request)
+    if not spin_until(executor, future.done, 60):
+        raise RuntimeError(f"{service} did not answer")
+    response = future.result()
+    if not response.success:
+        raise RuntimeError(f"{service} failed: {response.message}")
+    return response
+
+
 def ask_node(executable: Path, method: str, scene: Scene):
     """Start the node, send it the two frames, ask ~/predict for the queries and ~/articulation:
     (the predicted clouds, the GetArticulation response, the last MarkerArray). RuntimeError with
@@ -110,34 +133,16 @@ def ask_node(executable: Path, method: str, scene: Scene):
             if not client.wait_for_service(timeout_sec=60):
                 raise RuntimeError("partmotion_node did not come up")
             spin_until(executor, lambda: cloud_pub.get_subscription_count() > 0, 20)
-            for frame, q in zip(scene.frames, scene.poses):
-                stamp = node.get_clock().now().to_msg()
-                js = JointState(name=scene.names, position=[float(v) for v in q])
-                js.header.stamp = stamp
-                joint_pub.publish(js)
-                spin_until(executor, lambda: False, 0.1)
-                cloud_pub.publish(create_cloud(frame.points.astype(np.float32), "camera", stamp))
-                spin_until(executor, lambda: False, 0.2)
+            send_frames(executor, node, cloud_pub, joint_pub, scene)
             if not spin_until(executor, lambda: status.get("pair ready") == "True", 60):
                 raise RuntimeError(f"no frame pair became ready (status: {status})")
-            future = client.call_async(
-                PredictCloud.Request(
-                    joint_names=scene.names, positions=np.concatenate(scene.queries).tolist()
-                )
+            request = PredictCloud.Request(
+                joint_names=scene.names, positions=np.concatenate(scene.queries).tolist()
             )
-            if not spin_until(executor, future.done, 60):
-                raise RuntimeError("~/predict did not answer")
-            response = future.result()
-            if not response.success:
-                raise RuntimeError(f"~/predict failed: {response.message}")
-            future = joints_client.call_async(GetArticulation.Request())
-            if not spin_until(executor, future.done, 60) or not spin_until(
-                executor, lambda: bool(markers), 10
-            ):
-                raise RuntimeError("~/articulation or its markers did not come")
-            joints = future.result()
-            if not joints.success:
-                raise RuntimeError(f"~/articulation failed: {joints.message}")
+            response = call(executor, client, request, "~/predict")
+            joints = call(executor, joints_client, GetArticulation.Request(), "~/articulation")
+            if not spin_until(executor, lambda: bool(markers), 10):
+                raise RuntimeError("the joint markers did not come")
         finally:
             node.destroy_node()
             rclpy.try_shutdown()

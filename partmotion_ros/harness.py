@@ -15,11 +15,17 @@ from pathlib import Path
 from typing import IO
 
 import rclpy
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
 
-# The executable `ros2 run partmotion partmotion_node` starts, in this checkout's install/.
-INSTALLED_NODE = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion/partmotion_node"
+# The executables `ros2 run partmotion partmotion_node` (and partmotion_lifecycle_node, the managed
+# one) start, in this checkout's install/.
+INSTALLED = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion"
+INSTALLED_NODE = INSTALLED / "partmotion_node"
+INSTALLED_LIFECYCLE_NODE = INSTALLED / "partmotion_lifecycle_node"
 
 
 @contextmanager
@@ -56,13 +62,16 @@ def installed_node(
     parameters: dict[str, object] | None = None,
     log: IO | None = None,
     executable: Path = INSTALLED_NODE,
+    namespace: str = "",
 ) -> Iterator[subprocess.Popen]:
-    """The installed node as a child process named `name` (parameters as -p name:=value), its
-    output to log (default: discarded). On leaving, SIGINT, then a kill after 20 s; the
-    process's returncode is then set."""
+    """The installed node as a child process named `name`, in `namespace` if given (parameters
+    as -p name:=value), its output to log (default: discarded). On leaving, SIGINT, then a kill
+    after 20 s; the process's returncode is then set."""
     if not executable.is_file():
         raise FileNotFoundError(f"{executable} not found; run `make setup` first")
     args = [str(executable), "--ros-args", "-r", f"__node:={name}"]
+    if namespace:
+        args += ["-r", f"__ns:={namespace}"]
     for key, value in (parameters or {}).items():
         args += ["-p", f"{key}:={value}"]
     out = log if log is not None else subprocess.DEVNULL
@@ -95,3 +104,36 @@ def wait_for(predicate: Callable[[], object], timeout: float = 30.0) -> bool:
             return True
         time.sleep(0.02)
     return False
+
+
+class LifecycleClient:
+    """A managed node's ChangeState and GetState services, called from `node` (spinning)."""
+
+    def __init__(self, node: Node, target: str):
+        """target: the managed node's fully qualified name."""
+        self._change = node.create_client(ChangeState, f"{target}/change_state")
+        self._get = node.create_client(GetState, f"{target}/get_state")
+
+    def wait(self, timeout: float = 60.0) -> bool:
+        """Whether the lifecycle services came up within the timeout."""
+        return self._change.wait_for_service(timeout_sec=timeout) and self._get.wait_for_service(
+            timeout_sec=5
+        )
+
+    def state(self) -> str:
+        return self._call(self._get, GetState.Request()).current_state.label
+
+    def change(self, transition: int) -> bool:
+        """Ask for a transition (lifecycle_msgs/Transition id); whether it succeeded."""
+        return self._call(self._change, ChangeState.Request(transition=Transition(id=transition))).success
+
+    def bring_up(self) -> bool:
+        """configure, then activate."""
+        return self.change(Transition.TRANSITION_CONFIGURE) and self.change(Transition.TRANSITION_ACTIVATE)
+
+    @staticmethod
+    def _call(client, request, timeout: float = 60.0):
+        future = client.call_async(request)
+        if not wait_for(future.done, timeout):
+            raise TimeoutError(f"{client.srv_name} did not answer within {timeout:g} s")
+        return future.result()

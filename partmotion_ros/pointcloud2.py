@@ -122,6 +122,25 @@ def read_field(msg, name: str) -> np.ndarray:
     return values.astype(values.dtype.newbyteorder("="))
 
 
+def _packed(columns: Mapping[str, np.ndarray], n: int) -> tuple[list[PointField], np.ndarray]:
+    """The PointFields of the columns, in order, and the columns packed little-endian, a record
+    per point."""
+    fields, descr, offset = [], [], 0
+    for name, values in columns.items():
+        base = values.dtype.newbyteorder("<")
+        if np.dtype(values.dtype.type) not in _NUMPY_TO_DATATYPE:
+            raise ValueError(f"field '{name}' has dtype {values.dtype}, not a PointField datatype")
+        count = 1 if values.ndim == 1 else int(np.prod(values.shape[1:]))
+        datatype = _NUMPY_TO_DATATYPE[np.dtype(values.dtype.type)]
+        fields.append(PointField(name=name, offset=offset, datatype=datatype, count=count))
+        descr.append((name, base.str, (count,)) if count > 1 else (name, base.str))
+        offset += base.itemsize * count
+    packed = np.empty(n, dtype=np.dtype(descr))
+    for name, values in columns.items():
+        packed[name] = values.reshape(n, -1) if values.ndim > 1 else values
+    return fields, packed
+
+
 def create_cloud(
     points: np.ndarray,
     frame_id: str = "",
@@ -150,26 +169,7 @@ def create_cloud(
     if height < 1 or n % height:
         raise ValueError(f"{n} points do not split into {height} rows")
 
-    fields, descr, offset = [], [], 0
-    for name, values in columns.items():
-        base = values.dtype.newbyteorder("<")
-        if np.dtype(values.dtype.type) not in _NUMPY_TO_DATATYPE:
-            raise ValueError(f"field '{name}' has dtype {values.dtype}, not a PointField datatype")
-        count = 1 if values.ndim == 1 else int(np.prod(values.shape[1:]))
-        fields.append(
-            PointField(
-                name=name,
-                offset=offset,
-                datatype=_NUMPY_TO_DATATYPE[np.dtype(values.dtype.type)],
-                count=count,
-            )
-        )
-        descr.append((name, base.str, (count,)) if count > 1 else (name, base.str))
-        offset += base.itemsize * count
-    packed = np.empty(n, dtype=np.dtype(descr))
-    for name, values in columns.items():
-        packed[name] = values.reshape(n, -1) if values.ndim > 1 else values
-
+    fields, packed = _packed(columns, n)
     msg = PointCloud2()
     if header is not None:
         msg.header = header

@@ -185,16 +185,13 @@ def test_live_replay_matches_offline(ros, namespace, predictors, name, method):
         play(BAGS / name, player, rate=4.0, topics=[CLOUD_TOPIC, JOINT_TOPIC], wait_for_subscribers_s=10)
         stamps = (gt.description["reference_stamp_ns"], last_stamp)
         if wait_for(
-            lambda: (
-                node.state_pair is not None
-                and (node.state_pair[0].stamp_ns, node.state_pair[1].stamp_ns) == stamps
-            ),
+            lambda: node.pair is not None and (node.pair.first.stamp_ns, node.pair.second.stamp_ns) == stamps,
             20,
         ):
             break
         done = reset.call_async(Trigger.Request())  # a cloud was lost: start over
         assert wait_for(done.done, 20)
-    first, second = node.state_pair
+    first, second = node.pair.first, node.pair.second
     assert first.stamp_ns == gt.description["reference_stamp_ns"] and second.stamp_ns == last_stamp
 
     request = PredictCloud.Request(

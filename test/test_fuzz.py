@@ -7,6 +7,7 @@ import os
 import time
 
 import numpy as np
+import pytest
 from builtin_interfaces.msg import Time
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -18,7 +19,14 @@ from std_srvs.srv import Trigger
 from partmotion.srv import GetArticulation, PredictCloud
 from partmotion_core.data.observe import ObservationConfig, observe, random_placement
 from partmotion_core.data.procedural import make_object
-from partmotion_ros.harness import installed_node, memory_mb, wait_for
+from partmotion_ros.harness import (
+    INSTALLED_LIFECYCLE_NODE,
+    INSTALLED_NODE,
+    LifecycleClient,
+    installed_node,
+    memory_mb,
+    wait_for,
+)
 from partmotion_ros.intake import MAX_RANGE
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
@@ -138,19 +146,26 @@ def door_pair():
     return [observe(obj, [q], placement, cfg, rng).points for q in (0.2, 1.1)], (0.2, 1.1)
 
 
-def test_fuzzed_inputs_never_take_the_node_down_or_pass_as_success(ros, tmp_path):
+@pytest.mark.parametrize("executable", [INSTALLED_NODE, INSTALLED_LIFECYCLE_NODE], ids=lambda p: p.name)
+def test_fuzzed_inputs_never_take_the_node_down_or_pass_as_success(ros, tmp_path, executable):
     name = f"partmotion_fuzz_{os.getpid()}"
-    with open(tmp_path / "node.log", "w") as log, installed_node(name, log=log) as proc:
-        fuzz_node(ros, name, proc)
+    with (
+        open(tmp_path / "node.log", "w") as log,
+        installed_node(name, log=log, executable=executable) as proc,
+    ):
+        fuzz_node(ros, name, proc, managed=executable == INSTALLED_LIFECYCLE_NODE)
     text = (tmp_path / "node.log").read_text()
     assert "Traceback" not in text, text[-3000:]
     assert proc.returncode == 0, text[-3000:]
 
 
-def fuzz_node(ros, name, proc):
+def fuzz_node(ros, name, proc, managed: bool):
     context, executor = ros
     client = Node("partmotion_fuzzer", context=context)
     executor.add_node(client)
+    if managed:  # brought up as a lifecycle manager would
+        lifecycle = LifecycleClient(client, f"/{name}")
+        assert lifecycle.wait() and lifecycle.bring_up(), "the managed node did not come up"
     cloud_pub = client.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
     joint_pub = client.create_publisher(JointState, "joint_states", 50)
     predict = client.create_client(PredictCloud, f"/{name}/predict")

@@ -44,3 +44,24 @@ def test_the_tree_is_lint_clean():
     for args in (["check"], ["format", "--check"]):
         r = subprocess.run([str(ruff), *args, "."], capture_output=True, text=True, cwd=ROOT)
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-1000:]
+
+
+def _functions(path: Path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            yield node, node.end_lineno - node.lineno + 1
+
+
+def test_the_ros_side_reads_in_short_functions():
+    """No function of partmotion_ros over 60 lines; the node's constructor within 40."""
+    long = [
+        f"{path.relative_to(ROOT)}:{fn.lineno} {fn.name} ({lines} lines)"
+        for path in sorted((ROOT / "partmotion_ros").rglob("*.py"))
+        for fn, lines in _functions(path)
+        if lines > 60
+    ]
+    assert not long, long
+    tree = ast.parse((ROOT / "partmotion_ros/node.py").read_text())
+    (node_class,) = [c for c in tree.body if isinstance(c, ast.ClassDef) and c.name == "PartMotionNode"]
+    (init,) = [f for f in node_class.body if isinstance(f, ast.FunctionDef) and f.name == "__init__"]
+    assert init.end_lineno - init.lineno + 1 <= 40

@@ -186,12 +186,12 @@ def send_observed_pair(rig, pair):
         return [m.points for m in markers.markers]
 
     def mine():
-        joints = rig.node.state_joints
-        if joints is None:
+        pair = rig.node.pair
+        if pair is None:
             return [], []
         return (
-            [m for m in rig.segmentation if m == joints[1]],
-            [m for m in rig.markers if points(m) == points(joints[2])],
+            [m for m in rig.segmentation if m == pair.segmentation],
+            [m for m in rig.markers if points(m) == points(pair.markers)],
         )
 
     for _ in range(5):
@@ -379,10 +379,10 @@ def test_reset_discards_an_encode_in_flight(ros, namespace, scene):
             rig.send(points, pose)
         if wait_for(lambda: node.intake.pair is not None, 10):
             break
-    assert node.intake.pair is not None and node.state is None  # queued or encoding, not done
+    assert node.intake.pair is not None and node.pair is None  # queued or encoding, not done
     assert rig.call(rig.reset, Trigger.Request()).success
     assert wait_for(lambda: node.counts["encodes_discarded"] == 1, 60)
-    assert node.state is None and node.counts["encodes"] == 0
+    assert node.pair is None and node.counts["encodes"] == 0
     r = rig.call(rig.predict, PredictCloud.Request(positions=[0.5]))
     assert not r.success and "no frame pair" in r.message
 
@@ -426,7 +426,7 @@ def test_target_frame_and_crop_box(ros, namespace, scene):
     far = np.concatenate([c1, c1 + 50.0])  # the copy far away lies outside the crop box
     assert rig.send_until(lambda: rig.node.intake.buffer.reference is not None, far, POSES[0])
     assert rig.send_until(rig.ready, c2, POSES[1])
-    assert len(rig.node.state_pair[0].points) == len(c1)
+    assert len(rig.node.pair.first.points) == len(c1)
 
 
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])

@@ -134,6 +134,55 @@ def evaluate_bag(
     reports them; PAE in degrees."""
     gt = read_ground_truth(path)
     d = gt.description
+    replay = _replayed_pair(path, gt, sync_tolerance, min_pose_delta)
+    first, second = replay.pair
+    prismatic = np.array([t == "prismatic" for t in d["joint_types"]])
+    # as the node does: joints that held still are left out of the encoding, and must stay still
+    moved = moved_joints(first, second, min_pose_delta)
+    extrapolated, refusal = check_queries(
+        gt.poses, first, second, moved, min_pose_delta, d["joint_names"], MAX_EXTRAPOLATION
+    )
+    if refusal is not None:
+        raise BagError(f"bag {path}: the node would refuse its ground-truth queries: {refusal}")
+    center, scale = canonical_frame(first.points, second.points)  # the Predictor's frame
+
+    def canon(x):
+        return (x - center) / scale
+
+    preds, joints = _predicted(predictors, gt, first, second, moved, canon)
+    preds["identity"] = np.repeat(first.points[None], len(gt.poses), axis=0)
+    rows, floors = _scored_queries(gt, first, preds, canon, np.where(prismatic, scale, 1.0), with_emd)
+
+    return {
+        "bag": str(path),
+        "category": d["category"],
+        "joint_names": d["joint_names"],
+        "pair": {
+            "first_stamp_ns": first.stamp_ns,
+            "second_stamp_ns": second.stamp_ns,
+            "first_pose": first.pose.tolist(),
+            "second_pose": second.pose.tolist(),
+        },
+        "held_joints": [n for n, m in zip(d["joint_names"], moved) if not m],
+        "counts": replay.counts,
+        "problems": replay.problems,
+        "queries": gt.poses.tolist(),
+        "extrapolated": extrapolated.tolist(),
+        "methods": {name: {m: _mean(rows[name], m) for m in POINT_METRICS} for name in preds},
+        # of the joints each method found; pivot distance ×100 of the extent, angles in degrees
+        "joints": {name: {m: summary(m, [v]) for m, v in j.items()} for name, j in joints.items()},
+        "per_query": {
+            name: [{m: (v * (1 if m == "pae" else 100)) for m, v in r.items()} for r in rows[name]]
+            for name in preds
+        },
+        "emd_floor": float(np.mean(floors) * 100) if floors else None,
+    }
+
+
+def _replayed_pair(path: str | Path, gt, sync_tolerance: float, min_pose_delta: float):
+    """The bag replayed as the node pairs it; BagError when it yields no pair, or not the pair
+    whose reference frame the ground truth describes."""
+    d = gt.description
     replay = replay_pairs(
         path, sync_tolerance=sync_tolerance, min_pose_delta=min_pose_delta, joint_names=d["joint_names"]
     )
@@ -145,28 +194,26 @@ def evaluate_bag(
             + (f"; first problem: {replay.problems[0]}" if replay.problems else "")
             + ")"
         )
-    first, second = replay.pair
+    first, _ = replay.pair
     if first.stamp_ns != d["reference_stamp_ns"] or len(first.points) != gt.targets.shape[1]:
         raise BagError(
             f"the pairing's reference frame (stamp {first.stamp_ns}) is not the frame the ground truth "
             f"describes (stamp {d['reference_stamp_ns']}); was the first cloud dropped?"
         )
+    return replay
+
+
+def _mean(rows: list[dict], metric: str) -> float | None:
+    """A metric's mean over the queries, ×100 (PAE in degrees as it is); None if never finite."""
+    vals = np.array([r.get(metric, np.nan) for r in rows], dtype=float)
+    return None if not np.isfinite(vals).any() else float(np.nanmean(vals) * (1 if metric == "pae" else 100))
+
+
+def _predicted(predictors: Mapping[str, AnyPredictor], gt, first, second, moved: np.ndarray, canon):
+    """Per method, its prediction at the ground-truth queries and the metrics of its joints."""
+    d = gt.description
     prismatic = np.array([t == "prismatic" for t in d["joint_types"]])
-    # as the node does: joints that held still are left out of the encoding, and must stay still
-    moved = moved_joints(first, second, min_pose_delta)
-    extrapolated, refusal = check_queries(
-        gt.poses, first, second, moved, min_pose_delta, d["joint_names"], MAX_EXTRAPOLATION
-    )
-    if refusal is not None:
-        raise BagError(f"bag {path}: the node would refuse its ground-truth queries: {refusal}")
     a, b, queries = first.pose[moved], second.pose[moved], gt.poses[:, moved]
-    center, scale = canonical_frame(first.points, second.points)  # the Predictor's frame
-    unit = np.where(prismatic, scale, 1.0)
-
-    def canon(x):
-        return (x - center) / scale
-
-    axes = np.asarray(d["joint_axes"], dtype=np.float64)
     preds, joints = {}, {}
     for name, p in predictors.items():
         state = p.encode(first.points, a, second.points, b, prismatic=prismatic[moved])
@@ -176,12 +223,19 @@ def evaluate_bag(
             [replace(jm, pivot=canon(jm.pivot)) for jm in found],
             gt.labels,
             prismatic,
-            axes,
+            np.asarray(d["joint_axes"], dtype=np.float64),
             canon(np.asarray(d["joint_points"], dtype=np.float64)),
             moved,
             MIN_PART_POINTS,
         )
-    preds["identity"] = np.repeat(first.points[None], len(gt.poses), axis=0)
+    return preds, joints
+
+
+def _scored_queries(gt, first, preds: dict, canon, unit: np.ndarray, with_emd: bool):
+    """Per method, the metrics of its prediction at each ground-truth query; the EMD floors."""
+    d = gt.description
+    prismatic = np.array([t == "prismatic" for t in d["joint_types"]])
+    axes = np.asarray(d["joint_axes"], dtype=np.float64)
     true_ref = np.asarray(d["reference_pose"], dtype=np.float64)
     rows: dict[str, list[dict]] = {name: [] for name in preds}
     floors = []
@@ -202,37 +256,7 @@ def evaluate_bag(
             rows[name].append(sample_metrics(pred=canon(p[k]), **args))
         if with_emd:
             floors.append(emd(args["target1"], args["points3"]))
-
-    def mean(name, metric):
-        vals = np.array([r.get(metric, np.nan) for r in rows[name]], dtype=float)
-        return (
-            None if not np.isfinite(vals).any() else float(np.nanmean(vals) * (1 if metric == "pae" else 100))
-        )
-
-    return {
-        "bag": str(path),
-        "category": d["category"],
-        "joint_names": d["joint_names"],
-        "pair": {
-            "first_stamp_ns": first.stamp_ns,
-            "second_stamp_ns": second.stamp_ns,
-            "first_pose": first.pose.tolist(),
-            "second_pose": second.pose.tolist(),
-        },
-        "held_joints": [n for n, m in zip(d["joint_names"], moved) if not m],
-        "counts": replay.counts,
-        "problems": replay.problems,
-        "queries": gt.poses.tolist(),
-        "extrapolated": extrapolated.tolist(),
-        "methods": {name: {m: mean(name, m) for m in POINT_METRICS} for name in preds},
-        # of the joints each method found; pivot distance ×100 of the extent, angles in degrees
-        "joints": {name: {m: summary(m, [v]) for m, v in j.items()} for name, j in joints.items()},
-        "per_query": {
-            name: [{m: (v * (1 if m == "pae" else 100)) for m, v in r.items()} for r in rows[name]]
-            for name in preds
-        },
-        "emd_floor": float(np.mean(floors) * 100) if floors else None,
-    }
+    return rows, floors
 
 
 def _in_bag_joints(found: list[EstimatedJoint], moved_index: np.ndarray) -> list[EstimatedJoint]:

@@ -1,0 +1,71 @@
+"""The managed partmotion node (rclpy.lifecycle): the plain node's work, ordered by a lifecycle.
+
+configure reads the parameters and loads the method (a setting or checkpoint that cannot work
+fails the transition with one sentence; the node stays unconfigured and alive); activate starts
+taking frames and serving; deactivate stops taking frames, forgets the pair and answers every
+request with a refusal that says the node is inactive, keeping the loaded method; cleanup frees
+the method; shutdown ends from any state, and the process exits. The read-only parameters are
+read at configure: they can be changed while the node is unconfigured.
+"""
+
+from __future__ import annotations
+
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+
+from partmotion_ros.node import NODE_NAME, PartMotion, spin, start
+
+EXECUTABLE = "partmotion_lifecycle_node"
+
+
+class ManagedPartMotionNode(PartMotion, LifecycleNode):
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self._declare(enforce_read_only=False)
+        self.finalized = False
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._load()
+        except (ValueError, FileNotFoundError) as e:
+            self.get_logger().error(f"cannot configure: {e}")
+            return TransitionCallbackReturn.FAILURE
+        self._open(self.create_lifecycle_publisher)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._connect()
+        if not self._servers:  # made once per configure; they refuse while inactive
+            self._serve()
+        return super().on_activate(state)  # enables the lifecycle publishers
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._disconnect()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._unload(self.destroy_lifecycle_publisher)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        self.finalized = True  # main() stops spinning once this transition's answer is out
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition raised: free what was made; the node goes back to unconfigured."""
+        self.get_logger().error(f"a transition from {state.label} failed; the node is unconfigured again")
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _teardown(self) -> None:
+        """Whatever the state: stop taking frames, free the method."""
+        if self._active:
+            self._disconnect()
+        if self.predictor is not None:
+            self._unload(self.destroy_lifecycle_publisher)
+
+
+def main(args=None) -> None:
+    node = start(ManagedPartMotionNode, EXECUTABLE, args)
+    if node is not None:
+        spin(node, until=lambda: node.finalized)
