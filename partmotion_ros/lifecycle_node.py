@@ -22,6 +22,19 @@ class ManagedPartMotionNode(PartMotion, LifecycleNode):
         super().__init__(NODE_NAME, **kwargs)
         self._declare(enforce_read_only=False)
         self.finalized = False
+        self._change_state = self._service_change_state.callback
+        self._service_change_state.callback = self._on_change_state
+
+    def _on_change_state(self, request, response):
+        """rclpy raises on a transition id the current state does not have, which ends the
+        executor; such a request is refused instead, with a log line."""
+        available = {t[0] for t in self._state_machine.available_transitions}
+        if not request.transition.label and request.transition.id not in available:
+            state = self._state_machine.current_state[1]
+            self.get_logger().warn(f"transition {request.transition.id} refused: the node is {state}")
+            response.success = False
+            return response
+        return self._change_state(request, response)
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:

@@ -429,7 +429,7 @@ def spin(node: Node, until: Callable[[], bool] = lambda: False) -> None:
     """Spin the node until a signal (or `until()` turns true), then shut down cleanly.
 
     One thread: rclpy's MultiThreadedExecutor spent a core re-polling callbacks it could not yet
-    run, which starved the intake on two cores (docs: the executor measurement)."""
+    run, which starved the intake on two cores (docs/design.md)."""
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

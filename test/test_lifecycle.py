@@ -95,6 +95,7 @@ def test_every_transition_of_the_installed_managed_node(ros, namespace, observed
     ):
         assert lc.wait(), "the managed node did not come up"
         assert lc.state() == "unconfigured"
+        assert not lc.change(Transition.TRANSITION_ACTIVATE)  # not a transition of this state: refused
         # a checkpoint that does not exist fails configure; the node stays unconfigured and alive
         assert not lc.change(Transition.TRANSITION_CONFIGURE)
         assert lc.state() == "unconfigured" and proc.poll() is None
