@@ -116,8 +116,8 @@ class EncodeWorker:
     """One thread, for the node's lifetime, that encodes the newest job handed to it. done(job,
     pair, error) is called from the thread after each encode: the pair, or None and the error in
     one sentence. One thread for every method a managed node loads in turn: glibc gives each new
-    thread a heap arena of its own, and a thread per configure grew the resident memory by a
-    third over 20 configure cycles (docs/design.md)."""
+    thread a heap arena of its own, so a thread per configure grew the resident memory with
+    every cycle (docs/design.md)."""
 
     def __init__(self, done: Callable[[Job, EncodedPair | None, str], None]):
         self._done = done

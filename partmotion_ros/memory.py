@@ -1,10 +1,9 @@
 """Keeping a long-running node's resident memory to what it holds (glibc's allocator).
 
-glibc gives threads heap arenas of their own and keeps freed memory mapped. In a managed node
-that loads and frees its method over and over, that showed as resident memory wandering 380 to
-427 MB after cleanups with the same contents; with one arena and the freed memory trimmed at
-cleanup it stayed at 372-373 MB over 30 cycles, and the encode took as long (docs/design.md).
-Elsewhere (another libc) both calls do nothing.
+glibc gives threads heap arenas of their own and keeps freed memory mapped, so a managed node that
+loads and frees its method over and over wandered by a tenth in resident memory with the same
+contents; one arena and a trim at cleanup hold it flat (docs/design.md). Elsewhere (another libc)
+both calls do nothing.
 """
 
 from __future__ import annotations
@@ -26,7 +25,9 @@ _LIBC = _glibc()
 
 
 def one_arena() -> None:
-    """Every thread started from now on allocates from the arenas that exist (call first thing)."""
+    """Every thread started from now on allocates from the arenas that exist: call it before
+    importing numpy or torch, whose thread pools start at import or first use (the executables
+    do, first thing)."""
     if _LIBC is not None:
         _LIBC.mallopt(M_ARENA_MAX, 1)
 

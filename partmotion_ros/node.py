@@ -40,7 +40,7 @@ from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.predictor import AnyPredictor, FitState, load_predictor
 from partmotion_ros.encoding import EncodedPair, EncodeWorker, Job
 from partmotion_ros.intake import CloudDropped, FrameIntake, stamp_msg
-from partmotion_ros.memory import one_arena, release_freed
+from partmotion_ros.memory import release_freed
 from partmotion_ros.pairing import Frame, check_queries
 from partmotion_ros.parameters import Settings, declarations
 from partmotion_ros.pointcloud2 import create_cloud
@@ -446,7 +446,6 @@ def spin(node: Node, until: Callable[[], bool] = lambda: False) -> None:
 def start(make: Callable[[], Node], program: str, args=None) -> Node | None:
     """rclpy initialised and the node made; None after a clean stop during construction. A
     StartupError exits with status 1 and its sentence."""
-    one_arena()
     rclpy.init(args=args)
     try:
         return make()
