@@ -30,6 +30,7 @@ from partmotion_core.fit.articulation import (
     Articulation,
     EstimatedJoint,
     estimated_joint,
+    fallback_articulation,
     fit_articulation,
     guess_from_rigid,
     guesses_from_decoded_screws,
@@ -323,12 +324,18 @@ class _FitPredictor:
         rng = np.random.default_rng(seed)
         i1 = np.sort(rng.permutation(len(c1))[:FIT_POINTS])
         i2 = np.sort(rng.permutation(len(c2))[:FIT_POINTS])
-        guesses = guesses_of(i1, i2)
-        if self.units_known:
-            guesses = with_known_units(guesses)
-        art = fit_articulation(
-            c1[i1], p1, c2[i2], p2, guesses, free_scale=not self.units_known, time_budget=self.time_budget
-        )
+        guesses = []
+        try:
+            guesses = guesses_of(i1, i2)
+            if self.units_known:
+                guesses = with_known_units(guesses)
+            art = fit_articulation(
+                c1[i1], p1, c2[i2], p2, guesses, free_scale=not self.units_known, time_budget=self.time_budget
+            )
+        except (
+            Exception
+        ) as e:  # the pair passed check_pair: a failure inside the fit is ours, not the caller's
+            art = fallback_articulation(p1, p2, guesses, len(i1), type(e).__name__)
         labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
         return FitState(art, c1, labels, p1, p2)
 

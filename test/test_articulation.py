@@ -191,3 +191,93 @@ def test_a_fit_past_its_time_budget_stops_with_its_best_and_says_so(observed_pai
             pair.o1.points, pair.q1, pair.o2.points, pair.q2, [start], time_budget=60
         ).notes
     )
+
+
+def test_a_free_rate_told_far_from_the_frames_returns_a_fit_not_an_overflow(observed_pair):
+    """The door turned 0.2 -> 0.8 rad but the fit is told 0.2 -> 0.21 with the rate free: the
+    rate's Gauss–Newton step once overflowed exp(), the motion turned NaN and encode raised
+    scipy's "'x' must be finite". Now every step is bounded: a fit comes back, finite."""
+    from partmotion_core.fit.articulation import RATE_LIMITS
+    from partmotion_core.predictor import load_predictor
+
+    door = observed_pair("door", 0, [0.2], [0.8])
+    p = load_predictor("hybrid", units_known=False)
+    c1, c2 = door.clouds
+    state = p.encode(c1, [0.2], c2, [0.21])
+    assert np.isfinite(p.predict(state, [0.205, 0.22])).all()
+    (joint,) = p.articulation(state)
+    assert np.isfinite([*joint.axis, *joint.pivot]).all() and RATE_LIMITS[0] <= joint.rate <= RATE_LIMITS[1]
+
+
+def test_a_fit_that_fails_inside_falls_back_to_nothing_moving_with_a_note(observed_pair):
+    """A start that is no axis at all (NaN) makes the fit fail inside: the pair is answered with
+    nothing moving, the joint marked as a fallback, and a note in our words."""
+    from partmotion_core.fit.articulation import REVOLUTE, InitialGuess
+    from partmotion_core.predictor import ScrewFitPredictor
+
+    door = observed_pair("door", 0, [0.2], [0.8])
+    c1, c2 = door.clouds
+    bad = InitialGuess(0, REVOLUTE, np.full(3, np.nan), np.zeros(3))
+    state = ScrewFitPredictor()._fit(c1, np.array([0.2]), c2, np.array([0.8]), lambda i1, i2: [bad], 0)
+    (joint,) = state.articulation.joints
+    assert joint.fallback and np.isfinite(joint.axis).all() and not state.labels.any()
+    assert state.articulation.notes[0].startswith("the fit failed on this pair")
+    assert np.array_equal(ScrewFitPredictor().predict(state, [0.5])[0], c1)
+
+
+FIT_FUZZ_PAIRS = 30  # random valid pairs per run
+
+
+def test_the_fits_return_on_random_valid_pairs_told_noisy_poses():
+    """Random objects of every category, random poses within their limits, told with noise, in
+    other units or swapped, every method, units known and not: encode returns, and the answer
+    is finite. No exception from inside a fit reaches the caller."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from partmotion_core.data.observe import ObservationConfig, observe, random_placement
+    from partmotion_core.data.procedural import ALL_CATEGORIES, make_object
+    from partmotion_core.predictor import METHODS, load_predictor
+
+    predictors = {(m, u): load_predictor(m, units_known=u) for m in METHODS for u in (True, False)}
+
+    @settings(
+        max_examples=FIT_FUZZ_PAIRS,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(
+        st.sampled_from(ALL_CATEGORIES),
+        st.integers(0, 10_000),
+        st.sampled_from(sorted(predictors)),
+        st.sampled_from([0.0, 0.01, 0.05, 0.3]),
+        st.sampled_from([1.0, 1.0, 0.02, 20.0]),
+        st.booleans(),
+    )
+    def fit(category, seed, key, pose_noise, units, flip):
+        obj = make_object(category, seed)
+        if len(obj.movable_joints) > 3:
+            return  # more joints than the model takes: refused by design, in one sentence
+        rng = np.random.default_rng(seed)
+        lo, hi = obj.limits[:, 0], obj.limits[:, 1]
+        q1, q2 = rng.uniform(lo, hi), rng.uniform(lo, hi)
+        placement = random_placement(rng)
+        cfg = ObservationConfig(points=256)
+        c1, c2 = observe(obj, q1, placement, cfg, rng).points, observe(obj, q2, placement, cfg, rng).points
+        # told in the joint's units (or in others: a hundredth of a radian, say), with noise
+        told1 = units * q1 + rng.normal(0, pose_noise, len(q1))
+        told2 = units * q2 + rng.normal(0, pose_noise, len(q2))
+        if flip:
+            told1, told2 = told2, told1
+        if np.min(np.abs(told2 - told1)) < 1e-3:
+            return  # a joint that did not move: the node holds it, the Predictor refuses it
+        prismatic = [j.type == "prismatic" for j in obj.movable_joints]
+        p = predictors[key]
+        state = p.encode(c1, told1, c2, told2, prismatic=prismatic)
+        assert np.isfinite(p.predict(state, (told1 + told2) / 2)).all()
+        for joint in p.articulation(state):
+            assert np.isfinite([*joint.axis, *joint.pivot, joint.rate]).all()
+
+    fit()

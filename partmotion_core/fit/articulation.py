@@ -41,6 +41,10 @@ OUTER_ITERS, INNER_ITERS = 12, 6  # EM rounds; Gauss–Newton steps per round
 GN_POINTS = 400  # steering points per direction a Gauss–Newton step uses (4 or 2 unknowns)
 SCORE_POINTS = 512  # points per cloud the one-shot scores of the starts use
 HYPOTHESES_REFINED = 2  # starts refined in full: the guess and the best other by a one-shot score
+# With the rate free, a Gauss–Newton step on a nearly flat rate direction can be huge and exp() of
+# it overflow: a step changes the log-rate by at most RATE_STEP, and the rate stays in RATE_LIMITS.
+RATE_STEP = 1.0
+RATE_LIMITS = (1e-4, 1e4)
 
 
 @dataclass
@@ -286,7 +290,9 @@ class _Params:
         if self.type == REVOLUTE:
             pivot = self.pivot + p[2] * e1 + p[3] * e2
             k = 4
-        scale = self.scale * np.exp(p[k]) if free_scale else self.scale
+        scale = self.scale
+        if free_scale:
+            scale = float(np.clip(scale * np.exp(np.clip(p[k], -RATE_STEP, RATE_STEP)), *RATE_LIMITS))
         return _Params(self.type, axis, pivot, scale)
 
     def dof(self, free_scale: bool) -> int:
@@ -294,6 +300,12 @@ class _Params:
 
     def motion(self, dphi: float) -> tuple[np.ndarray, np.ndarray]:
         return JointMotion(0, self.type, self.axis, self.pivot, self.scale).transform(dphi)
+
+
+def _finite(params: _Params) -> bool:
+    return bool(
+        np.isfinite(params.axis).all() and np.isfinite(params.pivot).all() and np.isfinite(params.scale)
+    )
 
 
 def _move(x: np.ndarray, rt: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -512,13 +524,17 @@ class _JointFit:
             h = jac.T @ (w[:, None] * jac)
             g = jac.T @ (w * r0)
             delta = -np.linalg.solve(h + 1e-6 * np.trace(h) / dof * np.eye(dof) + 1e-12 * np.eye(dof), g)
+            if not np.isfinite(delta).all():
+                break  # a degenerate system: keep the last finite motion
             # Nearest-neighbour pairs make each step short of the optimum (a surface sliding within
             # itself is held only by its edges), so the step is also tried doubled, re-paired.
-            step = params.perturbed(delta, free_scale)
-            double = params.perturbed(2 * delta, free_scale)
             before = _move(src1, params.motion(self.dphi))
-            (c_double, p_double), (c_step, p_step) = self._cost(double, sets), self._cost(step, sets)
-            params, pairs = (double, p_double) if c_double < c_step else (step, p_step)
+            tried = [params.perturbed(k * delta, free_scale) for k in (1, 2)]  # ties keep the single step
+            costs = [(*self._cost(p, sets), p) for p in tried if _finite(p)]
+            costs = [c for c in costs if np.isfinite(c[0])]
+            if not costs:
+                break
+            _, pairs, params = min(costs, key=lambda c: c[0])
             if np.abs(_move(src1, params.motion(self.dphi)) - before).max() < 0.01 * self.gap:
                 break  # converged: no point moves by a hundredth of a spacing
         return params
@@ -691,6 +707,25 @@ def fit_articulation(
     return Articulation(pose1, pose2, joints, labels, notes)
 
 
+def fallback_articulation(
+    pose1, pose2, guesses: list[InitialGuess], n_points: int, reason: str
+) -> Articulation:
+    """What a fit that failed for an internal reason (`reason`, a word or two) gives: nothing
+    moving, each guessed joint kept as its start and marked as a fallback, and a note."""
+    joints = [
+        JointMotion(
+            g.joint,
+            g.type,
+            g.axis if np.isfinite(g.axis).all() else np.array([0.0, 0, 1]),
+            g.pivot if np.isfinite(g.pivot).all() else np.zeros(3),
+            fallback=True,
+        )
+        for g in guesses
+    ]
+    note = f"the fit failed on this pair ({reason}); nothing is moved"
+    return Articulation(np.atleast_1d(pose1), np.atleast_1d(pose2), joints, np.zeros(n_points, int), [note])
+
+
 def _fit_joint(
     c1: _Cloud,
     c2: _Cloud,
@@ -719,7 +754,8 @@ def _fit_joint(
         scores = [quick.loss(s) for s in alternatives]
         starts += [alternatives[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
     results = [fit.run(s, mask if k == 0 else None) for k, s in enumerate(starts)]
-    return (*min(results, key=lambda r: r[3]), fit)
+    # a start whose loss is not finite is dropped (the guess's is kept when every one fails)
+    return (*min(results, key=lambda r: r[3] if np.isfinite(r[3]) else np.inf), fit)
 
 
 def _free_rate(fit: _JointFit, params: _Params, mov1, mov2) -> float:
