@@ -23,7 +23,7 @@ PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard srv/* msg/* script
 	$(wildcard config/*) $(wildcard launch/*) \
 	$(shell find partmotion_core partmotion_ros -type f -not -path '*/__pycache__/*' -not -name '*.pyc')
 
-.PHONY: setup build test demo bench soak bags experiments clean
+.PHONY: setup build test eval demo bench soak bags experiments clean
 setup: $(BUILD_STAMP)
 
 $(REQ_STAMP): requirements.txt setup.py tools/repair_ros_wheels.py
@@ -43,8 +43,13 @@ $(BUILD_STAMP): $(REQ_STAMP) $(PKG_SOURCES)
 
 build: setup
 
+# The evaluations (every bag x method, the fuzz at full length, the longer experiments run) are
+# marked `eval` and run by `make eval`; `make test` is what CI runs.
 test: setup
-	$(ROS_ENV) $(PY) -m pytest -q test
+	$(ROS_ENV) $(PY) -m pytest -q -m "not eval" --durations=10 test
+
+eval: setup
+	$(ROS_ENV) $(PY) -m pytest -q -m eval -rA --durations=10 test
 
 # ROS_DOMAIN_ID: a domain of its own, so the demo does not meet other graphs on this machine.
 demo: setup

@@ -11,6 +11,7 @@ read at configure: they can be changed while the node is unconfigured.
 from __future__ import annotations
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.task import Future
 
 from partmotion_ros.node import NODE_NAME, PartMotion, spin, start
 
@@ -21,7 +22,7 @@ class ManagedPartMotionNode(PartMotion, LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self._declare(enforce_read_only=False)
-        self.finalized = False
+        self.finalized = Future()  # done at shutdown: main() stops spinning once its answer is out
         self._change_state = self._service_change_state.callback
         self._service_change_state.callback = self._on_change_state
 
@@ -61,7 +62,7 @@ class ManagedPartMotionNode(PartMotion, LifecycleNode):
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._teardown()
-        self.finalized = True  # main() stops spinning once this transition's answer is out
+        self.finalized.set_result(True)
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -81,4 +82,4 @@ class ManagedPartMotionNode(PartMotion, LifecycleNode):
 def main(args=None) -> None:
     node = start(ManagedPartMotionNode, EXECUTABLE, args)
     if node is not None:
-        spin(node, until=lambda: node.finalized)
+        spin(node, node.finalized)

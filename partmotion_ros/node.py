@@ -31,6 +31,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.task import Future
 from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
@@ -425,16 +426,18 @@ class PartMotionNode(PartMotion, Node):
         self._serve()
 
 
-def spin(node: Node, until: Callable[[], bool] = lambda: False) -> None:
-    """Spin the node until a signal (or `until()` turns true), then shut down cleanly.
+def spin(node: Node, done: Future | None = None) -> None:
+    """Spin the node until a signal (or `done` completes), then shut down cleanly.
 
     One thread: rclpy's MultiThreadedExecutor spent a core re-polling callbacks it could not yet
     run, which starved the intake on two cores (docs/design.md)."""
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while rclpy.ok() and not until():
-            executor.spin_once(timeout_sec=0.2)
+        if done is None:
+            executor.spin()
+        else:
+            executor.spin_until_future_complete(done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

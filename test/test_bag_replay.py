@@ -140,11 +140,16 @@ def test_offline_replay_pairs_the_recorded_frames(name):
     np.testing.assert_allclose(second.pose, truth["frame_poses"][-1], atol=tol)
 
 
-@pytest.mark.parametrize("name", BUNDLED)
-def test_offline_replay_meets_the_floors(name, predictors):
-    report = evaluate_bag(BAGS / name, predictors, with_emd=False)
+@pytest.mark.parametrize(
+    "name,methods",
+    [("door", ("hybrid",))] + [pytest.param(n, tuple(FLOORS[n]), marks=pytest.mark.eval) for n in BUNDLED],
+)
+def test_offline_replay_meets_the_floors(name, methods, predictors):
+    """The default method on one bag; `make eval`: every bag, every method."""
+    report = evaluate_bag(BAGS / name, {k: predictors[k] for k in methods}, with_emd=False)
     m = report["methods"]
-    for method, floor in FLOORS[name].items():
+    for method in methods:
+        floor = FLOORS[name][method]
         ratio = m[method]["epe_moving"] / m["identity"]["epe_moving"]
         assert ratio <= floor, f"{name}, {method}: moving-part EPE {ratio:.2f} x identity, floor {floor}"
     assert sum(report["extrapolated"]) == 2

@@ -88,17 +88,8 @@ def test_generators_are_deterministic_and_give_200_distinct_instances():
     for category in ALL_CATEGORIES:
         a, b = make_object(category, 11), make_object(category, 11)
         np.testing.assert_array_equal(a.mesh_at(a.limits[:, 0]).vertices, b.mesh_at(b.limits[:, 0]).vertices)
-        sizes = {
-            tuple(
-                np.round(
-                    make_object(category, s)
-                    .bounds(np.zeros(len(make_object(category, s).movable_joints)))
-                    .ravel(),
-                    6,
-                )
-            )
-            for s in range(200)
-        }
+        objects = (make_object(category, s) for s in range(200))
+        sizes = {tuple(np.round(o.bounds(np.zeros(len(o.movable_joints))).ravel(), 6)) for o in objects}
         assert len(sizes) == 200, category
 
 

@@ -2,10 +2,16 @@
 
 import json
 
+import pytest
+
 from partmotion_core.apps.experiments import SHIPPED, Budget, main, run
 
 
-def test_tiny_run_writes_every_table_and_figure(tmp_path):
+@pytest.mark.parametrize(
+    "conditions", [("clean",), pytest.param(("clean", "fraction"), marks=pytest.mark.eval)], ids="+".join
+)
+def test_tiny_run_writes_every_table_and_figure(tmp_path, conditions):
+    """One condition; `make eval`: two, with the fine-tuning a second condition needs."""
     budget = Budget(
         objects=3,
         samples=1,
@@ -24,11 +30,11 @@ def test_tiny_run_writes_every_table_and_figure(tmp_path):
         SHIPPED / "ablation_no_grid.pt",
         [],
         workers=1,
-        conditions=("clean", "fraction"),
+        conditions=conditions,
         progress=False,
     )
     results = report["results"]
-    for c in ("clean", "fraction"):
+    for c in conditions:
         unseen = results[f"unseen/{c}"]
         assert set(unseen["overall"]) >= {"hybrid", "model", "w/o NIR", "screw-fit", "identity", "emd_floor"}
         assert len(unseen["per_category"]) == 8
@@ -46,7 +52,7 @@ def test_tiny_run_writes_every_table_and_figure(tmp_path):
     md = (tmp_path / "report.md").read_text()
     for heading in ("Table 1", "Table 2", "Table 3", "Table 4", "Multi-part", "Real objects", "Who wins"):
         assert heading in md
-    assert "| method | clean | fraction |" in md
+    assert "| method | " + " | ".join(conditions) + " |" in md
     for png in (
         "before_after_clean.png",
         "motion_field_door.png",

@@ -31,7 +31,9 @@ from partmotion_ros.intake import MAX_RANGE
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
 JOINT = "door_hinge"
-EXAMPLES = 600  # inputs of all kinds (clouds, joint states, requests, resets, pairs), about a minute
+# inputs of all kinds (clouds, joint states, requests, resets, pairs): 600 take about a minute and a
+# half per executable, so `make test` sends 150 and `make eval` 600
+EXAMPLES = [150, pytest.param(600, marks=pytest.mark.eval)]
 MAX_RSS_MB = 1.5 * 1024
 # An answer within reach: the inputs lie within max_range of the sensor and the node refuses
 # predictions farther than twice the object's size from it.
@@ -146,20 +148,21 @@ def door_pair():
     return [observe(obj, [q], placement, cfg, rng).points for q in (0.2, 1.1)], (0.2, 1.1)
 
 
+@pytest.mark.parametrize("examples", EXAMPLES)
 @pytest.mark.parametrize("executable", [INSTALLED_NODE, INSTALLED_LIFECYCLE_NODE], ids=lambda p: p.name)
-def test_fuzzed_inputs_never_take_the_node_down_or_pass_as_success(ros, tmp_path, executable):
+def test_fuzzed_inputs_never_take_the_node_down_or_pass_as_success(ros, tmp_path, executable, examples):
     name = f"partmotion_fuzz_{os.getpid()}"
     with (
         open(tmp_path / "node.log", "w") as log,
         installed_node(name, log=log, executable=executable) as proc,
     ):
-        fuzz_node(ros, name, proc, managed=executable == INSTALLED_LIFECYCLE_NODE)
+        fuzz_node(ros, name, proc, examples, managed=executable == INSTALLED_LIFECYCLE_NODE)
     text = (tmp_path / "node.log").read_text()
     assert "Traceback" not in text, text[-3000:]
     assert proc.returncode == 0, text[-3000:]
 
 
-def fuzz_node(ros, name, proc, managed: bool):
+def fuzz_node(ros, name, proc, examples: int, managed: bool):
     context, executor = ros
     client = Node("partmotion_fuzzer", context=context)
     executor.add_node(client)
@@ -234,7 +237,7 @@ def fuzz_node(ros, name, proc, managed: bool):
     }
     # interleaved in a fixed order, so garbage frames pair with valid ones and the requests meet those pairs
     kinds = rng.choice(
-        ["cloud"] * 4 + ["joint state"] * 3 + ["predict"] * 4 + ["pair", "articulation", "reset"], EXAMPLES
+        ["cloud"] * 4 + ["joint state"] * 3 + ["predict"] * 4 + ["pair", "articulation", "reset"], examples
     )
 
     @settings(
@@ -286,7 +289,7 @@ def fuzz_node(ros, name, proc, managed: bool):
     time.sleep(2)  # what the worker was encoding lands
     check(call(predict, PredictCloud.Request(positions=[0.5])))
     print(f"sent {sent}; {len(successes)} predict answers succeeded")
-    assert sent["cloud"] >= 100 and sent["joint state"] >= 100 and sent["predict"] >= 100
+    assert min(sent["cloud"], sent["joint state"], sent["predict"]) >= examples // 6
     assert successes, "no request ever succeeded: the fuzzing never reached the answer checks"
 
     # after all of it, a valid pair is still served
