@@ -22,4 +22,5 @@ partmotion_node:
     max_points: 100000          # per input cloud; larger clouds are thinned evenly
     max_range: 20.0             # metres from the sensor; farther points are dropped and counted
     max_joint_position: 100.0   # |position| (rad or m) beyond which a joint state is refused
+    pose_sigma: 0.0             # noise of the joint readings (rad or m) the fits allow for; 0: exact
     fit_time_budget: 10.0       # seconds the articulation fit may take per pair; past it, its best so far (status notes say so)

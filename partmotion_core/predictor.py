@@ -311,9 +311,10 @@ class _FitPredictor:
     and predictions as the fitted rigid motion of each part. time_budget: seconds the fit may take
     (past it, it stops with the best motion so far and says so in its notes); None: no bound."""
 
-    def __init__(self, units_known: bool = True, time_budget: float | None = None):
+    def __init__(self, units_known: bool = True, time_budget: float | None = None, pose_sigma: float = 0.0):
         self.units_known = units_known
         self.time_budget = time_budget
+        self.pose_sigma = pose_sigma
 
     def _fit(
         self, c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, guesses_of, seed: int
@@ -330,7 +331,14 @@ class _FitPredictor:
             if self.units_known:
                 guesses = with_known_units(guesses)
             art = fit_articulation(
-                c1[i1], p1, c2[i2], p2, guesses, free_scale=not self.units_known, time_budget=self.time_budget
+                c1[i1],
+                p1,
+                c2[i2],
+                p2,
+                guesses,
+                free_scale=not self.units_known,
+                time_budget=self.time_budget,
+                pose_sigma=self.pose_sigma,
             )
         except (
             Exception
@@ -370,8 +378,14 @@ class HybridPredictor(_FitPredictor):
     units_known: joints in radians and metres, so each joint moves by exactly Δφ; otherwise (φ as
     a fraction of the range, say) the fit also finds the motion per unit of φ."""
 
-    def __init__(self, model: Predictor, units_known: bool = True, time_budget: float | None = None):
-        super().__init__(units_known, time_budget)
+    def __init__(
+        self,
+        model: Predictor,
+        units_known: bool = True,
+        time_budget: float | None = None,
+        pose_sigma: float = 0.0,
+    ):
+        super().__init__(units_known, time_budget, pose_sigma)
         self.model = model
 
     def encode(
@@ -415,6 +429,7 @@ METHODS = ("hybrid", "screw-fit", "model")
 # fixed camera) and on the real objects from a fixed camera, within 6 % of the screw fit on clean
 # real objects at a seventh of its time (README, "Why the default is hybrid").
 DEFAULT_METHOD = "hybrid"
+MAX_POSE_SIGMA = 1.0  # rad or m: noisier readings than this say nothing of the motion
 AnyPredictor = Predictor | HybridPredictor | ScrewFitPredictor
 
 
@@ -425,6 +440,7 @@ def load_predictor(
     refine: RefineConfig | None = None,
     units_known: bool = True,
     time_budget: float | None = None,
+    pose_sigma: float = 0.0,
 ) -> AnyPredictor:
     """Any method behind the same encode/predict calls.
 
@@ -434,7 +450,10 @@ def load_predictor(
     checkpoint: the model's (default: the shipped one). units_known: joints in radians and
     metres, so the fits move each joint by exactly its Δφ; otherwise they fit the rate too.
     time_budget: seconds the articulation fit may take per pair (the fits; the screw fit's axis
-    search before it is not bounded)."""
+    search before it is not bounded). pose_sigma: the noise of the told joint positions (standard
+    deviation, radians or metres; the fits, units known): above 0 the fits take each joint's motion
+    between the frames from the frames, pulled towards Δφ by that noise, instead of exactly Δφ;
+    at most MAX_POSE_SIGMA."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{method}'")
     if refine is not None and method != "model":
@@ -443,9 +462,13 @@ def load_predictor(
         raise ValueError(
             "time_budget bounds the articulation fit: a positive number of seconds, for hybrid or screw-fit"
         )
+    if not 0.0 <= pose_sigma <= MAX_POSE_SIGMA:  # also refuses NaN
+        raise ValueError(f"pose_sigma must lie in 0 to {MAX_POSE_SIGMA} (rad or m), got {pose_sigma}")
+    if pose_sigma > 0 and (method == "model" or not units_known):
+        raise ValueError("pose_sigma is for the fits (hybrid, screw-fit) with the joints' units known")
     if method == "screw-fit":
         if checkpoint is not None:
             raise ValueError("the screw fit takes no checkpoint")
-        return ScrewFitPredictor(units_known, time_budget)
+        return ScrewFitPredictor(units_known, time_budget, pose_sigma)
     model = Predictor.load(checkpoint, device, refine)
-    return model if method == "model" else HybridPredictor(model, units_known, time_budget)
+    return model if method == "model" else HybridPredictor(model, units_known, time_budget, pose_sigma)

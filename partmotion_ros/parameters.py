@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
-from partmotion_core.predictor import DEFAULT_METHOD, METHODS
+from partmotion_core.predictor import DEFAULT_METHOD, MAX_POSE_SIGMA, METHODS
 from partmotion_ros.intake import (
     MAX_EXTRAPOLATION,
     MAX_JOINT_POSITION,
@@ -62,6 +62,14 @@ class Settings:
         "seconds the articulation fit may take per pair (hybrid, screw-fit); past it the fit stops "
         "with the best motion so far and the status says so",
         limits=(0.1, 600.0),
+        read_only=True,
+    )
+    pose_sigma: float = _param(
+        0.0,
+        "noise of the joint positions read (standard deviation, rad or m; the fits): above 0 each "
+        "joint's motion between the frames follows the frames, pulled towards the readings by this "
+        "noise; 0: the readings are exact",
+        limits=(0.0, MAX_POSE_SIGMA),
         read_only=True,
     )
     joint_names: tuple[str, ...] = _param(

@@ -281,3 +281,43 @@ def test_the_fits_return_on_random_valid_pairs_told_noisy_poses():
             assert np.isfinite([*joint.axis, *joint.pivot, joint.rate]).all()
 
     fit()
+
+
+def test_a_told_pose_off_by_a_known_amount_with_its_noise_stated_follows_the_frames(observed_pair):
+    """The door turned 0.2 -> 0.8 rad; the fit is told 0.23 -> 0.77, each reading 0.03 off, so
+    |Δφ| is 10 % short. Taken as exact, the leaf is fitted turning 0.54 rad between the frames;
+    with the readings' noise stated (pose_sigma 0.03) the frames' 0.6 rad wins over the prior
+    (the rate reported moves towards 0.6 / 0.54), the gap is split between the two readings, and
+    the prediction at the true φ3 = 1.0 is closer to the truth."""
+    from partmotion_core.data.observe import moved_positions
+    from partmotion_core.predictor import load_predictor
+
+    door = observed_pair("door", 0, [0.2], [0.8])
+    c1, c2 = door.clouds
+    truth = moved_positions(door.obj, door.o1, [0.2], [1.0], door.placement)
+    errors, rates = {}, {}
+    for sigma in (0.0, 0.03):
+        p = load_predictor("hybrid", pose_sigma=sigma)
+        state = p.encode(c1, [0.23], c2, [0.77])
+        pred = p.predict(state, [1.0])[0]
+        errors[sigma] = np.linalg.norm(pred - truth, axis=1)[door.moving].mean()
+        (joint,) = p.articulation(state)
+        rates[sigma] = joint.rate
+    assert 1.05 < rates[0.03] <= 0.6 / 0.54 + 0.02, rates
+    assert errors[0.03] < 0.5 * errors[0.0], errors
+
+
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        (dict(method="hybrid", pose_sigma=-0.1), "pose_sigma must lie in 0 to 1"),
+        (dict(method="hybrid", pose_sigma=float("nan")), "pose_sigma must lie in 0 to 1"),
+        (dict(method="model", pose_sigma=0.01), "pose_sigma is for the fits"),
+        (dict(method="screw-fit", pose_sigma=0.01, units_known=False), "pose_sigma is for the fits"),
+    ],
+)
+def test_a_pose_sigma_that_cannot_work_is_refused(kwargs, message):
+    from partmotion_core.predictor import load_predictor
+
+    with pytest.raises(ValueError, match=message):
+        load_predictor(**kwargs)

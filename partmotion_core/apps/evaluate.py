@@ -68,16 +68,32 @@ def identity_method(data, i) -> tuple[np.ndarray, None]:
 
 
 def encode_sample(predictor, data: dict[str, np.ndarray], i: int):
-    """Any method of load_predictor's encode of sample i's two frames (its joints, seed i)."""
+    """Any method of load_predictor's encode of sample i's two frames (its joints, seed i), told
+    the poses `told1`, `told2` where the data has them (with_told_poses), else the true ones."""
     j = int(data["joint_mask"][i].sum())
     return predictor.encode(
         data["points1"][i],
-        data["pose1"][i][:j],
+        data.get("told1", data["pose1"])[i][:j],
         data["points2"][i],
-        data["pose2"][i][:j],
+        data.get("told2", data["pose2"])[i][:j],
         prismatic=data["joint_type"][i][:j] == 1,
         seed=i,
     )
+
+
+def with_told_poses(data: dict[str, np.ndarray], sigma: float, seed: int = 0) -> dict[str, np.ndarray]:
+    """The samples with the poses a method is told beside the true ones: φ1 and φ2 of each
+    joint that moved, plus Gaussian noise of sigma (radians, or metres: scaled like the points),
+    as a robot reads them off a gripper or a tracker. A joint that held still stays held (the
+    node holds what moved less than min_pose_delta); the metrics keep the true poses."""
+    rng = np.random.default_rng(seed)
+    unit = np.where(data["joint_type"] == 1, data["scale"][:, None], 1.0)
+    moved = data["pose1"] != data["pose2"]
+    told = {}
+    for k in ("pose1", "pose2"):
+        noise = rng.normal(0.0, sigma, data[k].shape) / unit
+        told[k] = (data[k] + np.where(moved, noise, 0.0)).astype(data[k].dtype)
+    return {**data, "told1": told["pose1"], "told2": told["pose2"]}
 
 
 def predictor_method(predictor) -> Method:
@@ -202,6 +218,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--figure", type=Path, default=None, help="PNG of one sample per category: inputs, predictions, truth"
     )
+    p.add_argument(
+        "--pose-noise",
+        type=float,
+        default=0.0,
+        help="tell the methods φ1, φ2 with Gaussian noise of this σ (rad or m); the truth keeps its own",
+    )
+    p.add_argument(
+        "--pose-sigma",
+        type=float,
+        default=0.0,
+        help="the fits' stated noise of the told poses (load_predictor's pose_sigma); 0: taken as exact",
+    )
     args = p.parse_args(argv)
     try:
         if args.per_category is not None and args.per_category < 1:
@@ -210,9 +238,14 @@ def main(argv: list[str] | None = None) -> int:
         data = select(load_split(args.data, args.split), args.per_category)
         if not data:
             raise ValueError(f"split '{args.split}' of {args.data} is empty")
+        if not 0.0 <= args.pose_noise < 1.0:
+            raise ValueError("--pose-noise must lie in 0 to 1 (rad or m)")
+        if args.pose_noise:
+            data = with_told_poses(data, args.pose_noise)
         units_known = manifest["spec"]["sample"].get("pose_units", "joint") == "joint"
+        fits = dict(units_known=units_known, pose_sigma=args.pose_sigma)
         methods: dict[str, Method] = {
-            "hybrid": predictor_method(load_predictor("hybrid", args.checkpoint, units_known=units_known)),
+            "hybrid": predictor_method(load_predictor("hybrid", args.checkpoint, **fits)),
             "model": predictor_method(load_predictor("model", args.checkpoint)),
         }
         if args.refine_steps:
@@ -223,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.ablation is not None:
             methods["w/o NIR"] = predictor_method(load_predictor("model", args.ablation))
         if not args.no_baseline:
-            methods["screw-fit"] = predictor_method(load_predictor("screw-fit", units_known=units_known))
+            methods["screw-fit"] = predictor_method(load_predictor("screw-fit", **fits))
         methods["identity"] = identity_method
         report = evaluate(data, methods, with_emd=not args.no_emd)
     except (ValueError, FileNotFoundError) as e:

@@ -64,10 +64,13 @@ class JointMotion:
     points: int = 0  # points of I1 on the part
     extent: float = 0.0  # the part's largest extent
     fallback: bool = False  # the fit failed and this is the initial guess
+    # where the first frame's pose lies from the one told, as the frames show it (noisy readings,
+    # units known): half the gap between the told and the seen motion, the noise split evenly
+    shift: float = 0.0
 
     def transform(self, dphi: float) -> tuple[np.ndarray, np.ndarray]:
-        """(R, t) of the motion by dphi units of the joint: x -> R x + t."""
-        amount = self.scale * dphi
+        """(R, t) of the motion by dphi units of the joint (from the told first pose): x -> R x + t."""
+        amount = self.scale * (dphi - self.shift)
         if self.type == PRISMATIC:
             return np.eye(3), amount * self.axis
         rot = rotation_about(self.axis, amount)
@@ -332,8 +335,12 @@ class _JointFit:
         free_scale: bool,
         others: list[tuple[_Params, float]] = (),
         deadline: float = float("inf"),
+        rate_sigma: float | None = None,
     ):
         self.c1, self.c2, self.dphi, self.free_scale = c1, c2, dphi, free_scale
+        # the rate's prior, N(1, rate_sigma²), from the told poses' noise; None: no prior (the
+        # rate is fixed at 1, or, with free_scale, free)
+        self.rate_sigma = rate_sigma
         self.deadline = deadline  # time.monotonic() past which EM stops with what it has
         self.active1, self.active2 = active1, active2  # points not yet explained by another joint
         self.gap = max(c1.gap, c2.gap)
@@ -452,6 +459,13 @@ class _JointFit:
         over = np.maximum(0.0, np.linalg.norm(a, axis=1) - self.gap)
         return np.concatenate([np.einsum("ij,ij->i", a, n), over, np.sqrt(POINT_WEIGHT) * a.ravel()])
 
+    def _prior(self, params: _Params, free_scale: bool) -> np.ndarray:
+        """The rate's prior as a residual, in the units of the data's (IRLS with weight 1 on it
+        minimises the Cauchy loss plus (rate - 1)² / 2 rate_sigma²); empty without a prior."""
+        if not free_scale or self.rate_sigma is None:
+            return np.empty(0)
+        return np.array([self.sigma * (params.scale - 1.0) / (np.sqrt(2.0) * self.rate_sigma)])
+
     def _pairs(self, params: _Params, steer1, steer2, part1, part2):
         """Nearest-neighbour pairs: I1's steering points moved forward onto I2's part,
         I2's moved back onto I1's part. The targets are the whole parts, ambiguous points
@@ -478,11 +492,15 @@ class _JointFit:
             out.append(keep if keep.sum() >= 3 else steer)
         return out
 
-    def _cost(self, params: _Params, sets) -> tuple[float, tuple]:
-        """The robust loss Gauss–Newton lowers, with the pairs found again for params (returned
-        too: the next step starts from them)."""
+    def _cost(self, params: _Params, sets, free_scale: bool) -> tuple[float, tuple]:
+        """The robust loss Gauss–Newton lowers (with the rate's prior, if any), with the pairs
+        found again for params (returned too: the next step starts from them)."""
         pairs = self._pairs(params, *sets)
-        return float(cauchy(self._residuals(params, *pairs), self.sigma).mean()), pairs
+        data = cauchy(self._residuals(params, *pairs), self.sigma)
+        prior = self._prior(params, free_scale)
+        if not prior.size:
+            return float(data.mean()), pairs
+        return float((data.sum() + (prior**2).sum() / self.sigma**2) / len(data)), pairs
 
     def gauss_newton(
         self,
@@ -510,17 +528,19 @@ class _JointFit:
         dof = params.dof(free_scale)
         pairs = self._pairs(params, *sets)
         for _ in range(iters):
-            src1, tgt1, n1, src2, tgt2, n2 = pairs
-            r0 = self._residuals(params, src1, tgt1, n1, src2, tgt2, n2)
+
+            def residuals(p: _Params) -> np.ndarray:
+                return np.concatenate([self._residuals(p, *pairs), self._prior(p, free_scale)])
+
+            r0 = residuals(params)
             jac = np.empty((len(r0), dof))
             eps = 1e-6
             for k in range(dof):
                 step = np.zeros(dof)
                 step[k] = eps
-                jac[:, k] = (
-                    self._residuals(params.perturbed(step, free_scale), src1, tgt1, n1, src2, tgt2, n2) - r0
-                ) / eps
-            w = 1.0 / (1.0 + (r0 / self.sigma) ** 2)  # Cauchy weights (IRLS)
+                jac[:, k] = (residuals(params.perturbed(step, free_scale)) - r0) / eps
+            w = 1.0 / (1.0 + (r0 / self.sigma) ** 2)  # Cauchy weights (IRLS); the prior's stays 1
+            w[len(r0) - len(self._prior(params, free_scale)) :] = 1.0
             h = jac.T @ (w[:, None] * jac)
             g = jac.T @ (w * r0)
             delta = -np.linalg.solve(h + 1e-6 * np.trace(h) / dof * np.eye(dof) + 1e-12 * np.eye(dof), g)
@@ -528,14 +548,14 @@ class _JointFit:
                 break  # a degenerate system: keep the last finite motion
             # Nearest-neighbour pairs make each step short of the optimum (a surface sliding within
             # itself is held only by its edges), so the step is also tried doubled, re-paired.
-            before = _move(src1, params.motion(self.dphi))
+            before = _move(pairs[0], params.motion(self.dphi))
             tried = [params.perturbed(k * delta, free_scale) for k in (1, 2)]  # ties keep the single step
-            costs = [(*self._cost(p, sets), p) for p in tried if _finite(p)]
+            costs = [(*self._cost(p, sets, free_scale), p) for p in tried if _finite(p)]
             costs = [c for c in costs if np.isfinite(c[0])]
             if not costs:
                 break
             _, pairs, params = min(costs, key=lambda c: c[0])
-            if np.abs(_move(src1, params.motion(self.dphi)) - before).max() < 0.01 * self.gap:
+            if np.abs(_move(pairs[0], params.motion(self.dphi)) - before).max() < 0.01 * self.gap:
                 break  # converged: no point moves by a hundredth of a spacing
         return params
 
@@ -618,6 +638,7 @@ def fit_articulation(
     guesses: list[InitialGuess],
     free_scale: bool = False,
     time_budget: float | None = None,
+    pose_sigma: float = 0.0,
 ) -> Articulation:
     """Fit every guessed joint between the two frames (see the module docstring).
 
@@ -628,7 +649,10 @@ def fit_articulation(
     earlier ones leave (the later ones explaining points at their guesses); then each once more
     with all the others at their fits, so an early joint gives back what a later one explains.
     time_budget: seconds; past it EM stops with the motion it has (and says so in the notes), and
-    the second pass is skipped."""
+    the second pass is skipped. pose_sigma: the noise (standard deviation, joint units) of the told
+    positions; above 0 each joint's rate is fitted too, under a prior around 1 as wide as the
+    noise of |Δφ| allows (√2 pose_sigma / |Δφ|), so the motion follows what the frames show; 0:
+    the joints move by exactly Δφ (units known) or their rates are free (free_scale)."""
     pose1, pose2 = np.atleast_1d(np.asarray(pose1, float)), np.atleast_1d(np.asarray(pose2, float))
     c1, c2 = _Cloud(np.asarray(points1, float)), _Cloud(np.asarray(points2, float))
     k1 = _at_most(np.ones(len(points1), bool), SCORE_POINTS)
@@ -636,13 +660,27 @@ def fit_articulation(
     quick_clouds = (_Cloud(c1.points[k1]), _Cloud(c2.points[k2]), k1, k2)  # for the one-shot scores
     order = sorted(guesses, key=lambda g: -abs(pose2[g.joint] - pose1[g.joint]))
     dphi = {g.joint: float(pose2[g.joint] - pose1[g.joint]) for g in order}
+    rate_sigma = {
+        j: np.sqrt(2.0) * pose_sigma / max(abs(d), 1e-9) if pose_sigma > 0 else None for j, d in dphi.items()
+    }
+    units_known, free_scale = not free_scale, free_scale or pose_sigma > 0
     fitted: dict[int, tuple] = {}  # joint -> (params, mov1, mov2, loss, fit)
     active1, active2 = np.ones(len(points1), bool), np.ones(len(points2), bool)
     deadline = float("inf") if time_budget is None else time.monotonic() + time_budget
     for n, g in enumerate(order):
         later = [(_Params(o.type, o.axis, o.pivot, o.scale), dphi[o.joint]) for o in order[n + 1 :]]
         fitted[g.joint] = _fit_joint(
-            c1, c2, quick_clouds, active1, active2, g, dphi[g.joint], later, free_scale, deadline
+            c1,
+            c2,
+            quick_clouds,
+            active1,
+            active2,
+            g,
+            dphi[g.joint],
+            later,
+            free_scale,
+            deadline,
+            rate_sigma[g.joint],
         )
         active1, active2 = active1 & ~fitted[g.joint][1], active2 & ~fitted[g.joint][2]
     if len(order) > 1 and time.monotonic() < deadline:
@@ -655,7 +693,17 @@ def fit_articulation(
                 g.joint, params.type, params.axis, params.pivot, mov1 if mov1.any() else g.mask, params.scale
             )
             fitted[g.joint] = _fit_joint(
-                c1, c2, None, rest1, rest2, again, dphi[g.joint], others, free_scale, deadline
+                c1,
+                c2,
+                None,
+                rest1,
+                rest2,
+                again,
+                dphi[g.joint],
+                others,
+                free_scale,
+                deadline,
+                rate_sigma[g.joint],
             )
     labels = np.zeros(len(points1), int)
     joints, notes = [], []
@@ -703,6 +751,8 @@ def fit_articulation(
                 failed,
             )
         )
+        if pose_sigma > 0 and units_known and not failed:  # the joint moves in its units from φ1 as seen
+            joints[-1] = replace(joints[-1], scale=1.0, shift=dphi[g.joint] * (1.0 - params.scale) / 2)
         labels[mov1] = g.joint + 1
     return Articulation(pose1, pose2, joints, labels, notes)
 
@@ -737,10 +787,11 @@ def _fit_joint(
     others: list,
     free_scale: bool,
     deadline: float = float("inf"),
+    rate_sigma: float | None = None,
 ):
     """One joint's EM from its guess and (with quick_clouds, the subsampled clouds for one-shot
     scores) the best alternative start: (params, mov1, mov2, loss, fit)."""
-    fit = _JointFit(c1, c2, active1, active2, dphi, free_scale, others, deadline)
+    fit = _JointFit(c1, c2, active1, active2, dphi, free_scale, others, deadline, rate_sigma)
     seeds = (
         c1.points[active1 & (fit.static1 > 3 * fit.gap)],
         c2.points[active2 & (fit.static2 > 3 * fit.gap)],
@@ -749,7 +800,7 @@ def _fit_joint(
     starts = [_Params(g.type, g.axis, g.pivot, g.scale)]
     if quick_clouds is not None:  # the guess, and the alternatives with the best one-shot scores
         q1, q2, k1, k2 = quick_clouds
-        quick = _JointFit(q1, q2, active1[k1], active2[k2], dphi, free_scale, others)
+        quick = _JointFit(q1, q2, active1[k1], active2[k2], dphi, free_scale, others, rate_sigma=rate_sigma)
         alternatives = _alternatives(g, c1.points) + _from_seeds(g, *seeds, dphi)
         scores = [quick.loss(s) for s in alternatives]
         starts += [alternatives[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
