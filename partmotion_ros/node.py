@@ -72,7 +72,6 @@ class PartMotion:
         self.pair: EncodedPair | None = None
         self.intake: FrameIntake | None = None
         self.predictor: AnyPredictor | None = None
-        self._worker = EncodeWorker(self._encoded)
         self._inputs: list = []  # the subscriptions
         self._status_timer = None
         self._outputs: dict[str, object] = {}  # the publishers
@@ -86,6 +85,7 @@ class PartMotion:
             {f.name: self.get_parameter(f.name).value for f in fields(Settings)}, False
         )
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._worker = EncodeWorker(self._encoded)  # for the node's lifetime (encoding.py says why)
 
     # -- parameters ---------------------------------------------------------------------------
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -105,8 +105,8 @@ class PartMotion:
 
     # -- the steps ----------------------------------------------------------------------------
     def _load(self) -> None:
-        """The method, the intake and the worker; ValueError or FileNotFoundError (one sentence)
-        for settings or a checkpoint that cannot work."""
+        """The method and the intake; ValueError or FileNotFoundError (one sentence) for settings
+        or a checkpoint that cannot work."""
         s = self.settings
         s.check()
         predictor = load_predictor(
@@ -421,6 +421,7 @@ class PartMotionNode(PartMotion, Node):
             self._load()
         except (ValueError, FileNotFoundError) as e:
             # Fail fast: a node that can never predict must not look alive to a launch system.
+            self.destroy_node()
             raise StartupError(f"cannot start: {e}") from None
         self._open(self.create_publisher)
         self._connect()
