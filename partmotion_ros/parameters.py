@@ -144,6 +144,7 @@ class Settings:
         return Settings.of({**{f.name: getattr(self, f.name) for f in fields(self)}, **values})
 
     def check(self) -> None:
+        """ValueError (one sentence) for values that cannot work together."""
         for f in fields(self):
             choices = f.metadata["choices"]
             if choices and getattr(self, f.name) not in choices:
