@@ -225,10 +225,12 @@ def test_a_fit_that_fails_inside_falls_back_to_nothing_moving_with_a_note(observ
     assert np.array_equal(ScrewFitPredictor().predict(state, [0.5])[0], c1)
 
 
-FIT_FUZZ_PAIRS = 30  # random valid pairs per run
+# random valid pairs per run: make test 30, make eval 2000
+FIT_FUZZ_PAIRS = [30, pytest.param(2000, marks=pytest.mark.eval)]
 
 
-def test_the_fits_return_on_random_valid_pairs_told_noisy_poses():
+@pytest.mark.parametrize("pairs", FIT_FUZZ_PAIRS)
+def test_the_fits_return_on_random_valid_pairs_told_noisy_poses(pairs):
     """Random objects of every category, random poses within their limits, told with noise, in
     other units or swapped, every method, units known and not: encode returns, and the answer
     is finite. No exception from inside a fit reaches the caller."""
@@ -242,7 +244,7 @@ def test_the_fits_return_on_random_valid_pairs_told_noisy_poses():
     predictors = {(m, u): load_predictor(m, units_known=u) for m in METHODS for u in (True, False)}
 
     @settings(
-        max_examples=FIT_FUZZ_PAIRS,
+        max_examples=pairs,
         deadline=None,
         derandomize=True,
         database=None,
