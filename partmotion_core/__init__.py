@@ -1,6 +1,6 @@
 """PartMotion core library (ROS-free): data generation, model, training, evaluation, Predictor."""
 
-from partmotion_core.fit.articulation import EstimatedJoint
+from partmotion_core.fit.joints import EstimatedJoint
 from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.predictor import DEFAULT_METHOD, METHODS, PairState, Predictor, load_predictor
 

@@ -25,17 +25,9 @@ from scipy.spatial import cKDTree
 
 from partmotion_core.checkpoint import load_checkpoint
 from partmotion_core.data.samples import canonical_frame
-from partmotion_core.fit.articulation import (
-    PRISMATIC,
-    Articulation,
-    EstimatedJoint,
-    estimated_joint,
-    fallback_articulation,
-    fit_articulation,
-    guess_from_rigid,
-    guesses_from_decoded_screws,
-    with_known_units,
-)
+from partmotion_core.fit.articulation import fallback_articulation, fit_articulation
+from partmotion_core.fit.guesses import guess_from_rigid, guesses_from_decoded_screws, with_known_units
+from partmotion_core.fit.joints import PRISMATIC, Articulation, EstimatedJoint, estimated_joint
 from partmotion_core.fit.refine import RefineConfig, refine_decoder
 from partmotion_core.fit.screw_fit import fit_screws
 from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel, move

@@ -9,7 +9,7 @@ from geometry_msgs.msg import Point, Vector3
 from visualization_msgs.msg import Marker, MarkerArray
 
 from partmotion.msg import ArticulatedJoint
-from partmotion_core.fit.articulation import PRISMATIC, EstimatedJoint
+from partmotion_core.fit.joints import PRISMATIC, EstimatedJoint
 from partmotion_ros.pointcloud2 import create_cloud
 
 NAMESPACE = "partmotion"

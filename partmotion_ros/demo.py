@@ -31,7 +31,7 @@ from partmotion_core.data.articulated import ArticulatedObject
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.render import articulation_sheet, prediction_sheet
-from partmotion_core.fit.articulation import PRISMATIC
+from partmotion_core.fit.joints import PRISMATIC
 from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
 from partmotion_core.predictor import DEFAULT_METHOD, METHODS
 from partmotion_ros.articulation_msgs import SWEEP_STEPS, far_corner

@@ -7,7 +7,8 @@ import pytest
 from partmotion_core.data.articulated import rotation_about
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
-from partmotion_core.fit.articulation import PRISMATIC, REVOLUTE, InitialGuess, fit_articulation
+from partmotion_core.fit.articulation import fit_articulation
+from partmotion_core.fit.joints import PRISMATIC, REVOLUTE, InitialGuess
 from partmotion_core.metrics import axis_error_deg, line_distance
 
 
@@ -197,7 +198,7 @@ def test_a_free_rate_told_far_from_the_frames_returns_a_fit_not_an_overflow(obse
     """The door turned 0.2 -> 0.8 rad but the fit is told 0.2 -> 0.21 with the rate free: the
     rate's Gauss–Newton step once overflowed exp(), the motion turned NaN and encode raised
     scipy's "'x' must be finite". Now every step is bounded: a fit comes back, finite."""
-    from partmotion_core.fit.articulation import RATE_LIMITS
+    from partmotion_core.fit.joint_fit import RATE_LIMITS
     from partmotion_core.predictor import load_predictor
 
     door = observed_pair("door", 0, [0.2], [0.8])
@@ -212,7 +213,6 @@ def test_a_free_rate_told_far_from_the_frames_returns_a_fit_not_an_overflow(obse
 def test_a_fit_that_fails_inside_falls_back_to_nothing_moving_with_a_note(observed_pair):
     """A start that is no axis at all (NaN) makes the fit fail inside: the pair is answered with
     nothing moving, the joint marked as a fallback, and a note in our words."""
-    from partmotion_core.fit.articulation import REVOLUTE, InitialGuess
     from partmotion_core.predictor import ScrewFitPredictor
 
     door = observed_pair("door", 0, [0.2], [0.8])

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from partmotion_core.data.articulated import rotation_about
-from partmotion_core.fit.articulation import EstimatedJoint
+from partmotion_core.fit.joints import EstimatedJoint
 from partmotion_core.metrics import (
     articulation_metrics,
     axis_error_deg,

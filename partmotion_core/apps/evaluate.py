@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from partmotion_core.data.dataset import load_split, read_manifest
 from partmotion_core.data.render import prediction_sheet
-from partmotion_core.fit.articulation import MIN_PART_POINTS, EstimatedJoint
+from partmotion_core.fit.joints import MIN_PART_POINTS, EstimatedJoint
 from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.metrics import (
     ARTICULATION_METRICS,

@@ -13,7 +13,7 @@ from sensor_msgs.msg import PointCloud2
 
 from partmotion_core.apps.evaluate import summary
 from partmotion_core.data.samples import canonical_frame
-from partmotion_core.fit.articulation import MIN_PART_POINTS, EstimatedJoint
+from partmotion_core.fit.joints import MIN_PART_POINTS, EstimatedJoint
 from partmotion_core.metrics import (
     ARTICULATION_METRICS,
     POINT_METRICS,

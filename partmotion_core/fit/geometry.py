@@ -1,0 +1,125 @@
+"""The fit's geometry: rigid motions as (R, t), clouds with their trees, normals and spacing,
+distances to a cloud's surface, and the small vector helpers the fit's steps use."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from partmotion_core.fit.screw_fit import spacing
+
+Motion = tuple[np.ndarray, np.ndarray]  # (R, t): x -> R x + t
+
+
+def move(x: np.ndarray, rt: Motion) -> np.ndarray:
+    return x @ rt[0].T + rt[1]
+
+
+def inverse(rt: Motion) -> Motion:
+    return rt[0].T, -rt[0].T @ rt[1]
+
+
+def compose(outer: Motion, inner: Motion) -> Motion:
+    """x -> outer(inner(x))."""
+    return outer[0] @ inner[0], outer[0] @ inner[1] + outer[1]
+
+
+def estimate_normals(points: np.ndarray, k: int = 12) -> np.ndarray:
+    """Unit normals by local PCA: the least-variance direction of each point's k neighbours."""
+    _, idx = cKDTree(points).query(points, k=min(k, len(points)))
+    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
+    return vecs[:, :, 0]
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product of two 3-vectors (np.cross costs more than the fit's small steps)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def tangent_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors perpendicular to the unit vector u and to each other."""
+    e1 = cross(u, np.array([1.0, 0, 0]) if abs(u[0]) < 0.9 else np.array([0, 1.0, 0]))
+    e1 /= np.linalg.norm(e1)
+    return e1, cross(u, e1)
+
+
+def hinge_pivot(rot: np.ndarray, t: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """The pivot c of x -> R (x - c) + c = R x + t: (I - R) c = t by least squares (the component
+    along the axis is free), taken on the plane through the origin perpendicular to the axis."""
+    c = np.linalg.lstsq(np.eye(3) - rot, t, rcond=None)[0]
+    return c - axis * (c @ axis)
+
+
+def axis_point(pivot: np.ndarray, axis: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """The point of the line (pivot, axis) closest to `near`."""
+    return pivot + axis * float((near - pivot) @ axis)
+
+
+def cauchy(r: np.ndarray, sigma: float) -> np.ndarray:
+    return np.log1p((r / sigma) ** 2)
+
+
+def at_most(mask: np.ndarray, n: int) -> np.ndarray:
+    """mask with at most n of its points kept, spread evenly over them (deterministic)."""
+    idx = np.flatnonzero(mask)
+    if len(idx) <= n:
+        return mask
+    out = np.zeros_like(mask)
+    out[idx[np.linspace(0, len(idx) - 1, n).astype(int)]] = True
+    return out
+
+
+def flood(points: np.ndarray, seeds: np.ndarray, candidates: np.ndarray, radius: float) -> np.ndarray:
+    """seeds grown through the candidate points within `radius` of what is already grown."""
+    grown = seeds.copy()
+    cand = np.flatnonzero(candidates & ~seeds)
+    front = np.flatnonzero(seeds)
+    while cand.size and front.size:
+        near = cKDTree(points[front]).query(points[cand], distance_upper_bound=radius)[0] < np.inf
+        front = cand[near]
+        grown[front] = True
+        cand = cand[~near]
+    return grown
+
+
+class Cloud:
+    """A cloud with its tree, normals and spacing, and trees of its labelled subsets."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = points
+        self.normals = estimate_normals(points)
+        self.tree = cKDTree(points)
+        self.gap = spacing(points)
+        # the local spacing at each point (its third neighbour's distance): samplings are
+        # sparser on some surfaces than the median, and a point that far from its match is
+        # still on the surface
+        self.local = np.maximum(cKDTree(points).query(points, k=min(4, len(points)))[0][:, -1], self.gap)
+        self._subsets: dict[bytes, tuple[np.ndarray, cKDTree]] = {}
+
+    def subset_tree(self, subset: np.ndarray) -> tuple[np.ndarray, cKDTree]:
+        """(indices, tree) of a subset; the few subsets one EM round asks for again are cached."""
+        key = np.packbits(subset).tobytes()
+        if key not in self._subsets:
+            if len(self._subsets) >= 8:
+                self._subsets.pop(next(iter(self._subsets)))
+            idx = np.flatnonzero(subset)
+            self._subsets[key] = (idx, cKDTree(self.points[idx]))
+        return self._subsets[key]
+
+    def nearest(self, x: np.ndarray, subset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Distance and index of each point's nearest neighbour in this cloud or a subset of it."""
+        if subset is None or subset.all():
+            return self.tree.query(x)
+        idx, tree = self.subset_tree(subset)
+        d, j = tree.query(x)
+        return d, idx[j]
+
+    def surface_distance(self, x: np.ndarray, subset: np.ndarray | None = None):
+        """Distance of x to this cloud's surface (or a subset of it): point-to-plane near the
+        surface, growing with the point distance beyond the local spacing. Returns (d, index)."""
+        if subset is not None and not subset.any():
+            return np.full(len(x), np.inf), np.zeros(len(x), int)
+        d, j = self.nearest(x, subset)
+        plane = np.abs(np.einsum("ij,ij->i", x - self.points[j], self.normals[j]))
+        return np.sqrt(plane**2 + np.maximum(0.0, d - self.local[j]) ** 2), j

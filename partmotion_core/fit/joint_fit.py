@@ -1,0 +1,438 @@
+"""The EM fit of one joint between two frames: labels of both clouds and Gauss–Newton on the
+joint's parameters, alternated until the motion stops changing (see fit/articulation.py).
+
+A joint whose part rides on another's (a handle on a door) is fitted with its parent's motion
+between the frames as a carrier: the part moves by carrier ∘ own, and only its own is free.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from partmotion_core.fit.geometry import (
+    Cloud,
+    Motion,
+    at_most,
+    cauchy,
+    compose,
+    flood,
+    inverse,
+    move,
+    tangent_basis,
+)
+from partmotion_core.fit.guesses import alternatives, from_seeds
+from partmotion_core.fit.joints import REVOLUTE, InitialGuess, JointMotion
+
+POINT_WEIGHT = 0.1  # share of the point-to-point term beside the point-to-plane one
+OUTER_ITERS, INNER_ITERS = 12, 6  # EM rounds; Gauss–Newton steps per round
+GN_POINTS = 400  # steering points per direction a Gauss–Newton step uses (4 or 2 unknowns)
+HYPOTHESES_REFINED = 2  # starts refined in full: the guess and the best other by a one-shot score
+# With the rate free, a Gauss–Newton step on a nearly flat rate direction can be huge and exp() of
+# it overflow: a step changes the log-rate by at most RATE_STEP, and the rate stays in RATE_LIMITS.
+RATE_STEP = 1.0
+RATE_LIMITS = (1e-4, 1e4)
+
+
+@dataclass
+class Params:
+    type: str
+    axis: np.ndarray
+    pivot: np.ndarray
+    scale: float
+
+    def perturbed(self, p: np.ndarray, free_scale: bool) -> Params:
+        """A step p in the tangent space: 2 for the axis, 2 for the pivot (hinge), 1 for the scale."""
+        e1, e2 = tangent_basis(self.axis)
+        axis = self.axis + p[0] * e1 + p[1] * e2
+        axis = axis / np.linalg.norm(axis)
+        pivot, k = self.pivot, 2
+        if self.type == REVOLUTE:
+            pivot = self.pivot + p[2] * e1 + p[3] * e2
+            k = 4
+        scale = self.scale
+        if free_scale:
+            scale = float(np.clip(scale * np.exp(np.clip(p[k], -RATE_STEP, RATE_STEP)), *RATE_LIMITS))
+        return Params(self.type, axis, pivot, scale)
+
+    def dof(self, free_scale: bool) -> int:
+        return (4 if self.type == REVOLUTE else 2) + int(free_scale)
+
+    def motion(self, dphi: float) -> tuple[np.ndarray, np.ndarray]:
+        return JointMotion(0, self.type, self.axis, self.pivot, self.scale).transform(dphi)
+
+    @classmethod
+    def of(cls, g: InitialGuess) -> Params:
+        return cls(g.type, g.axis, g.pivot, g.scale)
+
+
+def finite(params: Params) -> bool:
+    return bool(
+        np.isfinite(params.axis).all() and np.isfinite(params.pivot).all() and np.isfinite(params.scale)
+    )
+
+
+class JointFit:
+    """EM over the labels of both clouds and Gauss–Newton over one joint's parameters."""
+
+    def __init__(
+        self,
+        c1: Cloud,
+        c2: Cloud,
+        active1: np.ndarray,
+        active2: np.ndarray,
+        dphi: float,
+        free_scale: bool,
+        others: list[Motion] = (),
+        deadline: float = float("inf"),
+        rate_sigma: float | None = None,
+        carrier: Motion | None = None,
+    ):
+        self.c1, self.c2, self.dphi, self.free_scale = c1, c2, dphi, free_scale
+        self.carrier = carrier  # the parent part's motion between the frames (None: the static body)
+        # the rate's prior, N(1, rate_sigma²), from the told poses' noise; None: no prior (the
+        # rate is fixed at 1, or, with free_scale, free)
+        self.rate_sigma = rate_sigma
+        self.deadline = deadline  # time.monotonic() past which EM stops with what it has
+        self.active1, self.active2 = active1, active2  # points not yet explained by another joint
+        self.gap = max(c1.gap, c2.gap)
+        self.sigma = 1.5 * self.gap  # Cauchy scale: a point spacing and a half
+        # The other joints' parts (at their fits or guesses: their motions between the frames)
+        # explain points too: without them a second door that moved would look like this joint's
+        # part (static cannot explain it).
+        other1, other2 = np.full(len(c1.points), np.inf), np.full(len(c2.points), np.inf)
+        for fwd in others:
+            other1 = np.minimum(other1, c2.surface_distance(move(c1.points, fwd), active2)[0])
+            other2 = np.minimum(other2, c1.surface_distance(move(c2.points, inverse(fwd)), active1)[0])
+        # Staying put is measured against the whole other cloud (what is left to explain), so a
+        # part's labels in one cloud cannot make the other's static points look moving (a hinge
+        # post next to a door leaf); it does not depend on the motion, so it is measured once.
+        self.stay1 = c2.surface_distance(c1.points, active2)[0]
+        self.stay2 = c1.surface_distance(c2.points, active1)[0]
+        self.static1, self.static2 = np.minimum(self.stay1, other1), np.minimum(self.stay2, other2)
+
+    def forward(self, params: Params) -> Motion:
+        """The part's motion from I1 to I2 under params: its own, carried by its parent's."""
+        own = params.motion(self.dphi)
+        return own if self.carrier is None else compose(self.carrier, own)
+
+    # --- labels ------------------------------------------------------------------------------
+    def explain(self, params: Params, mov1: np.ndarray | None, mov2: np.ndarray | None, others: bool = True):
+        """Static and moving costs of every point of both clouds, against the other cloud's parts
+        (the whole other cloud where no labels are known yet); "static" includes being explained
+        by a joint still to fit."""
+        fwd = self.forward(params)
+        m2 = self.active2 if mov2 is None else self.active2 & mov2
+        m1 = self.active1 if mov1 is None else self.active1 & mov1
+        move1 = self.c2.surface_distance(move(self.c1.points, fwd), m2)[0]
+        move2 = self.c1.surface_distance(move(self.c2.points, inverse(fwd)), m1)[0]
+        if others:
+            return self.static1, move1, self.static2, move2
+        return self.stay1, move1, self.stay2, move2
+
+    def label(self, params: Params, mov1, mov2, to_axis: bool = False):
+        """(moving I1, moving I2, clearly moving I1, clearly moving I2). Only the clear movers
+        steer the motion: the ambiguous ones are explained as well by staying, so they say little
+        about it, and a hinge post taken in by the extent rule would pull the axis towards it.
+        to_axis: a hinged part's extent reaches its axis (for the final labels only: during EM it
+        let the static posts beside a door's hinge steer, 1.1° -> 2.8° off on a test door)."""
+        stat1, move1, stat2, move2 = self.explain(params, mov1, mov2)
+        fwd = self.forward(params)
+        x2_in_1 = move(self.c2.points, inverse(fwd))  # I2 in the part's frame at φ1
+        hinge = params if to_axis and params.type == REVOLUTE else None
+        new1, clear1 = self._resolve(
+            stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2, hinge
+        )
+        new2, clear2 = self._resolve(
+            stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1, hinge
+        )
+        return new1, new2, clear1, clear2
+
+    def _resolve(
+        self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o, hinge=None
+    ):
+        """(moving, steering) labels of one cloud. Clear movers: the motion explains them a
+        spacing better than staying. Grown from them through connected points (3 spacings) of
+        two kinds: those explained about as well both ways that lie inside the clear part's
+        extent (both clouds' clear movers, in the part's frame at φ1), and those that staying
+        cannot explain (two spacings off) but the motion does not yet either. The latter steer
+        the motion with the clear ones: without them a wrong axis keeps only the points it
+        already fits, and EM stalls. A hinged part (hinge: its motion) reaches its axis, but the
+        band next to the axis hardly moves and is never clear: with a hinge its extent is stretched
+        to the axis within the part's plane (its two larger principal directions), not across it."""
+        margin = self.gap
+        clear = active & (move < stat - margin)
+        if clear.sum() < 4:
+            return clear, clear
+        unexplained = active & ~clear & (stat > 2 * margin)
+        ambiguous = active & (np.abs(move - stat) <= margin)
+        part = np.concatenate([x_part_frame[clear], x_other_part_frame[move_o < stat_o - margin]])
+        centre = part.mean(0)
+        _, _, vt = np.linalg.svd(part - centre, full_matrices=False)
+        local = (part - centre) @ vt.T
+        # a robust box (a stray clear mover must not stretch it), half a spacing wider
+        lo, hi = (
+            np.percentile(local, 1, axis=0) - 0.5 * self.gap,
+            np.percentile(local, 99, axis=0) + 0.5 * self.gap,
+        )
+        if hinge is not None:
+            foot = (hinge.pivot + np.outer((part - hinge.pivot) @ hinge.axis, hinge.axis) - centre) @ vt[:2].T
+            lo[:2], hi[:2] = (
+                np.minimum(lo[:2], np.percentile(foot, 1, axis=0)),
+                np.maximum(hi[:2], np.percentile(foot, 99, axis=0)),
+            )
+        cand_local = (x_part_frame - centre) @ vt.T
+        inside = np.all((cand_local >= lo) & (cand_local <= hi), axis=1)
+        moving = flood(x_own, clear, (ambiguous & inside) | unexplained, 3 * self.gap)
+        return moving, clear | (moving & unexplained)
+
+    # --- loss -------------------------------------------------------------------------------
+    def loss(self, params: Params) -> float:
+        """Robust cost per point of both clouds, each point taking its better explanation against
+        the whole other cloud: free of the labels, so hypotheses with different parts compare."""
+        stat1, move1, stat2, move2 = self.explain(params, None, None)
+        a1, a2 = self.active1, self.active2
+        d = np.concatenate([np.minimum(stat1, move1)[a1], np.minimum(stat2, move2)[a2]])
+        return float(cauchy(d, self.sigma).mean())
+
+    def clear_movers(self, params: Params) -> int:
+        """Points that only the motion explains (staying put leaves them two spacings farther from
+        the other cloud), the fewer of the two clouds': a motion that explains none is no joint,
+        however low its loss (the better of two explanations is never worse than staying)."""
+        stat1, move1, stat2, move2 = self.explain(params, None, None, others=False)
+        a1, a2 = self.active1, self.active2
+        return int(
+            min((a1 & (move1 < stat1 - 2 * self.gap)).sum(), (a2 & (move2 < stat2 - 2 * self.gap)).sum())
+        )
+
+    # --- motion -----------------------------------------------------------------------------
+    def _residuals(self, params: Params, src1, tgt1, n1, src2, tgt2, n2):
+        """Per pair of both directions: the point-to-plane distance, the point distance beyond one
+        spacing (a part slid within its own plane overhangs its match's surface at its edges,
+        which the plane distance does not see) and a small point-to-point term."""
+        fwd = self.forward(params)
+        a = np.concatenate([move(src1, fwd) - tgt1, move(src2, inverse(fwd)) - tgt2])
+        n = np.concatenate([n1, n2])
+        over = np.maximum(0.0, np.linalg.norm(a, axis=1) - self.gap)
+        return np.concatenate([np.einsum("ij,ij->i", a, n), over, np.sqrt(POINT_WEIGHT) * a.ravel()])
+
+    def _prior(self, params: Params, free_scale: bool) -> np.ndarray:
+        """The rate's prior as a residual, in the units of the data's (IRLS with weight 1 on it
+        minimises the Cauchy loss plus (rate - 1)² / 2 rate_sigma²); empty without a prior."""
+        if not free_scale or self.rate_sigma is None:
+            return np.empty(0)
+        return np.array([self.sigma * (params.scale - 1.0) / (np.sqrt(2.0) * self.rate_sigma)])
+
+    def _pairs(self, params: Params, steer1, steer2, part1, part2):
+        """Nearest-neighbour pairs: I1's steering points moved forward onto I2's part,
+        I2's moved back onto I1's part. The targets are the whole parts, ambiguous points
+        included: targets cut off where the steering set ends would pull the sources away from
+        the cut (a hinge's side), and bias the pivot."""
+        fwd = self.forward(params)
+        src1, src2 = self.c1.points[steer1], self.c2.points[steer2]
+        # No hard trimming: a cut by share or by distance drops exactly the far points a wrong
+        # axis moves most, which say most about it; the Cauchy weights tame the outliers.
+        _, t1 = self.c2.nearest(move(src1, fwd), part2)
+        _, t2 = self.c1.nearest(move(src2, inverse(fwd)), part1)
+        return src1, self.c2.points[t1], self.c2.normals[t1], src2, self.c1.points[t2], self.c1.normals[t2]
+
+    def _off_hinge(self, params: Params, steer1, steer2):
+        """The steering points that the motion carries three spacings or more (at most half the
+        part's largest travel). Near a hinge the labels of both clouds are cut off where their
+        explanations tie, and pairs across such cuts pull the pivot towards or away from them."""
+        fwd = self.forward(params)
+        out = []
+        for c, steer, rt in ((self.c1, steer1, fwd), (self.c2, steer2, inverse(fwd))):
+            travel = np.zeros(len(c.points))
+            travel[steer] = np.linalg.norm(move(c.points[steer], rt) - c.points[steer], axis=1)
+            keep = steer & (travel >= min(3 * self.gap, 0.5 * travel.max()))
+            out.append(keep if keep.sum() >= 3 else steer)
+        return out
+
+    def _cost(self, params: Params, sets, free_scale: bool) -> tuple[float, tuple]:
+        """The robust loss Gauss–Newton lowers (with the rate's prior, if any), with the pairs
+        found again for params (returned too: the next step starts from them)."""
+        pairs = self._pairs(params, *sets)
+        data = cauchy(self._residuals(params, *pairs), self.sigma)
+        prior = self._prior(params, free_scale)
+        if not prior.size:
+            return float(data.mean()), pairs
+        return float((data.sum() + (prior**2).sum() / self.sigma**2) / len(data)), pairs
+
+    def gauss_newton(
+        self,
+        params: Params,
+        steer1,
+        steer2,
+        part1=None,
+        part2=None,
+        iters: int = INNER_ITERS,
+        free_scale: bool | None = None,
+    ) -> Params:
+        """Gauss–Newton (IRLS) on the steering points of both clouds against the other cloud
+        (what is left of it to explain, or the given parts); free_scale overrides the fit's."""
+        free_scale = self.free_scale if free_scale is None else free_scale
+        if steer1.sum() < 3 or steer2.sum() < 3:
+            return params
+        if params.type == REVOLUTE:  # the band about the hinge: labels there are unsure either way
+            steer1, steer2 = self._off_hinge(params, steer1, steer2)
+        sets = (
+            at_most(steer1, GN_POINTS),
+            at_most(steer2, GN_POINTS),
+            self.active1 if part1 is None else part1,
+            self.active2 if part2 is None else part2,
+        )
+        dof = params.dof(free_scale)
+        pairs = self._pairs(params, *sets)
+        for _ in range(iters):
+
+            def residuals(p: Params) -> np.ndarray:
+                return np.concatenate([self._residuals(p, *pairs), self._prior(p, free_scale)])
+
+            r0 = residuals(params)
+            jac = np.empty((len(r0), dof))
+            eps = 1e-6
+            for k in range(dof):
+                step = np.zeros(dof)
+                step[k] = eps
+                jac[:, k] = (residuals(params.perturbed(step, free_scale)) - r0) / eps
+            w = 1.0 / (1.0 + (r0 / self.sigma) ** 2)  # Cauchy weights (IRLS); the prior's stays 1
+            w[len(r0) - len(self._prior(params, free_scale)) :] = 1.0
+            h = jac.T @ (w[:, None] * jac)
+            g = jac.T @ (w * r0)
+            delta = -np.linalg.solve(h + 1e-6 * np.trace(h) / dof * np.eye(dof) + 1e-12 * np.eye(dof), g)
+            if not np.isfinite(delta).all():
+                break  # a degenerate system: keep the last finite motion
+            # Nearest-neighbour pairs make each step short of the optimum (a surface sliding within
+            # itself is held only by its edges), so the step is also tried doubled, re-paired.
+            before = move(pairs[0], self.forward(params))
+            tried = [params.perturbed(k * delta, free_scale) for k in (1, 2)]  # ties keep the single step
+            costs = [(*self._cost(p, sets, free_scale), p) for p in tried if finite(p)]
+            costs = [c for c in costs if np.isfinite(c[0])]
+            if not costs:
+                break
+            _, pairs, params = min(costs, key=lambda c: c[0])
+            if np.abs(move(pairs[0], self.forward(params)) - before).max() < 0.01 * self.gap:
+                break  # converged: no point moves by a hundredth of a spacing
+        return params
+
+    def run(self, params: Params, mov1: np.ndarray | None = None):
+        """EM from params (and I1's movers, if known): (params, mov1, mov2, loss), the loss
+        labels-free so that different starts compare."""
+        if mov1 is None:
+            mov1, mov2, steer1, steer2 = self.label(params, None, None)
+        else:
+            mov1 = steer1 = mov1 & self.active1
+            mov2 = steer2 = self.label(params, mov1, None)[3]
+        for _ in range(OUTER_ITERS):  # until the motion stops changing
+            if time.monotonic() > self.deadline:
+                break
+            new = self.gauss_newton(params, steer1, steer2, mov1, mov2)
+            mov1, mov2, steer1, steer2 = self.label(new, mov1, mov2)
+            change = np.abs(
+                move(self.c1.points[mov1], self.forward(new))
+                - move(self.c1.points[mov1], self.forward(params))
+            )
+            params = new
+            if change.size == 0 or change.max() < 0.05 * self.gap:
+                break
+        mov1, mov2 = self.label(params, mov1, mov2, to_axis=True)[:2]
+        loss = self.loss(params)
+        return params, mov1, mov2, loss
+
+
+SCORE_POINTS = 512  # points per cloud the one-shot scores of the starts use
+
+
+@dataclass
+class Frames:
+    """The pair as the fits of its joints share it: both clouds, their subsamples for the starts'
+    one-shot scores (with the masks that chose them), whether the rates are free, and the deadline
+    (time.monotonic()) past which EM stops with what it has."""
+
+    c1: Cloud
+    c2: Cloud
+    free_scale: bool
+    deadline: float = float("inf")
+
+    def __post_init__(self):
+        self.k1 = at_most(np.ones(len(self.c1.points), bool), SCORE_POINTS)
+        self.k2 = at_most(np.ones(len(self.c2.points), bool), SCORE_POINTS)
+        self.q1, self.q2 = Cloud(self.c1.points[self.k1]), Cloud(self.c2.points[self.k2])
+
+
+@dataclass
+class FittedJoint:
+    """One joint's fit: its parameters, its part in each cloud, its labels-free loss and the fit
+    that made it (for its motion and its counts)."""
+
+    params: Params
+    mov1: np.ndarray
+    mov2: np.ndarray
+    loss: float
+    fit: JointFit
+
+    @property
+    def motion(self) -> Motion:
+        """The part's motion from I1 to I2 (its parent's included)."""
+        return self.fit.forward(self.params)
+
+
+def fit_joint(
+    frames: Frames,
+    active1: np.ndarray,
+    active2: np.ndarray,
+    g: InitialGuess,
+    dphi: float,
+    others: list[Motion] = (),
+    rate_sigma: float | None = None,
+    carrier: Motion | None = None,
+    explore: bool = True,
+) -> FittedJoint:
+    """One joint's EM from its guess and (explore) the best alternative start by a one-shot score
+    on the subsampled clouds, on the points still active in each cloud; the lower final loss wins."""
+    fit = JointFit(
+        frames.c1,
+        frames.c2,
+        active1,
+        active2,
+        dphi,
+        frames.free_scale,
+        others,
+        frames.deadline,
+        rate_sigma,
+        carrier,
+    )
+    seeds = (
+        frames.c1.points[active1 & (fit.static1 > 3 * fit.gap)],
+        frames.c2.points[active2 & (fit.static2 > 3 * fit.gap)],
+    )
+    mask = None if g.mask is None else g.mask & active1
+    starts = [Params.of(g)]
+    if explore:
+        quick = JointFit(
+            frames.q1,
+            frames.q2,
+            active1[frames.k1],
+            active2[frames.k2],
+            dphi,
+            frames.free_scale,
+            others,
+            rate_sigma=rate_sigma,
+            carrier=carrier,
+        )
+        options = [Params.of(a) for a in alternatives(g, frames.c1.points) + from_seeds(g, *seeds, dphi)]
+        scores = [quick.loss(a) for a in options]
+        starts += [options[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
+    results = [fit.run(start, mask if k == 0 else None) for k, start in enumerate(starts)]
+    # a start whose loss is not finite is dropped (the guess's is kept when every one fails)
+    best = min(results, key=lambda r: r[3] if np.isfinite(r[3]) else np.inf)
+    return FittedJoint(*best, fit)
+
+
+def free_rate(fitted: FittedJoint) -> float:
+    """The motion per unit of φ the frames show: the same fit with the scale free, a few steps."""
+    f = fitted
+    return float(f.fit.gauss_newton(f.params, f.mov1, f.mov2, f.mov1, f.mov2, iters=3, free_scale=True).scale)

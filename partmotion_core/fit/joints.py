@@ -1,0 +1,172 @@
+"""What the articulation fit finds: the joint types, each moving joint's fitted motion, the
+starts the fit takes, and the result of a pair (joints plus I1's part labels).
+
+A part can ride on another moving part (a handle on a door leaf, a door on a drawer): its joint
+has a parent, and its motion from φ1 is the parent's composed with its own about its axis as it
+lay at φ1 (x -> T_parent(Δφ_parent) T_own(Δφ_own) x).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from partmotion_core.data.articulated import rotation_about
+from partmotion_core.fit.geometry import Motion, compose
+
+REVOLUTE, PRISMATIC = "revolute", "prismatic"
+TYPES = (REVOLUTE, PRISMATIC)
+MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
+
+
+@dataclass
+class JointMotion:
+    """One joint's fitted motion, in the clouds' frame. pivot: a point on the axis (for a slide, a
+    point of the part). rate: the motion per unit of φ that the two frames show with the
+    magnitude left free (near 1.0 when the joint's units are radians or metres); scale: the rate
+    the predictions use (1.0 when the units are known)."""
+
+    joint: int
+    type: str
+    axis: np.ndarray
+    pivot: np.ndarray
+    scale: float = 1.0
+    rate: float = 1.0
+    residual: float = float("nan")  # robust loss per point of the fit, in units of the point spacing
+    points: int = 0  # points of I1 on the part
+    extent: float = 0.0  # the part's largest extent
+    fallback: bool = False  # the fit failed and this is the initial guess
+    # where the first frame's pose lies from the one told, as the frames show it (noisy readings,
+    # units known): half the gap between the told and the seen motion, the noise split evenly
+    shift: float = 0.0
+    parent: int = -1  # the joint whose part carries this one (-1: the static body)
+    # the type was not given: how much worse the other type explains the pair (its loss over this
+    # one's, minus 1); NaN when the caller gave the type
+    type_margin: float = float("nan")
+
+    def transform(self, dphi: float) -> Motion:
+        """(R, t) of the joint's own motion by dphi units (from the told first pose), about its axis
+        as it lay at φ1: x -> R x + t. A child's motion in the clouds' frame is its parent's
+        composed with this (Articulation.motions)."""
+        amount = self.scale * (dphi - self.shift)
+        if self.type == PRISMATIC:
+            return np.eye(3), amount * self.axis
+        rot = rotation_about(self.axis, amount)
+        return rot, self.pivot - rot @ self.pivot
+
+
+@dataclass
+class InitialGuess:
+    """Where a joint's fit starts: a unit axis (slide direction), a pivot and optionally the part's
+    points of I1 (a boolean mask over the fit's points) and the rate."""
+
+    joint: int
+    type: str
+    axis: np.ndarray
+    pivot: np.ndarray
+    mask: np.ndarray | None = None
+    scale: float = 1.0
+
+
+@dataclass
+class Articulation:
+    """The fitted joints and the part label of every point of I1: 0 static, j + 1 moved by the
+    joint with index j in the pose vectors."""
+
+    pose1: np.ndarray
+    pose2: np.ndarray
+    joints: list[JointMotion]
+    labels: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+    def motions(self, pose3: np.ndarray) -> dict[int, Motion]:
+        """Each fitted joint's part motion from φ1 to pose3 in the clouds' frame, parents' included."""
+        by_joint = {jm.joint: jm for jm in self.joints}
+        out: dict[int, Motion] = {}
+
+        def motion(j: int) -> Motion:
+            if j not in out:
+                jm = by_joint[j]
+                own = jm.transform(pose3[j] - self.pose1[j])
+                out[j] = own if jm.parent not in by_joint else compose(motion(jm.parent), own)
+            return out[j]
+
+        for j in by_joint:
+            motion(j)
+        return out
+
+    def predict(
+        self, points1: np.ndarray, poses3: np.ndarray, labels: np.ndarray | None = None
+    ) -> np.ndarray:
+        """points1 (I1, or a cloud whose labels are given) moved to each row of poses3: (Q, N, 3)."""
+        labels = self.labels if labels is None else labels
+        poses3 = np.atleast_2d(np.asarray(poses3, dtype=float))
+        out = np.repeat(points1[None].astype(float), len(poses3), axis=0)
+        for q, p3 in enumerate(poses3):
+            for j, (rot, t) in self.motions(p3).items():
+                sel = labels == j + 1
+                out[q, sel] = points1[sel] @ rot.T + t
+        return out
+
+
+@dataclass
+class EstimatedJoint:
+    """One moving joint as the Predictor API gives it (`p.articulation(state)`), in the clouds' frame.
+
+    joint: its index in the pose vectors. type: "revolute" or "prismatic". axis: unit axis (for a
+    slide, its direction), the motion positive about or along it as φ grows. pivot: a point on the
+    axis (for a slide, a point of the part). rate: the motion per unit of φ that the two frames
+    show with the magnitude left free (rad per rad, m per m: near 1.0 when the joint's units are
+    what the method was told). residual: the fit's robust loss per point in point spacings (NaN
+    where nothing was fitted: the model alone). points, extent: the moving part's size in I1
+    (points; its largest extent). fallback: the fit failed and this is its start. labels: (N1,)
+    part label of every point of I1, 0 static, j + 1 moved by joint j (one array, shared by the
+    pair's joints). parent: the joint whose part carries this one (-1: the static body; the axis
+    and pivot are as they lay at φ1). type_margin: where the type was not given, how much worse
+    the other type explains the pair (its fit's loss over this one's, minus 1); NaN where given."""
+
+    joint: int
+    type: str
+    axis: np.ndarray
+    pivot: np.ndarray
+    rate: float
+    residual: float
+    points: int
+    extent: float
+    fallback: bool
+    labels: np.ndarray
+    parent: int = -1
+    type_margin: float = float("nan")
+
+
+def estimated_joint(
+    cloud1: np.ndarray,
+    labels: np.ndarray,
+    joint: int,
+    type: str,
+    axis: np.ndarray,
+    pivot: np.ndarray,
+    rate: float,
+    residual: float = float("nan"),
+    fallback: bool = False,
+    parent: int = -1,
+    type_margin: float = float("nan"),
+) -> EstimatedJoint:
+    """An EstimatedJoint, its part's size measured on cloud1's points labelled joint + 1."""
+    part = cloud1[labels == joint + 1]
+    extent = float((part.max(0) - part.min(0)).max()) if len(part) else 0.0
+    return EstimatedJoint(
+        int(joint),
+        type,
+        np.array(axis, float),
+        np.array(pivot, float),
+        float(rate),
+        float(residual),
+        len(part),
+        extent,
+        bool(fallback),
+        labels,
+        int(parent),
+        float(type_margin),
+    )
