@@ -103,7 +103,13 @@ def sample_metrics(
     unit of φ (default 1: φ in radians and canonical lengths)."""
     rate = np.ones(len(pose1)) if joint_rate is None else np.asarray(joint_rate)
     moving = labels1 >= 0
-    out = {"epe": epe(pred, target1), "epe_moving": epe(pred, target1, moving), "cd": chamfer(pred, points3)}
+    out = {
+        "epe": epe(pred, target1),
+        "epe_moving": epe(pred, target1, moving),
+        # what a robot plans around: the points that did not move should stay where they are
+        "epe_static": epe(pred, target1, labels1 == -1),
+        "cd": chamfer(pred, points3),
+    }
     if with_emd:
         out["emd"] = emd(pred, points3)
     rot, trans = [], []
@@ -141,11 +147,11 @@ def part_iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.count_nonzero(a & b) / union) if union else 1.0
 
 
-POINT_METRICS = ("emd", "cd", "epe", "epe_moving", "pae", "pte")  # of the moved points (sample_metrics)
-ARTICULATION_METRICS = ("axis", "pivot", "slide", "iou")  # of the joints found (articulation_metrics)
+POINT_METRICS = ("emd", "cd", "epe", "epe_moving", "epe_static", "pae", "pte")  # (sample_metrics)
+ARTICULATION_METRICS = ("axis", "pivot", "slide", "iou", "type")  # of the joints found (articulation_metrics)
 
 
-def articulation_metrics(
+def joint_metrics(
     joints,
     labels1: np.ndarray,
     joint_type: np.ndarray,
@@ -153,31 +159,44 @@ def articulation_metrics(
     joint_point: np.ndarray,
     joint_mask: np.ndarray,
     min_points: int,
-) -> dict[str, float]:
-    """The joints a method gave (EstimatedJoint: joint, axis, pivot, labels; 0 static, j + 1 joint
-    j) against the truth (labels1: j moved by joint j, -1 static, -2 outliers, left out), each
-    metric the mean over the sample's moving joints, NaN where none applies; points in the frame
+) -> dict[int, dict[str, float]]:
+    """Per moving joint k a method gave (EstimatedJoint: joint, type, axis, pivot, labels; 0 static,
+    j + 1 joint j) against the truth (labels1: j moved by joint j, -1 static, -2 outliers, left out):
+    axis or slide error (degrees), pivot distance from the true axis line (hinges), part IoU and
+    whether the type is right (1 or 0). A joint the method does not give scores the worst (90°,
+    IoU 0, type wrong); a joint with fewer than min_points points is not scored. Points in the frame
     of joint_point (canonical: largest extent 1)."""
     given = {jm.joint: jm for jm in joints}
     keep = labels1 != -2  # outliers belong to no part
-    axis, pivot, slide, iou = [], [], [], []
+    out = {}
     for k in np.flatnonzero(joint_mask):
         if np.count_nonzero(labels1 == k) < min_points:
             continue
         jm = given.get(int(k))
+        key = "slide" if joint_type[k] else "axis"
         if jm is None:
-            (slide if joint_type[k] else axis).append(90.0)
-            iou.append(0.0)
+            out[int(k)] = {key: 90.0, "iou": 0.0, "type": 0.0}
             continue
-        (slide if joint_type[k] else axis).append(axis_error_deg(jm.axis, joint_axis[k]))
+        m = {
+            key: axis_error_deg(jm.axis, joint_axis[k]),
+            "iou": part_iou((jm.labels == k + 1)[keep], (labels1 == k)[keep]),
+        }
         if not joint_type[k]:
-            pivot.append(line_distance(jm.pivot, joint_point[k], joint_axis[k]))
-        iou.append(part_iou((jm.labels == k + 1)[keep], (labels1 == k)[keep]))
+            m["pivot"] = line_distance(jm.pivot, joint_point[k], joint_axis[k])
+        m["type"] = float((jm.type == "prismatic") == bool(joint_type[k]))
+        out[int(k)] = m
+    return out
 
-    def mean(v: list[float]) -> float:
-        return float(np.mean(v)) if v else float("nan")
 
-    return {"axis": mean(axis), "pivot": mean(pivot), "slide": mean(slide), "iou": mean(iou)}
+def articulation_metrics(*args, **kwargs) -> dict[str, float]:
+    """joint_metrics (same arguments), each metric the mean over the sample's scored joints, NaN
+    where none applies."""
+    per_joint = joint_metrics(*args, **kwargs).values()
+    out = {}
+    for m in ARTICULATION_METRICS:
+        v = [j[m] for j in per_joint if m in j]
+        out[m] = float(np.mean(v)) if v else float("nan")
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

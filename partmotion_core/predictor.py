@@ -27,7 +27,7 @@ from partmotion_core.checkpoint import load_checkpoint
 from partmotion_core.data.samples import canonical_frame
 from partmotion_core.fit.articulation import fallback_articulation, fit_articulation
 from partmotion_core.fit.guesses import guess_from_rigid, guesses_from_decoded_screws, with_known_units
-from partmotion_core.fit.joints import PRISMATIC, Articulation, EstimatedJoint, estimated_joint
+from partmotion_core.fit.joints import PRISMATIC, Articulation, EstimatedJoint, InitialGuess, estimated_joint
 from partmotion_core.fit.refine import RefineConfig, refine_decoder
 from partmotion_core.fit.screw_fit import fit_screws
 from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel, move
@@ -106,19 +106,30 @@ def check_poses(n_joints: int, poses) -> np.ndarray:
     return q
 
 
-def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int | None = None):
-    """Validated (cloud1, pose1, cloud2, pose2, prismatic) as arrays; ValueError with one sentence."""
+def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int, taker: str = "the fit"):
+    """Validated (cloud1, pose1, cloud2, pose2, prismatic, typed) as arrays; ValueError with one
+    sentence. prismatic: per joint True (metres), False (radians) or None (type not given; typed
+    is False there and prismatic False). max_joints: the most joints `taker` takes."""
     c1, c2 = _cloud(cloud1, "cloud1"), _cloud(cloud2, "cloud2")
     p1, p2 = _pose(pose1, "pose1"), _pose(pose2, "pose2")
     if p1.shape != p2.shape:
         raise ValueError(f"pose1 has {p1.size} joints but pose2 has {p2.size}")
-    if max_joints is not None and p1.size > max_joints:
-        raise ValueError(f"the model takes at most {max_joints} joints, got {p1.size}")
+    if p1.size > max_joints:
+        raise ValueError(f"{taker} takes at most {max_joints} joints, got {p1.size}")
     if np.allclose(p1, p2, rtol=0, atol=1e-9):
         raise ValueError("pose1 equals pose2: the two frames must be taken at different part poses")
-    prism = np.zeros(p1.size, bool) if prismatic is None else np.asarray(prismatic, bool).reshape(-1)
-    if prism.size != p1.size:
-        raise ValueError(f"prismatic has {prism.size} entries for {p1.size} joints")
+    given = [None] * p1.size if prismatic is None else list(np.asarray(prismatic, object).reshape(-1))
+    if len(given) != p1.size:
+        raise ValueError(f"prismatic has {len(given)} entries for {p1.size} joints")
+    if any(
+        t is not None and not (isinstance(t, (bool, int, np.bool_, np.integer)) and t in (0, 1))
+        for t in given
+    ):
+        raise ValueError("prismatic entries must be True (metres), False (radians) or None (not given)")
+    typed = (
+        np.array([t is not None for t in given], bool) if prismatic is not None else np.ones(p1.size, bool)
+    )
+    prism = np.array([bool(t) for t in given], bool)
     (lo1, hi1), (lo2, hi2) = (c1.min(0), c1.max(0)), (c2.min(0), c2.max(0))
     e1, e2 = float((hi1 - lo1).max()), float((hi2 - lo2).max())
     if max(e1, e2) > MAX_EXTENT_RATIO * max(min(e1, e2), 1e-9):
@@ -130,7 +141,7 @@ def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int | None =
         raise ValueError(
             "the two clouds do not overlap in space: the frames do not show one object from one sensor frame"
         )
-    return c1, p1, c2, p2, prism
+    return c1, p1, c2, p2, prism, typed
 
 
 def check_reach(clouds: np.ndarray, cloud1: np.ndarray) -> np.ndarray:
@@ -195,7 +206,18 @@ class Predictor:
         self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0
     ) -> PairState:
         """Encode the two observed frames once. prismatic[j] marks joints measured in metres."""
-        c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
+        c1, p1, c2, p2, prism, typed = check_pair(
+            cloud1, pose1, cloud2, pose2, prismatic, self.max_joints, "the model"
+        )
+        if not typed.all():
+            raise ValueError(
+                "the model method needs every joint's type (prismatic True or False); the fits "
+                "(hybrid, screw-fit) find a type not given"
+            )
+        return self._encode(c1, p1, c2, p2, prism, seed)
+
+    def _encode(self, c1, p1, c2, p2, prism, seed: int) -> PairState:
+        """encode on validated arrays (the hybrid tells the model a subset of the joints)."""
         center, scale = canonical_frame(c1, c2)
         if scale <= 0:
             raise ValueError("the clouds have zero extent")
@@ -280,6 +302,8 @@ class Predictor:
 
 
 FIT_POINTS = 2048  # points of each cloud the articulation fit works on (work per pair is bounded)
+MAX_JOINTS = 6  # joints a pair may have for the fits, by default (load_predictor's max_joints)
+JOINT_BOUND = (1, 16)  # the range max_joints may be set in
 
 
 @dataclass
@@ -301,12 +325,23 @@ class FitState:
 class _FitPredictor:
     """What the two fit methods share: the articulation fit of a pair from their initial guesses,
     and predictions as the fitted rigid motion of each part. time_budget: seconds the fit may take
-    (past it, it stops with the best motion so far and says so in its notes); None: no bound."""
+    (past it, it stops with the best motion so far and says so in its notes); None: no bound.
+    max_joints: the most joints a pair may have (work per pair is bounded)."""
 
-    def __init__(self, units_known: bool = True, time_budget: float | None = None, pose_sigma: float = 0.0):
+    def __init__(
+        self,
+        units_known: bool = True,
+        time_budget: float | None = None,
+        pose_sigma: float = 0.0,
+        max_joints: int = MAX_JOINTS,
+    ):
         self.units_known = units_known
         self.time_budget = time_budget
         self.pose_sigma = pose_sigma
+        self.max_joints = max_joints
+
+    def _checked(self, cloud1, pose1, cloud2, pose2, prismatic):
+        return check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
 
     def _fit(
         self, c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, guesses_of, seed: int
@@ -339,6 +374,17 @@ class _FitPredictor:
         labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
         return FitState(art, c1, labels, p1, p2)
 
+    def _classical_guesses(self, c1, p1, c2, p2, prism, typed, joints) -> list[InitialGuess]:
+        """Starts for `joints` from the classical axis search (the other joints held in it); a
+        joint whose type is not given gets a start of each type from its rigid motion."""
+        held = np.where(np.isin(np.arange(len(p1)), joints), p2, p1)
+        fit = fit_screws(c1, p1, c2, held, prism & typed, self.units_known)
+        out = []
+        for k, (j, rot, t) in enumerate(fit.motions):
+            for prismatic in (bool(prism[j]),) if typed[j] else (False, True):
+                out.append(guess_from_rigid(j, prismatic, rot, t, float(p2[j] - p1[j]), fit.part == k))
+        return out
+
     def predict(self, state: FitState, poses) -> np.ndarray:
         """cloud1 moved to each target pose: (Q, N1, 3) in the input frame."""
         return check_reach(
@@ -359,6 +405,8 @@ class _FitPredictor:
                 jm.rate,
                 jm.residual,
                 jm.fallback,
+                jm.parent,
+                jm.type_margin,
             )
             for jm in sorted(state.articulation.joints, key=lambda jm: jm.joint)
         ]
@@ -368,7 +416,9 @@ class HybridPredictor(_FitPredictor):
     """The grid encoder's decoded screws as the initial guess, the articulation fit as the finish.
 
     units_known: joints in radians and metres, so each joint moves by exactly Δφ; otherwise (φ as
-    a fraction of the range, say) the fit also finds the motion per unit of φ."""
+    a fraction of the range, say) the fit also finds the motion per unit of φ. The model takes at
+    most its own number of joints: with more, it is told the ones that moved most and the
+    classical axis search starts the rest."""
 
     def __init__(
         self,
@@ -376,20 +426,33 @@ class HybridPredictor(_FitPredictor):
         units_known: bool = True,
         time_budget: float | None = None,
         pose_sigma: float = 0.0,
+        max_joints: int = MAX_JOINTS,
     ):
-        super().__init__(units_known, time_budget, pose_sigma)
+        super().__init__(units_known, time_budget, pose_sigma, max_joints)
         self.model = model
 
     def encode(
-        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0
+        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool | None] | None = None, seed: int = 0
     ) -> FitState:
-        c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
-        state = self.model.encode(c1, p1, c2, p2, prism, seed)
-        y = self.model.decoded_screws(state)
-        moved = np.flatnonzero(np.abs(p2 - p1) > 1e-9)
+        c1, p1, c2, p2, prism, typed = self._checked(cloud1, pose1, cloud2, pose2, prismatic)
+        delta = np.abs(p2 - p1)
+        moved = np.flatnonzero(delta > 1e-9)
+        told = np.arange(len(p1))  # the joints the model is told
+        if len(p1) > self.model.max_joints:
+            told = np.sort(moved[np.argsort(-delta[moved], kind="stable")][: self.model.max_joints])
+        state = self.model._encode(c1, p1[told], c2, p2[told], prism[told], seed)
+        y = np.zeros((len(c1), len(p1), 9))
+        y[:, told] = self.model.decoded_screws(state)
+        learned, rest = np.intersect1d(moved, told), np.setdiff1d(moved, told)
 
         def guesses_of(i1, i2):
-            return guesses_from_decoded_screws(c1[i1], y[i1], moved, prism)
+            out = []
+            for types in {tuple(prism | ~typed), tuple(prism & typed)}:  # both types where not given
+                out += [g for g in guesses_from_decoded_screws(c1[i1], y[i1], learned, np.array(types))]
+            out = list({(g.joint, g.type): g for g in out}.values())
+            if rest.size:
+                out += self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, rest)
+            return out
 
         return self._fit(c1, p1, c2, p2, guesses_of, seed)
 
@@ -402,16 +465,13 @@ class ScrewFitPredictor(_FitPredictor):
     Δφ gives) and prismatic ones in metres; otherwise angles are searched and rates fitted."""
 
     def encode(
-        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0
+        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool | None] | None = None, seed: int = 0
     ) -> FitState:
-        c1, p1, c2, p2, prism = check_pair(cloud1, pose1, cloud2, pose2, prismatic)
+        c1, p1, c2, p2, prism, typed = self._checked(cloud1, pose1, cloud2, pose2, prismatic)
+        moved = np.flatnonzero(np.abs(p2 - p1) > 1e-9)
 
         def guesses_of(i1, i2):
-            fit = fit_screws(c1[i1], p1, c2[i2], p2, prism, self.units_known)
-            return [
-                guess_from_rigid(j, bool(prism[j]), rot, t, float(p2[j] - p1[j]), fit.part == k)
-                for k, (j, rot, t) in enumerate(fit.motions)
-            ]
+            return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
 
         return self._fit(c1, p1, c2, p2, guesses_of, seed)
 
@@ -433,6 +493,7 @@ def load_predictor(
     units_known: bool = True,
     time_budget: float | None = None,
     pose_sigma: float = 0.0,
+    max_joints: int = MAX_JOINTS,
 ) -> AnyPredictor:
     """Any method behind the same encode/predict calls.
 
@@ -445,7 +506,8 @@ def load_predictor(
     search before it is not bounded). pose_sigma: the noise of the told joint positions (standard
     deviation, radians or metres; the fits, units known): above 0 the fits take each joint's motion
     between the frames from the frames, pulled towards Δφ by that noise, instead of exactly Δφ;
-    at most MAX_POSE_SIGMA."""
+    at most MAX_POSE_SIGMA. max_joints: the most joints a pair may have for the fits, in
+    JOINT_BOUND (the model alone takes its own number, 3 for the shipped one)."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{method}'")
     if refine is not None and method != "model":
@@ -458,9 +520,15 @@ def load_predictor(
         raise ValueError(f"pose_sigma must lie in 0 to {MAX_POSE_SIGMA} (rad or m), got {pose_sigma}")
     if pose_sigma > 0 and (method == "model" or not units_known):
         raise ValueError("pose_sigma is for the fits (hybrid, screw-fit) with the joints' units known")
+    if not (isinstance(max_joints, (int, np.integer)) and JOINT_BOUND[0] <= max_joints <= JOINT_BOUND[1]):
+        raise ValueError(
+            f"max_joints must be a whole number in {JOINT_BOUND[0]} to {JOINT_BOUND[1]}, got {max_joints}"
+        )
     if method == "screw-fit":
         if checkpoint is not None:
             raise ValueError("the screw fit takes no checkpoint")
-        return ScrewFitPredictor(units_known, time_budget, pose_sigma)
+        return ScrewFitPredictor(units_known, time_budget, pose_sigma, max_joints)
     model = Predictor.load(checkpoint, device, refine)
-    return model if method == "model" else HybridPredictor(model, units_known, time_budget, pose_sigma)
+    if method == "model":
+        return model
+    return HybridPredictor(model, units_known, time_budget, pose_sigma, max_joints)

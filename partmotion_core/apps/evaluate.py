@@ -8,10 +8,14 @@ the decoder moves every point of I1 to φ3), the screw fit (the classical search
 same fit; --no-baseline skips it) and the identity. Reported ×100 in the canonical frame: EMD
 beside its sampling floor (EMD between two independent samplings at φ3: the true I1 moved to φ3
 against I3), CD, EPE over all points and over the moving part, PAE (revolute, degrees) and PTE
-(prismatic translation error). Beside them, for the methods that give joints (all of
-load_predictor's), the joints against the truth (metrics.py): the median axis error (degrees), the
-median pivot distance from the true axis line (×100), the median slide direction error (degrees)
-and the mean moving-part IoU.
+(prismatic translation error), the moving-part EPE over the identity's (×identity) and the
+static-point error (mean displacement of the points that did not move: a robot plans around them).
+Beside them, for the methods that give joints (all of load_predictor's), the joints against the
+truth (metrics.py): the median axis error (degrees), the median pivot distance from the true axis
+line (×100), the median slide direction error (degrees), the mean moving-part IoU and the share
+of joints whose type is right; with several joints moving, the same per joint index. A method
+that refuses a sample (more joints than it takes) is counted under `refused`. --types-unknown
+tells the fits no joint types.
 """
 
 from __future__ import annotations
@@ -32,16 +36,33 @@ from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.metrics import (
     ARTICULATION_METRICS,
     POINT_METRICS,
-    articulation_metrics,
     emd,
+    joint_metrics,
     sample_metrics,
 )
 from partmotion_core.predictor import load_predictor
 
 METRICS = POINT_METRICS + ARTICULATION_METRICS
-UNSCALED = ("pae", "axis", "slide", "iou")  # degrees and ratios; the rest are lengths, reported ×100
+COLUMNS = ("emd", "cd", "epe", "epe_moving", "ratio", "epe_static", "pae", "pte") + ARTICULATION_METRICS
+HEADERS = dict(
+    emd="EMD",
+    cd="CD",
+    epe="EPE",
+    epe_moving="EPE moving",
+    ratio="×identity",
+    epe_static="EPE static",
+    pae="PAE °",
+    pte="PTE",
+    axis="axis °",
+    pivot="pivot",
+    slide="slide °",
+    iou="IoU",
+    type="type right",
+)
+UNSCALED = ("pae", "axis", "slide", "iou", "type")  # degrees and ratios; the rest are lengths, reported ×100
 MEDIANS = ("axis", "pivot", "slide")  # a few joints found on the wrong edge must not hide the typical one
-# (data, sample index) -> (predicted I1 at φ3, the joints the method found or None)
+# (data, sample index) -> (predicted I1 at φ3, the joints the method found or None); a method
+# that refuses the sample (more joints than it takes, say) raises ValueError and is counted
 Method = Callable[[dict[str, np.ndarray], int], tuple[np.ndarray, list[EstimatedJoint] | None]]
 
 
@@ -67,16 +88,17 @@ def identity_method(data, i) -> tuple[np.ndarray, None]:
     return data["points1"][i], None
 
 
-def encode_sample(predictor, data: dict[str, np.ndarray], i: int):
+def encode_sample(predictor, data: dict[str, np.ndarray], i: int, types_given: bool = True):
     """Any method of load_predictor's encode of sample i's two frames (its joints, seed i), told
-    the poses `told1`, `told2` where the data has them (with_told_poses), else the true ones."""
+    the poses `told1`, `told2` where the data has them (with_told_poses), else the true ones, and
+    the joints' types unless not types_given (the fits then find them)."""
     j = int(data["joint_mask"][i].sum())
     return predictor.encode(
         data["points1"][i],
         data.get("told1", data["pose1"])[i][:j],
         data["points2"][i],
         data.get("told2", data["pose2"])[i][:j],
-        prismatic=data["joint_type"][i][:j] == 1,
+        prismatic=(data["joint_type"][i][:j] == 1) if types_given else [None] * j,
         seed=i,
     )
 
@@ -96,11 +118,11 @@ def with_told_poses(data: dict[str, np.ndarray], sigma: float, seed: int = 0) ->
     return {**data, "told1": told["pose1"], "told2": told["pose2"]}
 
 
-def predictor_method(predictor) -> Method:
+def predictor_method(predictor, types_given: bool = True) -> Method:
     """Any method of load_predictor on the sample's two frames, through its encode/predict calls."""
 
     def predict(data, i):
-        state = encode_sample(predictor, data, i)
+        state = encode_sample(predictor, data, i, types_given)
         pose3 = data["pose3"][i][None, : state.n_joints]
         return predictor.predict(state, pose3)[0], predictor.articulation(state)
 
@@ -123,6 +145,7 @@ def evaluate(
     """Per-category and overall means (×100) of every metric for every method, plus the floor."""
     n = len(data["points1"])
     rows: dict[str, list[dict]] = {m: [] for m in methods}
+    per_joint: dict[str, dict[int, list[dict]]] = {m: {} for m in methods}
     floor = []
     for i in tqdm(range(n), desc="evaluate", disable=not progress):
         keys = (
@@ -139,10 +162,14 @@ def evaluate(
         )
         args = {k: data[k][i] for k in keys if k in data}
         for name, method in methods.items():
-            pred, joints = method(data, i)
+            try:
+                pred, joints = method(data, i)
+            except ValueError:
+                rows[name].append({"refused": 1.0})
+                continue
             row = sample_metrics(pred=pred, with_emd=with_emd, **args)
             if joints is not None:
-                row |= articulation_metrics(
+                found = joint_metrics(
                     joints,
                     args["labels1"],
                     args["joint_type"],
@@ -151,6 +178,12 @@ def evaluate(
                     args["joint_mask"],
                     MIN_PART_POINTS,
                 )
+                row |= {
+                    m: float(np.mean([j[m] for j in found.values() if m in j] or [np.nan]))
+                    for m in ARTICULATION_METRICS
+                }
+                for k, m in found.items():
+                    per_joint[name].setdefault(k, []).append(m)
             rows[name].append(row)
         if with_emd:
             floor.append(emd(args["target1"], args["points3"]))
@@ -158,9 +191,17 @@ def evaluate(
 
     def summarise(select_rows):
         out = {}
+        ident = [r.get("epe_moving", np.nan) for r, s in zip(rows.get("identity", []), select_rows) if s]
         for name in methods:
             vals = [r for r, s in zip(rows[name], select_rows) if s]
             out[name] = {m: summary(m, [v.get(m, np.nan) for v in vals]) for m in METRICS}
+            out[name]["refused"] = int(sum(v.get("refused", 0) for v in vals))
+            if ident:  # the moving-part error over the identity's, on the samples the method answered
+                own = np.array([v.get("epe_moving", np.nan) for v in vals])
+                ok = ~np.isnan(own) & ~np.isnan(ident)
+                out[name]["ratio"] = (
+                    float(own[ok].mean() / np.mean(np.asarray(ident)[ok])) if ok.any() else None
+                )
         if with_emd:
             out["emd_floor"] = float(np.mean([f for f, s in zip(floor, select_rows) if s]) * 100)
         out["samples"] = int(np.sum(select_rows))
@@ -169,6 +210,17 @@ def evaluate(
     report = {
         "per_category": {str(c): summarise(categories == c) for c in np.unique(categories)},
         "overall": summarise(np.ones(n, dtype=bool)),
+        # per joint index over every sample that moves it: axis/slide and pivot medians, IoU and
+        # type-right means (several joints moving: which joint each method gets wrong)
+        "per_joint": {
+            name: {
+                str(k): {m: summary(m, [v.get(m, np.nan) for v in vals]) for m in ARTICULATION_METRICS}
+                | {"samples": len(vals)}
+                for k, vals in sorted(joints.items())
+            }
+            for name, joints in per_joint.items()
+            if joints
+        },
     }
     return report
 
@@ -181,15 +233,26 @@ def format_report(report: dict) -> str:
             f"\n### {group} ({r['samples']} samples"
             + (f", EMD floor {floor:.2f})" if floor is not None else ")")
         )
-        lines.append(
-            "| method | EMD | CD | EPE | EPE moving | PAE ° | PTE | axis ° | pivot | slide ° | IoU |"
-        )
-        lines.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+        lines.append("| method | " + " | ".join(HEADERS[k] for k in COLUMNS) + " | refused |")
+        lines.append("| --- " * (len(COLUMNS) + 2) + "|")
         for name, m in r.items():
             if isinstance(m, dict):
                 lines.append(
                     f"| {name} | "
-                    + " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in METRICS)
+                    + " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in COLUMNS)
+                    + f" | {m.get('refused', 0)} |"
+                )
+    if any(len(joints) > 1 for joints in report.get("per_joint", {}).values()):
+        lines += [
+            "\n### per joint (every sample that moves it)",
+            "| method | joint | samples | axis ° | pivot | slide ° | IoU | type |",
+        ]
+        lines.append("| --- " * 8 + "|")
+        for name, joints in report["per_joint"].items():
+            for k, m in joints.items():
+                lines.append(
+                    f"| {name} | {k} | {m['samples']} | "
+                    + " | ".join("-" if m.get(x) is None else f"{m[x]:.2f}" for x in ARTICULATION_METRICS)
                     + " |"
                 )
     return "\n".join(lines)
@@ -225,6 +288,11 @@ def main(argv: list[str] | None = None) -> int:
         help="tell the methods φ1, φ2 with Gaussian noise of this σ (rad or m); the truth keeps its own",
     )
     p.add_argument(
+        "--types-unknown",
+        action="store_true",
+        help="tell the fits no joint types (they find them); the model alone is still told",
+    )
+    p.add_argument(
         "--pose-sigma",
         type=float,
         default=0.0,
@@ -244,8 +312,9 @@ def main(argv: list[str] | None = None) -> int:
             data = with_told_poses(data, args.pose_noise)
         units_known = manifest["spec"]["sample"].get("pose_units", "joint") == "joint"
         fits = dict(units_known=units_known, pose_sigma=args.pose_sigma)
+        typed = not args.types_unknown
         methods: dict[str, Method] = {
-            "hybrid": predictor_method(load_predictor("hybrid", args.checkpoint, **fits)),
+            "hybrid": predictor_method(load_predictor("hybrid", args.checkpoint, **fits), typed),
             "model": predictor_method(load_predictor("model", args.checkpoint)),
         }
         if args.refine_steps:
@@ -256,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.ablation is not None:
             methods["w/o NIR"] = predictor_method(load_predictor("model", args.ablation))
         if not args.no_baseline:
-            methods["screw-fit"] = predictor_method(load_predictor("screw-fit", **fits))
+            methods["screw-fit"] = predictor_method(load_predictor("screw-fit", **fits), typed)
         methods["identity"] = identity_method
         report = evaluate(data, methods, with_emd=not args.no_emd)
     except (ValueError, FileNotFoundError) as e:
@@ -264,10 +333,13 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if args.figure is not None:
         rows = first_per_category(data)
-        preds = {
-            name: np.stack([m(data, i)[0] for i in rows]) for name, m in methods.items() if name != "identity"
-        }
-        prediction_sheet(data, preds, args.figure, rows)
+        preds = {}
+        for name, m in methods.items():
+            try:
+                preds[name] = np.stack([m(data, i)[0] for i in rows])
+            except ValueError:  # a method that refuses a row (too many joints) is left out of the figure
+                continue
+        prediction_sheet(data, {k: v for k, v in preds.items() if k != "identity"}, args.figure, rows)
     print(format_report(report))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

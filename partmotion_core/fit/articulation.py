@@ -27,9 +27,11 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from partmotion_core.fit.geometry import Cloud, axis_point
-from partmotion_core.fit.joint_fit import FittedJoint, Frames, Params, fit_joint, free_rate
+from partmotion_core.fit.association import associate
+from partmotion_core.fit.geometry import Cloud, Motion, axis_point, cauchy, compose, inverse, move
+from partmotion_core.fit.joint_fit import FittedJoint, Frames, Other, Params, fit_joint, free_rate
 from partmotion_core.fit.joints import MIN_PART_POINTS, REVOLUTE, Articulation, InitialGuess, JointMotion
 
 MIN_CLEAR_POINTS = 12  # a motion that explains fewer points than this that staying put cannot is no joint
@@ -67,50 +69,146 @@ def fit_articulation(
         free_scale or pose_sigma > 0,
         deadline,
     )
-    order = sorted(guesses, key=lambda g: -abs(pose2[g.joint] - pose1[g.joint]))
-    dphi = {g.joint: float(pose2[g.joint] - pose1[g.joint]) for g in order}
+    starts: dict[int, list[InitialGuess]] = {}  # per joint its guesses, one per type it may be
+    for g in guesses:
+        starts.setdefault(g.joint, []).append(g)
+    dphi = {j: float(pose2[j] - pose1[j]) for j in starts}
     rate_sigma = {
         j: np.sqrt(2.0) * pose_sigma / max(abs(d), 1e-9) if pose_sigma > 0 else None for j, d in dphi.items()
     }
-    fitted: dict[int, FittedJoint] = {}
-    active1, active2 = np.ones(len(points1), bool), np.ones(len(points2), bool)
-    for n, g in enumerate(order):
-        later = [Params.of(o).motion(dphi[o.joint]) for o in order[n + 1 :]]
-        fitted[g.joint] = fit_joint(frames, active1, active2, g, dphi[g.joint], later, rate_sigma[g.joint])
-        active1, active2 = active1 & ~fitted[g.joint].mov1, active2 & ~fitted[g.joint].mov2
-    if len(order) > 1 and time.monotonic() < deadline:
-        for g in order:
-            rest = [fitted[o.joint] for o in order if o.joint != g.joint]
-            f = fitted[g.joint]
-            again = InitialGuess(
-                g.joint,
-                f.params.type,
-                f.params.axis,
-                f.params.pivot,
-                f.mov1 if f.mov1.any() else g.mask,
-                f.params.scale,
-            )
-            fitted[g.joint] = fit_joint(
-                frames,
-                ~np.any([o.mov1 for o in rest], axis=0),
-                ~np.any([o.mov2 for o in rest], axis=0),
-                again,
-                dphi[g.joint],
-                [o.motion for o in rest],
-                rate_sigma[g.joint],
-                explore=False,
-            )
+    # the hypotheses of which part moved by which joint: the caller's starts, and with several
+    # joints moving (units known: each joint's magnitude names its part) the ones chosen together;
+    # each is fitted in full and the one that explains the pair best wins
+    hypotheses = [(starts, {j: -1 for j in starts})]
+    if len(starts) > 1 and units_known:
+        hypotheses.append(associate(frames.c1, frames.c2, dphi, starts))
+    fits = [_fit_joints(frames, h, p, dphi, rate_sigma) for h, p in hypotheses]
+    losses = [_pair_loss(frames, f[0]) for f in fits] if len(fits) > 1 else [0.0]
+    fitted, chosen, margin = fits[int(np.argmin(losses))]
+    parent = hypotheses[int(np.argmin(losses))][1]
     notes = []
     if time.monotonic() > deadline:
         notes.append(f"stopped at the time budget ({time_budget:g} s): the motion is the best found by then")
     labels = np.zeros(len(points1), int)
     joints = []
-    for g in order:
-        jm = _result(frames, g, fitted[g.joint], labels, notes)
+    for j in fitted:  # parents before their children
+        jm = replace(
+            _result(frames, chosen[j], fitted[j], labels, notes), type_margin=margin[j], parent=parent[j]
+        )
         if pose_sigma > 0 and units_known and not jm.fallback:  # the joint moves in its units from φ1 as seen
-            jm = replace(jm, scale=1.0, shift=dphi[g.joint] * (1.0 - jm.scale) / 2)
+            jm = replace(jm, scale=1.0, shift=dphi[j] * (1.0 - jm.scale) / 2)
         joints.append(jm)
     return Articulation(pose1, pose2, joints, labels, notes)
+
+
+def _fit_joints(
+    frames: Frames,
+    starts: dict[int, list[InitialGuess]],
+    parent: dict[int, int],
+    dphi: dict[int, float],
+    rate_sigma: dict[int, float | None],
+) -> tuple[dict[int, FittedJoint], dict[int, InitialGuess], dict[int, float]]:
+    """Every joint fitted from its starts: one after another, parents first and then the largest
+    |Δφ|, each on the points the earlier ones leave (the later ones explaining points at their
+    starts); then, with several, each once more with all the others at their fits. Returns the
+    fits (in that order), the start each came from and the type margins (_pick_type)."""
+
+    def depth(j: int) -> int:
+        return 0 if parent[j] < 0 else 1 + depth(parent[j])
+
+    def start_motion(j: int) -> Motion:  # a joint's part motion at its start, its parents' included
+        own = Params.of(starts[j][0]).motion(dphi[j])
+        return own if parent[j] < 0 else compose(start_motion(parent[j]), own)
+
+    order = sorted(starts, key=lambda j: (depth(j), -abs(dphi[j])))
+    fitted: dict[int, FittedJoint] = {}
+    chosen: dict[int, InitialGuess] = {}
+    margin: dict[int, float] = {}
+    active1, active2 = np.ones(len(frames.c1.points), bool), np.ones(len(frames.c2.points), bool)
+    for n, j in enumerate(order):
+        later = [_other_at_start(frames, start_motion(k), starts[k][0].mask) for k in order[n + 1 :]]
+        carrier = None if parent[j] < 0 else fitted[parent[j]].motion
+        tries = [
+            fit_joint(frames, active1, active2, g, dphi[j], later, rate_sigma[j], carrier) for g in starts[j]
+        ]
+        best, margin[j] = _pick_type(tries)
+        fitted[j], chosen[j] = tries[best], starts[j][best]
+        active1, active2 = active1 & ~fitted[j].mov1, active2 & ~fitted[j].mov2
+    if len(order) > 1 and time.monotonic() < frames.deadline:
+        for j in order:
+            rest = [fitted[k] for k in order if k != j]
+            f = fitted[j]
+            again = InitialGuess(
+                j,
+                f.params.type,
+                f.params.axis,
+                f.params.pivot,
+                f.mov1 if f.mov1.any() else chosen[j].mask,
+                f.params.scale,
+            )
+            fitted[j] = fit_joint(
+                frames,
+                ~np.any([o.mov1 for o in rest], axis=0),
+                ~np.any([o.mov2 for o in rest], axis=0),
+                again,
+                dphi[j],
+                [Other(o.motion, o.mov1, o.mov2) for o in rest],
+                rate_sigma[j],
+                None if parent[j] < 0 else fitted[parent[j]].motion,
+                explore=False,
+            )
+    return fitted, chosen, margin
+
+
+def _other_at_start(frames: Frames, motion: Motion, mask: np.ndarray | None) -> Other:
+    """A joint still to fit as the earlier ones see it: its start's motion, on its start's part
+    in I1 and, in I2, the points that part lands near (anywhere, where the start has no part)."""
+    if mask is None or not mask.any():
+        return Other(motion)
+    landed = frames.c1.points[mask] @ motion[0].T + motion[1]
+    near = cKDTree(landed).query(frames.c2.points)[0] <= 2 * frames.c2.gap
+    return Other(motion, mask, near)
+
+
+def _pair_loss(frames: Frames, fitted: dict[int, FittedJoint]) -> float:
+    """How well the fitted joints explain the whole pair: every point of both clouds is explained
+    by its part's motion (a joint that did not fail; the better one where two parts claim it) or
+    else by staying, against the whole other cloud; robust (Cauchy) cost per point. A motion counts
+    only on its own part: any motion carries some points onto some surface."""
+    c1, c2 = frames.c1, frames.c2
+    d1, d2 = c2.surface_distance(c1.points)[0], c1.surface_distance(c2.points)[0]
+    m1, m2 = np.full(len(d1), np.inf), np.full(len(d2), np.inf)
+    for f in fitted.values():
+        if _failed(f):
+            continue
+        m1[f.mov1] = np.minimum(m1[f.mov1], c2.surface_distance(move(c1.points[f.mov1], f.motion))[0])
+        m2[f.mov2] = np.minimum(
+            m2[f.mov2], c1.surface_distance(move(c2.points[f.mov2], inverse(f.motion)))[0]
+        )
+    d1, d2 = np.where(np.isfinite(m1), m1, d1), np.where(np.isfinite(m2), m2, d2)
+    sigma = 1.5 * max(c1.gap, c2.gap)
+    return float(cauchy(np.concatenate([d1, d2]), sigma).mean())
+
+
+def _failed(f: FittedJoint) -> bool:
+    """Too few points on the part in either cloud, or too few that only moving explains."""
+    return (
+        f.mov1.sum() < MIN_PART_POINTS
+        or f.mov2.sum() < MIN_PART_POINTS
+        or f.fit.clear_movers(f.params) < MIN_CLEAR_POINTS
+    )
+
+
+def _pick_type(tries: list[FittedJoint]) -> tuple[int, float]:
+    """Of one joint's fits as each type it may be (one where the type was given), the index of
+    the one that explains the pair best (a fit that failed loses), and how much worse the other
+    explains it (its loss over the best's, minus 1; NaN with one fit)."""
+    score = [np.inf if _failed(f) or not np.isfinite(f.loss) else f.loss for f in tries]
+    best = int(np.argmin(score))
+    if len(tries) == 1:
+        return best, float("nan")
+    other = min(f.loss for k, f in enumerate(tries) if k != best)
+    return best, float(other / max(tries[best].loss, 1e-12) - 1.0)
 
 
 def _result(
@@ -119,8 +217,7 @@ def _result(
     """The joint as fitted, or its start where the fit failed (too few points on the part, or too
     few that only moving explains), with its part labelled in `labels` (points no earlier joint took)."""
     params, mov1 = f.params, f.mov1
-    n_part, clear = int(mov1.sum()), f.fit.clear_movers(params)
-    failed = n_part < MIN_PART_POINTS or f.mov2.sum() < MIN_PART_POINTS or clear < MIN_CLEAR_POINTS
+    n_part, clear, failed = int(mov1.sum()), f.fit.clear_movers(params), _failed(f)
     if not failed:
         rate = params.scale if frames.free_scale else free_rate(f)
     else:

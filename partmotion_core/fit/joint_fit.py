@@ -85,7 +85,7 @@ class JointFit:
         active2: np.ndarray,
         dphi: float,
         free_scale: bool,
-        others: list[Motion] = (),
+        others: list[Other] = (),
         deadline: float = float("inf"),
         rate_sigma: float | None = None,
         carrier: Motion | None = None,
@@ -99,13 +99,20 @@ class JointFit:
         self.active1, self.active2 = active1, active2  # points not yet explained by another joint
         self.gap = max(c1.gap, c2.gap)
         self.sigma = 1.5 * self.gap  # Cauchy scale: a point spacing and a half
-        # The other joints' parts (at their fits or guesses: their motions between the frames)
-        # explain points too: without them a second door that moved would look like this joint's
-        # part (static cannot explain it).
+        # The other joints' parts (at their fits or starts) explain their points too: without them
+        # a second door that moved would look like this joint's part (static cannot explain it).
+        # Only on their parts: a door turned by nearly the same angle on the same hinge line
+        # explains this door's points as well, and would take them from it.
         other1, other2 = np.full(len(c1.points), np.inf), np.full(len(c2.points), np.inf)
-        for fwd in others:
-            other1 = np.minimum(other1, c2.surface_distance(move(c1.points, fwd), active2)[0])
-            other2 = np.minimum(other2, c1.surface_distance(move(c2.points, inverse(fwd)), active1)[0])
+        for o in others:
+            p1 = np.ones(len(c1.points), bool) if o.part1 is None else o.part1
+            p2 = np.ones(len(c2.points), bool) if o.part2 is None else o.part2
+            other1[p1] = np.minimum(
+                other1[p1], c2.surface_distance(move(c1.points[p1], o.motion), active2)[0]
+            )
+            other2[p2] = np.minimum(
+                other2[p2], c1.surface_distance(move(c2.points[p2], inverse(o.motion)), active1)[0]
+            )
         # Staying put is measured against the whole other cloud (what is left to explain), so a
         # part's labels in one cloud cannot make the other's static points look moving (a hinge
         # post next to a door leaf); it does not depend on the motion, so it is measured once.
@@ -347,6 +354,24 @@ SCORE_POINTS = 512  # points per cloud the one-shot scores of the starts use
 
 
 @dataclass
+class Other:
+    """Another joint as one joint's fit sees it: its part's motion from I1 to I2 and its part in
+    each cloud (None: anywhere, where its part is not known yet)."""
+
+    motion: Motion
+    part1: np.ndarray | None = None
+    part2: np.ndarray | None = None
+
+    def subset(self, k1: np.ndarray, k2: np.ndarray) -> Other:
+        """The same on the clouds' subsets k1, k2 (boolean masks)."""
+        return Other(
+            self.motion,
+            None if self.part1 is None else self.part1[k1],
+            None if self.part2 is None else self.part2[k2],
+        )
+
+
+@dataclass
 class Frames:
     """The pair as the fits of its joints share it: both clouds, their subsamples for the starts'
     one-shot scores (with the masks that chose them), whether the rates are free, and the deadline
@@ -386,7 +411,7 @@ def fit_joint(
     active2: np.ndarray,
     g: InitialGuess,
     dphi: float,
-    others: list[Motion] = (),
+    others: list[Other] = (),
     rate_sigma: float | None = None,
     carrier: Motion | None = None,
     explore: bool = True,
@@ -419,7 +444,7 @@ def fit_joint(
             active2[frames.k2],
             dphi,
             frames.free_scale,
-            others,
+            [o.subset(frames.k1, frames.k2) for o in others],
             rate_sigma=rate_sigma,
             carrier=carrier,
         )

@@ -288,7 +288,11 @@ def format_bag_report(report: dict) -> str:
             f"| {name} | {cell('emd')} | {cell('cd')} | {cell('epe')} | {cell('epe_moving')} | {ratio} | "
             f"{cell('pae')} | {cell('pte')} |"
         )
-    lines += ["", "| joints found | axis ° | pivot | slide ° | IoU |", "| --- | --- | --- | --- | --- |"]
+    lines += [
+        "",
+        "| joints found | axis ° | pivot | slide ° | IoU | type right |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     for name, j in report["joints"].items():
         lines.append(
             f"| {name} | "
