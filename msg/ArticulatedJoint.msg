@@ -14,6 +14,12 @@
 # part_points: points of the first cloud on the moving part
 # part_extent: the moving part's largest extent (m)
 # fallback:    the fit failed (too few points move) and this is its initial guess
+# parent:      index into the same answer's joints of the joint whose part carries this one (a
+#              handle on a door leaf); -1: the static body. The axis and pivot are as they lay in
+#              the first frame; the part's motion is its parent's composed with its own
+# type_found:  the type was not given (infer_joint_types) and the fit chose it
+# type_margin: with type_found, how much worse the other type explained the pair (its fit's
+#              loss over this one's, minus 1: 0.5 is clear, 0.02 a near tie); NaN otherwise
 string name
 string type
 geometry_msgs/Vector3 axis
@@ -23,3 +29,6 @@ float64 residual
 uint32 part_points
 float64 part_extent
 bool fallback
+int32 parent
+bool type_found
+float64 type_margin

@@ -30,6 +30,9 @@ def joint_msgs(joints: list[EstimatedJoint], names: list[str]) -> list[Articulat
             part_points=int(jm.points),
             part_extent=float(jm.extent),
             fallback=bool(jm.fallback),
+            parent=int(jm.parent),
+            type_found=bool(np.isfinite(jm.type_margin)),
+            type_margin=float(jm.type_margin),
         )
         for jm in joints
     ]

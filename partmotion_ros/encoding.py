@@ -67,11 +67,15 @@ class EncodedPair:
 def encode(job: Job) -> EncodedPair:
     """Encode the job's pair on the joints that moved and build its joint messages."""
     predictor, first, second, s = job.predictor, job.first, job.second, job.settings
-    prismatic = np.array([n in set(s.names("prismatic_joints")) for n in job.names], dtype=bool)
+    types = s.types(job.names)
     moved = moved_joints(first, second, s.min_pose_delta)
     t = time.perf_counter()
     state = predictor.encode(
-        first.points, first.pose[moved], second.points, second.pose[moved], prismatic=prismatic[moved]
+        first.points,
+        first.pose[moved],
+        second.points,
+        second.pose[moved],
+        prismatic=[t for t, m in zip(types, moved) if m],
     )
     ms = (time.perf_counter() - t) * 1000
     names = [n for n, m in zip(job.names, moved) if m]

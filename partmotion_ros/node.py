@@ -116,6 +116,7 @@ class PartMotion:
             refine=RefineConfig(steps=s.refine_steps) if s.refine_steps else None,
             time_budget=None if s.method == "model" else s.fit_time_budget,
             pose_sigma=0.0 if s.method == "model" else s.pose_sigma,
+            max_joints=s.max_joints,
         )
         with self._lock:
             self.intake = FrameIntake(

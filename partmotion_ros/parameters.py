@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
-from partmotion_core.predictor import DEFAULT_METHOD, MAX_POSE_SIGMA, METHODS
+from partmotion_core.predictor import DEFAULT_METHOD, JOINT_BOUND, MAX_JOINTS, MAX_POSE_SIGMA, METHODS
 from partmotion_ros.intake import (
     MAX_EXTRAPOLATION,
     MAX_JOINT_POSITION,
@@ -78,6 +78,21 @@ class Settings:
     cloud_topic: str = _param("points", "PointCloud2 input topic", read_only=True)
     joint_state_topic: str = _param("joint_states", "JointState input topic", read_only=True)
     prismatic_joints: tuple[str, ...] = _param(("",), "joints measured in metres (the others in radians)")
+    revolute_joints: tuple[str, ...] = _param(
+        ("",), "joints measured in radians; with infer_joint_types, the joints in neither list are found"
+    )
+    infer_joint_types: bool = _param(
+        False,
+        "the fits (hybrid, screw-fit) find the type of a joint in neither prismatic_joints nor "
+        "revolute_joints (fitted both ways, the evidence picks); false: such joints are revolute",
+    )
+    max_joints: int = _param(
+        MAX_JOINTS,
+        "most joints that may move between the two frames of a pair (the fits; the model takes 3); "
+        "a pair with more is refused",
+        limits=JOINT_BOUND,
+        read_only=True,
+    )
     num_points: int = _param(
         0, "points per predicted cloud (a subset of the first frame); 0: all of them", limits=(0, 10_000_000)
     )
@@ -153,6 +168,11 @@ class Settings:
                 )
         if self.refine_steps and self.method != "model":
             raise ValueError("refine_steps is for method 'model' only")
+        if self.infer_joint_types and self.method == "model":
+            raise ValueError("infer_joint_types is for the fits (hybrid, screw-fit): the model needs every type")
+        both = set(self.names("prismatic_joints")) & set(self.names("revolute_joints"))
+        if both:
+            raise ValueError(f"joint {sorted(both)[0]} is in both prismatic_joints and revolute_joints")
         self.crop()
 
     def crop(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -170,8 +190,14 @@ class Settings:
             raise ValueError(f"crop_min {lo.tolist()} must lie below crop_max {hi.tolist()} on every axis")
         return lo, hi
 
+    def types(self, joints: Sequence[str]) -> list[bool | None]:
+        """Per joint: True (prismatic), False (revolute) or None (to be found: infer_joint_types)."""
+        prismatic, revolute = set(self.names("prismatic_joints")), set(self.names("revolute_joints"))
+        unlisted = None if self.infer_joint_types else False
+        return [True if n in prismatic else False if n in revolute else unlisted for n in joints]
+
     def names(self, which: str) -> list[str]:
-        """joint_names or prismatic_joints without ROS's empty-list placeholder."""
+        """joint_names, prismatic_joints or revolute_joints without ROS's empty-list placeholder."""
         return [n for n in getattr(self, which) if n]
 
 

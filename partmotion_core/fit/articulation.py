@@ -82,7 +82,10 @@ def fit_articulation(
     hypotheses = [(starts, {j: -1 for j in starts})]
     if len(starts) > 1 and units_known:
         hypotheses.append(associate(frames.c1, frames.c2, dphi, starts))
-    fits = [_fit_joints(frames, h, p, dphi, rate_sigma) for h, p in hypotheses]
+    # the chosen-together starts are each a search's best already: no alternatives beside them
+    fits = [
+        _fit_joints(frames, h, p, dphi, rate_sigma, explore=k == 0) for k, (h, p) in enumerate(hypotheses)
+    ]
     losses = [_pair_loss(frames, f[0]) for f in fits] if len(fits) > 1 else [0.0]
     fitted, chosen, margin = fits[int(np.argmin(losses))]
     parent = hypotheses[int(np.argmin(losses))][1]
@@ -107,6 +110,7 @@ def _fit_joints(
     parent: dict[int, int],
     dphi: dict[int, float],
     rate_sigma: dict[int, float | None],
+    explore: bool = True,
 ) -> tuple[dict[int, FittedJoint], dict[int, InitialGuess], dict[int, float]]:
     """Every joint fitted from its starts: one after another, parents first and then the largest
     |Δφ|, each on the points the earlier ones leave (the later ones explaining points at their
@@ -129,7 +133,8 @@ def _fit_joints(
         later = [_other_at_start(frames, start_motion(k), starts[k][0].mask) for k in order[n + 1 :]]
         carrier = None if parent[j] < 0 else fitted[parent[j]].motion
         tries = [
-            fit_joint(frames, active1, active2, g, dphi[j], later, rate_sigma[j], carrier) for g in starts[j]
+            fit_joint(frames, active1, active2, g, dphi[j], later, rate_sigma[j], carrier, explore)
+            for g in starts[j]
         ]
         best, margin[j] = _pick_type(tries)
         fitted[j], chosen[j] = tries[best], starts[j][best]

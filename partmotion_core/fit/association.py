@@ -22,7 +22,8 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from partmotion_core.data.articulated import rotation_about
-from partmotion_core.fit.geometry import Cloud, Motion, compose, hinge_pivot, inverse, move
+from partmotion_core.fit.geometry import Cloud, Motion, compose, flood, hinge_pivot, inverse, move
+from partmotion_core.fit.joint_fit import JointFit, Params, finite
 from partmotion_core.fit.joints import PRISMATIC, InitialGuess
 from partmotion_core.fit.screw_fit import fibonacci_directions
 from partmotion_core.metrics import kabsch
@@ -33,6 +34,8 @@ MIN_SUPPORT = 12  # seeds a candidate must explain in each cloud to name a part
 CHUNK_POINTS = 16  # seeds of a chunk the direction search scores
 HINGE_DIRECTIONS, SLIDE_DIRECTIONS = 96, 256  # axis directions searched per chunk
 KEPT = 2  # candidates kept per chunk, joint and type
+TIE_COST = 0.1  # costs this close explain a seed equally well (_Seeds._owners)
+BOUNDARY_COST = 0.5  # per pair of neighbouring seeds two picks split (_Seeds.score)
 CLAIM_COST = 0.3  # what a seed costs a joint where the learned model gives it to another
 PER_JOINT = 8  # candidates per joint the joint choice weighs
 BEAM = 64  # partial choices the joint choice keeps
@@ -47,6 +50,7 @@ class Candidate:
     guess: InitialGuess
     motion: Motion
     parent: int = -1
+    carrier: Motion | None = None  # the parent's motion from I1 to I2
 
 
 def associate(
@@ -73,7 +77,14 @@ def associate(
         for g in gs:
             for chunk in chunks1:
                 found += _search(
-                    c1.points[chunk], c1.normals[chunk], seeds.lands[1], landing, g, dphi[j], gap
+                    c1.points[chunk],
+                    c1.normals[chunk],
+                    c1.flat[chunk],
+                    seeds.lands[1],
+                    landing,
+                    g,
+                    dphi[j],
+                    gap,
                 )
         options[j] = _best(found, seeds, dphi[j], PER_JOINT)
     picks = _select(options, seeds, sorted(starts, key=lambda j: -abs(dphi[j])))
@@ -86,10 +97,9 @@ def associate(
             if p is not None
             for c in _carried(p, seeds, unexplained, starts[j], dphi[j], off2)
         ]
-        gains = [float(np.minimum(seeds.explained(picks.values()), seeds.cost(c)).sum()) for c in carried]
-        before = float(seeds.explained(picks.values()).sum())
-        if carried and before - min(gains) >= MIN_SUPPORT:
-            picks[j] = carried[int(np.argmin(gains))]
+        scores = [seeds.score(picks | {j: c}) for c in carried]
+        if carried and seeds.score(picks) - min(scores) >= MIN_SUPPORT / 2:
+            picks[j] = carried[int(np.argmin(scores))]
     owner = seeds.owner(picks)
     out = {}
     for j, gs in starts.items():
@@ -116,28 +126,82 @@ class _Seeds:
         # this joint explains costs CLAIM_COST there (two joints turned by nearly the same angle
         # explain each other's parts about equally; the learned model's parts then decide)
         self.claimed_by_others = claims
-        self.p1, self.n1 = c1.points[seeds1], c1.normals[seeds1]
-        self.p2, self.n2 = c2.points[seeds2], c2.normals[seeds2]
-        self._costs: dict[int, np.ndarray] = {}
+        self.p1, self.n1, self.f1 = c1.points[seeds1], c1.normals[seeds1], c1.flat[seeds1]
+        self.p2, self.n2, self.f2 = c2.points[seeds2], c2.normals[seeds2], c2.flat[seeds2]
+        self.i1, self.i2 = np.flatnonzero(seeds1), np.flatnonzero(seeds2)
+        # neighbouring seeds (two spacings apart) in each cloud, as index pairs into the seeds
+        pairs1 = np.array(sorted(cKDTree(self.p1).query_pairs(2 * gap)), int).reshape(-1, 2)
+        pairs2 = np.array(sorted(cKDTree(self.p2).query_pairs(2 * gap)), int).reshape(-1, 2) + len(self.p1)
+        both = np.concatenate([pairs1, pairs2])
+        self.pairs = (both[:, 0], both[:, 1])
+        self._costs: dict[int, tuple[Candidate, np.ndarray]] = {}
+        self._dist: dict[int, np.ndarray] = {}
+        self._fits: dict[tuple, JointFit] = {}
 
     def cost(self, c: Candidate) -> np.ndarray:
-        if id(c) not in self._costs:
+        if (
+            id(c) not in self._costs
+        ):  # keyed by identity: the candidate is kept with its cost, so no id is reused
             rot, _ = c.motion
             back = inverse(c.motion)
             d = np.concatenate(
                 [
-                    self.lands[1].distance(move(self.p1, c.motion), self.n1 @ rot.T),
-                    self.lands[0].distance(move(self.p2, back), self.n2 @ back[0].T),
+                    self.lands[1].distance(move(self.p1, c.motion), self.n1 @ rot.T, self.f1),
+                    self.lands[0].distance(move(self.p2, back), self.n2 @ back[0].T, self.f2),
                 ]
             )
-            cost = np.minimum(1.0, (d / (LAND_SPACINGS * self.gap)) ** 2)
+            self._dist[id(c)] = d
+            cost = np.minimum(
+                1.0, 0.5 * (d / (LAND_SPACINGS * self.gap)) ** 2
+            )  # 0.5: at the landing distance
             other = self.claimed_by_others.get(c.guess.joint)
             if other is not None:
                 cost[: len(self.p1)] = np.where(
                     other, np.maximum(cost[: len(self.p1)], CLAIM_COST), cost[: len(self.p1)]
                 )
-            self._costs[id(c)] = cost
-        return self._costs[id(c)]
+            self._costs[id(c)] = (c, cost)
+        return self._costs[id(c)][1]
+
+    def distance(self, c: Candidate) -> np.ndarray:
+        """Per seed the distance the candidate's motion leaves it from the other cloud's landing
+        points (infinite where the normals disagree)."""
+        self.cost(c)
+        return self._dist[id(c)]
+
+    def fit(self, type: str, dphi: float, parent: int = -1, carrier: Motion | None = None) -> JointFit:
+        """One joint's fit machinery for a type, a motion and a carrier (its Gauss–Newton refines
+        candidates); one per carrier, the parent's candidate it was searched with."""
+        key = (type, dphi, parent, None if carrier is None else carrier[1].tobytes())
+        if key not in self._fits:
+            ones1, ones2 = np.ones(len(self.c1.points), bool), np.ones(len(self.c2.points), bool)
+            self._fits[key] = JointFit(self.c1, self.c2, ones1, ones2, dphi, False, carrier=carrier)
+        return self._fits[key]
+
+    def in_cloud(self, per_seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A per-seed mask as masks over the whole of I1 and of I2."""
+        m1, m2 = np.zeros(len(self.c1.points), bool), np.zeros(len(self.c2.points), bool)
+        m1[self.i1], m2[self.i2] = per_seed[: len(self.i1)], per_seed[len(self.i1) :]
+        return m1, m2
+
+    def score(self, picks: dict[int, Candidate | None]) -> float:
+        """What a choice of picks leaves unexplained: the seeds' costs (each its best pick's) plus
+        BOUNDARY_COST per pair of neighbouring seeds that different picks explain. A rigid part
+        is explained by one motion; two slightly different motions would cover one part's seeds
+        better than either alone, interleaved, and a part riding on it would take a slice."""
+        chosen = [c for c in picks.values() if c is not None]
+        if not chosen:
+            return float(len(self.p1) + len(self.p2))
+        best, owner, clear = self._owners(chosen)
+        i, k = self.pairs
+        # a boundary between two parts each clearly explained by its own motion; seeds two
+        # motions explain about alike (a hinge band, two doors turned alike) cost nothing
+        split = (best[i] < 0.5) & (best[k] < 0.5) & (owner[i] != owner[k]) & clear[i] & clear[k]
+        # a part touches the part it rides on: that boundary costs nothing
+        joint = np.array([c.guess.joint for c in chosen])
+        parent = np.array([c.parent for c in chosen])
+        nested = (parent[owner[i]] == joint[owner[k]]) | (parent[owner[k]] == joint[owner[i]])
+        split &= ~nested
+        return float(best.sum() + BOUNDARY_COST * split.sum())
 
     def explained(self, picks) -> np.ndarray:
         """Per seed the lowest cost of the picks (1 where no pick explains it)."""
@@ -147,14 +211,31 @@ class _Seeds:
                 out = np.minimum(out, self.cost(c))
         return out
 
+    def _owners(self, chosen: list[Candidate]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per seed the lowest cost of the chosen, the index of the one it goes to, and whether
+        that one explains it clearly (TIE_COST better than every other). A child's motion is its
+        parent's near the child's axis: what a parent explains within TIE_COST of its child
+        stays the parent's."""
+        costs = np.stack([self.cost(c) for c in chosen])
+        joint = [c.guess.joint for c in chosen]
+        for k, c in enumerate(chosen):
+            if c.parent in joint:  # the child gives its parent the seeds they explain alike
+                p = joint.index(c.parent)
+                costs[k] = np.where(
+                    costs[k] >= costs[p] - TIE_COST, np.maximum(costs[k], costs[p] + 1e-9), costs[k]
+                )
+        best, owner = costs.min(0), costs.argmin(0)
+        ranked = np.sort(costs, axis=0)
+        clear = ranked[1] > ranked[0] + TIE_COST if len(chosen) > 1 else np.ones(costs.shape[1], bool)
+        return best, owner, clear
+
     def owner(self, picks: dict[int, Candidate | None]) -> np.ndarray:
-        """Per seed the joint of the pick that explains it best (-1: none explains it)."""
+        """Per seed the joint of the pick it goes to (_owners; -1: none explains it)."""
         joints = [j for j, c in picks.items() if c is not None]
         if not joints:
             return np.full(len(self.p1) + len(self.p2), -1)
-        costs = np.stack([self.cost(picks[j]) for j in joints])
-        best = costs.argmin(0)
-        return np.where(costs.min(0) < 0.5, np.array(joints)[best], -1)
+        best, owner, _ = self._owners([picks[j] for j in joints])
+        return np.where(best < 0.5, np.array(joints)[owner], -1)
 
 
 def _claims(starts: dict[int, list[InitialGuess]], seeds1: np.ndarray) -> dict[int, np.ndarray]:
@@ -170,9 +251,43 @@ def _claims(starts: dict[int, list[InitialGuess]], seeds1: np.ndarray) -> dict[i
 
 
 def _best(found: list[Candidate], seeds: _Seeds, dphi: float, n: int) -> list[Candidate]:
-    """The n candidates that explain the most seeds alone, of those whose hinge touches its part."""
-    gain = [float((1.0 - seeds.cost(c)).sum()) if _hinge_on_part(c, seeds, dphi) else 0.0 for c in found]
-    return [found[k] for k in np.argsort(gain)[::-1][:n] if gain[k] > 0]
+    """The n candidates that explain the most seeds alone, each grown from its chunk to the seeds
+    it explains (_grow), of those whose hinge touches its part."""
+
+    def gain(c: Candidate) -> float:
+        return float((1.0 - seeds.cost(c)).sum()) if _hinge_on_part(c, seeds, dphi) else 0.0
+
+    first = sorted(found, key=gain, reverse=True)[: 2 * n]
+    grown = sorted((_grow(c, seeds, dphi) for c in first), key=gain, reverse=True)
+    return [c for c in grown[:n] if gain(c) > 0]
+
+
+def _grow(c: Candidate, seeds: _Seeds, dphi: float, rounds: int = 4) -> Candidate:
+    """The candidate refined by the fit's Gauss–Newton (point-to-plane, the joint's own degrees of
+    freedom) on all the seeds it explains in both clouds, not only its chunk's, while that
+    explains more: a chunk's few points leave the axis some degrees off, which far from the
+    chunk is a spacing or more."""
+    fit = seeds.fit(c.guess.type, dphi, c.parent, c.carrier)
+    for _ in range(rounds):
+        cost = seeds.cost(c)
+        steer1, steer2 = seeds.in_cloud(cost < 0.5)
+        if steer1.sum() < CHUNK_POINTS // 2 or steer2.sum() < CHUNK_POINTS // 2:
+            break
+        # steered by the seeds connected to those it explains too: on its own explained seeds a
+        # motion some degrees off keeps only the points it already fits
+        all1, all2 = seeds.in_cloud(np.ones(len(cost), bool))
+        steer1 = flood(seeds.c1.points, steer1, all1, 3 * seeds.gap)
+        steer2 = flood(seeds.c2.points, steer2, all2, 3 * seeds.gap)
+        params = fit.gauss_newton(Params.of(c.guess), steer1, steer2, iters=4)
+        if not finite(params):
+            break
+        new = Candidate(
+            replace(c.guess, axis=params.axis, pivot=params.pivot), fit.forward(params), c.parent, c.carrier
+        )
+        if (1.0 - seeds.cost(new)).sum() <= (1.0 - cost).sum():
+            break
+        c = new
+    return c
 
 
 def _hinge_on_part(c: Candidate, seeds: _Seeds, dphi: float) -> bool:
@@ -193,21 +308,20 @@ def _hinge_on_part(c: Candidate, seeds: _Seeds, dphi: float) -> bool:
 def _select(
     options: dict[int, list[Candidate]], seeds: _Seeds, order: list[int]
 ) -> dict[int, Candidate | None]:
-    """One candidate per joint (or none) that together leave the fewest seeds unexplained: a beam
-    search over the joints in `order`, BEAM partial choices kept at each step."""
-    start = np.ones(len(seeds.p1) + len(seeds.p2))
-    beam: list[tuple[float, np.ndarray, dict]] = [(float(start.sum()), start, {})]
+    """One candidate per joint (or none) that together explain the seeds best (_Seeds.score): a
+    beam search over the joints in `order`, BEAM partial choices kept at each step."""
+    beam: list[tuple[float, dict]] = [(seeds.score({}), {})]
     for j in order:
         grown = []
-        for _, left, picks in beam:
-            grown.append((float(left.sum()), left, picks | {j: None}))
+        for before, picks in beam:
+            grown.append((before, picks | {j: None}))
             for c in options[j]:
-                after = np.minimum(left, seeds.cost(c))
-                if left.sum() - after.sum() >= MIN_SUPPORT:  # a part must explain seeds of its own
-                    grown.append((float(after.sum()), after, picks | {j: c}))
+                after = seeds.score(picks | {j: c})
+                if before - after >= MIN_SUPPORT / 2:  # a part must explain seeds of its own
+                    grown.append((after, picks | {j: c}))
         grown.sort(key=lambda b: b[0])
         beam = grown[:BEAM]
-    return beam[0][2]
+    return beam[0][1]
 
 
 def _motion(g: InitialGuess, dphi: float) -> Motion:
@@ -222,6 +336,9 @@ def _chunks(points: np.ndarray, mask: np.ndarray, n: int) -> list[np.ndarray]:
     """The masked points cut into at most n compact chunks (farthest-point centres, each point to
     its nearest), as index arrays; chunks of fewer than CHUNK_POINTS / 2 points are dropped."""
     idx = np.flatnonzero(mask)
+    if not len(idx):
+        return []
+    n = max(1, min(n, len(idx) // CHUNK_POINTS))  # chunks of CHUNK_POINTS seeds or more
     centres = [idx[0]]
     d = np.linalg.norm(points[idx] - points[idx[0]], axis=1)
     for _ in range(min(n, len(idx)) - 1):
@@ -234,6 +351,7 @@ def _chunks(points: np.ndarray, mask: np.ndarray, n: int) -> list[np.ndarray]:
 def _search(
     chunk: np.ndarray,
     normals: np.ndarray,
+    flat: np.ndarray,
     land: _Land,
     landing: list[np.ndarray],
     g: InitialGuess,
@@ -245,7 +363,7 @@ def _search(
     the landing points (the other cloud's seed chunks), or slides along SLIDE_DIRECTIONS; each then
     polished on the whole chunk (_polish)."""
     pick = np.linspace(0, len(chunk) - 1, min(CHUNK_POINTS, len(chunk))).astype(int)
-    sub, sub_normals = chunk[pick], normals[pick]
+    sub, sub_normals, sub_flat = chunk[pick], normals[pick], flat[pick]
     m1 = chunk.mean(0)
     amount = g.scale * dphi
     if g.type == PRISMATIC:
@@ -262,7 +380,9 @@ def _search(
         axes, rots, ts = np.array(axes), np.array(rots), np.array(ts)
     moved = np.einsum("mij,nj->mni", rots, sub) + ts[:, None]
     turned = np.einsum("mij,nj->mni", rots, sub_normals)
-    d = land.distance(moved.reshape(-1, 3), turned.reshape(-1, 3)).reshape(len(axes), -1)
+    d = land.distance(moved.reshape(-1, 3), turned.reshape(-1, 3), np.tile(sub_flat, len(axes))).reshape(
+        len(axes), -1
+    )
     d = np.minimum(d, 3 * LAND_SPACINGS * gap)  # a point with no match costs the same, however far
     score = np.sort(d, axis=1)[:, : max(1, int(0.8 * d.shape[1]))].mean(1)
     out = []
@@ -309,15 +429,15 @@ class _Land:
         points, normals = cloud.points[off], cloud.normals[off]
         if carried is not None:  # the landing points taken back by a parent part's motion
             points, normals = move(points, carried), normals @ carried[0].T
-        self.points, self.normals, self.tree = points, normals, cKDTree(points)
+        self.points, self.normals, self.flat, self.tree = points, normals, cloud.flat[off], cKDTree(points)
 
-    def distance(self, x: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """Distance of x to the nearest landing point; infinite where the surfaces' normals
-        disagree by more than NORMAL_AGREEMENT (one flat panel moved onto another's plane at an
-        angle is not that panel)."""
+    def distance(self, x: np.ndarray, normals: np.ndarray, flat: np.ndarray) -> np.ndarray:
+        """Distance of x (with its normals, and whether they are flat) to the nearest landing
+        point; infinite where both surfaces are flat and their normals disagree by more than
+        NORMAL_AGREEMENT (one flat panel moved onto another's plane at an angle is not that panel)."""
         d, j = self.tree.query(x)
         agree = np.abs(np.einsum("ij,ij->i", normals, self.normals[j])) >= NORMAL_AGREEMENT
-        return np.where(agree, d, np.inf)
+        return np.where(agree | ~(flat & self.flat[j]), d, np.inf)
 
 
 def _support(c: Candidate, c1: Cloud, c2: Cloud, lands, free1, free2, gap: float):
@@ -346,11 +466,13 @@ def _carried(pick: Candidate, seeds: _Seeds, unexplained, gs, dphi: float, off2)
         return []
     land = _Land(c2, off2, inverse(pick.motion))
     landing = [land.points.mean(0)] + [
-        move(c2.points[k], inverse(pick.motion)).mean(0) for k in _chunks(c2.points, off2, 6)
+        move(c2.points[k], inverse(pick.motion)).mean(0) for k in _chunks(c2.points, off2, 12)
     ]
     out = []
     for g in gs:
-        for chunk in _chunks(c1.points, free1, 6):
-            for own in _search(c1.points[chunk], c1.normals[chunk], land, landing, g, dphi, seeds.gap):
+        for chunk in _chunks(c1.points, free1, 12):
+            for own in _search(
+                c1.points[chunk], c1.normals[chunk], c1.flat[chunk], land, landing, g, dphi, seeds.gap
+            ):
                 out.append(Candidate(own.guess, compose(pick.motion, own.motion), pick.guess.joint))
     return out

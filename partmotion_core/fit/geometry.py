@@ -24,12 +24,14 @@ def compose(outer: Motion, inner: Motion) -> Motion:
     return outer[0] @ inner[0], outer[0] @ inner[1] + outer[1]
 
 
-def estimate_normals(points: np.ndarray, k: int = 12) -> np.ndarray:
-    """Unit normals by local PCA: the least-variance direction of each point's k neighbours."""
+def estimate_normals(points: np.ndarray, k: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals by local PCA: the least-variance direction of each point's k neighbours, and
+    whether that neighbourhood is flat (its least variance a tenth of the next or less; on a part
+    thinner than a few spacings the neighbours span both faces and the normal says little)."""
     _, idx = cKDTree(points).query(points, k=min(k, len(points)))
     nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
-    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
-    return vecs[:, :, 0]
+    vals, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
+    return vecs[:, :, 0], vals[:, 0] <= 0.1 * vals[:, 1]
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -88,7 +90,7 @@ class Cloud:
 
     def __init__(self, points: np.ndarray):
         self.points = points
-        self.normals = estimate_normals(points)
+        self.normals, self.flat = estimate_normals(points)
         self.tree = cKDTree(points)
         self.gap = spacing(points)
         # the local spacing at each point (its third neighbour's distance): samplings are
