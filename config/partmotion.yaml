@@ -10,6 +10,9 @@ partmotion_node:
     sync_tolerance: 0.05        # seconds between a cloud and its joint state
     joint_names: [""]           # empty: all joints of the first JointState
     prismatic_joints: [""]      # joints measured in metres
+    revolute_joints: [""]       # joints measured in radians (with infer_joint_types, the rest are found)
+    infer_joint_types: false    # the fits find the type of a joint in neither list; false: such joints are revolute
+    max_joints: 6               # most joints that may move between a pair's frames (1 to 16); more are refused
     cloud_topic: points
     joint_state_topic: joint_states
     publish_predictions: true

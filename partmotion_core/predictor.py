@@ -27,7 +27,14 @@ from partmotion_core.checkpoint import load_checkpoint
 from partmotion_core.data.samples import canonical_frame
 from partmotion_core.fit.articulation import fallback_articulation, fit_articulation
 from partmotion_core.fit.guesses import guess_from_rigid, guesses_from_decoded_screws, with_known_units
-from partmotion_core.fit.joints import PRISMATIC, Articulation, EstimatedJoint, InitialGuess, estimated_joint
+from partmotion_core.fit.joints import (
+    PRISMATIC,
+    REVOLUTE,
+    Articulation,
+    EstimatedJoint,
+    InitialGuess,
+    estimated_joint,
+)
 from partmotion_core.fit.refine import RefineConfig, refine_decoder
 from partmotion_core.fit.screw_fit import fit_screws
 from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel, move
@@ -383,6 +390,10 @@ class _FitPredictor:
         for k, (j, rot, t) in enumerate(fit.motions):
             for prismatic in (bool(prism[j]),) if typed[j] else (False, True):
                 out.append(guess_from_rigid(j, prismatic, rot, t, float(p2[j] - p1[j]), fit.part == k))
+        for j in np.setdiff1d(joints, [j for j, _, _ in fit.motions]):  # the search found nothing:
+            for prismatic in (bool(prism[j]),) if typed[j] else (False, True):  # a neutral start
+                kind = PRISMATIC if prismatic else REVOLUTE
+                out.append(InitialGuess(int(j), kind, np.array([0.0, 0.0, 1.0]), c1.mean(0)))
         return out
 
     def predict(self, state: FitState, poses) -> np.ndarray:
