@@ -269,6 +269,23 @@ def test_two_moving_joints_are_both_answered(ros, namespace, observed_pair):
     assert len([m for m in rig.markers[-1].markers[1:] if m.type == Marker.ARROW]) == 2
 
 
+def test_a_pair_with_more_moving_joints_than_max_joints_is_refused_in_our_words(
+    ros, namespace, observed_pair
+):
+    """Two doors moved and the node takes at most one: no pair is made, the error names the bound
+    (status and log), and the node keeps serving."""
+    rig = Rig(ros, namespace, method="screw-fit", max_joints=1)
+    fridge = observed_pair("refrigerator", 4, [0.1, 0.2], [0.9, 1.2])
+    for _ in range(3):
+        for cloud, pose in zip(fridge.clouds, (fridge.q1, fridge.q2)):
+            rig.send(cloud, pose, names=fridge.names)
+        if wait_for(lambda: rig.node.counts["encode_errors"] > 0, 10):
+            break
+    assert rig.node.last_error == "encoding failed: the fit takes at most 1 joints, got 2"
+    r = rig.call(rig.articulation, GetArticulation.Request())
+    assert not r.success and rig.node.pair is None
+
+
 def test_a_joint_that_held_still_is_held(ros, namespace, scene):
     """A JointState with a second joint that does not move (a cabinet's other doors): the pair is
     encoded on the lid alone, and queries must keep the other joint where it was."""

@@ -36,11 +36,22 @@ def test_the_params_file_holds_every_parameter_at_its_default():
         ({"crop_min": [0.0, 1.0]}, "crop_min takes x, y, z"),
         ({"method": "magic"}, "method must be one of hybrid, screw-fit, model, got 'magic'"),
         ({"refine_steps": 5}, "refine_steps is for method 'model' only"),
+        ({"method": "model", "infer_joint_types": True}, "infer_joint_types is for the fits"),
+        ({"prismatic_joints": ["a"], "revolute_joints": ["a"]}, "joint a is in both prismatic_joints"),
     ],
 )
 def test_a_change_that_cannot_work_is_refused_in_one_sentence(change, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         Settings().changed(change, loaded=False)
+
+
+def test_joint_types_are_given_by_the_lists_or_left_to_the_fits():
+    s = Settings(prismatic_joints=("slide",), revolute_joints=("hinge",))
+    assert s.types(["slide", "hinge", "other"]) == [True, False, False]  # unlisted: revolute
+    assert Settings(prismatic_joints=("slide",), infer_joint_types=True).types(["slide", "other"]) == [
+        True,
+        None,
+    ]
 
 
 def test_read_only_parameters_change_only_while_nothing_is_loaded():
