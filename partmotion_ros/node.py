@@ -395,15 +395,20 @@ def _tune(intake: FrameIntake, s: Settings) -> None:
 
 
 def _fit_status(pair: EncodedPair | None) -> dict[str, str]:
-    """Per fitted joint: its type, residual, part size, rate and whether the fit fell back."""
+    """Per fitted joint: its type (and how sure, where it was found), its parent, residual, part
+    size, rate and whether the fit fell back."""
     if pair is None or not isinstance(pair.state, FitState):
         return {}
     names = pair.moving_names
     out = {}
     for jm in pair.state.articulation.joints:
         name = names[jm.joint] if jm.joint < len(names) else str(jm.joint)
+        found = (
+            f" (found: the other type's loss {jm.type_margin:+.0%})" if np.isfinite(jm.type_margin) else ""
+        )
+        parent = f", on {names[jm.parent]}" if 0 <= jm.parent < len(names) else ""
         out[f"fit {name}"] = (
-            f"{jm.type}, residual {jm.residual:.3f}, {jm.points} points, rate {jm.rate:.2f}"
+            f"{jm.type}{found}{parent}, residual {jm.residual:.3f}, {jm.points} points, rate {jm.rate:.2f}"
             + (", FELL BACK" if jm.fallback else "")
         )
     if pair.state.articulation.notes:

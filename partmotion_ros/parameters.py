@@ -169,7 +169,9 @@ class Settings:
         if self.refine_steps and self.method != "model":
             raise ValueError("refine_steps is for method 'model' only")
         if self.infer_joint_types and self.method == "model":
-            raise ValueError("infer_joint_types is for the fits (hybrid, screw-fit): the model needs every type")
+            raise ValueError(
+                "infer_joint_types is for the fits (hybrid, screw-fit): the model needs every type"
+            )
         both = set(self.names("prismatic_joints")) & set(self.names("revolute_joints"))
         if both:
             raise ValueError(f"joint {sorted(both)[0]} is in both prismatic_joints and revolute_joints")

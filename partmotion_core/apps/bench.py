@@ -211,9 +211,52 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
     table("Training throughput (this machine, all threads)", rows)
 
 
+def bench_joints(repeats: int = 3) -> None:
+    """The fits' encode by the number of joints moving between the frames: the first J joints
+    of one procedural cabinet of five parts moved, the rest held (the issue's floor: J moving
+    joints within J times one)."""
+    from partmotion_core.data.observe import observe, random_placement
+    from partmotion_core.data.procedural import make_object
+    from partmotion_core.predictor import load_predictor
+
+    torch.set_num_threads(2)
+    obj = make_object("cabinet", 3)
+    lim = obj.limits
+    prismatic = [j.type == "prismatic" for j in obj.movable_joints]
+    rng = np.random.default_rng(0)
+    placement = random_placement(rng)
+    rows = []
+    for method in ("hybrid", "screw-fit"):
+        p, one = load_predictor(method), None
+        for moving in range(1, len(lim) + 1):
+            q1 = lim[:, 0] + 0.1 * (lim[:, 1] - lim[:, 0])
+            q2 = q1.copy()
+            q2[:moving] = lim[:moving, 0] + 0.7 * (lim[:moving, 1] - lim[:moving, 0])
+            c1, c2 = (
+                observe(obj, q, placement, ObservationConfig(points=2048), rng).points for q in (q1, q2)
+            )
+            times = []
+            for _ in range(repeats):
+                t = time.perf_counter()
+                p.encode(c1, q1[:moving], c2, q2[:moving], prismatic=prismatic[:moving])
+                times.append(time.perf_counter() - t)
+            p50 = float(np.median(times))
+            one = p50 if moving == 1 else one
+            rows.append(
+                (
+                    f"{method}: {moving} joint(s) moving, encode p50",
+                    f"{p50 * 1000:.0f} ms ({p50 / one:.1f}× one)",
+                    f"≤ {moving}× one",
+                )
+            )
+    table("Encode by joints moving (a cabinet of five parts, 2048 points per frame, 2 threads)", rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-bench", description=__doc__)
-    p.add_argument("--only", choices=["data", "model", "methods", "training"], nargs="*", default=None)
+    p.add_argument(
+        "--only", choices=["data", "model", "methods", "joints", "training"], nargs="*", default=None
+    )
     p.add_argument(
         "--checkpoint", default=None, help="checkpoint for the latency table (default: the shipped one)"
     )
@@ -222,13 +265,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.latency_child:
         _latency_child(args.checkpoint)
         return 0
-    only = set(args.only or ["data", "model", "methods", "training"])
+    only = set(args.only or ["data", "model", "methods", "joints", "training"])
     if "data" in only:
         bench_data()
     if "model" in only:
         bench_model(args.checkpoint)
     if "methods" in only:
         bench_methods()
+    if "joints" in only:
+        bench_joints()
     if "training" in only:
         bench_training()
     return 0

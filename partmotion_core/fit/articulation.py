@@ -16,9 +16,13 @@ Each joint's fit (fit/joint_fit.py) alternates (EM) between
     directions; the Cauchy weights keep occlusion and the surface a part shows in one frame only
     from pulling it,
 until the motion stops changing. A few starts are refined and the lowest final loss wins.
-Several joints are fitted one after another, the largest |Δφ| first, then each once more with the
-others at their fits. Initial guesses come from the learned model's decoded screws or the
-classical axis search (fit/guesses.py).
+Several joints are fitted one after another, parents first and then the largest |Δφ|, then each
+once more with the others at their fits; the other joints explain the points of their own parts.
+Initial guesses come from the learned model's decoded screws or the classical axis search
+(fit/guesses.py). With several joints moving (units known) a second set of starts is chosen for
+all joints together (fit/association.py: which part moved by which joint, and which part rides
+on which); both sets are fitted and the one whose parts explain the pair best wins. A joint whose
+type is not given is fitted both ways and the lower loss picks (its margin is reported).
 """
 
 from __future__ import annotations
