@@ -71,14 +71,24 @@ class ObservedPair:
 
 
 @pytest.fixture
-def observed_pair():
+def observed_pair(observed_object):
     """observed_pair(category, seed, q1, q2, points=2048) -> ObservedPair: the object `seed` of
     the category, placed and observed with a generator seeded by `seed`."""
-    from partmotion_core.data.observe import ObservationConfig, observe, random_placement
     from partmotion_core.data.procedural import make_object
 
     def make(category: str, seed: int, q1, q2, points: int = 2048) -> ObservedPair:
-        obj = make_object(category, seed)
+        return observed_object(make_object(category, seed), seed, q1, q2, points)
+
+    return make
+
+
+@pytest.fixture
+def observed_object():
+    """observed_object(obj, seed, q1, q2, points=2048) -> ObservedPair: any ArticulatedObject
+    placed and observed with a generator seeded by `seed`."""
+    from partmotion_core.data.observe import ObservationConfig, observe, random_placement
+
+    def make(obj, seed: int, q1, q2, points: int = 2048) -> ObservedPair:
         rng = np.random.default_rng(seed)
         placement = random_placement(rng)
         cfg = ObservationConfig(points=points)

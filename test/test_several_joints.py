@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from partmotion_core.data.articulated import REVOLUTE, ArticulatedObject, Joint, Link
-from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
+from partmotion_core.data.observe import moved_positions
 from partmotion_core.data.procedural import at, box, make_object, merge
 from partmotion_core.fit.association import associate
 from partmotion_core.fit.geometry import Cloud
@@ -67,50 +67,27 @@ def door_with_a_handle() -> ArticulatedObject:
     )
 
 
-def _handle_pair():
-    obj = door_with_a_handle()
-    rng = np.random.default_rng(0)
-    placement = random_placement(rng)
-    cfg = ObservationConfig(points=2048)
-    q1, q2 = np.array([0.2, 0.0]), np.array([0.9, 0.6])
-    o1, o2 = observe(obj, q1, placement, cfg, rng), observe(obj, q2, placement, cfg, rng)
-    axes, points = obj.joint_frames(q1)
-    return (
-        obj,
-        placement,
-        o1,
-        o2,
-        q1,
-        q2,
-        axes @ placement[:3, :3].T,
-        points @ placement[:3, :3].T + placement[:3, 3],
-    )
-
-
-def test_a_part_riding_on_another_moves_by_its_parents_motion_and_its_own():
+def test_a_part_riding_on_another_moves_by_its_parents_motion_and_its_own(observed_object):
     """A handle's joint with the leaf's as its parent: the handle is predicted at any pose by
     the leaf's motion composed with its own about its axis as it lay in the first frame."""
-    obj, placement, o1, _, q1, _, axes, points = _handle_pair()
-    leaf = JointMotion(0, REVOLUTE, axes[0], points[0])
-    handle = JointMotion(1, REVOLUTE, axes[1], points[1], parent=0)
-    labels = obj.link_mover[o1.draw.link] + 1
-    art = Articulation(q1, q1 + 0.1, [leaf, handle], labels)
+    pair = observed_object(door_with_a_handle(), 0, [0.2, 0.0], [0.9, 0.6])
+    leaf = JointMotion(0, REVOLUTE, pair.axes[0], pair.points[0])
+    handle = JointMotion(1, REVOLUTE, pair.axes[1], pair.points[1], parent=0)
+    art = Articulation(pair.q1, pair.q2, [leaf, handle], pair.labels + 1)
     q3 = np.array([1.2, -0.5])
-    err = np.abs(art.predict(o1.points, q3[None])[0] - moved_positions(obj, o1, q1, q3, placement))
-    assert err.max() < 1e-9
+    truth = moved_positions(pair.obj, pair.o1, pair.q1, q3, pair.placement)
+    assert np.abs(art.predict(pair.o1.points, q3[None])[0] - truth).max() < 1e-9
 
 
-def test_the_association_finds_the_handle_riding_on_the_door_leaf():
+def test_the_association_finds_the_handle_riding_on_the_door_leaf(observed_object):
     """Both the leaf and its handle turned between the frames: the handle's joint is searched
-    under the leaf's motion and named its child, the leaf's part is the leaf."""
-    obj, _, o1, o2, q1, q2, _, _ = _handle_pair()
-    c1, c2 = Cloud(o1.points), Cloud(o2.points)
+    under the leaf's motion and named its child, and the leaf's part is the leaf."""
+    pair = observed_object(door_with_a_handle(), 0, [0.2, 0.0], [0.9, 0.6])
+    c1, c2 = (Cloud(c) for c in pair.clouds)
     neutral = {j: [InitialGuess(j, REVOLUTE, np.array([0, 0, 1.0]), np.zeros(3))] for j in (0, 1)}
-    starts, parents = associate(c1, c2, {j: float(q2[j] - q1[j]) for j in (0, 1)}, neutral)
+    starts, parents = associate(c1, c2, {j: float(pair.q2[j] - pair.q1[j]) for j in (0, 1)}, neutral)
     assert parents == {0: -1, 1: 0}
-    mover = obj.link_mover[o1.draw.link]
-    leaf = starts[0][0].mask
-    assert (mover[leaf] == 0).mean() >= 0.95  # measured 730 leaf points and 26 of the handle
+    assert (pair.labels[starts[0][0].mask] == 0).mean() >= 0.95
 
 
 def test_a_joint_of_a_type_not_given_is_fitted_both_ways_and_the_evidence_picks(observed_pair, hybrid):

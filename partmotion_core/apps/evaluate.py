@@ -45,20 +45,8 @@ from partmotion_core.predictor import load_predictor
 METRICS = POINT_METRICS + ARTICULATION_METRICS
 COLUMNS = ("emd", "cd", "epe", "epe_moving", "ratio", "epe_static", "pae", "pte") + ARTICULATION_METRICS
 HEADERS = dict(
-    emd="EMD",
-    cd="CD",
-    epe="EPE",
-    epe_moving="EPE moving",
-    ratio="×identity",
-    epe_static="EPE static",
-    pae="PAE °",
-    pte="PTE",
-    axis="axis °",
-    pivot="pivot",
-    slide="slide °",
-    iou="IoU",
-    type="type right",
-)
+    zip(COLUMNS, ("EMD", "CD", "EPE", "EPE moving", "×identity", "EPE static", "PAE °", "PTE"))
+) | {"axis": "axis °", "pivot": "pivot", "slide": "slide °", "iou": "IoU", "type": "type right"}
 UNSCALED = ("pae", "axis", "slide", "iou", "type")  # degrees and ratios; the rest are lengths, reported ×100
 MEDIANS = ("axis", "pivot", "slide")  # a few joints found on the wrong edge must not hide the typical one
 # (data, sample index) -> (predicted I1 at φ3, the joints the method found or None); a method
