@@ -38,6 +38,7 @@ from partmotion_core.fit.geometry import Cloud, Motion, axis_point, cauchy, comp
 from partmotion_core.fit.joint_fit import FittedJoint, Frames, Other, Params, fit_joint, free_rate
 from partmotion_core.fit.joints import MIN_PART_POINTS, REVOLUTE, Articulation, InitialGuess, JointMotion
 
+TIE_MARGIN = 0.03  # the chosen-together starts win when their fit's pair loss is this much lower
 MIN_CLEAR_POINTS = 12  # a motion that explains fewer points than this that staying put cannot is no joint
 
 
@@ -90,9 +91,11 @@ def fit_articulation(
     fits = [
         _fit_joints(frames, h, p, dphi, rate_sigma, explore=k == 0) for k, (h, p) in enumerate(hypotheses)
     ]
-    losses = [_pair_loss(frames, f[0]) for f in fits] if len(fits) > 1 else [0.0]
-    fitted, chosen, margin = fits[int(np.argmin(losses))]
-    parent = hypotheses[int(np.argmin(losses))][1]
+    losses = [_pair_loss(frames, f[0]) for f in fits]
+    # near ties go to the caller's starts (the learned model's: on the procedural split the
+    # better of the two where the losses tie)
+    best = 1 if len(fits) > 1 and losses[1] < (1.0 - TIE_MARGIN) * losses[0] else 0
+    (fitted, chosen, margin), parent = fits[best], hypotheses[best][1]
     notes = []
     if time.monotonic() > deadline:
         notes.append(f"stopped at the time budget ({time_budget:g} s): the motion is the best found by then")
