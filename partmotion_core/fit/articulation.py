@@ -91,7 +91,7 @@ def fit_articulation(
     fits = [
         _fit_joints(frames, h, p, dphi, rate_sigma, explore=k == 0) for k, (h, p) in enumerate(hypotheses)
     ]
-    losses = [_pair_loss(frames, f[0]) for f in fits]
+    losses = [_pair_loss(frames, f[0]) for f in fits] if len(fits) > 1 else [0.0]
     # near ties go to the caller's starts (the learned model's: on the procedural split the
     # better of the two where the losses tie)
     best = 1 if len(fits) > 1 and losses[1] < (1.0 - TIE_MARGIN) * losses[0] else 0
