@@ -31,7 +31,6 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from partmotion_core.fit.association import associate
 from partmotion_core.fit.geometry import Cloud, Motion, axis_point, cauchy, compose, inverse, move
@@ -137,7 +136,9 @@ def _fit_joints(
     margin: dict[int, float] = {}
     active1, active2 = np.ones(len(frames.c1.points), bool), np.ones(len(frames.c2.points), bool)
     for n, j in enumerate(order):
-        later = [_other_at_start(frames, start_motion(k), starts[k][0].mask) for k in order[n + 1 :]]
+        # the joints still to fit explain points anywhere at their starts (their parts are not
+        # known yet); in the second pass each other joint explains its own fitted part only
+        later = [Other(start_motion(k)) for k in order[n + 1 :]]
         carrier = None if parent[j] < 0 else fitted[parent[j]].motion
         tries = [
             fit_joint(frames, active1, active2, g, dphi[j], later, rate_sigma[j], carrier, explore)
@@ -170,16 +171,6 @@ def _fit_joints(
                 explore=False,
             )
     return fitted, chosen, margin
-
-
-def _other_at_start(frames: Frames, motion: Motion, mask: np.ndarray | None) -> Other:
-    """A joint still to fit as the earlier ones see it: its start's motion, on its start's part
-    in I1 and, in I2, the points that part lands near (anywhere, where the start has no part)."""
-    if mask is None or not mask.any():
-        return Other(motion)
-    landed = frames.c1.points[mask] @ motion[0].T + motion[1]
-    near = cKDTree(landed).query(frames.c2.points)[0] <= 2 * frames.c2.gap
-    return Other(motion, mask, near)
 
 
 def _pair_loss(frames: Frames, fitted: dict[int, FittedJoint]) -> float:
