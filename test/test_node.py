@@ -258,13 +258,13 @@ def test_two_moving_joints_are_both_answered(ros, namespace, observed_pair):
     assert r.success and [j.name for j in r.joints] == fridge.names, r.message
     labels = read_field(r.segmentation, "label")
     assert {1, 2} <= set(np.unique(labels))
-    # two doors that open together are the fit's hard case (README, "Where it falls short"):
-    # measured 7.1° and 3.8° off, IoU 0.53 and 0.41
+    # two doors that open together (docs/several_joints.md): measured through the API 5.1° and
+    # 0.9° off, IoU 0.74 and 0.80
     for k, joint in enumerate(r.joints):
         axis = np.array([joint.axis.x, joint.axis.y, joint.axis.z])
         assert (
-            axis_error_deg(axis, fridge.axes[k]) <= 10.0
-            and part_iou(labels == k + 1, fridge.labels == k) >= 0.3
+            axis_error_deg(axis, fridge.axes[k]) <= 8.0
+            and part_iou(labels == k + 1, fridge.labels == k) >= 0.6
         )
     assert len([m for m in rig.markers[-1].markers[1:] if m.type == Marker.ARROW]) == 2
 
