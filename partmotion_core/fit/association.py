@@ -4,13 +4,14 @@ Every moving part leaves seeds: points of I1 that staying put cannot explain (fa
 points of I2 far from I1. A joint's motion is known up to its axis and pivot (units known: a hinge
 turns by exactly Δφ, a slide by exactly Δφ), so candidate motions for every joint are searched on
 small chunks of I1's seeds (axis directions on a sphere, the pivot placed so that the chunk lands
-where I2's seeds are), beside the starts the caller has (the learned model's). A candidate's
-support is the seeds it explains in both clouds (moved forwards from I1 or backwards from I2 they
-land on the other cloud), the fewer of the two. Joints then take candidates greedily, the best
-supported first, each taking its seeds from the rest: a joint's magnitude names its part, and two
-joints cannot explain the same points. A joint whose part rides on one already taken (a handle on
-a door) is searched again with that part's motion as a carrier. Each joint's chosen candidate is
-the start of its EM fit (fit/articulation.py).
+where I2's seeds are), beside the starts the caller has (the learned model's), and the best are
+refined by the fit's Gauss–Newton. A candidate explains a seed that it carries onto the other
+cloud's points off the first. A beam search over the joints then picks one candidate per joint
+(or none) that together leave the fewest seeds unexplained, with a cost for each boundary two
+picks draw through seeds they explain clearly (one rigid part is one motion): a joint's magnitude
+names its part, and two joints cannot explain the same points. A joint left without a part (a
+handle on a door) is searched again with each chosen part's motion as a carrier. Each joint's
+chosen candidate is the start of its EM fit (fit/articulation.py).
 """
 
 from __future__ import annotations
@@ -50,7 +51,6 @@ class Candidate:
     guess: InitialGuess
     motion: Motion
     parent: int = -1
-    carrier: Motion | None = None  # the parent's motion from I1 to I2
 
 
 def associate(
@@ -73,7 +73,7 @@ def associate(
     landing = [c2.points[k].mean(0) for k in _chunks(c2.points, seeds2, n_chunks)]
     options: dict[int, list[Candidate]] = {}
     for j, gs in starts.items():
-        found = [Candidate(g, _motion(g, dphi[j])) for g in gs]
+        found = [Candidate(g, Params.of(g).motion(dphi[j])) for g in gs]
         for g in gs:
             for chunk in chunks1:
                 found += _search(
@@ -135,13 +135,11 @@ class _Seeds:
         both = np.concatenate([pairs1, pairs2])
         self.pairs = (both[:, 0], both[:, 1])
         self._costs: dict[int, tuple[Candidate, np.ndarray]] = {}
-        self._dist: dict[int, np.ndarray] = {}
-        self._fits: dict[tuple, JointFit] = {}
+        self._fits: dict[tuple[str, float], JointFit] = {}
 
     def cost(self, c: Candidate) -> np.ndarray:
-        if (
-            id(c) not in self._costs
-        ):  # keyed by identity: the candidate is kept with its cost, so no id is reused
+        # keyed by identity: the candidate is kept beside its cost, so no id is reused
+        if id(c) not in self._costs:
             rot, _ = c.motion
             back = inverse(c.motion)
             d = np.concatenate(
@@ -150,10 +148,7 @@ class _Seeds:
                     self.lands[0].distance(move(self.p2, back), self.n2 @ back[0].T, self.f2),
                 ]
             )
-            self._dist[id(c)] = d
-            cost = np.minimum(
-                1.0, 0.5 * (d / (LAND_SPACINGS * self.gap)) ** 2
-            )  # 0.5: at the landing distance
+            cost = np.minimum(1.0, 0.5 * (d / (LAND_SPACINGS * self.gap)) ** 2)  # 0.5 at the landing distance
             other = self.claimed_by_others.get(c.guess.joint)
             if other is not None:
                 cost[: len(self.p1)] = np.where(
@@ -162,20 +157,12 @@ class _Seeds:
             self._costs[id(c)] = (c, cost)
         return self._costs[id(c)][1]
 
-    def distance(self, c: Candidate) -> np.ndarray:
-        """Per seed the distance the candidate's motion leaves it from the other cloud's landing
-        points (infinite where the normals disagree)."""
-        self.cost(c)
-        return self._dist[id(c)]
-
-    def fit(self, type: str, dphi: float, parent: int = -1, carrier: Motion | None = None) -> JointFit:
-        """One joint's fit machinery for a type, a motion and a carrier (its Gauss–Newton refines
-        candidates); one per carrier, the parent's candidate it was searched with."""
-        key = (type, dphi, parent, None if carrier is None else carrier[1].tobytes())
-        if key not in self._fits:
+    def fit(self, type: str, dphi: float) -> JointFit:
+        """One joint's fit machinery for a type and a motion (its Gauss–Newton refines candidates)."""
+        if (type, dphi) not in self._fits:
             ones1, ones2 = np.ones(len(self.c1.points), bool), np.ones(len(self.c2.points), bool)
-            self._fits[key] = JointFit(self.c1, self.c2, ones1, ones2, dphi, False, carrier=carrier)
-        return self._fits[key]
+            self._fits[type, dphi] = JointFit(self.c1, self.c2, ones1, ones2, dphi, False)
+        return self._fits[type, dphi]
 
     def in_cloud(self, per_seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A per-seed mask as masks over the whole of I1 and of I2."""
@@ -263,11 +250,11 @@ def _best(found: list[Candidate], seeds: _Seeds, dphi: float, n: int) -> list[Ca
 
 
 def _grow(c: Candidate, seeds: _Seeds, dphi: float, rounds: int = 4) -> Candidate:
-    """The candidate refined by the fit's Gauss–Newton (point-to-plane, the joint's own degrees of
-    freedom) on all the seeds it explains in both clouds, not only its chunk's, while that
-    explains more: a chunk's few points leave the axis some degrees off, which far from the
-    chunk is a spacing or more."""
-    fit = seeds.fit(c.guess.type, dphi, c.parent, c.carrier)
+    """A candidate on the static body refined by the fit's Gauss–Newton (point-to-plane, the
+    joint's own degrees of freedom) on all the seeds it explains in both clouds, not only its
+    chunk's, while that explains more: a chunk's few points leave the axis some degrees off,
+    which far from the chunk is a spacing or more."""
+    fit = seeds.fit(c.guess.type, dphi)
     for _ in range(rounds):
         cost = seeds.cost(c)
         steer1, steer2 = seeds.in_cloud(cost < 0.5)
@@ -281,9 +268,7 @@ def _grow(c: Candidate, seeds: _Seeds, dphi: float, rounds: int = 4) -> Candidat
         params = fit.gauss_newton(Params.of(c.guess), steer1, steer2, iters=4)
         if not finite(params):
             break
-        new = Candidate(
-            replace(c.guess, axis=params.axis, pivot=params.pivot), fit.forward(params), c.parent, c.carrier
-        )
+        new = Candidate(replace(c.guess, axis=params.axis, pivot=params.pivot), params.motion(dphi))
         if (1.0 - seeds.cost(new)).sum() <= (1.0 - cost).sum():
             break
         c = new
@@ -294,7 +279,7 @@ def _hinge_on_part(c: Candidate, seeds: _Seeds, dphi: float) -> bool:
     """A hinge's axis runs along its part's edge or through it (a door, a lid, a blade): the part's
     seeds nearest the axis lie about where a point starts to move a seed's distance, not farther.
     A candidate that carries one panel onto another's place about a far axis fails this."""
-    if c.guess.type == PRISMATIC or c.parent >= 0:
+    if c.guess.type == PRISMATIC:
         return True
     part = seeds.p1[seeds.cost(c)[: len(seeds.p1)] < 0.5]
     if not len(part):
@@ -324,14 +309,6 @@ def _select(
     return beam[0][1]
 
 
-def _motion(g: InitialGuess, dphi: float) -> Motion:
-    amount = g.scale * dphi
-    if g.type == PRISMATIC:
-        return np.eye(3), amount * g.axis
-    rot = rotation_about(g.axis, amount)
-    return rot, g.pivot - rot @ g.pivot
-
-
 def _chunks(points: np.ndarray, mask: np.ndarray, n: int) -> list[np.ndarray]:
     """The masked points cut into at most n compact chunks (farthest-point centres, each point to
     its nearest), as index arrays; chunks of fewer than CHUNK_POINTS / 2 points are dropped."""
@@ -341,7 +318,7 @@ def _chunks(points: np.ndarray, mask: np.ndarray, n: int) -> list[np.ndarray]:
     n = max(1, min(n, len(idx) // CHUNK_POINTS))  # chunks of CHUNK_POINTS seeds or more
     centres = [idx[0]]
     d = np.linalg.norm(points[idx] - points[idx[0]], axis=1)
-    for _ in range(min(n, len(idx)) - 1):
+    for _ in range(n - 1):
         centres.append(idx[int(np.argmax(d))])
         d = np.minimum(d, np.linalg.norm(points[idx] - points[centres[-1]], axis=1))
     owner = cKDTree(points[centres]).query(points[idx])[1]
@@ -440,28 +417,11 @@ class _Land:
         return np.where(agree | ~(flat & self.flat[j]), d, np.inf)
 
 
-def _support(c: Candidate, c1: Cloud, c2: Cloud, lands, free1, free2, gap: float):
-    """(seeds of I1, seeds of I2) among the free ones that the candidate's motion carries onto
-    the other cloud's landing points (lands: I1's and I2's)."""
-    ex1, ex2 = np.zeros(len(free1), bool), np.zeros(len(free2), bool)
-    rot, t = c.motion
-    if free1.any():
-        moved = move(c1.points[free1], c.motion)
-        ex1[free1] = lands[1].distance(moved, c1.normals[free1] @ rot.T) < LAND_SPACINGS * gap
-    if free2.any():
-        back = inverse(c.motion)
-        moved = move(c2.points[free2], back)
-        ex2[free2] = lands[0].distance(moved, c2.normals[free2] @ back[0].T) < LAND_SPACINGS * gap
-    return ex1, ex2
-
-
 def _carried(pick: Candidate, seeds: _Seeds, unexplained, gs, dphi: float, off2) -> list[Candidate]:
     """Candidates for a joint (its starts gs) as a child of the part `pick`: its own motion searched
     against I2's landing points taken back by the part's motion, on the seeds still unexplained."""
     c1, c2 = seeds.c1, seeds.c2
-    n1 = len(seeds.p1)
-    free1 = np.zeros(len(c1.points), bool)
-    free1[np.flatnonzero(c2.tree.query(c1.points)[0] > SEED_SPACINGS * seeds.gap)[unexplained[:n1]]] = True
+    free1 = seeds.in_cloud(unexplained)[0]
     if free1.sum() < MIN_SUPPORT:
         return []
     land = _Land(c2, off2, inverse(pick.motion))
