@@ -386,12 +386,17 @@ class _FitPredictor:
         joint whose type is not given gets a start of each type from its rigid motion."""
         held = np.where(np.isin(np.arange(len(p1)), joints), p2, p1)
         fit = fit_screws(c1, p1, c2, held, prism & typed, self.units_known)
-        out = []
-        for k, (j, rot, t) in enumerate(fit.motions):
-            for prismatic in (bool(prism[j]),) if typed[j] else (False, True):
-                out.append(guess_from_rigid(j, prismatic, rot, t, float(p2[j] - p1[j]), fit.part == k))
+
+        def kinds(j) -> tuple[bool, ...]:  # prismatic or not, each a start
+            return (bool(prism[j]),) if typed[j] else (False, True)
+
+        out = [
+            guess_from_rigid(j, prismatic, rot, t, float(p2[j] - p1[j]), fit.part == k)
+            for k, (j, rot, t) in enumerate(fit.motions)
+            for prismatic in kinds(j)
+        ]
         for j in np.setdiff1d(joints, [j for j, _, _ in fit.motions]):  # the search found nothing:
-            for prismatic in (bool(prism[j]),) if typed[j] else (False, True):  # a neutral start
+            for prismatic in kinds(j):  # a neutral start
                 kind = PRISMATIC if prismatic else REVOLUTE
                 out.append(InitialGuess(int(j), kind, np.array([0.0, 0.0, 1.0]), c1.mean(0)))
         return out
@@ -457,10 +462,10 @@ class HybridPredictor(_FitPredictor):
         learned, rest = np.intersect1d(moved, told), np.setdiff1d(moved, told)
 
         def guesses_of(i1, i2):
-            out = []
-            for types in {tuple(prism | ~typed), tuple(prism & typed)}:  # both types where not given
-                out += [g for g in guesses_from_decoded_screws(c1[i1], y[i1], learned, np.array(types))]
-            out = list({(g.joint, g.type): g for g in out}.values())
+            # a joint whose type is not given gets a revolute start, then a prismatic one
+            out = guesses_from_decoded_screws(c1[i1], y[i1], learned, prism & typed)
+            untyped = learned[~typed[learned]]
+            out += guesses_from_decoded_screws(c1[i1], y[i1], untyped, np.ones(len(p1), bool))
             if rest.size:
                 out += self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, rest)
             return out
