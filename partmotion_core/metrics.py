@@ -188,15 +188,19 @@ def joint_metrics(
     return out
 
 
-def articulation_metrics(*args, **kwargs) -> dict[str, float]:
-    """joint_metrics (same arguments), each metric the mean over the sample's scored joints, NaN
-    where none applies."""
-    per_joint = joint_metrics(*args, **kwargs).values()
+def mean_over_joints(per_joint: dict[int, dict[str, float]]) -> dict[str, float]:
+    """Each of ARTICULATION_METRICS averaged over the joints that have it (joint_metrics' output),
+    NaN where none has it."""
     out = {}
     for m in ARTICULATION_METRICS:
-        v = [j[m] for j in per_joint if m in j]
+        v = [j[m] for j in per_joint.values() if m in j]
         out[m] = float(np.mean(v)) if v else float("nan")
     return out
+
+
+def articulation_metrics(*args, **kwargs) -> dict[str, float]:
+    """joint_metrics (same arguments), each metric the mean over the sample's scored joints."""
+    return mean_over_joints(joint_metrics(*args, **kwargs))
 
 
 # ---------------------------------------------------------------------------------------------

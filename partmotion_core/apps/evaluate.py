@@ -38,6 +38,7 @@ from partmotion_core.metrics import (
     POINT_METRICS,
     emd,
     joint_metrics,
+    mean_over_joints,
     sample_metrics,
 )
 from partmotion_core.predictor import load_predictor
@@ -166,10 +167,7 @@ def evaluate(
                     args["joint_mask"],
                     MIN_PART_POINTS,
                 )
-                row |= {
-                    m: float(np.mean([j[m] for j in found.values() if m in j] or [np.nan]))
-                    for m in ARTICULATION_METRICS
-                }
+                row |= mean_over_joints(found)
                 for k, m in found.items():
                     per_joint[name].setdefault(k, []).append(m)
             rows[name].append(row)
@@ -213,6 +211,11 @@ def evaluate(
     return report
 
 
+def _cells(m: dict, keys) -> str:
+    """A table row's cells: each metric to two decimals, '-' where a method has none."""
+    return " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in keys)
+
+
 def format_report(report: dict) -> str:
     lines = []
     for group, r in list(report["per_category"].items()) + [("overall", report["overall"])]:
@@ -225,24 +228,16 @@ def format_report(report: dict) -> str:
         lines.append("| --- " * (len(COLUMNS) + 2) + "|")
         for name, m in r.items():
             if isinstance(m, dict):
-                lines.append(
-                    f"| {name} | "
-                    + " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in COLUMNS)
-                    + f" | {m.get('refused', 0)} |"
-                )
+                lines.append(f"| {name} | {_cells(m, COLUMNS)} | {m.get('refused', 0)} |")
     if any(len(joints) > 1 for joints in report.get("per_joint", {}).values()):
         lines += [
             "\n### per joint (every sample that moves it)",
-            "| method | joint | samples | axis ° | pivot | slide ° | IoU | type |",
+            "| method | joint | samples | " + " | ".join(HEADERS[k] for k in ARTICULATION_METRICS) + " |",
+            "| --- " * (len(ARTICULATION_METRICS) + 3) + "|",
         ]
-        lines.append("| --- " * 8 + "|")
         for name, joints in report["per_joint"].items():
             for k, m in joints.items():
-                lines.append(
-                    f"| {name} | {k} | {m['samples']} | "
-                    + " | ".join("-" if m.get(x) is None else f"{m[x]:.2f}" for x in ARTICULATION_METRICS)
-                    + " |"
-                )
+                lines.append(f"| {name} | {k} | {m['samples']} | {_cells(m, ARTICULATION_METRICS)} |")
     return "\n".join(lines)
 
 
