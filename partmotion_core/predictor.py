@@ -125,7 +125,7 @@ def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int, taker: 
         raise ValueError(f"{taker} takes at most {max_joints} joints, got {p1.size}")
     if np.allclose(p1, p2, rtol=0, atol=1e-9):
         raise ValueError("pose1 equals pose2: the two frames must be taken at different part poses")
-    given = [None] * p1.size if prismatic is None else list(np.asarray(prismatic, object).reshape(-1))
+    given = [False] * p1.size if prismatic is None else list(np.asarray(prismatic, object).reshape(-1))
     if len(given) != p1.size:
         raise ValueError(f"prismatic has {len(given)} entries for {p1.size} joints")
     if any(
@@ -133,9 +133,7 @@ def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int, taker: 
         for t in given
     ):
         raise ValueError("prismatic entries must be True (metres), False (radians) or None (not given)")
-    typed = (
-        np.array([t is not None for t in given], bool) if prismatic is not None else np.ones(p1.size, bool)
-    )
+    typed = np.array([t is not None for t in given], bool)
     prism = np.array([bool(t) for t in given], bool)
     (lo1, hi1), (lo2, hi2) = (c1.min(0), c1.max(0)), (c2.min(0), c2.max(0))
     e1, e2 = float((hi1 - lo1).max()), float((hi2 - lo2).max())

@@ -16,7 +16,6 @@ from partmotion_core.data.articulated import rotation_about
 from partmotion_core.fit.geometry import Motion, compose
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
-TYPES = (REVOLUTE, PRISMATIC)
 MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
 
 
