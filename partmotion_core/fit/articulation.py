@@ -126,9 +126,12 @@ def _fit_joints(
     def depth(j: int) -> int:
         return 0 if parent[j] < 0 else 1 + depth(parent[j])
 
-    def start_motion(j: int) -> Motion:  # a joint's part motion at its start, its parents' included
-        own = Params.of(starts[j][0]).motion(dphi[j])
-        return own if parent[j] < 0 else compose(start_motion(parent[j]), own)
+    def start_motions(j: int) -> list[Motion]:  # a joint's part motion at each of its starts
+        own = [Params.of(g).motion(dphi[j]) for g in starts[j]]
+        if parent[j] < 0:
+            return own
+        carried = start_motions(parent[j])[0]  # its parent's, at the parent's first start
+        return [compose(carried, m) for m in own]
 
     order = sorted(starts, key=lambda j: (depth(j), -abs(dphi[j])))
     fitted: dict[int, FittedJoint] = {}
@@ -137,8 +140,9 @@ def _fit_joints(
     active1, active2 = np.ones(len(frames.c1.points), bool), np.ones(len(frames.c2.points), bool)
     for n, j in enumerate(order):
         # the joints still to fit explain points anywhere at their starts (their parts are not
-        # known yet); in the second pass each other joint explains its own fitted part only
-        later = [Other(start_motion(k)) for k in order[n + 1 :]]
+        # known yet; a joint of a type not given at both); in the second pass each other joint
+        # explains its own fitted part only
+        later = [Other(m) for k in order[n + 1 :] for m in start_motions(k)]
         carrier = None if parent[j] < 0 else fitted[parent[j]].motion
         tries = [
             fit_joint(frames, active1, active2, g, dphi[j], later, rate_sigma[j], carrier, explore)
