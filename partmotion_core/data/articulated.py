@@ -79,8 +79,16 @@ class SurfaceDraw:
 class ArticulatedObject:
     """A kinematic tree of links and joints; q is a vector over `movable_joints`."""
 
-    def __init__(self, name: str, links: list[Link], joints: list[Joint], category: str = ""):
-        self.name, self.category = name, category
+    def __init__(
+        self,
+        name: str,
+        links: list[Link],
+        joints: list[Joint],
+        category: str = "",
+        front: tuple[int, float] = (1, -1.0),
+    ):
+        # front: the horizontal side (axis, sign) a robot looks at, object frame; -y for ours
+        self.name, self.category, self.front = name, category, front
         self.links = {link.name: link for link in links}
         if len(self.links) != len(links):
             raise ValueError(f"object '{name}' has duplicate link names")
@@ -169,7 +177,7 @@ class ArticulatedObject:
 
     # -- geometry ---------------------------------------------------------------------------
     def _prepare_meshes(self):
-        """Per-link triangle arrays and cumulative areas for fast area-weighted sampling."""
+        """Per-link triangle arrays and face areas for fast area-weighted sampling."""
         tris, areas, normals, owner = [], [], [], []
         for i, name in enumerate(self.link_names):
             mesh = self.links[name].mesh
@@ -183,17 +191,20 @@ class ArticulatedObject:
         if not tris:
             raise ValueError(f"object '{self.name}' has no geometry")
         area = np.concatenate(areas)
-        return (
-            np.concatenate(tris),
-            np.cumsum(area) / area.sum(),
-            np.concatenate(normals),
-            np.concatenate(owner),
-        )
+        return np.concatenate(tris), area, np.concatenate(normals), np.concatenate(owner)
 
-    def sample_surface(self, n: int, rng: np.random.Generator) -> SurfaceDraw:
-        """n points uniformly over the whole surface (area-weighted), each in its link's frame."""
-        tris, cdf, normals, owner = self._mesh_arrays
-        face = np.minimum(np.searchsorted(cdf, rng.random(n)), len(cdf) - 1)
+    def sample_surface(
+        self, n: int, rng: np.random.Generator, links: np.ndarray | None = None
+    ) -> SurfaceDraw:
+        """n points uniformly over the surface (area-weighted) of every link, or of those marked in
+        `links` (a mask over link_names), each point in its link's frame."""
+        tris, area, normals, owner = self._mesh_arrays
+        if links is not None:
+            area = np.where(links[owner], area, 0.0)
+            if area.sum() <= 0:
+                raise ValueError(f"object '{self.name}': the links asked for have no surface")
+        cdf = np.cumsum(area) / area.sum()
+        face = np.minimum(np.searchsorted(cdf, rng.random(n), side="right"), len(cdf) - 1)
         u, v = rng.random(n), rng.random(n)
         flip = u + v > 1
         u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
@@ -221,3 +232,22 @@ class ArticulatedObject:
 
     def bounds(self, q) -> np.ndarray:
         return self.mesh_at(q).bounds
+
+
+def swept_bounds(obj: ArticulatedObject, samples: int = 6, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(bounds with every joint at its lower limit, bounds over the joints' whole ranges)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = obj.limits[:, 0], obj.limits[:, 1]
+    rest = obj.bounds(lo)
+    qs = [hi] + [lo + rng.random(len(lo)) * (hi - lo) for _ in range(samples)]
+    swept = np.stack([rest] + [obj.bounds(q) for q in qs])
+    return rest, np.stack([swept[:, 0].min(axis=0), swept[:, 1].max(axis=0)])
+
+
+def front_side(obj: ArticulatedObject) -> tuple[int, float]:
+    """The horizontal side (axis, sign) the moving parts sweep out of the closed bounds most: where
+    a door or drawer opens, so where a robot stands (a URDF's own frame says nothing of it)."""
+    rest, swept = swept_bounds(obj)
+    sides = ((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0))
+    out = [swept[1, a] - rest[1, a] if s > 0 else rest[0, a] - swept[0, a] for a, s in sides]
+    return sides[int(np.argmax(out))]

@@ -2,7 +2,8 @@
 
   partmotion-data generate --out DIR --categories door oven --objects-per-category 20 \\
       --samples-per-object 10 --points 2048 --seed 0 \
-      [--partial | --fixed-camera [--depth-noise M]] [--urdf PATH ...]
+      [--partial | --fixed-camera [--depth-noise M] [--depth-noise-model range]
+      [--flying-pixels F]] [--clutter floor wall box gripper] [--urdf PATH ...]
   partmotion-data render DIR --out sheet.png
 """
 
@@ -13,8 +14,9 @@ import logging
 import sys
 from pathlib import Path
 
+from partmotion_core.data.clutter import CLUTTER_KINDS, CLUTTER_SHARE
 from partmotion_core.data.dataset import SPLITS, DatasetSpec, generate, load_split, read_manifest
-from partmotion_core.data.observe import ObservationConfig
+from partmotion_core.data.observe import RANGE_NOISE, ObservationConfig
 from partmotion_core.data.procedural import ALL_CATEGORIES, CATEGORIES
 from partmotion_core.data.render import contact_sheet
 from partmotion_core.data.samples import POSE_MODES, POSE_UNITS, SampleConfig
@@ -49,6 +51,28 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         default=0.0,
         help="single views: Gaussian sigma (m) along the camera rays",
+    )
+    g.add_argument(
+        "--depth-noise-model",
+        choices=["fixed", "range"],
+        default="fixed",
+        help="single views: 'range' makes sigma grow with the square of the range, "
+        f"sigma = a + {RANGE_NOISE[1]} * range^2 (a: --depth-noise, by default {RANGE_NOISE[0]} m)",
+    )
+    g.add_argument(
+        "--flying-pixels",
+        type=float,
+        default=0.0,
+        help="single views: fraction of points thrown between the two surfaces at depth edges",
+    )
+    g.add_argument(
+        "--clutter",
+        nargs="*",
+        default=[],
+        choices=CLUTTER_KINDS,
+        metavar="KIND",
+        help=f"static {', '.join(CLUTTER_KINDS[:3])} around the object and a gripper on the moving part "
+        f"({round(100 * CLUTTER_SHARE)} %% of each cloud's points)",
     )
     g.add_argument(
         "--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent"
@@ -102,8 +126,14 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError("object, sample and point counts must be positive")
             if args.depth_noise < 0 or args.noise < 0:
                 raise ValueError("noise must not be negative")
-            if args.depth_noise and not (args.partial or args.fixed_camera):
-                raise ValueError("--depth-noise is for single views: add --partial or --fixed-camera")
+            single = args.partial or args.fixed_camera
+            if (args.depth_noise or args.depth_noise_model == "range" or args.flying_pixels) and not single:
+                raise ValueError(
+                    "depth noise and flying pixels are for single views: add --partial or --fixed-camera"
+                )
+            if not 0 <= args.flying_pixels < 0.5:
+                raise ValueError("--flying-pixels is a fraction of the points, from 0 to 0.5")
+            ranged = args.depth_noise_model == "range"
             if not args.categories and not args.urdf:
                 raise ValueError("give procedural --categories or --urdf objects")
             spec = DatasetSpec(
@@ -116,7 +146,10 @@ def main(argv: list[str] | None = None) -> int:
                         points=args.points,
                         partial=args.partial or args.fixed_camera,
                         fixed_camera=args.fixed_camera,
-                        depth_noise=args.depth_noise,
+                        depth_noise=args.depth_noise or (RANGE_NOISE[0] if ranged else 0.0),
+                        depth_noise_quadratic=RANGE_NOISE[1] if ranged else 0.0,
+                        flying_pixels=args.flying_pixels,
+                        clutter=tuple(dict.fromkeys(args.clutter)),
                         noise=args.noise,
                         outliers=args.outliers,
                     ),

@@ -10,10 +10,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from partmotion_core.data.articulated import ArticulatedObject, SurfaceDraw, rotation_about
+from partmotion_core.data.clutter import CLUTTER_SHARE
 
-OUTLIER = -2  # label of points that belong to no link
+OUTLIER = -2  # label of points that belong to no link (outliers, flying pixels)
+# Nguyen, Izadi, Lovell 2012 (Kinect): axial sigma about 1.2 mm + 1.9 mm per m² of range
+RANGE_NOISE = (0.0012, 0.0019)
+EDGE_NEIGHBOURS = 8
+EDGE_JUMP = 0.05  # a depth jump of this fraction of the extent between neighbouring rays is an edge
 
 
 @dataclass(frozen=True)
@@ -24,6 +30,10 @@ class ObservationConfig:
         False  # with partial: one camera for every frame of a sample (a robot standing still)
     )
     depth_noise: float = 0.0  # Gaussian sigma (metres) along each single-view point's camera ray
+    # sigma grows by this times the range squared (1/m): structured-light and ToF cameras
+    depth_noise_quadratic: float = 0.0
+    flying_pixels: float = 0.0  # fraction of points thrown between the surfaces at depth edges
+    clutter: tuple[str, ...] = ()  # of data.clutter.CLUTTER_KINDS
     noise: float = 0.0  # Gaussian sigma as a fraction of the object's largest extent
     outliers: float = 0.0  # fraction of points replaced by uniform outliers around the object
     max_tilt_deg: float = 5.0
@@ -42,10 +52,16 @@ def random_placement(rng: np.random.Generator, max_tilt_deg: float = 5.0) -> np.
 
 
 def random_camera(
-    rng: np.random.Generator, placement: np.ndarray, center: np.ndarray, extent: float
+    rng: np.random.Generator,
+    placement: np.ndarray,
+    center: np.ndarray,
+    extent: float,
+    front: tuple[int, float] = (1, -1.0),
 ) -> np.ndarray:
-    """A camera position looking at the object's front hemisphere (object front is -y)."""
-    azimuth = -np.pi / 2 + rng.uniform(-1.2, 1.2)
+    """A camera position looking at the object's front hemisphere (front: axis and sign, object
+    frame)."""
+    axis, sign = front
+    azimuth = np.arctan2(sign if axis == 1 else 0.0, sign if axis == 0 else 0.0) + rng.uniform(-1.2, 1.2)
     elevation = rng.uniform(0.15, 0.8)
     r = extent * rng.uniform(1.5, 3.0)
     local = r * np.array(
@@ -60,6 +76,7 @@ class Observation:
     draw: SurfaceDraw  # where each point came from (outliers: link of the root, flagged below)
     outlier: np.ndarray  # (N,) bool
     camera: np.ndarray | None  # (3,) for single views
+    clutter: np.ndarray  # (N,) bool: the point lies on clutter, not on the object
 
 
 def _visible(
@@ -87,6 +104,54 @@ def _visible(
     return visible
 
 
+def _draw(
+    obj: ArticulatedObject,
+    q,
+    placement: np.ndarray,
+    n: int,
+    rng: np.random.Generator,
+    camera: np.ndarray | None,
+    links: np.ndarray | None,
+    at_least: int,
+) -> SurfaceDraw:
+    """n surface points of the links marked in `links` (all: None), those seen from the camera
+    for single views; fewer, down to at_least, when the camera sees too little of them."""
+    if camera is None:
+        return obj.sample_surface(n, rng, links)
+    kept_local, kept_link, kept_normal = [], [], []
+    for _ in range(8):
+        draw = obj.sample_surface(4 * n, rng, links)
+        vis = _visible(obj, q, placement, draw, camera)
+        kept_local.append(draw.local[vis])
+        kept_link.append(draw.link[vis])
+        kept_normal.append(draw.normal[vis])
+        if sum(len(k) for k in kept_link) >= n:
+            break
+    found = sum(len(k) for k in kept_link)
+    if found < at_least:
+        raise RuntimeError(f"{obj.name}: too few surface points visible from camera {camera}")
+    return SurfaceDraw(
+        np.concatenate(kept_local)[:n], np.concatenate(kept_link)[:n], np.concatenate(kept_normal)[:n]
+    )
+
+
+def _flying_pixels(points: np.ndarray, camera: np.ndarray, fraction: float, extent: float, rng) -> np.ndarray:
+    """Indices of points at depth edges thrown to a range between their own and a neighbouring
+    ray's (in place), as a depth camera's mixed pixels are; at most fraction of all points."""
+    ray = points - camera
+    reach = np.linalg.norm(ray, axis=1)
+    direction = ray / reach[:, None]
+    _, nb = cKDTree(direction).query(direction, k=EDGE_NEIGHBOURS + 1)
+    jump = reach[nb[:, 1:]] - reach[:, None]
+    far = np.argmax(np.abs(jump), axis=1)
+    edge = np.flatnonzero(np.abs(jump[np.arange(len(points)), far]) > EDGE_JUMP * extent)
+    chosen = rng.permutation(edge)[: int(round(fraction * len(points)))]
+    mix = rng.uniform(0.1, 0.9, size=len(chosen))
+    new_reach = reach[chosen] + mix * jump[chosen, far[chosen]]
+    points[chosen] = camera + direction[chosen] * new_reach[:, None]
+    return chosen
+
+
 def observe(
     obj: ArticulatedObject,
     q,
@@ -94,27 +159,27 @@ def observe(
     cfg: ObservationConfig,
     rng: np.random.Generator,
     camera: np.ndarray | None = None,
+    clutter: np.ndarray | None = None,
 ) -> Observation:
-    """One cloud of cfg.points points of the object at q, in the sensor frame."""
+    """One cloud of cfg.points points of the object at q, in the sensor frame. With `clutter` (a
+    mask over obj's links, see data.clutter), CLUTTER_SHARE of them lie on the static clutter, as
+    many as the camera sees; a gripper is drawn with the object."""
     n = cfg.points
-    if cfg.partial:
-        if camera is None:
-            raise ValueError("a single-view observation needs a camera position")
-        kept_local, kept_link, kept_normal, tries = [], [], [], 0
-        while sum(len(k) for k in kept_link) < n:
-            tries += 1
-            if tries > 8:
-                raise RuntimeError(f"{obj.name}: too few surface points visible from camera {camera}")
-            draw = obj.sample_surface(4 * n, rng)
-            vis = _visible(obj, q, placement, draw, camera)
-            kept_local.append(draw.local[vis])
-            kept_link.append(draw.link[vis])
-            kept_normal.append(draw.normal[vis])
+    if cfg.partial and camera is None:
+        raise ValueError("a single-view observation needs a camera position")
+    cam = camera if cfg.partial else None
+    around = None if clutter is None else clutter & (obj.link_mover < 0)  # a gripper is drawn as its part
+    if around is not None and around.any():
+        extra = _draw(obj, q, placement, int(round(CLUTTER_SHARE * n)), rng, cam, around, 0)
+        body = _draw(obj, q, placement, n - len(extra.link), rng, cam, ~around, n - len(extra.link))
         draw = SurfaceDraw(
-            np.concatenate(kept_local)[:n], np.concatenate(kept_link)[:n], np.concatenate(kept_normal)[:n]
+            *(
+                np.concatenate([a, b])
+                for a, b in zip((body.local, body.link, body.normal), (extra.local, extra.link, extra.normal))
+            )
         )
     else:
-        draw = obj.sample_surface(n, rng)
+        draw = _draw(obj, q, placement, n, rng, cam, None, n)
     points, _ = obj.pose_points(draw, q)
     points = points @ placement[:3, :3].T + placement[:3, 3]
     outlier = np.zeros(n, dtype=bool)
@@ -122,16 +187,20 @@ def observe(
     extent = float((hi - lo).max())
     if cfg.noise > 0:
         points = points + rng.normal(scale=cfg.noise * extent, size=points.shape)
-    if cfg.depth_noise > 0 and camera is not None:  # a depth camera errs along its rays
-        ray = points - camera
-        points = points + ray / np.linalg.norm(ray, axis=1, keepdims=True) * rng.normal(
-            scale=cfg.depth_noise, size=(n, 1)
-        )
+    if camera is not None and (cfg.depth_noise > 0 or cfg.depth_noise_quadratic > 0):
+        ray = points - camera  # a depth camera errs along its rays, more the farther it looks
+        reach = np.linalg.norm(ray, axis=1, keepdims=True)
+        sigma = cfg.depth_noise + cfg.depth_noise_quadratic * reach**2
+        points = points + ray / reach * rng.normal(size=(n, 1)) * sigma
+    if camera is not None and cfg.flying_pixels > 0:
+        outlier[_flying_pixels(points, camera, cfg.flying_pixels, extent, rng)] = True
     if cfg.outliers > 0:
-        outlier = rng.random(n) < cfg.outliers
+        thrown = rng.random(n) < cfg.outliers
         margin = 0.1 * extent
-        points[outlier] = rng.uniform(lo - margin, hi + margin, size=(int(outlier.sum()), 3))
-    return Observation(points, draw, outlier, camera)
+        points[thrown] = rng.uniform(lo - margin, hi + margin, size=(int(thrown.sum()), 3))
+        outlier |= thrown
+    on_clutter = np.zeros(n, dtype=bool) if clutter is None else clutter[draw.link]
+    return Observation(points, draw, outlier, camera, on_clutter)
 
 
 def moved_positions(

@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
+from partmotion_core.data.clutter import with_clutter
 from partmotion_core.data.observe import (
     OUTLIER,
     ObservationConfig,
@@ -40,6 +41,7 @@ class Sample:
     labels1: np.ndarray  # (N,) movable joint moving the point, -1 static, -2 outlier (evaluation only)
     labels2: np.ndarray
     labels3: np.ndarray
+    clutter1: np.ndarray  # (N,) bool: the point of I1 lies on clutter (floor, wall, box, gripper)
     joint_type: np.ndarray  # (J,) 0 revolute/continuous, 1 prismatic
     joint_axis: np.ndarray  # (J, 3) unit axis, canonical frame, at φ1
     joint_point: np.ndarray  # (J, 3) a point on the axis at φ1 (prismatic: the joint origin)
@@ -72,8 +74,10 @@ class SampleConfig:
 
     @staticmethod
     def from_dict(d: dict) -> SampleConfig:
+        observation = dict(d["observation"])
+        observation["clutter"] = tuple(observation.get("clutter", ()))
         return SampleConfig(
-            ObservationConfig(**d["observation"]),
+            ObservationConfig(**observation),
             d["pose_mode"],
             d["min_delta"],
             d.get("move", "all"),
@@ -143,7 +147,7 @@ def _cameras(obj, ocfg: ObservationConfig, placement, q1, rng) -> list:
     b = obj.bounds(q1)
     center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
     cams = [
-        random_camera(rng, placement, center, float((b[1] - b[0]).max()))
+        random_camera(rng, placement, center, float((b[1] - b[0]).max()), obj.front)
         for _ in range(1 if ocfg.fixed_camera else 3)
     ]
     return cams * 3 if ocfg.fixed_camera else cams
@@ -177,8 +181,13 @@ def make_sample(
     active, (p1, p2, p3), (q1, q2, q3) = _joint_poses(obj, cfg, rng, poses)
     placement = random_placement(rng, cfg.observation.max_tilt_deg)
     cams = _cameras(obj, cfg.observation, placement, q1, rng)
-    obs = [observe(obj, q, placement, cfg.observation, rng, cam) for q, cam in zip((q1, q2, q3), cams)]
-    target = moved_positions(obj, obs[0], q1, q3, placement)
+    scene, clutter = obj, None
+    if cfg.observation.clutter:  # one scene for the three frames: the clutter stays put
+        scene, clutter = with_clutter(obj, cfg.observation.clutter, active, rng)
+    obs = [
+        observe(scene, q, placement, cfg.observation, rng, cam, clutter) for q, cam in zip((q1, q2, q3), cams)
+    ]
+    target = moved_positions(scene, obs[0], q1, q3, placement)
 
     center, scale = canonical_frame(obs[0].points, obs[1].points)
     prismatic = np.array([obj.movable_joints[k].type == PRISMATIC for k in active])
@@ -204,9 +213,10 @@ def make_sample(
         pose2=((p2 - offset) / per_phi).astype(np.float32),
         pose3=((p3 - offset) / per_phi).astype(np.float32),
         target1=canon(target),
-        labels1=_labels(obj, active, obs[0]),
-        labels2=_labels(obj, active, obs[1]),
-        labels3=_labels(obj, active, obs[2]),
+        labels1=_labels(scene, active, obs[0]),
+        labels2=_labels(scene, active, obs[1]),
+        labels3=_labels(scene, active, obs[2]),
+        clutter1=obs[0].clutter,
         joint_type=prismatic.astype(np.int8),
         joint_axis=axis.astype(np.float32),
         joint_point=canon(point),

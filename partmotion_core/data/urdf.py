@@ -14,7 +14,15 @@ import numpy as np
 import trimesh
 import yourdfpy
 
-from partmotion_core.data.articulated import CONTINUOUS, FIXED, MOVABLE, ArticulatedObject, Joint, Link
+from partmotion_core.data.articulated import (
+    CONTINUOUS,
+    FIXED,
+    MOVABLE,
+    ArticulatedObject,
+    Joint,
+    Link,
+    front_side,
+)
 
 log = logging.getLogger(__name__)
 
@@ -153,4 +161,6 @@ def load_urdf(
     obj = ArticulatedObject(path.parent.name, links, joints, category_of(path))
     if not obj.movable_joints:
         log.warning("URDF %s has no movable joint", path)
+        return obj
+    obj.front = front_side(obj)  # a URDF's frame does not say where its front is
     return obj

@@ -205,7 +205,7 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
     if rec.partial:
         b = obj.bounds(opening.pose_at(OPEN_FROM))
         center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
-        camera = random_camera(rng, placement, center, float((b[1] - b[0]).max()))
+        camera = random_camera(rng, placement, center, float((b[1] - b[0]).max()), obj.front)
     frame_t = np.arange(rec.frames) * period
     frames = [observe(obj, opening.pose_at_time(t), placement, ocfg, rng, camera) for t in frame_t]
 
