@@ -98,9 +98,11 @@ def sample_metrics(
     joint_mask,
     with_emd: bool = True,
     joint_rate=None,
+    clutter1=None,
 ) -> dict[str, float]:
     """All metrics of one prediction (canonical units, not yet ×100); joint_rate: joint motion per
-    unit of φ (default 1: φ in radians and canonical lengths)."""
+    unit of φ (default 1: φ in radians and canonical lengths); clutter1: the points of I1 on clutter
+    around the object (their static ones must not move)."""
     rate = np.ones(len(pose1)) if joint_rate is None else np.asarray(joint_rate)
     moving = labels1 >= 0
     out = {
@@ -110,6 +112,8 @@ def sample_metrics(
         "epe_static": epe(pred, target1, labels1 == -1),
         "cd": chamfer(pred, points3),
     }
+    if clutter1 is not None and np.any(clutter1 & (labels1 == -1)):
+        out["epe_clutter"] = epe(pred, target1, clutter1 & (labels1 == -1))
     if with_emd:
         out["emd"] = emd(pred, points3)
     rot, trans = [], []
@@ -147,7 +151,16 @@ def part_iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.count_nonzero(a & b) / union) if union else 1.0
 
 
-POINT_METRICS = ("emd", "cd", "epe", "epe_moving", "epe_static", "pae", "pte")  # (sample_metrics)
+POINT_METRICS = (
+    "emd",
+    "cd",
+    "epe",
+    "epe_moving",
+    "epe_static",
+    "epe_clutter",
+    "pae",
+    "pte",
+)  # (sample_metrics)
 ARTICULATION_METRICS = ("axis", "pivot", "slide", "iou", "type")  # of the joints found (articulation_metrics)
 
 

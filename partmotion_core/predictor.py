@@ -25,7 +25,12 @@ from scipy.spatial import cKDTree
 
 from partmotion_core.checkpoint import load_checkpoint
 from partmotion_core.data.samples import canonical_frame
-from partmotion_core.fit.articulation import fallback_articulation, fit_articulation
+from partmotion_core.fit.articulation import (
+    TIE_MARGIN,
+    fallback_articulation,
+    fit_articulation,
+    staying_explains_better,
+)
 from partmotion_core.fit.guesses import guess_from_rigid, guesses_from_decoded_screws, with_known_units
 from partmotion_core.fit.joints import (
     PRISMATIC,
@@ -468,7 +473,30 @@ class HybridPredictor(_FitPredictor):
                 out += self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, rest)
             return out
 
-        return self._fit(c1, p1, c2, p2, guesses_of, seed)
+        def searched(i1, i2):
+            return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
+
+        fit = self._fit(c1, p1, c2, p2, guesses_of, seed)
+        # the start judged: where the decoded motion explains the pair no better than staying put,
+        # or a joint's fit failed, the classical search's start is fitted too and the better wins
+        if not any(jm.fallback for jm in fit.articulation.joints) and self._learned_holds(state, c1, c2):
+            return fit
+        other = self._fit(c1, p1, c2, p2, searched, seed)
+        own, rival = fit.articulation.loss, other.articulation.loss
+        if np.isfinite(rival) and not rival >= (1.0 - TIE_MARGIN) * own:  # a NaN own loss: a fallback
+            other.articulation.notes.append(
+                "the learned start explained the pair worse than the classical search's: the search's won"
+            )
+            return other
+        return fit
+
+    def _learned_holds(self, state: PairState, c1: np.ndarray, c2: np.ndarray) -> bool:
+        """The decoded motion carries I1 onto I2 better than staying put does."""
+        try:
+            moved1 = self.model.predict(state, state.pose2[None])[0]
+        except ValueError:  # it throws points beyond any joint's reach
+            return False
+        return not staying_explains_better(c1, moved1, c2)
 
 
 class ScrewFitPredictor(_FitPredictor):

@@ -44,9 +44,10 @@ from partmotion_core.metrics import (
 from partmotion_core.predictor import load_predictor
 
 METRICS = POINT_METRICS + ARTICULATION_METRICS
-COLUMNS = ("emd", "cd", "epe", "epe_moving", "ratio", "epe_static", "pae", "pte") + ARTICULATION_METRICS
+COLUMNS = ("emd", "cd", "epe", "epe_moving", "ratio", "epe_static", "epe_clutter", "pae", "pte")
+COLUMNS += ARTICULATION_METRICS
 HEADERS = dict(
-    zip(COLUMNS, ("EMD", "CD", "EPE", "EPE moving", "×identity", "EPE static", "PAE °", "PTE"))
+    zip(COLUMNS, ("EMD", "CD", "EPE", "EPE moving", "×identity", "EPE static", "EPE clutter", "PAE °", "PTE"))
 ) | {"axis": "axis °", "pivot": "pivot", "slide": "slide °", "iou": "IoU", "type": "type right"}
 UNSCALED = ("pae", "axis", "slide", "iou", "type")  # degrees and ratios; the rest are lengths, reported ×100
 MEDIANS = ("axis", "pivot", "slide")  # a few joints found on the wrong edge must not hide the typical one
@@ -148,6 +149,7 @@ def evaluate(
             "pose3",
             "joint_mask",
             "joint_rate",
+            "clutter1",
         )
         args = {k: data[k][i] for k in keys if k in data}
         for name, method in methods.items():

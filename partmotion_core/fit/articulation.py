@@ -39,6 +39,7 @@ from partmotion_core.fit.joints import MIN_PART_POINTS, REVOLUTE, Articulation, 
 
 TIE_MARGIN = 0.03  # the chosen-together starts win when their fit's pair loss is this much lower
 MIN_CLEAR_POINTS = 12  # a motion that explains fewer points than this that staying put cannot is no joint
+KEPT_SHARE = 0.3  # of a failed fit's start's part, the points its motion must explain for it to be kept
 
 
 def fit_articulation(
@@ -90,7 +91,7 @@ def fit_articulation(
     fits = [
         _fit_joints(frames, h, p, dphi, rate_sigma, explore=k == 0) for k, (h, p) in enumerate(hypotheses)
     ]
-    losses = [_pair_loss(frames, f[0]) for f in fits] if len(fits) > 1 else [0.0]
+    losses = [_pair_loss(frames, f[0]) for f in fits]
     # near ties go to the caller's starts (the learned model's: on the procedural split the
     # better of the two where the losses tie)
     best = 1 if len(fits) > 1 and losses[1] < (1.0 - TIE_MARGIN) * losses[0] else 0
@@ -107,7 +108,7 @@ def fit_articulation(
         if pose_sigma > 0 and units_known and not jm.fallback:  # the joint moves in its units from φ1 as seen
             jm = replace(jm, scale=1.0, shift=dphi[j] * (1.0 - jm.scale) / 2)
         joints.append(jm)
-    return Articulation(pose1, pose2, joints, labels, notes)
+    return Articulation(pose1, pose2, joints, labels, notes, losses[best])
 
 
 def _fit_joints(
@@ -197,6 +198,16 @@ def _pair_loss(frames: Frames, fitted: dict[int, FittedJoint]) -> float:
     return float(cauchy(np.concatenate([d1, d2]), sigma).mean())
 
 
+def staying_explains_better(points1: np.ndarray, moved1: np.ndarray, points2: np.ndarray) -> bool:
+    """Whether I1 left where it is lies on I2 at least as well as I1 moved as a prediction says
+    (robust cost per point, as _pair_loss): a motion field that explains the pair worse than doing
+    nothing (a learned one on clutter it never saw) is no start to trust."""
+    c1, c2 = Cloud(np.asarray(points1, float)), Cloud(np.asarray(points2, float))
+    sigma = 1.5 * max(c1.gap, c2.gap)
+    stay = cauchy(c2.surface_distance(c1.points)[0], sigma).mean()
+    return bool(cauchy(c2.surface_distance(np.asarray(moved1, float))[0], sigma).mean() >= stay)
+
+
 def _failed(f: FittedJoint) -> bool:
     """Too few points on the part in either cloud, or too few that only moving explains."""
     return (
@@ -231,11 +242,7 @@ def _result(
         params, rate = Params.of(g), g.scale
         mov1 = np.zeros(len(labels), bool)
         kept = "nothing moving"
-        if (
-            g.mask is not None
-            and g.mask.sum() >= MIN_PART_POINTS
-            and f.fit.clear_movers(params) >= MIN_CLEAR_POINTS // 4
-        ):
+        if g.mask is not None and g.mask.sum() >= MIN_PART_POINTS and _start_holds(f, params, g.mask):
             mov1, kept = g.mask & (labels == 0), "the initial guess"  # it explains what staying cannot
         notes.append(
             f"joint {g.joint}: the fit failed ({n_part} points on the part, {clear} that only moving "
@@ -262,6 +269,14 @@ def _result(
         extent,
         failed,
     )
+
+
+def _start_holds(f: FittedJoint, params: Params, mask: np.ndarray) -> bool:
+    """A start kept where its fit failed must explain its own part: enough of its points lie on
+    the other cloud only when moved (a learned part that takes in the wall behind a door does not)."""
+    stay, moved, _, _ = f.fit.explain(params, None, None, others=False)
+    clear = int((mask & f.fit.active1 & (moved < stay - 2 * f.fit.gap)).sum())
+    return clear >= MIN_CLEAR_POINTS // 4 and clear >= KEPT_SHARE * mask.sum()
 
 
 def fallback_articulation(

@@ -78,6 +78,9 @@ class Articulation:
     joints: list[JointMotion]
     labels: np.ndarray
     notes: list[str] = field(default_factory=list)
+    # how badly the fitted parts explain the pair (robust cost per point, fit/articulation.py's
+    # _pair_loss; NaN for a fallback): two fits of one pair compare by it
+    loss: float = float("nan")
 
     def motions(self, pose3: np.ndarray) -> dict[int, Motion]:
         """Each fitted joint's part motion from φ1 to pose3 in the clouds' frame, parents' included."""
