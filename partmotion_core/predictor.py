@@ -29,7 +29,7 @@ from partmotion_core.fit.articulation import (
     TIE_MARGIN,
     fallback_articulation,
     fit_articulation,
-    staying_explains_better,
+    worse_than_staying,
 )
 from partmotion_core.fit.guesses import guess_from_rigid, guesses_from_decoded_screws, with_known_units
 from partmotion_core.fit.joints import (
@@ -477,9 +477,9 @@ class HybridPredictor(_FitPredictor):
             return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
 
         fit = self._fit(c1, p1, c2, p2, guesses_of, seed)
-        # the start judged: where the decoded motion explains the pair no better than staying put,
-        # or a joint's fit failed, the classical search's start is fitted too and the better wins
-        if not any(jm.fallback for jm in fit.articulation.joints) and self._learned_holds(state, c1, c2):
+        # the start judged: where the decoded motion explains the pair clearly worse than staying
+        # put, the classical search's start is fitted too and the lower pair loss wins
+        if self._learned_holds(state, c1, c2):
             return fit
         other = self._fit(c1, p1, c2, p2, searched, seed)
         own, rival = fit.articulation.loss, other.articulation.loss
@@ -491,12 +491,12 @@ class HybridPredictor(_FitPredictor):
         return fit
 
     def _learned_holds(self, state: PairState, c1: np.ndarray, c2: np.ndarray) -> bool:
-        """The decoded motion carries I1 onto I2 better than staying put does."""
+        """The decoded motion carries I1 onto I2 not clearly worse than staying put does."""
         try:
             moved1 = self.model.predict(state, state.pose2[None])[0]
         except ValueError:  # it throws points beyond any joint's reach
             return False
-        return not staying_explains_better(c1, moved1, c2)
+        return not worse_than_staying(c1, moved1, c2)
 
 
 class ScrewFitPredictor(_FitPredictor):

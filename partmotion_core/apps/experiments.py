@@ -2,9 +2,11 @@
 
   partmotion-experiments --out DIR [--quick] [--checkpoint CKPT --ablation CKPT] [--jobs N]
 
-Every table runs under four observation conditions: clean full surfaces; a partial single view
-(a different camera per frame); noise (Gaussian σ = 0.5% of the extent plus 2% outliers); and φ
-as a fraction of the joint range, which takes the angle away from the classical baseline.
+Every table runs under the observation conditions of CONDITIONS: clean full surfaces; a partial
+single view (a different camera per frame); a fixed camera, with fixed or range-dependent depth
+noise and flying pixels; noise (Gaussian σ = 0.5% of the extent plus 2% outliers); clutter around
+the object; and φ as a fraction of the joint range, which takes the angle away from the classical
+baseline.
 The clean-condition models are the given checkpoints (the shipped ones by default); for every other
 condition they are fine-tuned on that condition's data. Tables (EPE beside the paper's metric):
   1 unseen objects of the training categories       4 interpolation and extrapolation of φ
@@ -27,8 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+from partmotion_core.data.clutter import CLUTTER_KINDS
 from partmotion_core.data.dataset import DatasetSpec, generate, load_split
-from partmotion_core.data.observe import ObservationConfig
+from partmotion_core.data.observe import RANGE_NOISE, ObservationConfig
 from partmotion_core.data.procedural import CATEGORIES
 from partmotion_core.data.samples import SampleConfig
 
@@ -38,6 +41,14 @@ CONDITIONS = {
     "fixed_camera": {"partial": True, "fixed_camera": True, "depth_noise": 0.002},
     "noise": {"noise": 0.005, "outliers": 0.02},
     "fraction": {"pose_units": "fraction"},
+    "robot_camera": {
+        "partial": True,
+        "fixed_camera": True,
+        "depth_noise": RANGE_NOISE[0],
+        "depth_noise_quadratic": RANGE_NOISE[1],
+        "flying_pixels": 0.01,
+    },
+    "clutter": {"clutter": CLUTTER_KINDS},
 }
 DESCRIPTIONS = {
     "clean": "full surface, exact",
@@ -46,6 +57,10 @@ DESCRIPTIONS = {
     "robot watching from where it stands)",
     "noise": "Gaussian noise σ = 0.5% of the extent plus 2% outliers",
     "fraction": "φ as a fraction of the joint range (0..1): the screw fit must search the angle",
+    "robot_camera": "fixed camera, depth noise growing with the square of the range (Kinect-like) and 1% "
+    "flying pixels at depth edges",
+    "clutter": "a static floor, wall and box around the object and a gripper on the moving part (a third "
+    "of the points)",
 }
 FEW_SHOT = (("oven", "refrigerator"), ("refrigerator", "oven"), ("door", "laptop"))
 RANGE_CATEGORIES = ("refrigerator", "oven", "door", "table")

@@ -39,6 +39,8 @@ from partmotion_core.fit.joints import MIN_PART_POINTS, REVOLUTE, Articulation, 
 
 TIE_MARGIN = 0.03  # the chosen-together starts win when their fit's pair loss is this much lower
 MIN_CLEAR_POINTS = 12  # a motion that explains fewer points than this that staying put cannot is no joint
+# a smooth learned field moves static points a little: only clearly worse than staying is doubted
+DOUBT_MARGIN = 1.25
 KEPT_SHARE = 0.3  # of a failed fit's start's part, the points its motion must explain for it to be kept
 
 
@@ -198,14 +200,16 @@ def _pair_loss(frames: Frames, fitted: dict[int, FittedJoint]) -> float:
     return float(cauchy(np.concatenate([d1, d2]), sigma).mean())
 
 
-def staying_explains_better(points1: np.ndarray, moved1: np.ndarray, points2: np.ndarray) -> bool:
-    """Whether I1 left where it is lies on I2 at least as well as I1 moved as a prediction says
-    (robust cost per point, as _pair_loss): a motion field that explains the pair worse than doing
-    nothing (a learned one on clutter it never saw) is no start to trust."""
+def worse_than_staying(points1: np.ndarray, moved1: np.ndarray, points2: np.ndarray) -> bool:
+    """Whether I1 moved as a prediction says lies on I2 clearly worse (DOUBT_MARGIN) than I1 left
+    where it is (robust cost per point, as _pair_loss): a motion field that explains the pair
+    worse than doing nothing (a learned one on clutter it never saw) is no start to trust."""
     c1, c2 = Cloud(np.asarray(points1, float)), Cloud(np.asarray(points2, float))
     sigma = 1.5 * max(c1.gap, c2.gap)
     stay = cauchy(c2.surface_distance(c1.points)[0], sigma).mean()
-    return bool(cauchy(c2.surface_distance(np.asarray(moved1, float))[0], sigma).mean() >= stay)
+    return bool(
+        cauchy(c2.surface_distance(np.asarray(moved1, float))[0], sigma).mean() >= DOUBT_MARGIN * stay
+    )
 
 
 def _failed(f: FittedJoint) -> bool:
