@@ -2,22 +2,25 @@
 start worse than staying put gives way to the classical search's."""
 
 import numpy as np
+import torch
 
 from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.samples import SampleConfig, make_sample
+from partmotion_core.fit.articulation import worse_than_staying
 from partmotion_core.metrics import axis_error_deg
-from partmotion_core.predictor import load_predictor
+from partmotion_core.model import PartMotionModel
+from partmotion_core.predictor import HybridPredictor, Predictor, load_predictor
 
 
 def test_a_door_before_a_wall_and_on_a_floor_leaves_them_static():
-    cfg = SampleConfig(ObservationConfig(points=2048, clutter=("floor", "wall")), move="one")
+    cfg = SampleConfig(ObservationConfig(points=1024, clutter=("floor", "wall")), move="one")
     s = make_sample(make_object("door", 2), cfg, np.random.default_rng(1))
     p = load_predictor("hybrid")
     state = p.encode(s.points1, s.pose1, s.points2, s.pose2, s.joint_type.astype(bool))
     pred = p.predict(state, s.pose3[None])[0]
     around = s.clutter1 & (s.labels1 == -1)
-    assert around.sum() > 500
+    assert around.sum() > 250
     assert (state.labels[around] == 0).mean() >= 0.99  # labelled static
     # nothing static moved: under 1 % of the pair's extent (the canonical unit)
     assert np.linalg.norm(pred - s.points1, axis=1)[around].mean() < 0.01
@@ -26,16 +29,21 @@ def test_a_door_before_a_wall_and_on_a_floor_leaves_them_static():
     assert err < 0.3 * np.linalg.norm(s.target1 - s.points1, axis=1)[moving].mean()
 
 
-def test_a_learned_start_worse_than_staying_gives_way_to_the_search():
-    """Floor, wall, box and a gripper around a door: the model (which trained without clutter)
-    moves the wall, so its motion explains the pair worse than staying put; the hybrid fits the
-    classical search's start too, and that one wins."""
-    cfg = SampleConfig(
-        ObservationConfig(points=2048, clutter=("floor", "wall", "box", "gripper")), move="one"
-    )
-    s = make_sample(make_object("door", 0), cfg, np.random.default_rng(0))
-    p = load_predictor("hybrid")
-    state = p.encode(s.points1, s.pose1, s.points2, s.pose2, s.joint_type.astype(bool))
+def test_a_learned_start_worse_than_staying_gives_way_to_the_search(tiny):
+    """A model whose decoded motion turns everything about a horizontal hinge explains a door
+    among clutter worse than doing nothing (and its fit alone ends at 5× the search's loss): the
+    hybrid fits the classical search's start too and answers with the search's fit."""
+    cfg = SampleConfig(ObservationConfig(points=1024, clutter=("floor", "wall", "box")), move="one")
+    s = make_sample(make_object("door", 1), cfg, np.random.default_rng(1))
+    args = (s.points1, s.pose1, s.points2, s.pose2, s.joint_type.astype(bool))
+    model = Predictor(PartMotionModel(tiny))
+    with torch.no_grad():  # every point: rate 1 about +x through (0, 0, 0.3), canonical frame
+        model.model.decoder.net[-1].bias[:9] = torch.tensor([1.0, 0, 0, 0, 0, 0.3, 0, 0, 0])
+    learned = model.predict(model.encode(*args), s.pose2[None])[0]
+    assert worse_than_staying(s.points1, learned, s.points2)
+    state = HybridPredictor(model).encode(*args)
+    searched = load_predictor("screw-fit").encode(*args)
     assert any("search's won" in note for note in state.articulation.notes)
-    (joint,) = p.articulation(state)
-    assert axis_error_deg(joint.axis, s.joint_axis[0]) < 1.0  # measured 0.24°
+    assert state.articulation.loss == searched.articulation.loss
+    (joint,) = HybridPredictor(model).articulation(state)
+    assert axis_error_deg(joint.axis, s.joint_axis[0]) < 3.0
