@@ -136,15 +136,10 @@ def bench_model(checkpoint: str | None = None) -> None:
 def bench_methods(repeats: int = 9) -> None:
     """Every method of load_predictor on the same door seen at two poses, in one run, so the
     default's cost is read beside the model's plain encode (its floor: within 5× of it)."""
-    from partmotion_core.data.observe import observe, random_placement
-    from partmotion_core.data.procedural import make_object
     from partmotion_core.predictor import DEFAULT_METHOD, load_predictor
 
     torch.set_num_threads(2)
-    obj = make_object("door", 1)
-    rng = np.random.default_rng(0)
-    placement = random_placement(rng)
-    c1, c2 = (observe(obj, [q], placement, ObservationConfig(points=2048), rng).points for q in (0.3, 1.0))
+    c1, c2 = _door_pair()
     rows, p50 = [], {}
     for method in METHODS:
         p = load_predictor(method)
@@ -252,10 +247,107 @@ def bench_joints(repeats: int = 3) -> None:
     table("Encode by joints moving (a cabinet of five parts, 2048 points per frame, 2 threads)", rows)
 
 
+# the stages of the default encode a profile reports: (label, module path suffix, function)
+STAGES = (
+    ("network: encoder (PointNet++, cross-attention, grid U-Net)", "model.py", "encode"),
+    ("network: query of I1's features", "model.py", "query"),
+    ("the learned start judged (its motion against staying put)", "articulation.py", "worse_than_staying"),
+    ("fit: classical axis search (screw_fit)", "screw_fit.py", "fit_screws"),
+    ("fit: the articulation fit in all", "articulation.py", "fit_articulation"),
+    ("fit: EM labels", "joint_fit.py", "label"),
+    ("fit: Gauss–Newton", "joint_fit.py", "gauss_newton"),
+    ("fit: nearest-neighbour queries", "geometry.py", "nearest"),
+    ("fit: clouds' trees and normals", "geometry.py", "__init__"),
+    ("fit: which part moved by which joint (association)", "association.py", "associate"),
+)
+
+
+def _door_pair(points: int = 2048, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The benchmarks' door seen at 0.3 and 1.0 rad, full surface."""
+    from partmotion_core.data.observe import observe, random_placement
+    from partmotion_core.data.procedural import make_object
+
+    obj = make_object("door", 1)
+    rng = np.random.default_rng(seed)
+    placement = random_placement(rng)
+    c1, c2 = (observe(obj, [q], placement, ObservationConfig(points=points), rng).points for q in (0.3, 1.0))
+    return c1, c2
+
+
+def bench_profile(repeats: int = 6) -> None:
+    """Where the default's encode spends its time: cumulative seconds per stage over `repeats`
+    encodes of the door pair (cProfile; stages nest, so they do not add up)."""
+    import cProfile
+    import pstats
+
+    from partmotion_core.predictor import DEFAULT_METHOD, load_predictor
+
+    torch.set_num_threads(2)
+    c1, c2 = _door_pair()
+    p = load_predictor(DEFAULT_METHOD)
+    p.encode(c1, 0.3, c2, 1.0)  # lazy initialisation
+    prof = cProfile.Profile()
+    t = time.perf_counter()
+    prof.enable()
+    for i in range(repeats):
+        p.encode(c1, 0.3, c2, 1.0, seed=i)
+    prof.disable()
+    total = (time.perf_counter() - t) / repeats
+    stats = pstats.Stats(prof).stats  # (file, line, name) -> (calls, primitive, tottime, cumtime, callers)
+    rows = [(f"{DEFAULT_METHOD} encode in all, per pair", f"{total * 1000:.0f} ms", "100 %")]
+    for label, path, name in STAGES:
+        hits = [(v[1], v[3]) for (f, _, n), v in stats.items() if n == name and f.endswith(path)]
+        calls, cum = sum(h[0] for h in hits), sum(h[1] for h in hits)
+        rows.append(
+            (
+                f"{label} ({calls / repeats:.0f} calls)",
+                f"{cum / repeats * 1000:.0f} ms",
+                f"{cum / repeats / total:.0%}",
+            )
+        )
+    table(
+        f"Where the {DEFAULT_METHOD} encode's time goes (door, 2048 points per frame, 2 threads, profiled)",
+        rows,
+    )
+
+
+def bench_scaling(sizes: tuple[int, ...] = (1024, 2048, 4096, 8192, 16384), repeats: int = 3) -> None:
+    """Encode time of every method by the points per frame (the fit works on at most FIT_POINTS
+    of them and the network on its own count; the rest is labelling and querying every point)."""
+    from partmotion_core.predictor import load_predictor
+
+    torch.set_num_threads(2)
+    rows = []
+    for method in METHODS:
+        p = load_predictor(method)
+        base = None
+        for n in sizes:
+            c1, c2 = _door_pair(n)
+            p.encode(c1, 0.3, c2, 1.0)
+            times = []
+            for i in range(repeats):
+                t = time.perf_counter()
+                p.encode(c1, 0.3, c2, 1.0, seed=i)
+                times.append(time.perf_counter() - t)
+            p50 = float(np.median(times))
+            base = base or p50
+            rows.append(
+                (
+                    f"{method}: {n} points per frame, encode p50",
+                    f"{p50 * 1000:.0f} ms ({p50 / base:.1f}× at {sizes[0]})",
+                    "≤ n log n",
+                )
+            )
+    table("Encode by resolution (the door pair, 2 threads)", rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-bench", description=__doc__)
     p.add_argument(
-        "--only", choices=["data", "model", "methods", "joints", "training"], nargs="*", default=None
+        "--only",
+        choices=["data", "model", "methods", "profile", "scaling", "joints", "training"],
+        nargs="*",
+        default=None,
     )
     p.add_argument(
         "--checkpoint", default=None, help="checkpoint for the latency table (default: the shipped one)"
@@ -265,13 +357,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.latency_child:
         _latency_child(args.checkpoint)
         return 0
-    only = set(args.only or ["data", "model", "methods", "joints", "training"])
+    only = set(args.only or ["data", "model", "methods", "profile", "scaling", "joints", "training"])
     if "data" in only:
         bench_data()
     if "model" in only:
         bench_model(args.checkpoint)
     if "methods" in only:
         bench_methods()
+    if "profile" in only:
+        bench_profile()
+    if "scaling" in only:
+        bench_scaling()
     if "joints" in only:
         bench_joints()
     if "training" in only:
