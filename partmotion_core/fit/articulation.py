@@ -41,7 +41,7 @@ TIE_MARGIN = 0.03  # the chosen-together starts win when their fit's pair loss i
 MIN_CLEAR_POINTS = 12  # a motion that explains fewer points than this that staying put cannot is no joint
 # a smooth learned field moves static points a little: only clearly worse than staying is doubted
 DOUBT_MARGIN = 1.25
-KEPT_SHARE = 0.3  # of a failed fit's start's part, the points its motion must explain for it to be kept
+KEPT_SHARE = 0.5  # of a failed fit's start's part, the most its motion may carry clearly off the other cloud
 
 
 def fit_articulation(
@@ -276,11 +276,14 @@ def _result(
 
 
 def _start_holds(f: FittedJoint, params: Params, mask: np.ndarray) -> bool:
-    """A start kept where its fit failed must explain its own part: enough of its points lie on
-    the other cloud only when moved (a learned part that takes in the wall behind a door does not)."""
+    """A start kept where its fit failed must explain something staying cannot, and must not
+    carry most of its own part off the other cloud (a learned part that takes in the wall behind
+    a door does; a drawer's walls sliding within their own planes do not)."""
+    if f.fit.clear_movers(params) < MIN_CLEAR_POINTS // 4:
+        return False
     stay, moved, _, _ = f.fit.explain(params, None, None, others=False)
-    clear = int((mask & f.fit.active1 & (moved < stay - 2 * f.fit.gap)).sum())
-    return clear >= MIN_CLEAR_POINTS // 4 and clear >= KEPT_SHARE * mask.sum()
+    part = mask & f.fit.active1
+    return int((part & (moved > stay + 2 * f.fit.gap)).sum()) <= KEPT_SHARE * part.sum()
 
 
 def fallback_articulation(
