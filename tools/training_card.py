@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-METHODS = ["model", "w/o NIR", "screw-fit", "identity"]
+METHODS = ["hybrid", "model", "w/o NIR", "screw-fit", "identity"]
 
 
 def table(report: dict, methods: list[str]) -> list[str]:
