@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from partmotion_core.checkpoint import load_checkpoint
 from partmotion_core.data.samples import canonical_frame
 from partmotion_core.fit.articulation import (
-    TIE_MARGIN,
+    clearly_lower,
     fallback_articulation,
     fit_articulation,
     worse_than_staying,
@@ -482,8 +482,7 @@ class HybridPredictor(_FitPredictor):
         if self._learned_holds(state, c1, c2):
             return fit
         other = self._fit(c1, p1, c2, p2, searched, seed)
-        own, rival = fit.articulation.loss, other.articulation.loss
-        if np.isfinite(rival) and not rival >= (1.0 - TIE_MARGIN) * own:  # a NaN own loss: a fallback
+        if clearly_lower(other.articulation.loss, fit.articulation.loss):
             other.articulation.notes.append(
                 "the learned start explained the pair worse than the classical search's: the search's won"
             )

@@ -12,6 +12,7 @@ import numpy as np
 import trimesh
 
 from partmotion_core.data.articulated import FIXED, ArticulatedObject, Joint, Link, swept_bounds
+from partmotion_core.data.procedural import box, merge
 
 CLUTTER_KINDS = ("floor", "wall", "box", "gripper")
 CLUTTER_SHARE = 1 / 3  # of a cloud's points: half as many clutter points again as the object's
@@ -56,20 +57,13 @@ def _gripper(point: np.ndarray, normal: np.ndarray, size: float) -> trimesh.Trim
     frame = np.eye(4)
     frame[:3, :3] = np.stack([a, b, n], axis=1)
     frame[:3, 3] = point
-    parts = [
-        trimesh.creation.box([0.6 * size, 0.3 * size, 0.3 * size], _at([0, 0, 0.75 * size])),  # palm
-        trimesh.creation.box([0.1 * size, 0.25 * size, 0.6 * size], _at([0.25 * size, 0, 0.3 * size])),
-        trimesh.creation.box([0.1 * size, 0.25 * size, 0.6 * size], _at([-0.25 * size, 0, 0.3 * size])),
-    ]
-    mesh = trimesh.util.concatenate(parts)
+    mesh = merge(
+        box([0.6 * size, 0.3 * size, 0.3 * size], [0, 0, 0.75 * size]),  # palm
+        box([0.1 * size, 0.25 * size, 0.6 * size], [0.25 * size, 0, 0.3 * size]),
+        box([0.1 * size, 0.25 * size, 0.6 * size], [-0.25 * size, 0, 0.3 * size]),
+    )
     mesh.apply_transform(frame)
     return mesh
-
-
-def _at(xyz) -> np.ndarray:
-    t = np.eye(4)
-    t[:3, 3] = xyz
-    return t
 
 
 def with_clutter(
@@ -109,11 +103,11 @@ def with_clutter(
             0.05 * extent + edge / 2
         )
         center[2] = floor_z + edge / 2
-        added.append(("clutter_box", trimesh.creation.box([edge] * 3, _at(center)), obj.root))
+        added.append(("clutter_box", box([edge] * 3, center), obj.root))
     if "gripper" in kinds:
         link, point, normal = _handle_point(obj, int(moving[0]))
         added.append(("clutter_gripper", _gripper(point, normal, 0.1 * extent), link))
     links = [Link(n, obj.links[n].mesh) for n in obj.link_names] + [Link(n, m) for n, m, _ in added]
     joints = list(obj.joints) + [Joint(f"{n}_fixed", FIXED, parent, n) for n, _, parent in added]
     scene = ArticulatedObject(obj.name, links, joints, obj.category, obj.front)
-    return scene, np.array([n.startswith("clutter_") and n not in obj.links for n in scene.link_names])
+    return scene, np.arange(len(scene.link_names)) >= len(obj.link_names)  # the added links come last

@@ -96,7 +96,7 @@ def fit_articulation(
     losses = [_pair_loss(frames, f[0]) for f in fits]
     # near ties go to the caller's starts (the learned model's: on the procedural split the
     # better of the two where the losses tie)
-    best = 1 if len(fits) > 1 and losses[1] < (1.0 - TIE_MARGIN) * losses[0] else 0
+    best = 1 if len(fits) > 1 and clearly_lower(losses[1], losses[0]) else 0
     (fitted, chosen, margin), parent = fits[best], hypotheses[best][1]
     notes = []
     if time.monotonic() > deadline:
@@ -198,6 +198,12 @@ def _pair_loss(frames: Frames, fitted: dict[int, FittedJoint]) -> float:
     d1, d2 = np.where(np.isfinite(m1), m1, d1), np.where(np.isfinite(m2), m2, d2)
     sigma = 1.5 * max(c1.gap, c2.gap)
     return float(cauchy(np.concatenate([d1, d2]), sigma).mean())
+
+
+def clearly_lower(loss: float, than: float) -> bool:
+    """Whether a rival fit's pair loss beats another's by more than TIE_MARGIN (near ties keep the
+    other); a finite loss beats a NaN one (a fallback's)."""
+    return bool(np.isfinite(loss) and not loss >= (1.0 - TIE_MARGIN) * than)
 
 
 def worse_than_staying(points1: np.ndarray, moved1: np.ndarray, points2: np.ndarray) -> bool:
