@@ -114,16 +114,19 @@ def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
 def farthest_point_sample(xyz: torch.Tensor, m: int) -> torch.Tensor:
     """Indices (B, m) of m points spread over each cloud, starting from point 0."""
     b, n, _ = xyz.shape
-    idx = torch.zeros(b, m, dtype=torch.long, device=xyz.device)
+    xyz = xyz.detach()  # indices only; the loop's buffers are reused in place (m small steps)
     dist = torch.full((b, n), float("inf"), device=xyz.device)
+    d, diff = torch.empty_like(dist), torch.empty_like(xyz)
     farthest = torch.zeros(b, dtype=torch.long, device=xyz.device)
     rows = torch.arange(b, device=xyz.device)
-    for i in range(m):
-        idx[:, i] = farthest
-        d = ((xyz - xyz[rows, farthest].unsqueeze(1)) ** 2).sum(-1)
-        dist = torch.minimum(dist, d)
+    chosen = []
+    for _ in range(m):
+        chosen.append(farthest)
+        torch.sub(xyz, xyz[rows, farthest].unsqueeze(1), out=diff)
+        torch.sum(diff.square_(), -1, out=d)
+        torch.minimum(dist, d, out=dist)
         farthest = dist.argmax(-1)
-    return idx
+    return torch.stack(chosen, 1)
 
 
 def ball_query(xyz: torch.Tensor, centres: torch.Tensor, radius: float, k: int) -> torch.Tensor:
@@ -311,12 +314,30 @@ def query_grid(grid: torch.Tensor, xyz: torch.Tensor, extent: float) -> torch.Te
     return out.view(grid.shape[0], grid.shape[1], -1).transpose(1, 2)
 
 
+class Conv3d(nn.Conv3d):
+    """nn.Conv3d whose CPU inference always takes oneDNN: for one grid (batch 1) torch's size
+    heuristic, made for 2D convolutions, picks its native 3D kernel, 3-5x slower on two cores."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if (
+            x.device.type == "cpu"
+            and x.dtype == torch.float32
+            and not torch.is_grad_enabled()
+            and torch.backends.mkldnn.is_available()
+            and torch.backends.mkldnn.enabled
+        ):
+            return torch.mkldnn_convolution(
+                x, self.weight, self.bias, self.padding, self.stride, self.dilation, self.groups
+            )
+        return super().forward(x)
+
+
 def conv_block(cin: int, cout: int) -> nn.Sequential:
     return nn.Sequential(
-        nn.Conv3d(cin, cout, 3, padding=1),
+        Conv3d(cin, cout, 3, padding=1),
         nn.GroupNorm(8, cout),
         nn.ReLU(inplace=True),
-        nn.Conv3d(cout, cout, 3, padding=1),
+        Conv3d(cout, cout, 3, padding=1),
         nn.GroupNorm(8, cout),
         nn.ReLU(inplace=True),
     )
@@ -471,9 +492,16 @@ class PartMotionModel(nn.Module):
     def encode(self, points1, pose1, points2, pose2, mask) -> Encoding:
         sign = torch.sign(pose2 - pose1) * mask.to(pose1.dtype)
         d12, d21 = nearest_displacements(points1, points2)
-        cues1, cues2 = motion_cues(points1, d12, sign), motion_cues(points2, d21, -sign)
-        l1_xyz, l1_f, c1, h1 = self.encoder(points1, cues1)
-        _, _, _, h2 = self.encoder(points2, cues2)
+        b = points1.shape[0]
+        if points1.shape == points2.shape:  # both frames in one batch: half the sequential work
+            cues = motion_cues(torch.cat([points1, points2]), torch.cat([d12, d21]), torch.cat([sign, -sign]))
+            cues1 = cues[:b]
+            levels = self.encoder(torch.cat([points1, points2]), cues)
+            (l1_xyz, l1_f, c1, h1), h2 = (t[:b] for t in levels), levels[3][b:]
+        else:
+            cues1, cues2 = motion_cues(points1, d12, sign), motion_cues(points2, d21, -sign)
+            l1_xyz, l1_f, c1, h1 = self.encoder(points1, cues1)
+            h2 = self.encoder(points2, cues2)[3]
         h = cross_attention(h1, h2)
         z_art = torch.cat([self.pose(pose1, mask), self.pose(pose2, mask)], dim=-1)
         enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask, pose1, pose2, points1, cues1)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,7 @@ from partmotion_core.fit.articulation import (
     fit_articulation,
     worse_than_staying,
 )
+from partmotion_core.fit.geometry import Cloud
 from partmotion_core.fit.guesses import guess_from_rigid, guesses_from_decoded_screws, with_known_units
 from partmotion_core.fit.joints import (
     PRISMATIC,
@@ -226,6 +228,7 @@ class Predictor:
             )
         return self._encode(c1, p1, c2, p2, prism, seed)
 
+    @torch.no_grad()
     def _encode(self, c1, p1, c2, p2, prism, seed: int) -> PairState:
         """encode on validated arrays (the hybrid tells the model a subset of the joints)."""
         center, scale = canonical_frame(c1, c2)
@@ -317,6 +320,25 @@ JOINT_BOUND = (1, 16)  # the range max_joints may be set in
 
 
 @dataclass
+class FitPoints:
+    """The points of each cloud the articulation fit works on (at most FIT_POINTS, by seed) and
+    their Clouds, built once for every fit of the pair and the hybrid's judge."""
+
+    cloud1: np.ndarray
+    cloud2: np.ndarray
+    seed: int
+
+    def __post_init__(self):
+        rng = np.random.default_rng(self.seed)
+        self.i1 = np.sort(rng.permutation(len(self.cloud1))[:FIT_POINTS])
+        self.i2 = np.sort(rng.permutation(len(self.cloud2))[:FIT_POINTS])
+
+    @cached_property
+    def clouds(self) -> tuple[Cloud, Cloud]:
+        return Cloud(self.cloud1[self.i1]), Cloud(self.cloud2[self.i2])
+
+
+@dataclass
 class FitState:
     """A frame pair whose joints were fitted (partmotion_core.fit.articulation): the fitted joints and
     the part label of every point of cloud1 (0 static, j + 1 moved by joint j)."""
@@ -353,24 +375,19 @@ class _FitPredictor:
     def _checked(self, cloud1, pose1, cloud2, pose2, prismatic):
         return check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
 
-    def _fit(
-        self, c1: np.ndarray, p1: np.ndarray, c2: np.ndarray, p2: np.ndarray, guesses_of, seed: int
-    ) -> FitState:
-        """The articulation fit on at most FIT_POINTS points of each cloud, started from
-        guesses_of(indices into c1, into c2), then every point of c1 labelled like its nearest
-        fitted point."""
-        rng = np.random.default_rng(seed)
-        i1 = np.sort(rng.permutation(len(c1))[:FIT_POINTS])
-        i2 = np.sort(rng.permutation(len(c2))[:FIT_POINTS])
+    def _fit(self, pts: FitPoints, p1: np.ndarray, p2: np.ndarray, guesses_of) -> FitState:
+        """The articulation fit on pts, started from guesses_of(indices into cloud1, into cloud2),
+        then every point of cloud1 labelled like its nearest fitted point."""
+        c1, i1, i2 = pts.cloud1, pts.i1, pts.i2
         guesses = []
         try:
             guesses = guesses_of(i1, i2)
             if self.units_known:
                 guesses = with_known_units(guesses)
             art = fit_articulation(
-                c1[i1],
+                pts.clouds[0],
                 p1,
-                c2[i2],
+                pts.clouds[1],
                 p2,
                 guesses,
                 free_scale=not self.units_known,
@@ -476,12 +493,13 @@ class HybridPredictor(_FitPredictor):
         def searched(i1, i2):
             return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
 
-        fit = self._fit(c1, p1, c2, p2, guesses_of, seed)
+        pts = FitPoints(c1, c2, seed)
+        fit = self._fit(pts, p1, p2, guesses_of)
         # the start judged: where the decoded motion explains the pair clearly worse than staying
         # put, the classical search's start is fitted too and the lower pair loss wins
-        if self._learned_holds(state, c1, c2):
+        if self._learned_holds(state, pts):
             return fit
-        other = self._fit(c1, p1, c2, p2, searched, seed)
+        other = self._fit(pts, p1, p2, searched)
         if clearly_lower(other.articulation.loss, fit.articulation.loss):
             other.articulation.notes.append(
                 "the learned start explained the pair worse than the classical search's: the search's won"
@@ -489,13 +507,14 @@ class HybridPredictor(_FitPredictor):
             return other
         return fit
 
-    def _learned_holds(self, state: PairState, c1: np.ndarray, c2: np.ndarray) -> bool:
-        """The decoded motion carries I1 onto I2 not clearly worse than staying put does."""
+    def _learned_holds(self, state: PairState, pts: FitPoints) -> bool:
+        """The decoded motion carries I1 onto I2 (the fit's points of each) not clearly worse than
+        staying put does."""
         try:
-            moved1 = self.model.predict(state, state.pose2[None])[0]
+            moved1 = self.model.predict(state, state.pose2[None])[0][pts.i1]
         except ValueError:  # it throws points beyond any joint's reach
             return False
-        return not worse_than_staying(c1, moved1, c2)
+        return not worse_than_staying(pts.clouds[0], moved1, pts.clouds[1])
 
 
 class ScrewFitPredictor(_FitPredictor):
@@ -514,7 +533,7 @@ class ScrewFitPredictor(_FitPredictor):
         def guesses_of(i1, i2):
             return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
 
-        return self._fit(c1, p1, c2, p2, guesses_of, seed)
+        return self._fit(FitPoints(c1, c2, seed), p1, p2, guesses_of)
 
 
 METHODS = ("hybrid", "screw-fit", "model")

@@ -1,8 +1,9 @@
 """The node's benchmarks, against the installed node over DDS, per method (printed tables, never
 timed tests): `make bench` runs the round trips, `make soak` the stream and the largest.
 
-The round trips: a door's pair encoded, then ~/predict called 30 times for 1 and for 16 poses;
-the time from the second frame's publication to the pair being encoded.
+The round trips: a door's pairs encoded, each new frame's publication to its pair's labelled
+cloud on ~/segmentation (the node's encode-to-ready) beside the predictor's own encode of the
+same pair in this process; then ~/predict called 30 times for 1 and for 16 poses.
 
 The stream: a door swings open and shut in front of the node's sensor, `--frames` clouds of 2048
 points at `--rate` Hz, each with its joint state, so the pair renews at every frame and the worker
@@ -37,6 +38,7 @@ from partmotion_core.data.procedural import make_object
 from partmotion_core.predictor import METHODS
 from partmotion_ros.harness import installed_node, memory_mb, spinning, wait_for
 from partmotion_ros.intake import MAX_POINTS, MAX_RESPONSE_POINTS
+from partmotion_ros.node import LATCHED
 from partmotion_ros.pointcloud2 import create_cloud
 
 ANGLES = np.linspace(0.1, 1.2, 12)  # the swing; frames go up and down it
@@ -55,6 +57,10 @@ class Rig:
             f"/{name}/status",
             lambda m: self.status.update({v.key: v.value for v in m.status[0].values}),
             10,
+        )
+        self.segmented: list[float] = []  # arrival times of ~/segmentation: one per encoded pair
+        self.node.create_subscription(
+            PointCloud2, f"/{name}/segmentation", lambda m: self.segmented.append(time.perf_counter()), LATCHED
         )
         self.cloud_pub = self.node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
         self.joint_pub = self.node.create_publisher(JointState, "joint_states", 50)
@@ -188,23 +194,34 @@ def round_trips(method: str, calls: int = 30) -> None:
     from partmotion_core.predictor import load_predictor
     from partmotion_ros.pointcloud2 import read_xyz
 
-    clouds = door_clouds(2048, (0.3, 1.0))
+    angles = (0.3, 1.0, 0.8, 1.1, 0.7, 0.9, 1.2)  # each frame after the first renews the pair
+    clouds = door_clouds(2048, angles)
     name = f"partmotion_bench_{os.getpid()}"
     with installed_node(name, {"method": method}), spinning() as ros:
         rig = Rig(ros, name)
-        rig.send(clouds[0], 0.3)
+        rig.send(clouds[0], angles[0])
         time.sleep(0.5)
-        t = time.perf_counter()
-        rig.send(clouds[1], 1.0)
-        if not wait_for(lambda: rig.status.get("encodes") == "1", 120):
-            raise RuntimeError(f"the {method} node did not encode the pair")
-        ready = time.perf_counter() - t  # within the status period after the encode: an upper bound
-        rows = [
-            ("second frame published → status says encoded (an upper bound)", f"{ready * 1000:.0f} ms", "-")
-        ]
+        ready = []
+        for k in range(1, len(angles)):
+            t = time.perf_counter()
+            rig.send(clouds[k], angles[k])
+            if not wait_for(lambda: len(rig.segmented) >= k, 120):
+                raise RuntimeError(f"the {method} node did not encode the pair")
+            ready.append(rig.segmented[k - 1] - t)
         p = load_predictor(method)
         points = [read_xyz(c).points for c in clouds]
-        state = p.encode(points[0], 0.3, points[1], 1.0)
+        api = []
+        for k in range(1, len(angles)):
+            t = time.perf_counter()
+            state = p.encode(points[0], angles[0], points[k], angles[k])
+            api.append(time.perf_counter() - t)
+        node_ms, api_ms = np.median(ready[1:]) * 1000, np.median(api[1:]) * 1000  # the first pays warm-up
+        rows = [
+            ("a new frame published → its pair on ~/segmentation, p50", f"{node_ms:.0f} ms", "-"),
+            ("the predictor's own encode of the same pairs, p50", f"{api_ms:.0f} ms", "-"),
+            ("node encode-to-ready / API encode", f"{node_ms / api_ms:.2f}×", "≤ 1.5×"),
+        ]
+        state = p.encode(points[0], angles[0], points[1], angles[1])
         for n in (1, 16):
             poses = list(np.linspace(0.2, 1.1, n))
             rt, own = [], []

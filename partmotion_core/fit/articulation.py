@@ -45,9 +45,9 @@ KEPT_SHARE = 0.5  # of a failed fit's start's part, the most its motion may carr
 
 
 def fit_articulation(
-    points1: np.ndarray,
+    points1: np.ndarray | Cloud,
     pose1,
-    points2: np.ndarray,
+    points2: np.ndarray | Cloud,
     pose2,
     guesses: list[InitialGuess],
     free_scale: bool = False,
@@ -56,6 +56,7 @@ def fit_articulation(
 ) -> Articulation:
     """Fit every guessed joint between the two frames (see the module docstring).
 
+    points1, points2: the clouds, or their Cloud (built once where a caller judges the pair too).
     guesses: one per moving joint (its index into the pose vectors, its type and a start).
     free_scale: the joints' units are unknown (φ as a fraction of the range, say), so each joint's
     motion per unit of φ is fitted too; otherwise it is 1 and only reported as `rate`.
@@ -70,12 +71,7 @@ def fit_articulation(
     pose1, pose2 = np.atleast_1d(np.asarray(pose1, float)), np.atleast_1d(np.asarray(pose2, float))
     deadline = float("inf") if time_budget is None else time.monotonic() + time_budget
     units_known = not free_scale
-    frames = Frames(
-        Cloud(np.asarray(points1, float)),
-        Cloud(np.asarray(points2, float)),
-        free_scale or pose_sigma > 0,
-        deadline,
-    )
+    frames = Frames(as_cloud(points1), as_cloud(points2), free_scale or pose_sigma > 0, deadline)
     starts: dict[int, list[InitialGuess]] = {}  # per joint its guesses, one per type it may be
     for g in guesses:
         starts.setdefault(g.joint, []).append(g)
@@ -101,7 +97,7 @@ def fit_articulation(
     notes = []
     if time.monotonic() > deadline:
         notes.append(f"stopped at the time budget ({time_budget:g} s): the motion is the best found by then")
-    labels = np.zeros(len(points1), int)
+    labels = np.zeros(len(frames.c1.points), int)
     joints = []
     for j in fitted:  # parents before their children
         jm = replace(
@@ -206,11 +202,15 @@ def clearly_lower(loss: float, than: float) -> bool:
     return bool(np.isfinite(loss) and not loss >= (1.0 - TIE_MARGIN) * than)
 
 
-def worse_than_staying(points1: np.ndarray, moved1: np.ndarray, points2: np.ndarray) -> bool:
+def as_cloud(points: np.ndarray | Cloud) -> Cloud:
+    return points if isinstance(points, Cloud) else Cloud(np.asarray(points, float))
+
+
+def worse_than_staying(points1: np.ndarray | Cloud, moved1: np.ndarray, points2: np.ndarray | Cloud) -> bool:
     """Whether I1 moved as a prediction says lies on I2 clearly worse (DOUBT_MARGIN) than I1 left
     where it is (robust cost per point, as _pair_loss): a motion field that explains the pair
     worse than doing nothing (a learned one on clutter it never saw) is no start to trust."""
-    c1, c2 = Cloud(np.asarray(points1, float)), Cloud(np.asarray(points2, float))
+    c1, c2 = as_cloud(points1), as_cloud(points2)
     sigma = 1.5 * max(c1.gap, c2.gap)
     stay = cauchy(c2.surface_distance(c1.points)[0], sigma).mean()
     return bool(

@@ -3,6 +3,8 @@ distances to a cloud's surface, and the small vector helpers the fit's steps use
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -98,16 +100,21 @@ class Cloud:
         # still on the surface
         self.local = np.maximum(cKDTree(points).query(points, k=min(4, len(points)))[0][:, -1], self.gap)
         self._subsets: dict[bytes, tuple[np.ndarray, cKDTree]] = {}
+        self._lock = threading.Lock()  # the starts of one joint are fitted in parallel
 
     def subset_tree(self, subset: np.ndarray) -> tuple[np.ndarray, cKDTree]:
         """(indices, tree) of a subset; the few subsets one EM round asks for again are cached."""
         key = np.packbits(subset).tobytes()
-        if key not in self._subsets:
-            if len(self._subsets) >= 8:
-                self._subsets.pop(next(iter(self._subsets)))
+        with self._lock:
+            found = self._subsets.get(key)
+        if found is None:
             idx = np.flatnonzero(subset)
-            self._subsets[key] = (idx, cKDTree(self.points[idx]))
-        return self._subsets[key]
+            found = (idx, cKDTree(self.points[idx]))
+            with self._lock:
+                if len(self._subsets) >= 8:
+                    self._subsets.pop(next(iter(self._subsets)))
+                self._subsets[key] = found
+        return found
 
     def nearest(self, x: np.ndarray, subset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Distance and index of each point's nearest neighbour in this cloud or a subset of it."""

@@ -8,6 +8,7 @@ between the frames as a carrier: the part moves by carrier ∘ own, and only its
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,9 @@ POINT_WEIGHT = 0.1  # share of the point-to-point term beside the point-to-plane
 OUTER_ITERS, INNER_ITERS = 12, 6  # EM rounds; Gauss–Newton steps per round
 GN_POINTS = 400  # steering points per direction a Gauss–Newton step uses (4 or 2 unknowns)
 HYPOTHESES_REFINED = 2  # starts refined in full: the guess and the best other by a one-shot score
+# The starts' EMs are independent and spend most of their time in tree queries and numpy, which
+# release the GIL: they run side by side on the cores (one pool for the process, its threads kept).
+_STARTS = ThreadPoolExecutor(HYPOTHESES_REFINED, thread_name_prefix="partmotion-fit")
 # With the rate free, a Gauss–Newton step on a nearly flat rate direction can be huge and exp() of
 # it overflow: a step changes the log-rate by at most RATE_STEP, and the rate stays in RATE_LIMITS.
 RATE_STEP = 1.0
@@ -451,7 +455,7 @@ def fit_joint(
         options = [Params.of(a) for a in alternatives(g, frames.c1.points) + from_seeds(g, *seeds, dphi)]
         scores = [quick.loss(a) for a in options]
         starts += [options[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
-    results = [fit.run(start, mask if k == 0 else None) for k, start in enumerate(starts)]
+    results = list(_STARTS.map(fit.run, starts, [mask] + [None] * (len(starts) - 1)))
     # a start whose loss is not finite is dropped (the guess's is kept when every one fails)
     best = min(results, key=lambda r: r[3] if np.isfinite(r[3]) else np.inf)
     return FittedJoint(*best, fit)
