@@ -276,23 +276,32 @@ def _door_pair(points: int = 2048, seed: int = 0) -> tuple[np.ndarray, np.ndarra
 
 def bench_profile(repeats: int = 6) -> None:
     """Where the default's encode spends its time: cumulative seconds per stage over `repeats`
-    encodes of the door pair (cProfile; stages nest, so they do not add up)."""
+    encodes of the door pair (cProfile; stages nest, so they do not add up), a joint's starts
+    fitted one after the other rather than side by side."""
     import cProfile
     import pstats
 
+    from partmotion_core.fit import joint_fit
     from partmotion_core.predictor import DEFAULT_METHOD, load_predictor
+
+    class OneAfterAnother:  # the profiler sees the main thread only: the starts are fitted in it
+        map = staticmethod(map)
 
     torch.set_num_threads(2)
     c1, c2 = _door_pair()
     p = load_predictor(DEFAULT_METHOD)
     p.encode(c1, 0.3, c2, 1.0)  # lazy initialisation
     prof = cProfile.Profile()
-    t = time.perf_counter()
-    prof.enable()
-    for i in range(repeats):
-        p.encode(c1, 0.3, c2, 1.0, seed=i)
-    prof.disable()
-    total = (time.perf_counter() - t) / repeats
+    pool, joint_fit._STARTS = joint_fit._STARTS, OneAfterAnother()
+    try:
+        t = time.perf_counter()
+        prof.enable()
+        for i in range(repeats):
+            p.encode(c1, 0.3, c2, 1.0, seed=i)
+        prof.disable()
+        total = (time.perf_counter() - t) / repeats
+    finally:
+        joint_fit._STARTS = pool
     stats = pstats.Stats(prof).stats  # (file, line, name) -> (calls, primitive, tottime, cumtime, callers)
     rows = [(f"{DEFAULT_METHOD} encode in all, per pair", f"{total * 1000:.0f} ms", "100 %")]
     for label, path, name in STAGES:

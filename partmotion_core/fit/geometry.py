@@ -8,8 +8,6 @@ import threading
 import numpy as np
 from scipy.spatial import cKDTree
 
-from partmotion_core.fit.screw_fit import spacing
-
 Motion = tuple[np.ndarray, np.ndarray]  # (R, t): x -> R x + t
 
 
@@ -26,11 +24,14 @@ def compose(outer: Motion, inner: Motion) -> Motion:
     return outer[0] @ inner[0], outer[0] @ inner[1] + outer[1]
 
 
-def estimate_normals(points: np.ndarray, k: int = 12) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals by local PCA: the least-variance direction of each point's k neighbours, and
-    whether that neighbourhood is flat (its least variance a tenth of the next or less; on a part
-    thinner than a few spacings the neighbours span both faces and the normal says little)."""
-    _, idx = cKDTree(points).query(points, k=min(k, len(points)))
+NORMAL_NEIGHBOURS = 12
+
+
+def estimate_normals(points: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals by local PCA: the least-variance direction of each point's neighbours (idx,
+    (N, k) from a tree query, itself first), and whether that neighbourhood is flat (its least
+    variance a tenth of the next or less; on a part thinner than a few spacings the neighbours
+    span both faces and the normal says little)."""
     nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
     vals, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
     return vecs[:, :, 0], vals[:, 0] <= 0.1 * vals[:, 1]
@@ -92,13 +93,15 @@ class Cloud:
 
     def __init__(self, points: np.ndarray):
         self.points = points
-        self.normals, self.flat = estimate_normals(points)
         self.tree = cKDTree(points)
-        self.gap = spacing(points)
+        # one neighbour query for the normals, the median spacing and the local one
+        dist, idx = self.tree.query(points, k=min(NORMAL_NEIGHBOURS, len(points)))
+        self.normals, self.flat = estimate_normals(points, idx)
+        self.gap = float(np.median(dist[:, 1]))  # the distance to the nearest other point
         # the local spacing at each point (its third neighbour's distance): samplings are
         # sparser on some surfaces than the median, and a point that far from its match is
         # still on the surface
-        self.local = np.maximum(cKDTree(points).query(points, k=min(4, len(points)))[0][:, -1], self.gap)
+        self.local = np.maximum(dist[:, min(4, len(points)) - 1], self.gap)
         self._subsets: dict[bytes, tuple[np.ndarray, cKDTree]] = {}
         self._lock = threading.Lock()  # the starts of one joint are fitted in parallel
 

@@ -203,10 +203,20 @@ class JointFit:
     def loss(self, params: Params) -> float:
         """Robust cost per point of both clouds, each point taking its better explanation against
         the whole other cloud: free of the labels, so hypotheses with different parts compare."""
-        stat1, move1, stat2, move2 = self.explain(params, None, None)
+        return self.losses([params])[0]
+
+    def losses(self, options: list[Params]) -> list[float]:
+        """loss of each of several params, their tree queries made as one per cloud."""
+        fwd = [self.forward(p) for p in options]
+        x1, x2 = self.c1.points, self.c2.points
+        move1 = self.c2.surface_distance(np.concatenate([move(x1, f) for f in fwd]), self.active2)[0]
+        move2 = self.c1.surface_distance(np.concatenate([move(x2, inverse(f)) for f in fwd]), self.active1)[0]
         a1, a2 = self.active1, self.active2
-        d = np.concatenate([np.minimum(stat1, move1)[a1], np.minimum(stat2, move2)[a2]])
-        return float(cauchy(d, self.sigma).mean())
+        out = []
+        for m1, m2 in zip(move1.reshape(len(options), -1), move2.reshape(len(options), -1)):
+            d = np.concatenate([np.minimum(self.static1, m1)[a1], np.minimum(self.static2, m2)[a2]])
+            out.append(float(cauchy(d, self.sigma).mean()))
+        return out
 
     def clear_movers(self, params: Params) -> int:
         """Points that only the motion explains (staying put leaves them two spacings farther from
@@ -453,7 +463,7 @@ def fit_joint(
             carrier=carrier,
         )
         options = [Params.of(a) for a in alternatives(g, frames.c1.points) + from_seeds(g, *seeds, dphi)]
-        scores = [quick.loss(a) for a in options]
+        scores = quick.losses(options) if options else []
         starts += [options[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
     results = list(_STARTS.map(fit.run, starts, [mask] + [None] * (len(starts) - 1)))
     # a start whose loss is not finite is dropped (the guess's is kept when every one fails)
