@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from partmotion_core.data.articulated import rotation_about
-from partmotion_core.fit.geometry import Cloud, Motion, compose, flood, hinge_pivot, inverse, move
+from partmotion_core.fit.geometry import Cloud, Motion, compose, flood, hinge_pivot, hinge_pivots, inverse, move
 from partmotion_core.fit.joint_fit import JointFit, Params, finite
 from partmotion_core.fit.joints import PRISMATIC, InitialGuess
 from partmotion_core.fit.screw_fit import fibonacci_directions
@@ -347,14 +347,15 @@ def _search(
         axes = fibonacci_directions(SLIDE_DIRECTIONS)
         rots, ts = np.repeat(np.eye(3)[None], len(axes), axis=0), amount * axes
     else:
-        dirs = fibonacci_directions(HINGE_DIRECTIONS)
+        dirs, m2 = fibonacci_directions(HINGE_DIRECTIONS), np.asarray(landing)
         axes, rots, ts = [], [], []
         for u in dirs:
             rot = rotation_about(u, amount)
-            for m2 in landing:
-                c = hinge_pivot(rot, m2 - rot @ m1, u)
-                axes.append(u), rots.append(rot), ts.append(c - rot @ c)
-        axes, rots, ts = np.array(axes), np.array(rots), np.array(ts)
+            c = hinge_pivots(rot, m2 - rot @ m1, u)
+            axes += [u] * len(c)
+            rots += [rot] * len(c)
+            ts.append(c - c @ rot.T)
+        axes, rots, ts = np.array(axes), np.array(rots), np.concatenate(ts)
     moved = np.einsum("mij,nj->mni", rots, sub) + ts[:, None]
     turned = np.einsum("mij,nj->mni", rots, sub_normals)
     d = land.distance(moved.reshape(-1, 3), turned.reshape(-1, 3), np.tile(sub_flat, len(axes))).reshape(

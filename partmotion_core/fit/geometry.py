@@ -56,6 +56,12 @@ def hinge_pivot(rot: np.ndarray, t: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return c - axis * (c @ axis)
 
 
+def hinge_pivots(rot: np.ndarray, t: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """hinge_pivot for several t (L, 3) with one rotation: one least-squares solve for them all."""
+    c = np.linalg.lstsq(np.eye(3) - rot, t.T, rcond=None)[0].T
+    return c - np.outer(c @ axis, axis)
+
+
 def axis_point(pivot: np.ndarray, axis: np.ndarray, near: np.ndarray) -> np.ndarray:
     """The point of the line (pivot, axis) closest to `near`."""
     return pivot + axis * float((near - pivot) @ axis)
