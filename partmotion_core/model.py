@@ -13,16 +13,14 @@ No part masks go in. Clouds are in the canonical frame of the data (centred, lar
 
 Where this departs from the paper, and why:
 - Motion cues (motion_cues): each point enters the encoder with its displacement to its match in
-  the other frame. Static surface has near-zero cues, a moving
-part large ones, and a rotating part's cues grow with the distance from its hinge; the network
-otherwise has to discover this from the cross attention alone, which did not happen within a CPU
-training budget (validation EPE stayed at the identity's after 500 steps without the cues).
-  The cues also say which way the part moves per unit of positive joint motion, and the local
-  rotation and hinge of the displacement field (local_rotation); the decoder reads them at the
-  query point as well, so the screw's axis and pivot are a short path from the cues (a per-point
-  MLP on the cues alone took doors to 0.64× the identity's error in 600 steps, where the full
-  model had stayed at 1.0× for 1800). A point that moved is matched among the other frame's moved
-  points only (nearest_displacements), which fixes the cues of a part closed in one frame.
+  the other frame. Static surface has near-zero cues, a moving part large ones, and a rotating
+  part's cues grow with the distance from its hinge; without them the network did not find this
+  from the cross attention alone within a CPU training budget. The cues also say which way the
+  part moves per unit of positive joint motion, and the local rotation and hinge of the
+  displacement field (local_rotation); the decoder reads them at the query point as well, so the
+  screw's axis and pivot are a short path from the cues. A point that moved is matched among the
+  other frame's moved points only (nearest_displacements), which fixes the cues of a part closed
+  in one frame. The measurements behind each: docs/design.md.
 - The screw decoder (MotionDecoder) in place of the paper's free 3×3 + t read from [G(p), μ3]:
   a 1-DoF joint's motion in closed form, learned within the CPU budget where a rigid 6D-rotation
   head stayed at the identity. μ1 and μ2 still enter the grid as z_art.
@@ -202,7 +200,7 @@ def nearest_displacements(points1: torch.Tensor, points2: torch.Tensor) -> tuple
     point spacings of its own frame from the other frame) is matched among the other frame's moved
     points only: a closed door leaf's nearest points in a frame where it is open are the cabinet's
     edges and shelves around the hole it left, while its nearest moved points are the open leaf
-    itself. On validation this halved the cues' error on doors whose first frame is nearly closed.
+    itself.
     Each direction's gaps serve the other's moved test."""
     # one matrix per direction: a second cdist is cheaper than transposing the first, and than
     # reducing it along its strided dimension
@@ -231,7 +229,7 @@ def motion_cues(xyz: torch.Tensor, d: torch.Tensor, sign: torch.Tensor) -> torch
     alone does not tell which way a part turns (a door hinged left or right), the screw's axis sign
     is this product, which a ReLU network otherwise has to learn from φ entering far downstream.
     ω·sign_j is the rotation per unit of positive joint motion, the screw decoder's w."""
-    per_joint = lambda v: (v.unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2)  # noqa: E731
+    per_joint = lambda v: (v.unsqueeze(2) * sign.view(sign.shape[0], 1, -1, 1)).flatten(2)
     rot = local_rotation(xyz, d)
     return torch.cat([d, d.norm(dim=-1, keepdim=True), per_joint(d), rot, per_joint(rot[..., :3])], dim=-1)
 
@@ -440,10 +438,8 @@ class MotionDecoder(nn.Module):
 
 
 def screw_scale(pose1: torch.Tensor, pose3: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Δφ = φ3 - φ1 per joint (B, J), masked joints 0: what the screws' rates are scaled by.
-
-    (Screws read as the motion from φ1 to φ2, scaled by Δφ13 / Δφ12, cost more than they gained
-    when fine-tuned into within 400 CPU steps: validation moving-part EPE 10.9 against 5.7.)"""
+    """Δφ = φ3 - φ1 per joint (B, J), masked joints 0: what the screws' rates are scaled by
+    (rates per unit of φ, not the motion from φ1 to φ2 rescaled: docs/design.md)."""
     return (pose3 - pose1) * mask.to(pose3.dtype).expand(len(pose3), -1)
 
 

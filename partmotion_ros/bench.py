@@ -235,7 +235,7 @@ def round_trips(method: str, calls: int = 30) -> None:
                 t = time.perf_counter()
                 p.predict(state, poses)
                 own.append(time.perf_counter() - t)
-            ms = lambda xs, q: f"{np.percentile(xs, q) * 1000:.1f}"  # noqa: E731
+            ms = lambda xs, q: f"{np.percentile(xs, q) * 1000:.1f}"
             rows.append(
                 (f"~/predict round trip, {n} pose(s), p50 / p95", f"{ms(rt, 50)} / {ms(rt, 95)} ms", "-")
             )

@@ -161,8 +161,8 @@ def report_predictions(scene: Scene, preds: list[np.ndarray], who: str, out: Pat
     print(f"| φ3 | EPE moving ({who}) | EPE moving (identity) | EMD ({who}) | EMD (identity) | EMD floor |")
     print("| --- | --- | --- | --- | --- | --- |")
     for q, pred, truth, sample in zip(scene.queries, preds, scene.truths, scene.samples):
-        e = lambda a: np.linalg.norm(a - truth, axis=1)[moving].mean() / scale * 100  # noqa: E731
-        m = lambda a: emd(a, sample) / scale * 100  # noqa: E731
+        e = lambda a: np.linalg.norm(a - truth, axis=1)[moving].mean() / scale * 100
+        m = lambda a: emd(a, sample) / scale * 100
         print(
             f"| {float(q[0]):.2f} | {e(pred):.2f} | {e(frames[0].points):.2f} | {m(pred):.2f} | "
             f"{m(frames[0].points):.2f} | {m(truth):.2f} |"
@@ -170,7 +170,7 @@ def report_predictions(scene: Scene, preds: list[np.ndarray], who: str, out: Pat
         trimesh.PointCloud(pred).export(out / f"predicted_{float(q[0]):.2f}.ply")
     both = np.concatenate([f.points for f in frames])
     c = (both.min(0) + both.max(0)) / 2
-    canon = lambda x: (x - c) / scale  # noqa: E731
+    canon = lambda x: (x - c) / scale
     q_n = len(scene.queries)
     rows = {
         "points1": np.repeat(canon(frames[0].points)[None], q_n, 0),

@@ -29,8 +29,7 @@ _namespaces = itertools.count()
 def namespace():
     """A ROS namespace no other test, and no other process on this domain, uses. Nodes and
     clients under it cannot meet a stale or foreign `partmotion_node` in the graph (another run
-    that drew the same ROS_DOMAIN_ID, or a participant whose lease has not yet run out), which
-    once kept a client's wait_for_service false for 20 s in CI."""
+    that drew the same ROS_DOMAIN_ID, or a participant whose lease has not yet run out)."""
     return f"/test_{os.getpid()}_{next(_namespaces)}"
 
 

@@ -47,7 +47,7 @@ def test_selected_joints_and_bad_joint_states():
 
 def test_two_frame_buffer():
     b = TwoFrameBuffer(min_pose_delta=0.2)
-    frame = lambda t, q, fid="cam": Frame(t, fid, np.zeros((64, 3)), np.array([q]))  # noqa: E731
+    frame = lambda t, q, fid="cam": Frame(t, fid, np.zeros((64, 3)), np.array([q]))
     assert not b.offer(frame(0, 0.0)) and not b.ready
     assert not b.offer(frame(1, 0.1))  # too close to the reference
     assert b.offer(frame(2, 0.5)) and b.ready and b.second.stamp_ns == 2

@@ -25,7 +25,7 @@ def table(report: dict, methods: list[str]) -> list[str]:
             if m not in r:
                 continue
             v = r[m]
-            cell = lambda k: "-" if v.get(k) is None else f"{v[k]:.2f}"  # noqa: E731
+            cell = lambda k: "-" if v.get(k) is None else f"{v[k]:.2f}"
             ratio = f"{v['epe_moving'] / ident:.2f}" if v.get("epe_moving") is not None and ident else "-"
             emd = f"{v['emd']:.2f} ({r['emd_floor']:.2f})" if v.get("emd") is not None else "-"
             lines.append(

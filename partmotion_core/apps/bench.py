@@ -116,7 +116,7 @@ def bench_model(checkpoint: str | None = None) -> None:
     r = json.loads(
         subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
     )
-    ms = lambda xs, q=50: f"{np.percentile(xs, q) * 1000:.1f} ms"  # noqa: E731
+    ms = lambda xs, q=50: f"{np.percentile(xs, q) * 1000:.1f} ms"
     table(
         "Predictor latency (default preset, 2048 points per frame, 2 threads)",
         [
@@ -147,7 +147,7 @@ def bench_methods(repeats: int = 9) -> None:
         # one call more: the first pays for lazy initialisation
         enc, one, many = time_calls(p, c1, 0.3, c2, 1.0, n + 1, np.linspace(0, 1.4, 16))
         p50[method] = np.median(enc[1:])
-        ms = lambda xs, q=50: f"{np.percentile(xs[1:], q) * 1000:.0f}"  # noqa: E731
+        ms = lambda xs, q=50: f"{np.percentile(xs[1:], q) * 1000:.0f}"
         goal = "p50 ≤ 400 ms, ≤ 5× model" if method == DEFAULT_METHOD else "-"
         rows.append((f"{method}: encode p50 / max", f"{ms(enc)} / {ms(enc, 100)} ms", goal))
         rows.append(
@@ -208,8 +208,8 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
 
 def bench_joints(repeats: int = 3) -> None:
     """The fits' encode by the number of joints moving between the frames: the first J joints
-    of one procedural cabinet of five parts moved, the rest held (the issue's floor: J moving
-    joints within J times one)."""
+    of one procedural cabinet of five parts moved, the rest held (the goal: J moving joints
+    within J times one)."""
     from partmotion_core.data.observe import observe, random_placement
     from partmotion_core.data.procedural import make_object
     from partmotion_core.predictor import load_predictor

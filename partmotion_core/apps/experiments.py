@@ -115,7 +115,7 @@ def sample_config(condition: str, points: int, pose_mode: str = "any") -> Sample
 def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpec]:
     """Every dataset of one condition. Test-only sets use seeds of their own, so their objects are
     instances no training set has."""
-    s = lambda mode="any": sample_config(condition, b.points, mode)  # noqa: E731
+    s = lambda mode="any": sample_config(condition, b.points, mode)
     out = {
         "main": DatasetSpec(
             categories=list(CATEGORIES),

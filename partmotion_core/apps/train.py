@@ -112,7 +112,7 @@ class Batches:
             return torch.argsort(torch.rand(b, self.n_points, generator=gen), dim=1)[:, :take]
 
         s1, s2, s3 = subset(), subset(), subset()
-        pick = lambda x, s: torch.gather(x[idx], 1, s.unsqueeze(-1).expand(-1, -1, 3) if x.ndim == 3 else s)  # noqa: E731
+        pick = lambda x, s: torch.gather(x[idx], 1, s.unsqueeze(-1).expand(-1, -1, 3) if x.ndim == 3 else s)
         return {
             "points1": pick(self.t["points1"], s1),
             "target1": pick(self.t["target1"], s1),
@@ -199,7 +199,7 @@ def validate(model: PartMotionModel, batches: Batches, n: int, device: str) -> d
             )
         )
     model.train()
-    cat = lambda xs: float(torch.cat(xs).mean()) * 100  # noqa: E731
+    cat = lambda xs: float(torch.cat(xs).mean()) * 100
     return {
         "val_epe": cat(epe_all),
         "val_epe_moving": cat(epe_mov),

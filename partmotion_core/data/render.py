@@ -87,7 +87,7 @@ def prediction_sheet(
     fig = plt.figure(figsize=(2.5 * cols, 2.5 * len(indices)))
     for r, i in enumerate(indices):
         mask = data["joint_mask"][i]
-        pose = lambda k: np.array2string(data[f"pose{k}"][i][mask], precision=2)  # noqa: E731
+        pose = lambda k: np.array2string(data[f"pose{k}"][i][mask], precision=2)
         panels = [(data["points1"][i], f"I1 φ1={pose(1)}"), (data["points2"][i], f"I2 φ2={pose(2)}")]
         panels += [(pred[r], f"{name} at φ3={pose(3)}") for name, pred in predictions.items()]
         panels += [(data["target1"][i], "truth at φ3")]

@@ -282,7 +282,7 @@ def format_bag_report(report: dict) -> str:
     ]
     ident = report["methods"]["identity"]["epe_moving"]
     for name, m in report["methods"].items():
-        cell = lambda k: "-" if m.get(k) is None else f"{m[k]:.2f}"  # noqa: E731
+        cell = lambda k: "-" if m.get(k) is None else f"{m[k]:.2f}"
         ratio = "-" if not ident or m["epe_moving"] is None else f"{m['epe_moving'] / ident:.2f}"
         lines.append(
             f"| {name} | {cell('emd')} | {cell('cd')} | {cell('epe')} | {cell('epe_moving')} | {ratio} | "

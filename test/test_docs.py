@@ -1,0 +1,32 @@
+"""The front door: the README's Python block runs against the shipped checkpoint, its quick start
+has both commands, it stays short, and every relative link of the README and docs/ resolves."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+README_LINES = 250
+
+
+def test_the_readme_python_block_runs(capsys):
+    (block,) = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+    exec(compile(block, str(README), "exec"), {"__name__": "readme"})
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("revolute"), lines
+
+
+def test_the_readme_is_short_and_starts_with_demo_and_test():
+    text = README.read_text()
+    quick = text.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    assert "make demo" in quick and "make test" in quick
+    assert len(text.splitlines()) <= README_LINES
+
+
+def test_every_relative_link_resolves():
+    broken = []
+    for page in [README, *sorted((ROOT / "docs").rglob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if not re.match(r"[a-z]+:", target) and not (page.parent / target).exists():
+                broken.append(f"{page.relative_to(ROOT)}: {target}")
+    assert not broken, broken
