@@ -537,9 +537,8 @@ class ScrewFitPredictor(_FitPredictor):
 
 
 METHODS = ("hybrid", "screw-fit", "model")
-# hybrid: the lowest moving-part error of the three on the procedural test split (clean and
-# fixed camera) and on the real objects from a fixed camera, within 6 % of the screw fit on clean
-# real objects at a seventh of its time (README, "Why the default is hybrid").
+# hybrid: the lowest moving-part error of the three in every measured condition but clutter, at a
+# fraction of the screw fit's time (docs/results.md, "Why the default is hybrid").
 DEFAULT_METHOD = "hybrid"
 MAX_POSE_SIGMA = 1.0  # rad or m: noisier readings than this say nothing of the motion
 AnyPredictor = Predictor | HybridPredictor | ScrewFitPredictor

@@ -60,7 +60,10 @@ class Rig:
         )
         self.segmented: list[float] = []  # arrival times of ~/segmentation: one per encoded pair
         self.node.create_subscription(
-            PointCloud2, f"/{name}/segmentation", lambda m: self.segmented.append(time.perf_counter()), LATCHED
+            PointCloud2,
+            f"/{name}/segmentation",
+            lambda m: self.segmented.append(time.perf_counter()),
+            LATCHED,
         )
         self.cloud_pub = self.node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
         self.joint_pub = self.node.create_publisher(JointState, "joint_states", 50)

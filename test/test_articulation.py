@@ -218,7 +218,9 @@ def test_a_fit_that_fails_inside_falls_back_to_nothing_moving_with_a_note(observ
     door = observed_pair("door", 0, [0.2], [0.8])
     c1, c2 = door.clouds
     bad = InitialGuess(0, REVOLUTE, np.full(3, np.nan), np.zeros(3))
-    state = ScrewFitPredictor()._fit(FitPoints(c1, c2, 0), np.array([0.2]), np.array([0.8]), lambda i1, i2: [bad])
+    state = ScrewFitPredictor()._fit(
+        FitPoints(c1, c2, 0), np.array([0.2]), np.array([0.8]), lambda i1, i2: [bad]
+    )
     (joint,) = state.articulation.joints
     assert joint.fallback and np.isfinite(joint.axis).all() and not state.labels.any()
     assert state.articulation.notes[0].startswith("the fit failed on this pair")

@@ -120,7 +120,7 @@ def bench_model(checkpoint: str | None = None) -> None:
     table(
         "Predictor latency (default preset, 2048 points per frame, 2 threads)",
         [
-            ("encode p50 / p95", f"{ms(r['encode'])} / {ms(r['encode'], 95)}", "p50 ≤ 250 ms"),
+            ("encode p50 / p95", f"{ms(r['encode'])} / {ms(r['encode'], 95)}", "p50 ≤ 100 ms"),
             ("predict, 1 pose, p50 / p95", f"{ms(r['one'])} / {ms(r['one'], 95)}", "p50 ≤ 15 ms"),
             ("predict, 16 poses in one call, p50 / p95", f"{ms(r['many'])} / {ms(r['many'], 95)}", "≤ 80 ms"),
             ("peak RSS of that process", f"{r['rss_mb']:.0f} MB", "≤ 1536 MB"),
@@ -135,7 +135,7 @@ def bench_model(checkpoint: str | None = None) -> None:
 
 def bench_methods(repeats: int = 9) -> None:
     """Every method of load_predictor on the same door seen at two poses, in one run, so the
-    default's cost is read beside the model's plain encode (its floor: within 5× of it)."""
+    default's cost is read beside the model's plain encode (the goal: within 2× of it)."""
     from partmotion_core.predictor import DEFAULT_METHOD, load_predictor
 
     torch.set_num_threads(2)
@@ -148,17 +148,17 @@ def bench_methods(repeats: int = 9) -> None:
         enc, one, many = time_calls(p, c1, 0.3, c2, 1.0, n + 1, np.linspace(0, 1.4, 16))
         p50[method] = np.median(enc[1:])
         ms = lambda xs, q=50: f"{np.percentile(xs[1:], q) * 1000:.0f}"
-        goal = "p50 ≤ 400 ms, ≤ 5× model" if method == DEFAULT_METHOD else "-"
+        goal = "p50 ≤ 2× model" if method == DEFAULT_METHOD else "-"
         rows.append((f"{method}: encode p50 / max", f"{ms(enc)} / {ms(enc, 100)} ms", goal))
         rows.append(
             (
                 f"{method}: predict 1 pose / 16 poses, p50",
                 f"{ms(one)} / {ms(many)} ms",
-                "≤ 5 ms per pose" if method == DEFAULT_METHOD else "-",
+                "≤ 3 / 15 ms" if method == DEFAULT_METHOD else "-",
             )
         )
     rows.append(
-        (f"{DEFAULT_METHOD} encode / model encode, p50", f"{p50[DEFAULT_METHOD] / p50['model']:.1f}×", "≤ 5×")
+        (f"{DEFAULT_METHOD} encode / model encode, p50", f"{p50[DEFAULT_METHOD] / p50['model']:.1f}×", "≤ 2×")
     )
     table("Every method on one door (2048 points per frame, 2 threads)", rows)
 

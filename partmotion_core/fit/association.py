@@ -23,7 +23,16 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from partmotion_core.data.articulated import rotation_about
-from partmotion_core.fit.geometry import Cloud, Motion, compose, flood, hinge_pivot, hinge_pivots, inverse, move
+from partmotion_core.fit.geometry import (
+    Cloud,
+    Motion,
+    compose,
+    flood,
+    hinge_pivot,
+    hinge_pivots,
+    inverse,
+    move,
+)
 from partmotion_core.fit.joint_fit import JointFit, Params, finite
 from partmotion_core.fit.joints import PRISMATIC, InitialGuess
 from partmotion_core.fit.screw_fit import fibonacci_directions
