@@ -427,7 +427,11 @@ def run_cli(*args):
     )
 
 
-def test_cli_generate_render_and_errors(tmp_path):
+def test_cli_generate_render_and_errors(tmp_path, capsys):
+    """generate through the installed entry point's module, in a process of its own; render and
+    the refusals in this one."""
+    from partmotion_core.data.cli import main
+
     r = run_cli(
         "generate",
         "--out",
@@ -447,13 +451,13 @@ def test_cli_generate_render_and_errors(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     assert "train" in r.stdout and (tmp_path / "d" / "manifest.json").is_file()
-    r = run_cli("render", str(tmp_path / "d"), "--out", str(tmp_path / "sheet.png"), "--split", "test")
-    assert r.returncode == 0, r.stderr
+    assert main(["render", str(tmp_path / "d"), "--out", str(tmp_path / "sheet.png"), "--split", "test"]) == 0
     assert (tmp_path / "sheet.png").stat().st_size > 10_000
-    r = run_cli("render", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.png"))
-    assert r.returncode == 1 and "no manifest.json" in r.stderr and "Traceback" not in r.stderr
-    r = run_cli("generate", "--out", str(tmp_path / "e"), "--urdf", str(tmp_path / "missing.urdf"))
-    assert r.returncode == 1 and "does not exist" in r.stderr
+    capsys.readouterr()
+    assert main(["render", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.png")]) == 1
+    assert "no manifest.json" in capsys.readouterr().err
+    assert main(["generate", "--out", str(tmp_path / "e"), "--urdf", str(tmp_path / "missing.urdf")]) == 1
+    assert "does not exist" in capsys.readouterr().err
 
 
 def test_move_one_joint_holds_the_others_still():

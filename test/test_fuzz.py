@@ -31,9 +31,14 @@ from partmotion_ros.intake import MAX_RANGE
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
 JOINT = "door_hinge"
-# inputs of all kinds (clouds, joint states, requests, resets, pairs): 600 take about a minute and a
-# half per executable, so `make test` sends 150 and `make eval` 600
-EXAMPLES = [150, pytest.param(600, marks=pytest.mark.eval)]
+# inputs of all kinds (clouds, joint states, requests, resets, pairs) per executable: `make test`
+# sends 150 to the plain node and 50 to the managed one, whose callbacks are the same behind its
+# transitions; `make eval` 600 to each
+RUNS = [
+    (INSTALLED_NODE, 150),
+    (INSTALLED_LIFECYCLE_NODE, 50),
+    *(pytest.param(e, 600, marks=pytest.mark.eval) for e in (INSTALLED_NODE, INSTALLED_LIFECYCLE_NODE)),
+]
 MAX_RSS_MB = 1.5 * 1024
 # An answer within reach: the inputs lie within max_range of the sensor and the node refuses
 # predictions farther than twice the object's size from it.
@@ -148,8 +153,7 @@ def door_pair():
     return [observe(obj, [q], placement, cfg, rng).points for q in (0.2, 1.1)], (0.2, 1.1)
 
 
-@pytest.mark.parametrize("examples", EXAMPLES)
-@pytest.mark.parametrize("executable", [INSTALLED_NODE, INSTALLED_LIFECYCLE_NODE], ids=lambda p: p.name)
+@pytest.mark.parametrize("executable,examples", RUNS, ids=lambda v: getattr(v, "name", str(v)))
 def test_fuzzed_inputs_never_take_the_node_down_or_pass_as_success(ros, tmp_path, executable, examples):
     name = f"partmotion_fuzz_{os.getpid()}"
     with (
@@ -235,10 +239,10 @@ def fuzz_node(ros, name, proc, examples: int, managed: bool):
         "articulation": st.just(GetArticulation.Request()),
         "reset": st.just(Trigger.Request()),
     }
-    # interleaved in a fixed order, so garbage frames pair with valid ones and the requests meet those pairs
-    kinds = rng.choice(
-        ["cloud"] * 4 + ["joint state"] * 3 + ["predict"] * 4 + ["pair", "articulation", "reset"], examples
-    )
+    # interleaved in a fixed order, so garbage frames pair with valid ones and the requests meet those
+    # pairs; every kind in its share however few the examples
+    share = ["cloud"] * 4 + ["joint state"] * 3 + ["predict"] * 4 + ["pair", "articulation", "reset"]
+    kinds = rng.permutation(np.resize(share, examples))
 
     @settings(
         max_examples=1,
@@ -289,7 +293,6 @@ def fuzz_node(ros, name, proc, examples: int, managed: bool):
     time.sleep(2)  # what the worker was encoding lands
     check(call(predict, PredictCloud.Request(positions=[0.5])))
     print(f"sent {sent}; {len(successes)} predict answers succeeded")
-    assert min(sent["cloud"], sent["joint state"], sent["predict"]) >= examples // 6
     assert successes, "no request ever succeeded: the fuzzing never reached the answer checks"
 
     # after all of it, a valid pair is still served

@@ -152,12 +152,12 @@ def test_shutdown_from_any_state_ends_the_process(ros, namespace, transitions, t
     assert "Traceback" not in (tmp_path / "node.log").read_text()
 
 
-CYCLES = 20
+CYCLES = 12  # a thread's own arena showed by the sixth (docs/design.md)
 
 
 def test_configure_cycles_keep_memory_flat(ros, namespace, observed_pair):
-    """configure, activate, a pair served, deactivate, cleanup: 20 times, and the resident memory
-    after the last cycle within 5 % of the first's."""
+    """configure, activate, a pair served, deactivate, cleanup: CYCLES times, and the resident
+    memory after the last cycle within 5 % of the first's."""
     door = observed_pair("door", 0, [Q1], [Q2])
     client = Client(ros, namespace)
     lc = client.lifecycle
