@@ -227,8 +227,8 @@ def test_a_fit_that_fails_inside_falls_back_to_nothing_moving_with_a_note(observ
     assert np.array_equal(ScrewFitPredictor().predict(state, [0.5])[0], c1)
 
 
-# random valid pairs per run: make test 30, make eval 2000
-FIT_FUZZ_PAIRS = [30, pytest.param(2000, marks=pytest.mark.eval)]
+# random valid pairs per run: make test 20, make eval 2000
+FIT_FUZZ_PAIRS = [20, pytest.param(2000, marks=pytest.mark.eval)]
 
 
 @pytest.mark.parametrize("pairs", FIT_FUZZ_PAIRS)

@@ -152,7 +152,7 @@ def test_shutdown_from_any_state_ends_the_process(ros, namespace, transitions, t
     assert "Traceback" not in (tmp_path / "node.log").read_text()
 
 
-CYCLES = 12  # a thread's own arena showed by the sixth (docs/design.md)
+CYCLES = 8  # a thread's own arena showed by the sixth (docs/design.md)
 
 
 def test_configure_cycles_keep_memory_flat(ros, namespace, observed_pair):

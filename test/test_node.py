@@ -131,10 +131,11 @@ class Rig:
         raise AssertionError("the pair never became ready")
 
 
-# (method, refine steps, moving-part EPE floor as a multiple of the identity's)
+# (method, refine steps, moving-part EPE floor as a multiple of the identity's); the screw fit
+# shares the hybrid's path through the node, and its search takes seconds: `make eval`
 FULL_FLOW = [
     ("hybrid", 0, 0.1),
-    ("screw-fit", 0, 0.1),
+    pytest.param("screw-fit", 0, 0.1, marks=pytest.mark.eval),
     ("model", 0, 0.3),
     ("model", 30, 0.3),
 ]  # measured 0.055, 0.055, 0.15, 0.17
