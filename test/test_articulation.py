@@ -325,3 +325,24 @@ def test_a_pose_sigma_that_cannot_work_is_refused(kwargs, message):
 
     with pytest.raises(ValueError, match=message):
         load_predictor(**kwargs)
+
+
+def test_a_hinge_off_its_part_counts_as_a_failed_fit(observed_pair):
+    """A door's fitted hinge passes; the same fit with its pivot moved three extents away (what a
+    start on a pair told in the wrong units once gave) fails, whatever its points, so nothing is
+    flung across the room at other poses."""
+    from dataclasses import replace
+
+    from partmotion_core.fit.articulation import _hinge_off_part
+    from partmotion_core.fit.geometry import Cloud
+    from partmotion_core.fit.joint_fit import Frames, fit_joint
+
+    pair = observed_pair("door", 3, 0.2, 1.1)
+    frames = Frames(Cloud(pair.o1.points), Cloud(pair.o2.points), False)
+    everything = np.ones(len(pair.o1.points), bool), np.ones(len(pair.o2.points), bool)
+    start = InitialGuess(0, REVOLUTE, pair.axis, pair.point, pair.moving)
+    fitted = fit_joint(frames, *everything, start, float(pair.q2[0] - pair.q1[0]))
+    assert not _hinge_off_part(fitted)
+    away = np.cross(pair.axis, [1.0, 0.0, 0.0] if abs(pair.axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    far = replace(fitted.params, pivot=fitted.params.pivot + 3 * pair.extent * away / np.linalg.norm(away))
+    assert _hinge_off_part(replace(fitted, params=far))

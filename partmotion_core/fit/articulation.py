@@ -219,12 +219,24 @@ def worse_than_staying(points1: np.ndarray | Cloud, moved1: np.ndarray, points2:
 
 
 def _failed(f: FittedJoint) -> bool:
-    """Too few points on the part in either cloud, or too few that only moving explains."""
+    """Too few points on the part in either cloud, too few that only moving explains, or a hinge
+    farther from its part than the part is large (no part turns about an axis it does not touch:
+    such a fit flings the part away at other poses)."""
     return (
         f.mov1.sum() < MIN_PART_POINTS
         or f.mov2.sum() < MIN_PART_POINTS
         or f.fit.clear_movers(f.params) < MIN_CLEAR_POINTS
+        or _hinge_off_part(f)
     )
+
+
+def _hinge_off_part(f: FittedJoint) -> bool:
+    if f.params.type != REVOLUTE or not f.mov1.any():
+        return False
+    part = f.fit.c1.points[f.mov1]
+    off = part.mean(0) - f.params.pivot
+    off -= f.params.axis * (off @ f.params.axis)
+    return bool(np.linalg.norm(off) > (part.max(0) - part.min(0)).max())
 
 
 def _pick_type(tries: list[FittedJoint]) -> tuple[int, float]:
@@ -254,9 +266,10 @@ def _result(
         kept = "nothing moving"
         if g.mask is not None and g.mask.sum() >= MIN_PART_POINTS and _start_holds(f, params, g.mask):
             mov1, kept = g.mask & (labels == 0), "the initial guess"  # it explains what staying cannot
+        why = "its hinge lies off the part, " if _hinge_off_part(f) else ""
         notes.append(
-            f"joint {g.joint}: the fit failed ({n_part} points on the part, {clear} that only moving "
-            f"explains); kept {kept}"
+            f"joint {g.joint}: the fit failed ({why}{n_part} points on the part, {clear} that only "
+            f"moving explains); kept {kept}"
         )
     mov1 = mov1 & (labels == 0)
     part = frames.c1.points[mov1]
