@@ -223,8 +223,7 @@ def round_trips(method: str, calls: int = 30) -> None:
             ("a new frame published → its pair on ~/segmentation, p50", f"{node_ms:.0f} ms", "-"),
             ("the predictor's own encode of the same pairs, p50", f"{api_ms:.0f} ms", "-"),
             ("node encode-to-ready / API encode", f"{node_ms / api_ms:.2f}×", "≤ 1.5×"),
-        ]
-        state = p.encode(points[0], angles[0], points[1], angles[1])
+        ]  # state: the last pair, the one the node now answers from
         for n in (1, 16):
             poses = list(np.linspace(0.2, 1.1, n))
             rt, own = [], []

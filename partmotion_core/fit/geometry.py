@@ -52,8 +52,7 @@ def tangent_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def hinge_pivot(rot: np.ndarray, t: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """The pivot c of x -> R (x - c) + c = R x + t: (I - R) c = t by least squares (the component
     along the axis is free), taken on the plane through the origin perpendicular to the axis."""
-    c = np.linalg.lstsq(np.eye(3) - rot, t, rcond=None)[0]
-    return c - axis * (c @ axis)
+    return hinge_pivots(rot, t[None], axis)[0]
 
 
 def hinge_pivots(rot: np.ndarray, t: np.ndarray, axis: np.ndarray) -> np.ndarray:
