@@ -52,6 +52,15 @@ def test_eval_cli_report(tiny_data, tmp_path, tiny):
     assert r["model + refine"]["epe_moving"] != r["model"]["epe_moving"]  # three steps moved the identity
     assert (tmp_path / "f.png").stat().st_size > 10_000
     assert eval_main(["--checkpoint", str(tmp_path / "none.pt"), "--data", str(tiny_data)]) == 1
+    # one method: its row beside the identity's, no other (and no checkpoint for the screw fit)
+    assert (
+        eval_main(
+            ["--data", str(tiny_data), "--per-category", "1", "--methods", "screw-fit", "--out", str(out)]
+        )
+        == 0
+    )
+    assert set(json.loads(out.read_text())["overall"]) >= {"screw-fit", "identity"}
+    assert not {"hybrid", "model"} & set(json.loads(out.read_text())["overall"])
     assert (
         eval_main(["--checkpoint", str(tmp_path / "m.pt"), "--data", str(tiny_data), "--refine-steps", "-1"])
         == 1

@@ -41,7 +41,7 @@ from partmotion_core.metrics import (
     mean_over_joints,
     sample_metrics,
 )
-from partmotion_core.predictor import load_predictor
+from partmotion_core.predictor import METHODS, load_predictor
 
 METRICS = POINT_METRICS + ARTICULATION_METRICS
 COLUMNS = ("emd", "cd", "epe", "epe_moving", "ratio", "epe_static", "epe_clutter", "pae", "pte")
@@ -245,7 +245,7 @@ def format_report(report: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-eval", description=__doc__.splitlines()[0])
-    p.add_argument("--checkpoint", required=True, type=Path)
+    p.add_argument("--checkpoint", type=Path, default=None, help="the model's (default: the shipped one)")
     p.add_argument("--ablation", type=Path, default=None, help="a w/o-NIR checkpoint to report beside")
     p.add_argument("--data", required=True, type=Path)
     p.add_argument("--split", default="test")
@@ -255,7 +255,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--no-emd", action="store_true", help="skip the exact EMD (slow for large clouds)")
     p.add_argument(
-        "--no-baseline", action="store_true", help="skip the classical screw fit (slow: seconds per sample)"
+        "--methods",
+        nargs="+",
+        choices=METHODS,
+        default=list(METHODS),
+        help="the methods to report beside the identity (the screw fit takes seconds per sample)",
     )
     p.add_argument(
         "--refine-steps",
@@ -298,10 +302,11 @@ def main(argv: list[str] | None = None) -> int:
         units_known = manifest["spec"]["sample"].get("pose_units", "joint") == "joint"
         fits = dict(units_known=units_known, pose_sigma=args.pose_sigma)
         typed = not args.types_unknown
-        methods: dict[str, Method] = {
-            "hybrid": predictor_method(load_predictor("hybrid", args.checkpoint, **fits), typed),
-            "model": predictor_method(load_predictor("model", args.checkpoint)),
-        }
+        methods: dict[str, Method] = {}
+        if "hybrid" in args.methods:
+            methods["hybrid"] = predictor_method(load_predictor("hybrid", args.checkpoint, **fits), typed)
+        if "model" in args.methods:
+            methods["model"] = predictor_method(load_predictor("model", args.checkpoint))
         if args.refine_steps:
             refine = RefineConfig(steps=args.refine_steps)
             methods["model + refine"] = predictor_method(
@@ -309,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         if args.ablation is not None:
             methods["w/o NIR"] = predictor_method(load_predictor("model", args.ablation))
-        if not args.no_baseline:
+        if "screw-fit" in args.methods:
             methods["screw-fit"] = predictor_method(load_predictor("screw-fit", **fits), typed)
         methods["identity"] = identity_method
         report = evaluate(data, methods, with_emd=not args.no_emd)
