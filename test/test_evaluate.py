@@ -65,3 +65,26 @@ def test_eval_cli_report(tiny_data, tmp_path, tiny):
         eval_main(["--checkpoint", str(tmp_path / "m.pt"), "--data", str(tiny_data), "--refine-steps", "-1"])
         == 1
     )
+
+
+def test_the_told_pose_floor_keeps_only_the_error_the_frames_cannot_show(tiny_data):
+    """Told φ1 + e, φ2 - e, the frames show the whole error (Δφ off by -2e): a perfect fit is
+    exact. Told φ1 + e, φ2 + e, they show none of it: each part stays e off at φ3."""
+    import numpy as np
+
+    from partmotion_core.apps.evaluate import told_pose_floor
+    from partmotion_core.data.dataset import load_split
+    from partmotion_core.metrics import epe
+
+    data = load_split(tiny_data, "test")
+    i = int(np.flatnonzero(data["category"] == "door")[0])
+    moving = data["labels1"][i] >= 0
+    e = 0.05
+    opposite = {**data, "told1": data["pose1"] + e, "told2": data["pose2"] - e}
+    assert epe(told_pose_floor(opposite, i)[0], data["target1"][i], moving) < 1e-6
+    common = {**data, "told1": data["pose1"] + e, "told2": data["pose2"] + e}
+    x = data["target1"][i][moving]
+    axis, point = data["joint_axis"][i][0], data["joint_point"][i][0]
+    radius = np.linalg.norm(np.cross(x - point, axis), axis=1)  # a turn by e moves each point 2r sin(e/2)
+    floor = told_pose_floor(common, i)[0][moving]
+    assert np.allclose(np.linalg.norm(floor - x, axis=1), 2 * radius * np.sin(e / 2), atol=1e-5)

@@ -5,7 +5,7 @@
 Every method on the same samples: hybrid (the node's default: the model's decoded screws finished
 by the articulation fit), the model alone (its encoder sees `points` random points of I1 and I2,
 the decoder moves every point of I1 to φ3), the screw fit (the classical search finished by the
-same fit; --no-baseline skips it) and the identity. Reported ×100 in the canonical frame: EMD
+same fit) and the identity; --methods picks among the first three. Reported ×100 in the canonical frame: EMD
 beside its sampling floor (EMD between two independent samplings at φ3: the true I1 moved to φ3
 against I3), CD, EPE over all points and over the moving part, PAE (revolute, degrees) and PTE
 (prismatic translation error), the moving-part EPE over the identity's (×identity) and the
@@ -15,7 +15,8 @@ truth (metrics.py): the median axis error (degrees), the median pivot distance f
 line (×100), the median slide direction error (degrees), the mean moving-part IoU and the share
 of joints whose type is right; with several joints moving, the same per joint index. A method
 that refuses a sample (more joints than it takes) is counted under `refused`. --types-unknown
-tells the fits no joint types.
+tells the fits no joint types. --pose-noise tells the methods noisy φ1, φ2 and adds the told-pose
+floor: what a perfect fit told those poses still gets wrong.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from partmotion_core.data.dataset import load_split, read_manifest
@@ -76,6 +78,24 @@ def first_per_category(data: dict[str, np.ndarray]) -> list[int]:
 
 def identity_method(data, i) -> tuple[np.ndarray, None]:
     return data["points1"][i], None
+
+
+def told_pose_floor(data, i) -> tuple[np.ndarray, None]:
+    """The true motion to φ3 from the told φ1, less the share of its error the frames show: what a
+    perfect fit told noisy poses still gets wrong. Of the readings' errors e1, e2 the frames show
+    e2 - e1 (they show the true Δφ), never (e1 + e2) / 2, by which each part stays off at φ3."""
+    x3, labels = data["target1"][i].astype(float), data["labels1"][i]
+    out = x3.copy()
+    for j in np.flatnonzero(data["joint_mask"][i]):
+        part = labels == j
+        off = (data["told1"][i][j] - data["pose1"][i][j] + data["told2"][i][j] - data["pose2"][i][j]) / 2
+        off *= data["joint_rate"][i][j]
+        axis, point = data["joint_axis"][i][j].astype(float), data["joint_point"][i][j].astype(float)
+        if data["joint_type"][i][j]:
+            out[part] = x3[part] + off * axis
+        else:
+            out[part] = (x3[part] - point) @ Rotation.from_rotvec(off * axis).as_matrix().T + point
+    return out, None
 
 
 def encode_sample(predictor, data: dict[str, np.ndarray], i: int, types_given: bool = True):
@@ -317,6 +337,8 @@ def main(argv: list[str] | None = None) -> int:
         if "screw-fit" in args.methods:
             methods["screw-fit"] = predictor_method(load_predictor("screw-fit", **fits), typed)
         methods["identity"] = identity_method
+        if args.pose_noise:
+            methods["told-pose floor"] = told_pose_floor
         report = evaluate(data, methods, with_emd=not args.no_emd)
     except (ValueError, FileNotFoundError) as e:
         print(f"partmotion-eval: error: {e}", file=sys.stderr)
