@@ -1,5 +1,5 @@
 """The default method among clutter: static surfaces around the object stay static, and a learned
-start worse than staying put gives way to the classical search's."""
+start worse than staying put gives way to the classical search's; the clutter checkpoint alone."""
 
 import numpy as np
 import torch
@@ -47,3 +47,21 @@ def test_a_learned_start_worse_than_staying_gives_way_to_the_search(tiny):
     assert state.articulation.loss == searched.articulation.loss
     (joint,) = HybridPredictor(model).articulation(state)
     assert axis_error_deg(joint.axis, s.joint_axis[0]) < 3.0
+
+
+def test_the_clutter_checkpoint_alone_moves_a_door_before_a_wall_and_leaves_the_wall():
+    """checkpoints/clutter.pt, trained with clutter: the model alone, with no fit, moves a door
+    among a floor and a wall closer to the truth than doing nothing, and the floor and the wall by
+    under 1 % of the pair's extent. (The shipped checkpoint, trained without clutter, moves the door
+    1.8× farther from the truth than doing nothing; measured here 0.23× and 0.09 %.)"""
+    from partmotion_core.predictor import DEFAULT_CHECKPOINT
+
+    cfg = SampleConfig(ObservationConfig(points=1024, clutter=("floor", "wall")), move="one")
+    s = make_sample(make_object("door", 2), cfg, np.random.default_rng(1))
+    p = load_predictor("model", DEFAULT_CHECKPOINT.with_name("clutter.pt"))
+    pred = p.predict(p.encode(s.points1, s.pose1, s.points2, s.pose2), s.pose3[None])[0]
+    around = s.clutter1 & (s.labels1 == -1)
+    assert np.linalg.norm(pred - s.points1, axis=1)[around].mean() < 0.01
+    moving = s.labels1 == 0
+    err = np.linalg.norm(pred - s.target1, axis=1)[moving].mean()
+    assert err < 0.5 * np.linalg.norm(s.target1 - s.points1, axis=1)[moving].mean()
