@@ -48,7 +48,11 @@ class Settings:
         choices=METHODS,
         read_only=True,
     )
-    model_path: str = _param("", "checkpoint to load; empty: the shipped model", read_only=True)
+    model_path: str = _param(
+        "",
+        "checkpoint to load; empty: the shipped model (checkpoints/clutter.pt: for cluttered scenes)",
+        read_only=True,
+    )
     device: str = _param("cpu", "where the model runs", choices=DEVICES, read_only=True)
     refine_steps: int = _param(
         0,
