@@ -59,8 +59,8 @@ def test_eval_cli_report(tiny_data, tmp_path, tiny):
         )
         == 0
     )
-    assert set(json.loads(out.read_text())["overall"]) >= {"screw-fit", "identity"}
-    assert not {"hybrid", "model"} & set(json.loads(out.read_text())["overall"])
+    rows = set(json.loads(out.read_text())["overall"])
+    assert rows >= {"screw-fit", "identity"} and not {"hybrid", "model"} & rows
     assert (
         eval_main(["--checkpoint", str(tmp_path / "m.pt"), "--data", str(tiny_data), "--refine-steps", "-1"])
         == 1

@@ -28,12 +28,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from partmotion_core.data.dataset import load_split, read_manifest
 from partmotion_core.data.render import prediction_sheet
-from partmotion_core.fit.joints import MIN_PART_POINTS, EstimatedJoint
+from partmotion_core.fit.geometry import move
+from partmotion_core.fit.joints import MIN_PART_POINTS, PRISMATIC, REVOLUTE, EstimatedJoint, JointMotion
 from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.metrics import (
     ARTICULATION_METRICS,
@@ -89,12 +89,14 @@ def told_pose_floor(data, i) -> tuple[np.ndarray, None]:
     for j in np.flatnonzero(data["joint_mask"][i]):
         part = labels == j
         off = (data["told1"][i][j] - data["pose1"][i][j] + data["told2"][i][j] - data["pose2"][i][j]) / 2
-        off *= data["joint_rate"][i][j]
-        axis, point = data["joint_axis"][i][j].astype(float), data["joint_point"][i][j].astype(float)
-        if data["joint_type"][i][j]:
-            out[part] = x3[part] + off * axis
-        else:
-            out[part] = (x3[part] - point) @ Rotation.from_rotvec(off * axis).as_matrix().T + point
+        true = JointMotion(
+            int(j),
+            PRISMATIC if data["joint_type"][i][j] else REVOLUTE,
+            data["joint_axis"][i][j].astype(float),
+            data["joint_point"][i][j].astype(float),
+            scale=float(data["joint_rate"][i][j]),
+        )
+        out[part] = move(x3[part], true.transform(off))
     return out, None
 
 
