@@ -31,20 +31,34 @@ def fibonacci_directions(n: int) -> np.ndarray:
     return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], 1)
 
 
-def _trimmed(d: np.ndarray, keep: float = 0.8) -> float:
-    return float(np.sort(d)[: max(1, int(keep * len(d)))].mean())
+# rotations (or slides) searched together: one tree query per step for all of them
+SEARCH_CHUNK = 64
 
 
-def _fit_translation(
-    src: np.ndarray, tree: cKDTree, target: np.ndarray, rot: np.ndarray, iters: int = 6, keep: float = 0.8
-):
-    """Best translation for a fixed rotation by nearest-neighbour iterations; returns (t, score)."""
-    moved = src @ rot.T
-    t = target.mean(0) - moved.mean(0)
+def _chunks(n: int) -> list[slice]:
+    return [slice(k, k + SEARCH_CHUNK) for k in range(0, n, SEARCH_CHUNK)]
+
+
+def _fit_translations(
+    src: np.ndarray, tree: cKDTree, target: np.ndarray, rots: np.ndarray, iters: int = 6, keep: float = 0.8
+) -> tuple[np.ndarray, np.ndarray]:
+    """Best translation for each fixed rotation (C, 3, 3) by nearest-neighbour iterations; returns
+    (t (C, 3), score (C,)), the score the mean of the closest `keep` share of the distances."""
+    moved = src @ rots.transpose(0, 2, 1)
+    t = target.mean(0) - moved.mean(1)
     for _ in range(iters):
-        d, j = tree.query(moved + t)
-        t = t + (target[j] - (moved + t)).mean(0)
-    return t, _trimmed(tree.query(moved + t)[0], keep)
+        x = moved + t[:, None]
+        j = tree.query(x.reshape(-1, 3), workers=-1)[1].reshape(x.shape[:2])
+        t = t + (target[j] - x).mean(1)
+    return t, _trimmed_scores(moved, tree, t, keep)
+
+
+def _trimmed_scores(src: np.ndarray, tree: cKDTree, shifts: np.ndarray, keep: float) -> np.ndarray:
+    """For each shift (C, 3) of src ((S, 3), or (C, S, 3): one set per shift), the mean of the
+    closest `keep` share of the distances to the tree's points."""
+    x = src + shifts[:, None]
+    d = np.sort(tree.query(x.reshape(-1, 3), workers=-1)[0].reshape(len(shifts), -1), axis=1)
+    return d[:, : max(1, int(keep * x.shape[1]))].mean(1)
 
 
 def fit_rigid(
@@ -54,19 +68,18 @@ def fit_rigid(
     axes at the given angles (0 included: a slide), scored on the best `keep` share of the
     points, then trimmed ICP."""
     tree = cKDTree(dst)
-    best = (np.inf, np.eye(3), dst.mean(0) - src.mean(0))
-    candidates = [np.eye(3)] + [
-        Rotation.from_rotvec(a * ang).as_matrix()
-        for ang in angles
-        if abs(ang) > 1e-6
-        for a in fibonacci_directions(directions)
-    ]
-    for rot in candidates:
-        t, score = _fit_translation(src, tree, dst, rot, keep=keep)
-        if score < best[0]:
-            best = (score, rot, t)
-    _, rot, t = best
-    return refine_rigid(src, tree, dst, rot, t, keep)
+    rots = np.concatenate(
+        [np.eye(3)[None]]
+        + [
+            Rotation.from_rotvec(fibonacci_directions(directions) * ang).as_matrix()
+            for ang in angles
+            if abs(ang) > 1e-6
+        ]
+    )
+    found = [_fit_translations(src, tree, dst, rots[c], keep=keep) for c in _chunks(len(rots))]
+    t, score = (np.concatenate(v) for v in zip(*found))
+    best = int(np.argmin(score))  # the first of equal scores, as a strict < in order keeps
+    return refine_rigid(src, tree, dst, rots[best], t[best], keep)
 
 
 def fit_slide(
@@ -75,8 +88,9 @@ def fit_slide(
     """(I, t) with |t| = length (a prismatic joint's Δφ in metres) moving src onto dst: a search
     over slide directions. No ICP after it, which would pull t towards the seeds' mean shift."""
     tree = cKDTree(dst)
-    scores = [_trimmed(tree.query(src + length * a)[0], keep) for a in fibonacci_directions(directions)]
-    return np.eye(3), length * fibonacci_directions(directions)[int(np.argmin(scores))]
+    shifts = length * fibonacci_directions(directions)
+    scores = np.concatenate([_trimmed_scores(src, tree, shifts[c], keep) for c in _chunks(directions)])
+    return np.eye(3), shifts[int(np.argmin(scores))]
 
 
 def refine_rigid(
