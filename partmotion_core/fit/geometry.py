@@ -93,6 +93,9 @@ def flood(points: np.ndarray, seeds: np.ndarray, candidates: np.ndarray, radius:
     return grown
 
 
+CAP_SPACINGS = 4.0  # surface_distance's bounded search: spacings beyond the largest local spacing
+
+
 class Cloud:
     """A cloud with its tree, normals and spacing, and trees of its labelled subsets."""
 
@@ -107,6 +110,7 @@ class Cloud:
         # sparser on some surfaces than the median, and a point that far from its match is
         # still on the surface
         self.local = np.maximum(dist[:, min(4, len(points)) - 1], self.gap)
+        self.local_max = float(self.local.max())
         self._subsets: dict[bytes, tuple[np.ndarray, cKDTree]] = {}
         self._lock = threading.Lock()  # the starts of one joint are fitted in parallel
 
@@ -124,19 +128,43 @@ class Cloud:
                 self._subsets[key] = found
         return found
 
-    def nearest(self, x: np.ndarray, subset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Distance and index of each point's nearest neighbour in this cloud or a subset of it."""
+    def nearest(
+        self, x: np.ndarray, subset: np.ndarray | None = None, bound: float = np.inf
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Distance and index of each point's nearest neighbour in this cloud or a subset of it;
+        with a bound, inf (and an index of no meaning) where none lies closer than it."""
         if subset is None or subset.all():
-            return self.tree.query(x)
+            d, j = self.tree.query(x, distance_upper_bound=bound)
+            return d, np.minimum(j, len(self.points) - 1)
         idx, tree = self.subset_tree(subset)
-        d, j = tree.query(x)
-        return d, idx[j]
+        d, j = tree.query(x, distance_upper_bound=bound)
+        return d, idx[np.minimum(j, len(idx) - 1)]
 
-    def surface_distance(self, x: np.ndarray, subset: np.ndarray | None = None):
+    def surface_distance(
+        self, x: np.ndarray, subset: np.ndarray | None = None, cap: np.ndarray | None = None
+    ):
         """Distance of x to this cloud's surface (or a subset of it): point-to-plane near the
-        surface, growing with the point distance beyond the local spacing. Returns (d, index)."""
+        surface, growing with the point distance beyond the local spacing. Returns (d, index).
+        With cap (per point of x), a distance above its cap may come back as inf (index of no
+        meaning): the tree search is then bounded, which is cheaper where many points land far
+        from the surface (a wrong motion's static points)."""
         if subset is not None and not subset.any():
             return np.full(len(x), np.inf), np.zeros(len(x), int)
-        d, j = self.nearest(x, subset)
+        if cap is None:
+            d, j = self.nearest(x, subset)
+            far = None
+        else:
+            # a point with no neighbour within the bound lies at least bound - max(local) off the
+            # surface: searched again in full only where its cap is beyond that
+            reach = CAP_SPACINGS * self.gap
+            d, j = self.nearest(x, subset, reach + self.local_max)
+            far = ~np.isfinite(d)
+            again = far & (cap >= reach)
+            if again.any():
+                d[again], j[again] = self.nearest(x[again], subset)
+                far &= ~again
         plane = np.abs(np.einsum("ij,ij->i", x - self.points[j], self.normals[j]))
-        return np.sqrt(plane**2 + np.maximum(0.0, d - self.local[j]) ** 2), j
+        out = np.sqrt(plane**2 + np.maximum(0.0, d - self.local[j]) ** 2)
+        if far is not None:
+            out[far] = np.inf
+        return out, j

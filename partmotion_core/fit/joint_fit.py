@@ -107,21 +107,23 @@ class JointFit:
         # a second door that moved would look like this joint's part (static cannot explain it).
         # Only on their parts: a door turned by nearly the same angle on the same hinge line
         # explains this door's points as well, and would take them from it.
-        other1, other2 = np.full(len(c1.points), np.inf), np.full(len(c2.points), np.inf)
-        for o in others:
-            p1 = np.ones(len(c1.points), bool) if o.part1 is None else o.part1
-            p2 = np.ones(len(c2.points), bool) if o.part2 is None else o.part2
-            other1[p1] = np.minimum(
-                other1[p1], c2.surface_distance(move(c1.points[p1], o.motion), active2)[0]
-            )
-            other2[p2] = np.minimum(
-                other2[p2], c1.surface_distance(move(c2.points[p2], inverse(o.motion)), active1)[0]
-            )
         # Staying put is measured against the whole other cloud (what is left to explain), so a
         # part's labels in one cloud cannot make the other's static points look moving (a hinge
         # post next to a door leaf); it does not depend on the motion, so it is measured once.
         self.stay1 = c2.surface_distance(c1.points, active2)[0]
         self.stay2 = c1.surface_distance(c2.points, active1)[0]
+        other1, other2 = np.full(len(c1.points), np.inf), np.full(len(c2.points), np.inf)
+        for o in others:  # what staying explains better needs no exact other distance (cap)
+            p1 = np.ones(len(c1.points), bool) if o.part1 is None else o.part1
+            p2 = np.ones(len(c2.points), bool) if o.part2 is None else o.part2
+            other1[p1] = np.minimum(
+                other1[p1],
+                c2.surface_distance(move(c1.points[p1], o.motion), active2, self.stay1[p1])[0],
+            )
+            other2[p2] = np.minimum(
+                other2[p2],
+                c1.surface_distance(move(c2.points[p2], inverse(o.motion)), active1, self.stay2[p2])[0],
+            )
         self.static1, self.static2 = np.minimum(self.stay1, other1), np.minimum(self.stay2, other2)
 
     def forward(self, params: Params) -> Motion:
@@ -137,11 +139,11 @@ class JointFit:
         fwd = self.forward(params)
         m2 = self.active2 if mov2 is None else self.active2 & mov2
         m1 = self.active1 if mov1 is None else self.active1 & mov1
-        move1 = self.c2.surface_distance(move(self.c1.points, fwd), m2)[0]
-        move2 = self.c1.surface_distance(move(self.c2.points, inverse(fwd)), m1)[0]
-        if others:
-            return self.static1, move1, self.static2, move2
-        return self.stay1, move1, self.stay2, move2
+        stat1, stat2 = (self.static1, self.static2) if others else (self.stay1, self.stay2)
+        # a moving cost a spacing above the static one decides nothing (_resolve, clear_movers)
+        move1 = self.c2.surface_distance(move(self.c1.points, fwd), m2, stat1 + self.gap)[0]
+        move2 = self.c1.surface_distance(move(self.c2.points, inverse(fwd)), m1, stat2 + self.gap)[0]
+        return stat1, move1, stat2, move2
 
     def label(self, params: Params, mov1, mov2, to_axis: bool = False):
         """(moving I1, moving I2, clearly moving I1, clearly moving I2). Only the clear movers
@@ -184,16 +186,11 @@ class JointFit:
         _, _, vt = np.linalg.svd(part - centre, full_matrices=False)
         local = (part - centre) @ vt.T
         # a robust box (a stray clear mover must not stretch it), half a spacing wider
-        lo, hi = (
-            np.percentile(local, 1, axis=0) - 0.5 * self.gap,
-            np.percentile(local, 99, axis=0) + 0.5 * self.gap,
-        )
+        lo, hi = np.percentile(local, [1, 99], axis=0) + [[-0.5 * self.gap], [0.5 * self.gap]]
         if hinge is not None:
             foot = (hinge.pivot + np.outer((part - hinge.pivot) @ hinge.axis, hinge.axis) - centre) @ vt[:2].T
-            lo[:2], hi[:2] = (
-                np.minimum(lo[:2], np.percentile(foot, 1, axis=0)),
-                np.maximum(hi[:2], np.percentile(foot, 99, axis=0)),
-            )
+            foot_lo, foot_hi = np.percentile(foot, [1, 99], axis=0)
+            lo[:2], hi[:2] = np.minimum(lo[:2], foot_lo), np.maximum(hi[:2], foot_hi)
         cand_local = (x_part_frame - centre) @ vt.T
         inside = np.all((cand_local >= lo) & (cand_local <= hi), axis=1)
         moving = flood(x_own, clear, (ambiguous & inside) | unexplained, 3 * self.gap)
@@ -209,8 +206,13 @@ class JointFit:
         """loss of each of several params, their tree queries made as one per cloud."""
         fwd = [self.forward(p) for p in options]
         x1, x2 = self.c1.points, self.c2.points
-        move1 = self.c2.surface_distance(np.concatenate([move(x1, f) for f in fwd]), self.active2)[0]
-        move2 = self.c1.surface_distance(np.concatenate([move(x2, inverse(f)) for f in fwd]), self.active1)[0]
+        # each point takes the lesser of its costs: a moving one above the static decides nothing
+        move1 = self.c2.surface_distance(
+            np.concatenate([move(x1, f) for f in fwd]), self.active2, np.tile(self.static1, len(fwd))
+        )[0]
+        move2 = self.c1.surface_distance(
+            np.concatenate([move(x2, inverse(f)) for f in fwd]), self.active1, np.tile(self.static2, len(fwd))
+        )[0]
         a1, a2 = self.active1, self.active2
         out = []
         for m1, m2 in zip(move1.reshape(len(options), -1), move2.reshape(len(options), -1)):
@@ -272,15 +274,19 @@ class JointFit:
             out.append(keep if keep.sum() >= 3 else steer)
         return out
 
-    def _cost(self, params: Params, sets, free_scale: bool) -> tuple[float, tuple]:
+    def _cost(self, params: Params, sets, free_scale: bool) -> tuple[float, tuple, np.ndarray]:
         """The robust loss Gauss–Newton lowers (with the rate's prior, if any), with the pairs
-        found again for params (returned too: the next step starts from them)."""
+        found again for params and their residuals, prior included (the next step starts from them)."""
         pairs = self._pairs(params, *sets)
-        data = cauchy(self._residuals(params, *pairs), self.sigma)
-        prior = self._prior(params, free_scale)
+        data, prior = self._residuals(params, *pairs), self._prior(params, free_scale)
+        loss = cauchy(data, self.sigma)
         if not prior.size:
-            return float(data.mean()), pairs
-        return float((data.sum() + (prior**2).sum() / self.sigma**2) / len(data)), pairs
+            return float(loss.mean()), pairs, data
+        return (
+            float((loss.sum() + (prior**2).sum() / self.sigma**2) / len(loss)),
+            pairs,
+            np.concatenate([data, prior]),
+        )
 
     def gauss_newton(
         self,
@@ -306,13 +312,12 @@ class JointFit:
             self.active2 if part2 is None else part2,
         )
         dof = params.dof(free_scale)
-        pairs = self._pairs(params, *sets)
+        _, pairs, r0 = self._cost(params, sets, free_scale)
         for _ in range(iters):
 
             def residuals(p: Params) -> np.ndarray:
                 return np.concatenate([self._residuals(p, *pairs), self._prior(p, free_scale)])
 
-            r0 = residuals(params)
             jac = np.empty((len(r0), dof))
             eps = 1e-6
             for k in range(dof):
@@ -334,7 +339,7 @@ class JointFit:
             costs = [c for c in costs if np.isfinite(c[0])]
             if not costs:
                 break
-            _, pairs, params = min(costs, key=lambda c: c[0])
+            _, pairs, r0, params = min(costs, key=lambda c: c[0])
             if np.abs(move(pairs[0], self.forward(params)) - before).max() < 0.01 * self.gap:
                 break  # converged: no point moves by a hundredth of a spacing
         return params
