@@ -135,14 +135,16 @@ class JointFit:
     def explain(self, params: Params, mov1: np.ndarray | None, mov2: np.ndarray | None, others: bool = True):
         """Static and moving costs of every point of both clouds, against the other cloud's parts
         (the whole other cloud where no labels are known yet); "static" includes being explained
-        by a joint still to fit."""
+        by a joint still to fit. A moving cost more than two spacings above the static one may be
+        inf (a bounded search)."""
         fwd = self.forward(params)
         m2 = self.active2 if mov2 is None else self.active2 & mov2
         m1 = self.active1 if mov1 is None else self.active1 & mov1
         stat1, stat2 = (self.static1, self.static2) if others else (self.stay1, self.stay2)
-        # a moving cost a spacing above the static one decides nothing (_resolve, clear_movers)
-        move1 = self.c2.surface_distance(move(self.c1.points, fwd), m2, stat1 + self.gap)[0]
-        move2 = self.c1.surface_distance(move(self.c2.points, inverse(fwd)), m1, stat2 + self.gap)[0]
+        # a moving cost two spacings above the static one decides nothing (_resolve, clear_movers
+        # and articulation._start_holds compare them a spacing or two apart): it may come back inf
+        move1 = self.c2.surface_distance(move(self.c1.points, fwd), m2, stat1 + 2 * self.gap)[0]
+        move2 = self.c1.surface_distance(move(self.c2.points, inverse(fwd)), m1, stat2 + 2 * self.gap)[0]
         return stat1, move1, stat2, move2
 
     def label(self, params: Params, mov1, mov2, to_axis: bool = False):
