@@ -31,7 +31,8 @@ def fibonacci_directions(n: int) -> np.ndarray:
     return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], 1)
 
 
-# rotations (or slides) searched together: one tree query per step for all of them
+# rotations (or slides) searched together: one tree query per step for all of them (scipy's
+# workers, threads started per query, slowed the node's encode: docs/design.md)
 SEARCH_CHUNK = 64
 
 
@@ -48,7 +49,7 @@ def _fit_translations(
     t = target.mean(0) - moved.mean(1)
     for _ in range(iters):
         x = moved + t[:, None]
-        j = tree.query(x.reshape(-1, 3), workers=-1)[1].reshape(x.shape[:2])
+        j = tree.query(x.reshape(-1, 3))[1].reshape(x.shape[:2])
         t = t + (target[j] - x).mean(1)
     return t, _trimmed_scores(moved, tree, t, keep)
 
@@ -57,7 +58,7 @@ def _trimmed_scores(src: np.ndarray, tree: cKDTree, shifts: np.ndarray, keep: fl
     """For each shift (C, 3) of src ((S, 3), or (C, S, 3): one set per shift), the mean of the
     closest `keep` share of the distances to the tree's points."""
     x = src + shifts[:, None]
-    d = np.sort(tree.query(x.reshape(-1, 3), workers=-1)[0].reshape(len(shifts), -1), axis=1)
+    d = np.sort(tree.query(x.reshape(-1, 3))[0].reshape(len(shifts), -1), axis=1)
     return d[:, : max(1, int(keep * x.shape[1]))].mean(1)
 
 
