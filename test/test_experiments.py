@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from partmotion_core.apps.experiments import SHIPPED, Budget, main, run
+from partmotion_core.apps.experiments import FEW_SHOT_CONDITIONS, SHIPPED, Budget, main, run
 
 
 @pytest.mark.parametrize(
@@ -38,14 +38,10 @@ def test_tiny_run_writes_every_table_and_figure(tmp_path, conditions):
         unseen = results[f"unseen/{c}"]
         assert set(unseen["overall"]) >= {"hybrid", "model", "w/o NIR", "screw-fit", "identity", "emd_floor"}
         assert len(unseen["per_category"]) == 8
-        for key in (
-            "interpolate",
-            "extrapolate",
-            "multipart",
-            "fewshot/oven_to_refrigerator",
-            "fewshot/door_to_laptop",
-        ):
+        for key in ("interpolate", "extrapolate", "multipart"):
             assert f"{key}/{c}" in results
+        for key in ("fewshot/oven_to_refrigerator", "fewshot/door_to_laptop"):
+            assert (f"{key}/{c}" in results) == (c in FEW_SHOT_CONDITIONS)
     # the identity moves nothing: its moving-part EPE is the motion itself, the model's differs
     o = results["unseen/clean"]["overall"]
     assert o["identity"]["epe_moving"] > 0 and o["model"]["epe_moving"] != o["identity"]["epe_moving"]

@@ -63,6 +63,9 @@ DESCRIPTIONS = {
     "of the points)",
 }
 FEW_SHOT = (("oven", "refrigerator"), ("refrigerator", "oven"), ("door", "laptop"))
+# Transfer to a new category is a question about categories, not sensors: two conditions show it,
+# and its pretraining is two thirds of the training steps per condition.
+FEW_SHOT_CONDITIONS = ("clean", "fixed_camera")
 RANGE_CATEGORIES = ("refrigerator", "oven", "door", "table")
 MULTI_PART = ("refrigerator", "table")
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints"  # partmotion_core/checkpoints
@@ -145,6 +148,8 @@ def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpe
             sample=s(),
         ),
     }
+    if condition not in FEW_SHOT_CONDITIONS:
+        return out
     for a in sorted({a for a, _ in FEW_SHOT}):
         out[f"pretrain_{a}"] = DatasetSpec(
             categories=[a], objects_per_category=b.objects, samples_per_object=b.samples, seed=4, sample=s()
@@ -317,7 +322,7 @@ def run(
             )
             jobs += [m, a]
             models[c] = {"model": m.out / "best.pt", "w/o NIR": a.out / "best.pt"}
-        for a in sorted({a for a, _ in FEW_SHOT}):
+        for a in sorted({a for a, _ in FEW_SHOT}) if c in FEW_SHOT_CONDITIONS else ():
             jobs.append(
                 TrainJob(
                     out / "data" / c / f"pretrain_{a}",
@@ -328,7 +333,7 @@ def run(
             )
     run_training(jobs, workers, out / "train.log")
     jobs = []
-    for c in conditions:
+    for c in [c for c in conditions if c in FEW_SHOT_CONDITIONS]:
         for a, new in FEW_SHOT:
             data = out / "data" / c / f"fewshot_{new}"
             jobs.append(
@@ -361,7 +366,7 @@ def run(
         tasks[f"multipart/{c}"] = {**base, "data": str(d / "multipart"), "methods": full, "joints": 2}
         if real:
             tasks[f"real/{c}"] = {**base, "data": str(d / "real"), "methods": full, "per_category": None}
-        for a, new in FEW_SHOT:
+        for a, new in FEW_SHOT if c in FEW_SHOT_CONDITIONS else ():
             r = out / "runs" / c
             tasks[f"fewshot/{a}_to_{new}/{c}"] = {
                 **base,
@@ -566,7 +571,15 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
                 + [""]
             )
             md += _table(res, "unseen", conds, "emd", cat, with_ratio=False) + [""]
-    md += ["## 2. Few-shot transfer to a new category (paper Table 2)", ""]
+    few = [c for c in conds if c in FEW_SHOT_CONDITIONS]
+    md += [
+        "## 2. Few-shot transfer to a new category (paper Table 2)",
+        "",
+        (f"Under {' and '.join(few)} only" if few else f"Run under {' and '.join(FEW_SHOT_CONDITIONS)} only")
+        + ": transfer is a question about categories, and its pretraining is two thirds of each "
+        "condition's training.",
+        "",
+    ]
     for a, new in report["few_shot"]:
         md += (
             [f"### {a} → {new}: moving-part EPE", ""]
