@@ -89,3 +89,12 @@ def test_verdicts_skip_categories_without_moving_points():
     assert "screw-fit wins overall" in line
     # table: a tie
     assert "model 1 of 3 (scissors)" in line and "screw-fit 1 of 3 (door)" in line and "hybrid 0 of 3" in line
+
+
+def test_every_condition_has_real_objects_and_only_few_shot_ones_pretrain():
+    from partmotion_core.apps.experiments import CONDITIONS, QUICK, datasets
+
+    for c in CONDITIONS:
+        names = set(datasets(c, QUICK, ["object/mobility.urdf"]))
+        assert {"main", "interpolate", "extrapolate", "multipart", "real"} <= names
+        assert any(n.startswith("pretrain_") for n in names) == (c in FEW_SHOT_CONDITIONS)

@@ -148,6 +148,14 @@ def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpe
             sample=s(),
         ),
     }
+    if real:
+        out["real"] = DatasetSpec(
+            categories=[],
+            urdf=real,
+            samples_per_object=max(2, b.samples // 2),
+            seed=5,
+            sample=replace(s(), move="one"),
+        )
     if condition not in FEW_SHOT_CONDITIONS:
         return out
     for a in sorted({a for a, _ in FEW_SHOT}):
@@ -163,14 +171,6 @@ def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpe
             seed=3,
             sample=s(),
             fractions=((n - 12) / n, 2 / n, 10 / n),  # 8 train, 2 val, 10 test objects
-        )
-    if real:
-        out["real"] = DatasetSpec(
-            categories=[],
-            urdf=real,
-            samples_per_object=max(2, b.samples // 2),
-            seed=5,
-            sample=replace(s(), move="one"),
         )
     return out
 
