@@ -98,3 +98,15 @@ def test_every_condition_has_real_objects_and_only_few_shot_ones_pretrain():
         names = set(datasets(c, QUICK, ["object/mobility.urdf"]))
         assert {"main", "interpolate", "extrapolate", "multipart", "real"} <= names
         assert any(n.startswith("pretrain_") for n in names) == (c in FEW_SHOT_CONDITIONS)
+
+
+def test_a_finished_evaluation_is_kept_and_not_run_again(tmp_path):
+    from partmotion_core.apps.experiments import run_evaluations
+
+    done = tmp_path / "evaluations"
+    done.mkdir()
+    (done / "unseen__clean.json").write_text('{"samples": 7}')
+    missing = {"data": str(tmp_path / "no_such_dataset"), "split": "test", "methods": {}}
+    assert run_evaluations({"unseen/clean": missing}, 1, done) == {"unseen/clean": {"samples": 7}}
+    with pytest.raises(FileNotFoundError, match="not a PartMotion dataset"):
+        run_evaluations({"unseen/clean": missing, "real/clean": missing}, 1, done)

@@ -13,6 +13,8 @@ condition they are fine-tuned on that condition's data. Tables (EPE beside the p
   2 few-shot transfer to a new category              5 multi-part objects (φ a 2-vector)
   3 CD and PAE summary                               6 real PartNet-Mobility objects, zero-shot
 Writes DIR/report.md, DIR/report.json and the figures beside them.
+Run again with the same DIR, a stopped run resumes: its data, finished trainings and finished
+evaluations (DIR/evaluations/) are kept.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -266,12 +268,25 @@ def _evaluate(task: dict) -> dict:
     return evaluate(data, methods, with_emd=True, progress=False)
 
 
-def run_evaluations(tasks: dict[str, dict], workers: int) -> dict[str, dict]:
-    keys = list(tasks)
+def run_evaluations(tasks: dict[str, dict], workers: int, done: Path) -> dict[str, dict]:
+    """Each task once, `workers` at a time: a finished one's result is kept in `done` (a JSON file
+    per task), so a run stopped during its evaluations resumes where it stopped."""
+    done.mkdir(parents=True, exist_ok=True)
+    path = {k: done / (k.replace("/", "__") + ".json") for k in tasks}
+    todo = [k for k in tasks if not path[k].is_file()]
+
+    def keep(k: str, result: dict) -> None:
+        path[k].write_text(json.dumps(result, default=str))
+
     if workers <= 1:
-        return {k: _evaluate(tasks[k]) for k in keys}
-    with ProcessPoolExecutor(workers) as pool:
-        return dict(zip(keys, pool.map(_evaluate, [tasks[k] for k in keys])))
+        for k in todo:
+            keep(k, _evaluate(tasks[k]))
+    else:
+        with ProcessPoolExecutor(workers) as pool:
+            running = {pool.submit(_evaluate, tasks[k]): k for k in todo}
+            for f in as_completed(running):
+                keep(running[f], f.result())
+    return {k: json.loads(path[k].read_text()) for k in tasks}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -380,7 +395,7 @@ def run(
                     "identity": "identity",
                 },
             }
-    results = run_evaluations(tasks, workers)
+    results = run_evaluations(tasks, workers, out / "evaluations")
     say(f"[{time.perf_counter() - t0:6.0f} s] evaluation done")
 
     report = {
