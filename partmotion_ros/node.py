@@ -448,6 +448,11 @@ def spin(node: Node, done: Future | None = None) -> None:
             executor.spin_until_future_complete(done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # a signal can shut the context down between the executor's check of it and its next wait
+        # set, which rclpy then refuses with an RCLError: that is a clean stop too
+        if node.context.ok():
+            raise
     finally:
         executor.shutdown()
         node.destroy_node()
