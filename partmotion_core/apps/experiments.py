@@ -319,6 +319,7 @@ def run(
     models = {}
     jobs: list[TrainJob] = []
     ft_steps = max(1, budget.pretrain_steps // 20)
+    few_shot = [c for c in conditions if c in FEW_SHOT_CONDITIONS]
     for c in conditions:
         main = out / "data" / c / "main"
         if c == "clean":
@@ -337,7 +338,8 @@ def run(
             )
             jobs += [m, a]
             models[c] = {"model": m.out / "best.pt", "w/o NIR": a.out / "best.pt"}
-        for a in sorted({a for a, _ in FEW_SHOT}) if c in FEW_SHOT_CONDITIONS else ():
+    for c in few_shot:
+        for a in sorted({a for a, _ in FEW_SHOT}):
             jobs.append(
                 TrainJob(
                     out / "data" / c / f"pretrain_{a}",
@@ -348,7 +350,7 @@ def run(
             )
     run_training(jobs, workers, out / "train.log")
     jobs = []
-    for c in [c for c in conditions if c in FEW_SHOT_CONDITIONS]:
+    for c in few_shot:
         for a, new in FEW_SHOT:
             data = out / "data" / c / f"fewshot_{new}"
             jobs.append(
@@ -381,7 +383,7 @@ def run(
         tasks[f"multipart/{c}"] = {**base, "data": str(d / "multipart"), "methods": full, "joints": 2}
         if real:
             tasks[f"real/{c}"] = {**base, "data": str(d / "real"), "methods": full, "per_category": None}
-        for a, new in FEW_SHOT if c in FEW_SHOT_CONDITIONS else ():
+        for a, new in FEW_SHOT if c in few_shot else ():
             r = out / "runs" / c
             tasks[f"fewshot/{a}_to_{new}/{c}"] = {
                 **base,
