@@ -7,6 +7,7 @@ from scipy.spatial.transform import Rotation
 from partmotion_core.data.articulated import PRISMATIC
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
+from partmotion_core.fit import screw_fit
 from partmotion_core.fit.screw_fit import fit_screws, screw_power
 from partmotion_core.predictor import ScrewFitPredictor
 
@@ -51,6 +52,21 @@ def test_fit_on_clean_full_clouds(category, q):
     identity = np.linalg.norm(p1 - target, axis=1)[moving].mean()
     # drawers slide along their own walls, which leaves few points that visibly moved (measured: 0.80)
     assert err <= (0.2 if category != "table" else 0.9) * identity
+
+
+def test_search_on_a_probe_of_the_seeds_keeps_the_exhaustive_answer(monkeypatch):
+    """The axis search scores its rotations on a few of the seeds and only its finalists on all
+    of them: on a door whose seeds far outnumber the probe, it gives the motion that scoring every
+    rotation on every seed gives."""
+    p1, p2, _, _ = frames("door", 2, np.array([0.3]), np.array([1.2]), np.array([1.2]))
+    fit = fit_screws(p1, np.array([0.3]), p2, np.array([1.2]))
+    seeds = (np.linalg.norm(p1[:, None] - p2[None], axis=2).min(1) > 0.02).sum()
+    assert seeds > 2 * screw_fit.SEARCH_POINTS
+    monkeypatch.setattr(screw_fit, "SEARCH_POINTS", len(p1))  # every seed in the probe
+    monkeypatch.setattr(screw_fit, "FINALISTS", 10**6)  # every rotation a finalist
+    exhaustive = fit_screws(p1, np.array([0.3]), p2, np.array([1.2]))
+    np.testing.assert_allclose(fit.motions[0][1], exhaustive.motions[0][1], atol=1e-9)
+    np.testing.assert_allclose(fit.motions[0][2], exhaustive.motions[0][2], atol=1e-9)
 
 
 def test_segmentation_finds_the_moving_part():

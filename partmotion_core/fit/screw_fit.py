@@ -20,6 +20,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from partmotion_core.fit.geometry import at_most
 from partmotion_core.metrics import kabsch
 from partmotion_core.model import MOVED_SPACINGS
 
@@ -34,6 +35,10 @@ def fibonacci_directions(n: int) -> np.ndarray:
 # rotations (or slides) searched together: one tree query per step for all of them (scipy's
 # workers, threads started per query, slowed the node's encode: docs/design.md)
 SEARCH_CHUNK = 64
+# The searches score every rotation (slide) on SEARCH_POINTS of the seeds, spread evenly over
+# them, then the best FINALISTS again on all of them: most candidates are far off, and scoring
+# them on every seed was nine tenths of the screw fit's time (docs/design.md)
+SEARCH_POINTS, FINALISTS = 256, 8
 
 
 def _chunks(n: int) -> list[slice]:
@@ -77,10 +82,17 @@ def fit_rigid(
             if abs(ang) > 1e-6
         ]
     )
-    found = [_fit_translations(src, tree, dst, rots[c], keep=keep) for c in _chunks(len(rots))]
-    t, score = (np.concatenate(v) for v in zip(*found))
+    probe = src[at_most(np.ones(len(src), bool), SEARCH_POINTS)]
+    found = [_fit_translations(probe, tree, dst, rots[c], keep=keep) for c in _chunks(len(rots))]
+    rots = rots[_finalists(np.concatenate([score for _, score in found]))]
+    t, score = _fit_translations(src, tree, dst, rots, keep=keep)
     best = int(np.argmin(score))  # the first of equal scores, as a strict < in order keeps
     return refine_rigid(src, tree, dst, rots[best], t[best], keep)
+
+
+def _finalists(scores: np.ndarray) -> np.ndarray:
+    """Indices of the FINALISTS lowest scores, in their original order (ties keep the first)."""
+    return np.sort(np.argsort(scores, kind="stable")[:FINALISTS])
 
 
 def fit_slide(
@@ -90,8 +102,10 @@ def fit_slide(
     over slide directions. No ICP after it, which would pull t towards the seeds' mean shift."""
     tree = cKDTree(dst)
     shifts = length * fibonacci_directions(directions)
-    scores = np.concatenate([_trimmed_scores(src, tree, shifts[c], keep) for c in _chunks(directions)])
-    return np.eye(3), shifts[int(np.argmin(scores))]
+    probe = src[at_most(np.ones(len(src), bool), SEARCH_POINTS)]
+    scores = np.concatenate([_trimmed_scores(probe, tree, shifts[c], keep) for c in _chunks(directions)])
+    shifts = shifts[_finalists(scores)]
+    return np.eye(3), shifts[int(np.argmin(_trimmed_scores(src, tree, shifts, keep)))]
 
 
 def refine_rigid(
