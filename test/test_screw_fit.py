@@ -58,10 +58,10 @@ def test_search_on_a_probe_of_the_seeds_keeps_the_exhaustive_answer(monkeypatch)
     """The axis search scores its rotations on a few of the seeds and only its finalists on all
     of them: on a door whose seeds far outnumber the probe, it gives the motion that scoring every
     rotation on every seed gives."""
-    p1, p2, _, _ = frames("door", 2, np.array([0.3]), np.array([1.2]), np.array([1.2]))
+    p1, p2, _, _ = frames("door", 2, np.array([0.3]), np.array([1.2]), np.array([1.2]), points=1024)
     fit = fit_screws(p1, np.array([0.3]), p2, np.array([1.2]))
-    seeds = (np.linalg.norm(p1[:, None] - p2[None], axis=2).min(1) > 0.02).sum()
-    assert seeds > 2 * screw_fit.SEARCH_POINTS
+    moved = np.linalg.norm(p1[:, None] - p2[None], axis=2).min(1) > 3 * screw_fit.spacing(p1)
+    assert moved.sum() > screw_fit.SEARCH_POINTS  # the probe leaves seeds out
     monkeypatch.setattr(screw_fit, "SEARCH_POINTS", len(p1))  # every seed in the probe
     monkeypatch.setattr(screw_fit, "FINALISTS", 10**6)  # every rotation a finalist
     exhaustive = fit_screws(p1, np.array([0.3]), p2, np.array([1.2]))
