@@ -60,8 +60,7 @@ def test_search_on_a_probe_of_the_seeds_keeps_the_exhaustive_answer(monkeypatch)
     rotation on every seed gives."""
     p1, p2, _, _ = frames("door", 2, np.array([0.3]), np.array([1.2]), np.array([1.2]), points=1024)
     fit = fit_screws(p1, np.array([0.3]), p2, np.array([1.2]))
-    moved = np.linalg.norm(p1[:, None] - p2[None], axis=2).min(1) > 3 * screw_fit.spacing(p1)
-    assert moved.sum() > screw_fit.SEARCH_POINTS  # the probe leaves seeds out
+    assert screw_fit.moving_mask(p1, p2).sum() > screw_fit.SEARCH_POINTS  # the probe leaves seeds out
     monkeypatch.setattr(screw_fit, "SEARCH_POINTS", len(p1))  # every seed in the probe
     monkeypatch.setattr(screw_fit, "FINALISTS", 10**6)  # every rotation a finalist
     exhaustive = fit_screws(p1, np.array([0.3]), p2, np.array([1.2]))

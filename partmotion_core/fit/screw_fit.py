@@ -82,12 +82,17 @@ def fit_rigid(
             if abs(ang) > 1e-6
         ]
     )
-    probe = src[at_most(np.ones(len(src), bool), SEARCH_POINTS)]
+    probe = _probe(src)
     found = [_fit_translations(probe, tree, dst, rots[c], keep=keep) for c in _chunks(len(rots))]
     rots = rots[_finalists(np.concatenate([score for _, score in found]))]
     t, score = _fit_translations(src, tree, dst, rots, keep=keep)
     best = int(np.argmin(score))  # the first of equal scores, as a strict < in order keeps
     return refine_rigid(src, tree, dst, rots[best], t[best], keep)
+
+
+def _probe(src: np.ndarray) -> np.ndarray:
+    """The SEARCH_POINTS seeds (or all, if fewer) that every candidate is scored on."""
+    return src[at_most(np.ones(len(src), bool), SEARCH_POINTS)]
 
 
 def _finalists(scores: np.ndarray) -> np.ndarray:
@@ -102,7 +107,7 @@ def fit_slide(
     over slide directions. No ICP after it, which would pull t towards the seeds' mean shift."""
     tree = cKDTree(dst)
     shifts = length * fibonacci_directions(directions)
-    probe = src[at_most(np.ones(len(src), bool), SEARCH_POINTS)]
+    probe = _probe(src)
     scores = np.concatenate([_trimmed_scores(probe, tree, shifts[c], keep) for c in _chunks(directions)])
     shifts = shifts[_finalists(scores)]
     return np.eye(3), shifts[int(np.argmin(_trimmed_scores(src, tree, shifts, keep)))]
