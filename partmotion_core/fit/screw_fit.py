@@ -37,8 +37,9 @@ def fibonacci_directions(n: int) -> np.ndarray:
 SEARCH_CHUNK = 64
 # The searches score every rotation (slide) on SEARCH_POINTS of the seeds, spread evenly over
 # them, then the best FINALISTS again on all of them: most candidates are far off, and scoring
-# them on every seed was nine tenths of the screw fit's time (docs/design.md)
-SEARCH_POINTS, FINALISTS = 256, 8
+# them on every seed was nine tenths of the screw fit's time; eight finalists lost a cabinet's
+# later joints seen from a fixed camera, thirty-two do not (docs/design.md)
+SEARCH_POINTS, FINALISTS = 256, 32
 
 
 def _chunks(n: int) -> list[slice]:
