@@ -165,13 +165,18 @@ def test_validation_spreads_over_the_split():
 
 
 def test_ddp_two_processes_agree(tiny_data, tmp_path):
-    env = dict(os.environ, OMP_NUM_THREADS="1")
+    # a rank killed by a signal prints its Python stack (faulthandler) into its own log
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONFAULTHANDLER="1")
     cmd = [
         sys.executable,
         "-m",
         "torch.distributed.run",
         "--standalone",
         "--nproc_per_node=2",
+        "--log-dir",
+        str(tmp_path / "logs"),
+        "--redirects",
+        "3",
         "-m",
         "partmotion_core.apps.train",
         "--data",
@@ -190,6 +195,11 @@ def test_ddp_two_processes_agree(tiny_data, tmp_path):
         "1",
     ]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
-    assert r.returncode == 0, r.stderr[-2000:]
+    # each rank's own output (torchrun's summary alone does not say why a rank died)
+    ranks = "".join(
+        f"\n--- {f.relative_to(tmp_path)} ---\n{f.read_text()[-1500:]}"
+        for f in sorted((tmp_path / "logs").rglob("*.log"))
+    )
+    assert r.returncode == 0, r.stderr[-1500:] + ranks
     last = json.loads((tmp_path / "ddp" / "log.json").read_text())[-1]
     assert last["world_size"] == 2 and last["ranks_agree"] is True
