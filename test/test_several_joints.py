@@ -7,8 +7,10 @@ import pytest
 from partmotion_core.data.articulated import REVOLUTE, ArticulatedObject, Joint, Link
 from partmotion_core.data.observe import moved_positions
 from partmotion_core.data.procedural import at, box, make_object, merge
+from partmotion_core.fit.articulation import renamed_by_magnitude
 from partmotion_core.fit.association import associate
 from partmotion_core.fit.geometry import Cloud
+from partmotion_core.fit.joint_fit import Frames
 from partmotion_core.fit.joints import Articulation, InitialGuess, JointMotion
 from partmotion_core.metrics import axis_error_deg
 from partmotion_core.predictor import load_predictor
@@ -137,3 +139,27 @@ def test_more_joints_than_the_bound_are_refused_in_our_words(observed_pair):
         load_predictor("screw-fit", max_joints=17)
     with pytest.raises(ValueError, match="the model method needs every joint's type"):
         load_predictor("model").encode(c1, pair.q1, c2, pair.q2, prismatic=[None, False])
+
+
+def test_starts_that_name_the_wrong_joint_go_to_the_joint_whose_magnitude_moved_their_part(observed_pair):
+    """Two doors turned by 0.3 and 0.9, each joint started on the other's door (a learned start
+    that names a part by the wrong joint, its axis turning the part the way it moved): each start
+    goes to the joint whose |Δφ| moved its part; started right, nothing is renamed."""
+    pair = observed_pair("refrigerator", 4, [0.6, 0.0], [0.9, 0.9])
+    frames = Frames(*(Cloud(c) for c in pair.clouds), False)
+    dphi = {j: float(pair.q2[j] - pair.q1[j]) for j in (0, 1)}
+
+    def starts(on):  # joint j started on the part of joint on[j]
+        return {
+            j: [
+                InitialGuess(
+                    j, REVOLUTE, np.sign(dphi[j] * dphi[k]) * pair.axes[k], pair.points[k], pair.labels == k
+                )
+            ]
+            for j, k in enumerate(on)
+        }
+
+    renamed = renamed_by_magnitude(frames, starts([1, 0]), dphi)
+    assert renamed is not None
+    assert all((renamed[j][0].mask == (pair.labels == j)).all() for j in (0, 1))
+    assert renamed_by_magnitude(frames, starts([0, 1]), dphi) is None

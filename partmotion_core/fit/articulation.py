@@ -21,7 +21,9 @@ once more with the others at their fits; the other joints explain the points of 
 Initial guesses come from the learned model's decoded screws or the classical axis search
 (fit/guesses.py). With several joints moving (units known) a second set of starts is chosen for
 all joints together (fit/association.py: which part moved by which joint, and which part rides
-on which); both sets are fitted and the one whose parts explain the pair best wins. A joint whose
+on which), and where a caller's start's part moved by another joint's magnitude, a third set
+gives the starts to the joints whose magnitudes moved them (renamed_by_magnitude); every set is
+fitted and the one whose parts explain the pair best wins. A joint whose
 type is not given is fitted both ways and the lower loss picks (its margin is reported).
 """
 
@@ -31,16 +33,18 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from partmotion_core.fit.association import associate
 from partmotion_core.fit.geometry import Cloud, Motion, axis_point, cauchy, compose, inverse, move
-from partmotion_core.fit.joint_fit import FittedJoint, Frames, Other, Params, fit_joint, free_rate
+from partmotion_core.fit.joint_fit import FittedJoint, Frames, JointFit, Other, Params, fit_joint, free_rate
 from partmotion_core.fit.joints import MIN_PART_POINTS, REVOLUTE, Articulation, InitialGuess, JointMotion
 
 TIE_MARGIN = 0.03  # the chosen-together starts win when their fit's pair loss is this much lower
 MIN_CLEAR_POINTS = 12  # a motion that explains fewer points than this that staying put cannot is no joint
 # a smooth learned field moves static points a little: only clearly worse than staying is doubted
 DOUBT_MARGIN = 1.25
+RENAME_MARGIN = 0.2  # a start goes to a joint whose magnitude explains its part this much better
 KEPT_SHARE = 0.5  # of a failed fit's start's part, the most its motion may carry clearly off the other cloud
 
 
@@ -79,20 +83,24 @@ def fit_articulation(
     rate_sigma = {
         j: np.sqrt(2.0) * pose_sigma / max(abs(d), 1e-9) if pose_sigma > 0 else None for j, d in dphi.items()
     }
-    # the hypotheses of which part moved by which joint: the caller's starts, and with several
-    # joints moving (units known: each joint's magnitude names its part) the ones chosen together;
-    # each is fitted in full and the one that explains the pair best wins
-    hypotheses = [(starts, {j: -1 for j in starts})]
+    # the hypotheses of which part moved by which joint, as (starts, parents, explore): the
+    # caller's starts, and with several joints moving (units known: each joint's magnitude names
+    # its part) the ones chosen together (each a search's best already: no alternatives beside
+    # them) and the caller's renamed by magnitude; each is fitted in full and the one that
+    # explains the pair best wins
+    hypotheses = [(starts, {j: -1 for j in starts}, True)]
     if len(starts) > 1 and units_known:
-        hypotheses.append(associate(frames.c1, frames.c2, dphi, starts))
-    # the chosen-together starts are each a search's best already: no alternatives beside them
-    fits = [
-        _fit_joints(frames, h, p, dphi, rate_sigma, explore=k == 0) for k, (h, p) in enumerate(hypotheses)
-    ]
+        hypotheses.append((*associate(frames.c1, frames.c2, dphi, starts), False))
+        renamed = renamed_by_magnitude(frames, starts, dphi)
+        if renamed is not None:
+            hypotheses.append((renamed, {j: -1 for j in starts}, True))
+    fits = [_fit_joints(frames, h, p, dphi, rate_sigma, explore) for h, p, explore in hypotheses]
     losses = [_pair_loss(frames, f[0]) for f in fits]
-    # near ties go to the caller's starts (the learned model's: on the procedural split the
-    # better of the two where the losses tie)
-    best = 1 if len(fits) > 1 and clearly_lower(losses[1], losses[0]) else 0
+    # near ties go to the earlier hypothesis (the caller's starts first: the learned model's, on
+    # the procedural split the better where the losses tie)
+    best = 0
+    for k in range(1, len(fits)):
+        best = k if clearly_lower(losses[k], losses[best]) else best
     (fitted, chosen, margin), parent = fits[best], hypotheses[best][1]
     notes = []
     if time.monotonic() > deadline:
@@ -107,6 +115,48 @@ def fit_articulation(
             jm = replace(jm, scale=1.0, shift=dphi[j] * (1.0 - jm.scale) / 2)
         joints.append(jm)
     return Articulation(pose1, pose2, joints, labels, notes, losses[best])
+
+
+def renamed_by_magnitude(
+    frames: Frames, starts: dict[int, list[InitialGuess]], dphi: dict[int, float]
+) -> dict[int, list[InitialGuess]] | None:
+    """The caller's starts given to the joints whose magnitudes their parts moved by, where that
+    is not the joint they came with: each start's part is fitted (its axis and pivot, a few
+    Gauss–Newton steps) at the |Δφ| of every joint of its type, and the joints take the starts
+    whose parts their magnitudes explain best (an assignment; a start moves only where another
+    joint's magnitude explains its part clearly better than its own joint's). A learned start
+    names a part by its joint badly where several moved; the magnitude names it. None: every
+    start is best at its own joint's."""
+    own = [j for j, gs in starts.items() if len(gs) == 1 and gs[0].mask is not None]
+    own = [j for j in own if starts[j][0].mask.sum() >= MIN_PART_POINTS and abs(dphi[j]) > 1e-9]
+    if len(own) < 2:
+        return None
+    c1, c2 = frames.c1, frames.c2
+    ones1, ones2 = np.ones(len(c1.points), bool), np.ones(len(c2.points), bool)
+    sigma = 1.5 * max(c1.gap, c2.gap)
+    cost, fitted = np.full((len(own), len(own)), np.inf), {}
+    for b, j in enumerate(own):
+        fit = JointFit(c1, c2, ones1, ones2, dphi[j], False)
+        for a, k in enumerate(own):
+            g = starts[k][0]
+            if g.type != starts[j][0].type:
+                continue
+            # the start's motion turned the way it turns its part, by joint j's magnitude
+            start = Params(g.type, np.sign(dphi[k]) * np.sign(dphi[j]) * g.axis, g.pivot, 1.0)
+            mov2 = fit.label(start, g.mask, None)[3]
+            p = fit.gauss_newton(start, g.mask, mov2, g.mask, mov2)
+            moved = move(c1.points[g.mask], p.motion(dphi[j]))
+            cost[a, b], fitted[a, b] = cauchy(c2.surface_distance(moved)[0], sigma).mean(), p
+    rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, 1e9))
+    better = cost < (1.0 - RENAME_MARGIN) * np.diag(cost)[:, None]
+    renamed = [(a, b) for a, b in zip(rows, cols) if b != a and better[a, b]]
+    if not renamed:
+        return None
+    out = dict(starts)
+    for a, b in renamed:
+        p = fitted[a, b]
+        out[own[b]] = [InitialGuess(own[b], p.type, p.axis, p.pivot, starts[own[a]][0].mask)]
+    return out
 
 
 def _fit_joints(
