@@ -146,7 +146,7 @@ def renamed_by_magnitude(
             mov2 = fit.label(start, g.mask, None)[3]
             p = fit.gauss_newton(start, g.mask, mov2, g.mask, mov2)
             moved = move(c1.points[g.mask], p.motion(dphi[j]))
-            cost[a, b], fitted[a, b] = cauchy(c2.surface_distance(moved)[0], sigma).mean(), p
+            cost[a, b], fitted[a, b] = _lying_on(c2, moved, sigma), p
     rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, 1e9))
     better = cost < (1.0 - RENAME_MARGIN) * np.diag(cost)[:, None]
     renamed = [(a, b) for a, b in zip(rows, cols) if b != a and better[a, b]]
@@ -262,10 +262,13 @@ def worse_than_staying(points1: np.ndarray | Cloud, moved1: np.ndarray, points2:
     worse than doing nothing (a learned one on clutter it never saw) is no start to trust."""
     c1, c2 = as_cloud(points1), as_cloud(points2)
     sigma = 1.5 * max(c1.gap, c2.gap)
-    stay = cauchy(c2.surface_distance(c1.points)[0], sigma).mean()
-    return bool(
-        cauchy(c2.surface_distance(np.asarray(moved1, float))[0], sigma).mean() >= DOUBT_MARGIN * stay
-    )
+    stay = _lying_on(c2, c1.points, sigma)
+    return bool(_lying_on(c2, np.asarray(moved1, float), sigma) >= DOUBT_MARGIN * stay)
+
+
+def _lying_on(cloud: Cloud, points: np.ndarray, sigma: float) -> float:
+    """How far points lie off a cloud's surface: the robust (Cauchy) cost per point."""
+    return float(cauchy(cloud.surface_distance(points)[0], sigma).mean())
 
 
 def _failed(f: FittedJoint) -> bool:
