@@ -128,6 +128,18 @@ def test_a_joint_of_a_type_not_given_is_fitted_both_ways_and_the_evidence_picks(
     assert err[1] <= 1.1 * err[0]
 
 
+def test_a_joint_whose_fits_fail_both_ways_is_still_typed_by_the_lower_loss(observed_pair, hybrid):
+    """Two drawers of a table pulled at once, told as neither: the drawer whose part the other
+    joint takes falls back both ways, and the lower loss still names it a slide (the order the
+    types were tried in once named it a hinge)."""
+    lim = make_object("table", 28).limits
+    pair = observed_pair("table", 28, lim[:, 0] + 0.15 * np.ptp(lim, 1), lim[:, 0] + 0.7 * np.ptp(lim, 1))
+    c1, c2 = pair.clouds
+    joints = hybrid.articulation(hybrid.encode(c1, pair.q1, c2, pair.q2, prismatic=[None, None]))
+    assert any(j.fallback for j in joints)
+    assert [j.type for j in joints] == ["prismatic", "prismatic"]
+
+
 def test_more_joints_than_the_bound_are_refused_in_our_words(observed_pair):
     pair = observed_pair("refrigerator", 4, [0.9, 0.2], [0.3, 0.9])
     c1, c2 = pair.clouds

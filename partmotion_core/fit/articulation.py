@@ -294,10 +294,11 @@ def _hinge_off_part(f: FittedJoint) -> bool:
 
 def _pick_type(tries: list[FittedJoint]) -> tuple[int, float]:
     """Of one joint's fits as each type it may be (one where the type was given), the index of
-    the one that explains the pair best (a fit that failed loses), and how much worse the other
-    explains it (its loss over the best's, minus 1; NaN with one fit)."""
-    score = [np.inf if _failed(f) or not np.isfinite(f.loss) else f.loss for f in tries]
-    best = int(np.argmin(score))
+    the one that explains the pair best (a fit that failed loses to one that did not; where all
+    failed, the lower loss still names the type, not the order they came in), and how much worse
+    the other explains it (its loss over the best's, minus 1; NaN with one fit)."""
+    score = [(_failed(f), f.loss if np.isfinite(f.loss) else np.inf) for f in tries]
+    best = min(range(len(tries)), key=score.__getitem__)
     if len(tries) == 1:
         return best, float("nan")
     other = min(f.loss for k, f in enumerate(tries) if k != best)

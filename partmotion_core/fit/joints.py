@@ -126,7 +126,8 @@ class EstimatedJoint:
     part label of every point of I1, 0 static, j + 1 moved by joint j (one array, shared by the
     pair's joints). parent: the joint whose part carries this one (-1: the static body; the axis
     and pivot are as they lay at φ1). type_margin: where the type was not given, how much worse
-    the other type explains the pair (its fit's loss over this one's, minus 1); NaN where given."""
+    the other type explains the pair (its fit's loss over this one's, minus 1; below 0 where the
+    other explained it better but its fit failed); NaN where given."""
 
     joint: int
     type: str
