@@ -88,3 +88,43 @@ def test_the_told_pose_floor_keeps_only_the_error_the_frames_cannot_show(tiny_da
     radius = np.linalg.norm(np.cross(x - point, axis), axis=1)  # a turn by e moves each point 2r sin(e/2)
     floor = told_pose_floor(common, i)[0][moving]
     assert np.allclose(np.linalg.norm(floor - x, axis=1), 2 * radius * np.sin(e / 2), atol=1e-5)
+
+
+def test_the_joints_figure_draws_samples_with_several_joints_moving(tiny_data, tmp_path, capsys):
+    """--joints-figure draws a sample per category where two or more joints moved, and refuses in
+    one sentence where none did (the tiny laptops and doors have one joint each)."""
+    from partmotion_core.apps.evaluate import main as eval_main
+    from partmotion_core.data.dataset import DatasetSpec, generate
+    from partmotion_core.data.observe import ObservationConfig
+    from partmotion_core.data.samples import SampleConfig
+
+    spec = DatasetSpec(
+        categories=["refrigerator", "table"],
+        objects_per_category=3,
+        samples_per_object=1,
+        seed=1,
+        sample=SampleConfig(ObservationConfig(points=256), move="all"),
+    )
+    generate(tmp_path / "d", spec, workers=1, progress=False)
+    png = tmp_path / "joints.png"
+    args = ["--methods", "screw-fit", "--no-emd", "--joints-figure", str(png)]
+    assert eval_main(["--data", str(tmp_path / "d"), "--split", "train", *args]) == 0
+    assert png.stat().st_size > 10_000
+    capsys.readouterr()
+    assert eval_main(["--data", str(tiny_data), *args]) == 1
+    assert "needs a sample with two or more joints moving" in capsys.readouterr().err
+    assert (
+        eval_main(
+            [
+                "--data",
+                str(tmp_path / "d"),
+                "--split",
+                "train",
+                "--methods",
+                "model",
+                "--joints-figure",
+                str(png),
+            ]
+        )
+        == 1
+    )

@@ -76,6 +76,18 @@ def first_per_category(data: dict[str, np.ndarray]) -> list[int]:
     return sorted(np.unique(data["category"], return_index=True)[1].tolist())
 
 
+def most_joints_per_category(data: dict[str, np.ndarray]) -> list[int]:
+    """Per category the first sample with the most joints moving, where two or more move."""
+    moving = (data["joint_mask"] & (data["pose2"] != data["pose1"])).sum(1)
+    rows = []
+    for c in np.unique(data["category"]):
+        idx = np.flatnonzero(data["category"] == c)
+        best = idx[np.argmax(moving[idx])]
+        if moving[best] >= 2:
+            rows.append(int(best))
+    return sorted(rows)
+
+
 def identity_method(data, i) -> tuple[np.ndarray, None]:
     return data["points1"][i], None
 
@@ -293,6 +305,13 @@ def main(argv: list[str] | None = None) -> int:
         "--figure", type=Path, default=None, help="PNG of one sample per category: inputs, predictions, truth"
     )
     p.add_argument(
+        "--joints-figure",
+        type=Path,
+        default=None,
+        help="PNG of the parts and axes the first fit method found beside the true ones, per category "
+        "the first sample with the most joints moving (two or more)",
+    )
+    p.add_argument(
         "--pose-noise",
         type=float,
         default=0.0,
@@ -324,6 +343,10 @@ def main(argv: list[str] | None = None) -> int:
         units_known = manifest["spec"]["sample"].get("pose_units", "joint") == "joint"
         fits = dict(units_known=units_known, pose_sigma=args.pose_sigma)
         typed = not args.types_unknown
+        if args.joints_figure is not None and not most_joints_per_category(data):
+            raise ValueError("--joints-figure needs a sample with two or more joints moving")
+        if args.joints_figure is not None and not {"hybrid", "screw-fit"} & set(args.methods):
+            raise ValueError("--joints-figure draws a fit's joints: name hybrid or screw-fit in --methods")
         methods: dict[str, Method] = {}
         if "hybrid" in args.methods:
             methods["hybrid"] = predictor_method(load_predictor("hybrid", args.checkpoint, **fits), typed)
@@ -354,6 +377,14 @@ def main(argv: list[str] | None = None) -> int:
             except ValueError:  # a method that refuses a row (too many joints) is left out of the figure
                 continue
         prediction_sheet(data, {k: v for k, v in preds.items() if k != "identity"}, args.figure, rows)
+    if args.joints_figure is not None:
+        from partmotion_core.apps.figures import several_joints_figure
+
+        fit = "hybrid" if "hybrid" in args.methods else "screw-fit"
+        predictor = (
+            load_predictor(fit, args.checkpoint, **fits) if fit == "hybrid" else load_predictor(fit, **fits)
+        )
+        several_joints_figure(predictor, data, most_joints_per_category(data), args.joints_figure)
     print(format_report(report))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

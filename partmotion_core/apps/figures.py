@@ -1,4 +1,5 @@
-"""Figures of a trained model: its motion field (the paper's Figure 7) and pose strips.
+"""Figures of a trained model: its motion field (the paper's Figure 7) and pose strips, and of
+any method with several joints moving: the parts and axes it fitted beside the true ones.
 
 The decoded transformation is defined at any point of space, not only on the observed surface:
 the motion field draws it on a lattice around the part, in 3D and on a slice across the hinge.
@@ -15,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from partmotion_core.apps.evaluate import encode_sample  # noqa: E402
-from partmotion_core.data.render import _axes, _save, draw_cloud, part_colours  # noqa: E402
+from partmotion_core.data.render import _PART_COLOURS, _axes, _save, draw_cloud, part_colours  # noqa: E402
 from partmotion_core.predictor import PairState, Predictor  # noqa: E402
 
 
@@ -123,3 +124,60 @@ def pose_strip_figure(
                 f"φ3={q:.2f} ({'interp' if inside else 'extrap'})",
             )
     return _save(fig, out, dpi=90)
+
+
+def several_joints_figure(predictor, data: dict, indices: list[int], out: str | Path) -> Path:
+    """Per sample (several joints moving): I1 and I2 coloured by their true parts; I1 coloured by
+    the parts the method fitted, with its axes, beside the true parts and axes; its prediction at
+    φ3 coloured by its parts, beside the truth. A part taken by the wrong joint shows in the
+    fitted panel's colours, a joint that fell back by its dashed axis."""
+    cols = 6
+    fig = plt.figure(figsize=(2.5 * cols, 2.6 * len(indices)))
+    for r, i in enumerate(indices):
+        state = encode_sample(predictor, data, i)
+        joints = predictor.articulation(state)
+        fitted = joints[0].labels - 1 if joints else np.full(len(data["points1"][i]), -1)
+        pose3 = data["pose3"][i][: state.n_joints]
+        mask = data["joint_mask"][i]
+        pose = lambda k: np.array2string(data[f"pose{k}"][i][mask], precision=2)  # noqa: E731
+        true_axes = [
+            (j, data["joint_type"][i][j] == 1, data["joint_axis"][i][j], data["joint_point"][i][j], False)
+            for j in np.flatnonzero(mask & (data["pose2"][i] != data["pose1"][i]))
+        ]
+        found_axes = [(jt.joint, jt.type == "prismatic", jt.axis, jt.pivot, jt.fallback) for jt in joints]
+        panels = [
+            (data["points1"][i], data["labels1"][i], f"{data['object_id'][i]}\nI1 φ1={pose(1)}", []),
+            (data["points2"][i], data["labels2"][i], f"I2 φ2={pose(2)}", []),
+            (data["points1"][i], fitted, "fitted parts and axes", found_axes),
+            (data["points1"][i], data["labels1"][i], "true parts and axes", true_axes),
+            (predictor.predict(state, pose3[None])[0], fitted, f"prediction at φ3={pose(3)}", []),
+            (data["target1"][i], data["labels1"][i], "truth at φ3", []),
+        ]
+        for c, (points, labels, title, axes) in enumerate(panels):
+            ax = _axes(fig, len(indices), cols, r * cols + c)
+            draw_cloud(ax, points, labels, title)
+            for j, slide, axis, pivot, fallback in axes:
+                _draw_axis(
+                    ax,
+                    points[labels == j],
+                    slide,
+                    np.asarray(axis, float),
+                    np.asarray(pivot, float),
+                    j,
+                    fallback,
+                )
+    return _save(fig, out, dpi=100)
+
+
+def _draw_axis(
+    ax, part: np.ndarray, slide: bool, axis: np.ndarray, pivot: np.ndarray, j: int, fallback: bool
+):
+    """A joint's axis as a line in its part's colour, as long as the part: a hinge's through its
+    pivot beside the part, a slide's through the part's centre."""
+    centre = part.mean(0) if len(part) else pivot
+    length = float(np.ptp(part, axis=0).max()) if len(part) > 1 else 0.3
+    axis = axis / np.linalg.norm(axis)
+    mid = centre if slide else pivot + axis * float((centre - pivot) @ axis)
+    ends = np.stack([mid - 0.6 * length * axis, mid + 0.6 * length * axis])
+    colour = _PART_COLOURS[j % len(_PART_COLOURS)] * 0.7  # darker than the part's points
+    ax.plot(*ends.T, color=colour, lw=2.4, ls="--" if fallback else "-")
