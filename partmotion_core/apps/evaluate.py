@@ -233,11 +233,12 @@ def evaluate(
         "per_category": {str(c): summarise(categories == c) for c in np.unique(categories)},
         "overall": summarise(np.ones(n, dtype=bool)),
         # per joint index over every sample that moves it: axis/slide and pivot medians, IoU and
-        # type-right means (several joints moving: which joint each method gets wrong)
+        # type-right means, and the IoU's median (several joints moving: which joint each method
+        # gets wrong, and how its typical part is)
         "per_joint": {
             name: {
                 str(k): {m: summary(m, [v.get(m, np.nan) for v in vals]) for m in ARTICULATION_METRICS}
-                | {"samples": len(vals)}
+                | {"iou_median": _median([v.get("iou", np.nan) for v in vals]), "samples": len(vals)}
                 for k, vals in sorted(joints.items())
             }
             for name, joints in per_joint.items()
@@ -245,6 +246,12 @@ def evaluate(
         },
     }
     return report
+
+
+def _median(values) -> float | None:
+    v = np.asarray(values, dtype=float)
+    v = v[~np.isnan(v)]
+    return float(np.median(v)) if len(v) else None
 
 
 def _cells(m: dict, keys) -> str:
@@ -268,12 +275,16 @@ def format_report(report: dict) -> str:
     if any(len(joints) > 1 for joints in report.get("per_joint", {}).values()):
         lines += [
             "\n### per joint (every sample that moves it)",
-            "| method | joint | samples | " + " | ".join(HEADERS[k] for k in ARTICULATION_METRICS) + " |",
-            "| --- " * (len(ARTICULATION_METRICS) + 3) + "|",
+            "| method | joint | samples | "
+            + " | ".join(HEADERS[k] for k in ARTICULATION_METRICS)
+            + " | IoU median |",
+            "| --- " * (len(ARTICULATION_METRICS) + 4) + "|",
         ]
         for name, joints in report["per_joint"].items():
             for k, m in joints.items():
-                lines.append(f"| {name} | {k} | {m['samples']} | {_cells(m, ARTICULATION_METRICS)} |")
+                lines.append(
+                    f"| {name} | {k} | {m['samples']} | {_cells(m, ARTICULATION_METRICS + ('iou_median',))} |"
+                )
     return "\n".join(lines)
 
 
