@@ -76,9 +76,14 @@ def first_per_category(data: dict[str, np.ndarray]) -> list[int]:
     return sorted(np.unique(data["category"], return_index=True)[1].tolist())
 
 
+def moving_joints(data: dict[str, np.ndarray]) -> np.ndarray:
+    """(N, J): which joints of each sample moved between its two frames."""
+    return data["joint_mask"] & (data["pose2"] != data["pose1"])
+
+
 def most_joints_per_category(data: dict[str, np.ndarray]) -> list[int]:
     """Per category the first sample with the most joints moving, where two or more move."""
-    moving = (data["joint_mask"] & (data["pose2"] != data["pose1"])).sum(1)
+    moving = moving_joints(data).sum(1)
     rows = []
     for c in np.unique(data["category"]):
         idx = np.flatnonzero(data["category"] == c)
@@ -153,14 +158,15 @@ def predictor_method(predictor, types_given: bool = True) -> Method:
     return predict
 
 
-def summary(metric: str, values) -> float | None:
-    """A metric over samples as reported: the mean (the median for MEDIANS), ×100 unless UNSCALED;
-    None where no sample has it."""
+def summary(metric: str, values, median: bool = False) -> float | None:
+    """A metric over samples as reported: the mean (the median for MEDIANS, or asked), ×100
+    unless UNSCALED; None where no sample has it."""
     v = np.asarray(values, dtype=float)
     v = v[~np.isnan(v)]
     if not len(v):
         return None
-    return float((np.median(v) if metric in MEDIANS else v.mean()) * (1 if metric in UNSCALED else 100))
+    middle = np.median(v) if median or metric in MEDIANS else v.mean()
+    return float(middle * (1 if metric in UNSCALED else 100))
 
 
 def evaluate(
@@ -238,7 +244,8 @@ def evaluate(
         "per_joint": {
             name: {
                 str(k): {m: summary(m, [v.get(m, np.nan) for v in vals]) for m in ARTICULATION_METRICS}
-                | {"iou_median": _median([v.get("iou", np.nan) for v in vals]), "samples": len(vals)}
+                | {"iou_median": summary("iou", [v.get("iou", np.nan) for v in vals], median=True)}
+                | {"samples": len(vals)}
                 for k, vals in sorted(joints.items())
             }
             for name, joints in per_joint.items()
@@ -246,12 +253,6 @@ def evaluate(
         },
     }
     return report
-
-
-def _median(values) -> float | None:
-    v = np.asarray(values, dtype=float)
-    v = v[~np.isnan(v)]
-    return float(np.median(v)) if len(v) else None
 
 
 def _cells(m: dict, keys) -> str:
@@ -354,7 +355,8 @@ def main(argv: list[str] | None = None) -> int:
         units_known = manifest["spec"]["sample"].get("pose_units", "joint") == "joint"
         fits = dict(units_known=units_known, pose_sigma=args.pose_sigma)
         typed = not args.types_unknown
-        if args.joints_figure is not None and not most_joints_per_category(data):
+        joint_rows = most_joints_per_category(data) if args.joints_figure is not None else []
+        if args.joints_figure is not None and not joint_rows:
             raise ValueError("--joints-figure needs a sample with two or more joints moving")
         if args.joints_figure is not None and not {"hybrid", "screw-fit"} & set(args.methods):
             raise ValueError("--joints-figure draws a fit's joints: name hybrid or screw-fit in --methods")
@@ -391,11 +393,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.joints_figure is not None:
         from partmotion_core.apps.figures import several_joints_figure
 
-        fit = "hybrid" if "hybrid" in args.methods else "screw-fit"
-        predictor = (
-            load_predictor(fit, args.checkpoint, **fits) if fit == "hybrid" else load_predictor(fit, **fits)
-        )
-        several_joints_figure(predictor, data, most_joints_per_category(data), args.joints_figure)
+        fit = methods["hybrid"] if "hybrid" in methods else methods["screw-fit"]
+        several_joints_figure(fit, data, joint_rows, args.joints_figure)
     print(format_report(report))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

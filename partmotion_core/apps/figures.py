@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from partmotion_core.apps.evaluate import encode_sample  # noqa: E402
+from partmotion_core.apps.evaluate import Method, encode_sample, moving_joints  # noqa: E402
 from partmotion_core.data.render import _PART_COLOURS, _axes, _save, draw_cloud, part_colours  # noqa: E402
 from partmotion_core.predictor import PairState, Predictor  # noqa: E402
 
@@ -126,23 +126,22 @@ def pose_strip_figure(
     return _save(fig, out, dpi=90)
 
 
-def several_joints_figure(predictor, data: dict, indices: list[int], out: str | Path) -> Path:
+def several_joints_figure(method: Method, data: dict, indices: list[int], out: str | Path) -> Path:
     """Per sample (several joints moving): I1 and I2 coloured by their true parts; I1 coloured by
-    the parts the method fitted, with its axes, beside the true parts and axes; its prediction at
-    φ3 coloured by its parts, beside the truth. A part taken by the wrong joint shows in the
-    fitted panel's colours, a joint that fell back by its dashed axis."""
+    the parts a fit method (evaluate's Method) found, with its axes, beside the true parts and
+    axes; its prediction at φ3 coloured by its parts, beside the truth. A part taken by the wrong
+    joint shows in the fitted panel's colours, a joint that fell back by its dashed axis."""
     cols = 6
     fig = plt.figure(figsize=(2.5 * cols, 2.6 * len(indices)))
+    moved = moving_joints(data)
     for r, i in enumerate(indices):
-        state = encode_sample(predictor, data, i)
-        joints = predictor.articulation(state)
+        prediction, joints = method(data, i)
         fitted = joints[0].labels - 1 if joints else np.full(len(data["points1"][i]), -1)
-        pose3 = data["pose3"][i][: state.n_joints]
         mask = data["joint_mask"][i]
         pose = lambda k: np.array2string(data[f"pose{k}"][i][mask], precision=2)  # noqa: E731
         true_axes = [
             (j, data["joint_type"][i][j] == 1, data["joint_axis"][i][j], data["joint_point"][i][j], False)
-            for j in np.flatnonzero(mask & (data["pose2"][i] != data["pose1"][i]))
+            for j in np.flatnonzero(moved[i])
         ]
         found_axes = [(jt.joint, jt.type == "prismatic", jt.axis, jt.pivot, jt.fallback) for jt in joints]
         panels = [
@@ -150,7 +149,7 @@ def several_joints_figure(predictor, data: dict, indices: list[int], out: str | 
             (data["points2"][i], data["labels2"][i], f"I2 φ2={pose(2)}", []),
             (data["points1"][i], fitted, "fitted parts and axes", found_axes),
             (data["points1"][i], data["labels1"][i], "true parts and axes", true_axes),
-            (predictor.predict(state, pose3[None])[0], fitted, f"prediction at φ3={pose(3)}", []),
+            (prediction, fitted, f"prediction at φ3={pose(3)}", []),
             (data["target1"][i], data["labels1"][i], "truth at φ3", []),
         ]
         for c, (points, labels, title, axes) in enumerate(panels):
