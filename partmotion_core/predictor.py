@@ -452,8 +452,9 @@ class HybridPredictor(_FitPredictor):
     """The grid encoder's decoded screws as the initial guess, the articulation fit as the finish.
 
     units_known: joints in radians and metres, so each joint moves by exactly Δφ; otherwise (φ as
-    a fraction of the range, say) the fit also finds the motion per unit of φ. The model takes at
-    most its own number of joints: with more, it is told the ones that moved most and the
+    a fraction of the range, say) the fit also finds the motion per unit of φ. The model is told
+    the joints that moved, as the node and the one-joint datasets tell it (a joint held still
+    changes nothing), and at most its own number: with more, the ones that moved most, and the
     classical axis search starts the rest."""
 
     def __init__(
@@ -473,9 +474,9 @@ class HybridPredictor(_FitPredictor):
         c1, p1, c2, p2, prism, typed = self._checked(cloud1, pose1, cloud2, pose2, prismatic)
         delta = np.abs(p2 - p1)
         moved = np.flatnonzero(delta > 1e-9)
-        told = np.arange(len(p1))  # the joints the model is told
-        if len(p1) > self.model.max_joints:
-            told = np.sort(moved[np.argsort(-delta[moved], kind="stable")][: self.model.max_joints])
+        told = np.sort(moved[np.argsort(-delta[moved], kind="stable")][: self.model.max_joints])
+        if not told.size:
+            told = np.arange(min(len(p1), self.model.max_joints))
         state = self.model._encode(c1, p1[told], c2, p2[told], prism[told], seed)
         y = np.zeros((len(c1), len(p1), 9))
         y[:, told] = self.model.decoded_screws(state)

@@ -140,6 +140,17 @@ def test_a_joint_whose_fits_fail_both_ways_is_still_typed_by_the_lower_loss(obse
     assert [j.type for j in joints] == ["prismatic", "prismatic"]
 
 
+def test_a_joint_held_still_changes_nothing_the_hybrid_answers(observed_pair, hybrid):
+    """A two-door refrigerator with one door opened: told with the held door in the pose vector
+    (its Δφ 0), the hybrid answers as told the opened door alone, as the node and the one-joint
+    datasets tell it (the model was never shown a held door as a joint)."""
+    pair = observed_pair("refrigerator", 14, [0.0, 0.0], [0.6, 0.0])
+    c1, c2 = pair.clouds
+    both = hybrid.encode(c1, pair.q1, c2, pair.q2)
+    alone = hybrid.encode(c1, pair.q1[:1], c2, pair.q2[:1])
+    np.testing.assert_array_equal(hybrid.predict(both, [[1.0, 0.0]]), hybrid.predict(alone, [[1.0]]))
+
+
 def test_more_joints_than_the_bound_are_refused_in_our_words(observed_pair):
     pair = observed_pair("refrigerator", 4, [0.9, 0.2], [0.3, 0.9])
     c1, c2 = pair.clouds
