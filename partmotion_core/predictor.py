@@ -120,16 +120,21 @@ def check_poses(n_joints: int, poses) -> np.ndarray:
     return q
 
 
-def check_pair(cloud1, pose1, cloud2, pose2, prismatic, max_joints: int, taker: str = "the fit"):
+def check_pair(
+    cloud1, pose1, cloud2, pose2, prismatic, max_joints: int, taker: str = "the fit", moving: bool = True
+):
     """Validated (cloud1, pose1, cloud2, pose2, prismatic, typed) as arrays; ValueError with one
     sentence. prismatic: per joint True (metres), False (radians) or None (type not given; typed
-    is False there and prismatic False). max_joints: the most joints `taker` takes."""
+    is False there and prismatic False). max_joints: the most joints `taker` takes, of those that
+    moved (moving: a joint held still costs the fits nothing) or of all in the pose vector."""
     c1, c2 = _cloud(cloud1, "cloud1"), _cloud(cloud2, "cloud2")
     p1, p2 = _pose(pose1, "pose1"), _pose(pose2, "pose2")
     if p1.shape != p2.shape:
         raise ValueError(f"pose1 has {p1.size} joints but pose2 has {p2.size}")
-    if p1.size > max_joints:
-        raise ValueError(f"{taker} takes at most {max_joints} joints, got {p1.size}")
+    n = int((np.abs(p2 - p1) > 1e-9).sum()) if moving else p1.size
+    if n > max_joints:
+        kind = "joints moving at once" if moving else "joints"
+        raise ValueError(f"{taker} takes at most {max_joints} {kind}, got {n}")
     if np.allclose(p1, p2, rtol=0, atol=1e-9):
         raise ValueError("pose1 equals pose2: the two frames must be taken at different part poses")
     given = [False] * p1.size if prismatic is None else list(np.asarray(prismatic, object).reshape(-1))
@@ -219,7 +224,7 @@ class Predictor:
     ) -> PairState:
         """Encode the two observed frames once. prismatic[j] marks joints measured in metres."""
         c1, p1, c2, p2, prism, typed = check_pair(
-            cloud1, pose1, cloud2, pose2, prismatic, self.max_joints, "the model"
+            cloud1, pose1, cloud2, pose2, prismatic, self.max_joints, "the model", moving=False
         )
         if not typed.all():
             raise ValueError(
@@ -475,8 +480,6 @@ class HybridPredictor(_FitPredictor):
         delta = np.abs(p2 - p1)
         moved = np.flatnonzero(delta > 1e-9)
         told = np.sort(moved[np.argsort(-delta[moved], kind="stable")][: self.model.max_joints])
-        if not told.size:
-            told = np.arange(min(len(p1), self.model.max_joints))
         state = self.model._encode(c1, p1[told], c2, p2[told], prism[told], seed)
         y = np.zeros((len(c1), len(p1), 9))
         y[:, told] = self.model.decoded_screws(state)

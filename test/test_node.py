@@ -282,7 +282,7 @@ def test_a_pair_with_more_moving_joints_than_max_joints_is_refused_in_our_words(
             rig.send(cloud, pose, names=fridge.names)
         if wait_for(lambda: rig.node.counts["encode_errors"] > 0, 10):
             break
-    assert rig.node.last_error == "encoding failed: the fit takes at most 1 joints, got 2"
+    assert rig.node.last_error == "encoding failed: the fit takes at most 1 joints moving at once, got 2"
     r = rig.call(rig.articulation, GetArticulation.Request())
     assert not r.success and rig.node.pair is None
 

@@ -13,7 +13,7 @@ from partmotion_core.fit.geometry import Cloud
 from partmotion_core.fit.joint_fit import Frames
 from partmotion_core.fit.joints import Articulation, InitialGuess, JointMotion
 from partmotion_core.metrics import axis_error_deg
-from partmotion_core.predictor import load_predictor
+from partmotion_core.predictor import check_pair, load_predictor
 
 
 @pytest.fixture(scope="module")
@@ -152,10 +152,14 @@ def test_a_joint_held_still_changes_nothing_the_hybrid_answers(observed_pair, hy
 
 
 def test_more_joints_than_the_bound_are_refused_in_our_words(observed_pair):
+    """The fits' bound counts the joints that moved (one held still costs them nothing); the
+    model's counts every joint it is told (its slots)."""
     pair = observed_pair("refrigerator", 4, [0.9, 0.2], [0.3, 0.9])
     c1, c2 = pair.clouds
-    with pytest.raises(ValueError, match="the fit takes at most 1 joints, got 2"):
+    with pytest.raises(ValueError, match="the fit takes at most 1 joints moving at once, got 2"):
         load_predictor("screw-fit", max_joints=1).encode(c1, pair.q1, c2, pair.q2)
+    held = check_pair(c1, [*pair.q1, 0.5], c2, [*pair.q2, 0.5], None, max_joints=2)[1]
+    assert held.tolist() == [0.9, 0.2, 0.5]
     with pytest.raises(ValueError, match="the model takes at most 3 joints, got 4"):
         load_predictor("model").encode(c1, [0, 0, 0, 0.1], c2, [0.1, 0, 0, 0.2])
     with pytest.raises(ValueError, match="max_joints must be a whole number in 1 to 16"):
