@@ -41,6 +41,7 @@ from partmotion_core.fit.joints import (
     EstimatedJoint,
     InitialGuess,
     estimated_joint,
+    moved_joints,
 )
 from partmotion_core.fit.refine import RefineConfig, refine_decoder
 from partmotion_core.fit.screw_fit import fit_screws
@@ -131,11 +132,12 @@ def check_pair(
     p1, p2 = _pose(pose1, "pose1"), _pose(pose2, "pose2")
     if p1.shape != p2.shape:
         raise ValueError(f"pose1 has {p1.size} joints but pose2 has {p2.size}")
-    n = int((np.abs(p2 - p1) > 1e-9).sum()) if moving else p1.size
+    moved = moved_joints(p1, p2)
+    n = moved.size if moving else p1.size
     if n > max_joints:
         kind = "joints moving at once" if moving else "joints"
         raise ValueError(f"{taker} takes at most {max_joints} {kind}, got {n}")
-    if np.allclose(p1, p2, rtol=0, atol=1e-9):
+    if not moved.size:
         raise ValueError("pose1 equals pose2: the two frames must be taken at different part poses")
     given = [False] * p1.size if prismatic is None else list(np.asarray(prismatic, object).reshape(-1))
     if len(given) != p1.size:
@@ -305,7 +307,7 @@ class Predictor:
         pivots' median its pivot and their median rate its rate (guesses_from_decoded_screws). A
         point two joints claim goes to the one whose rate is the larger share of its part's."""
         y = self.decoded_screws(state)
-        moved = np.flatnonzero(np.abs(state.pose2 - state.pose1) > 1e-9)
+        moved = moved_joints(state.pose1, state.pose2)
         guesses = guesses_from_decoded_screws(state.cloud1, y, moved, state.prismatic)
         claim = np.zeros((len(guesses) + 1, len(state.cloud1)))
         for k, g in enumerate(guesses):
@@ -477,8 +479,7 @@ class HybridPredictor(_FitPredictor):
         self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool | None] | None = None, seed: int = 0
     ) -> FitState:
         c1, p1, c2, p2, prism, typed = self._checked(cloud1, pose1, cloud2, pose2, prismatic)
-        delta = np.abs(p2 - p1)
-        moved = np.flatnonzero(delta > 1e-9)
+        delta, moved = np.abs(p2 - p1), moved_joints(p1, p2)
         told = np.sort(moved[np.argsort(-delta[moved], kind="stable")][: self.model.max_joints])
         state = self.model._encode(c1, p1[told], c2, p2[told], prism[told], seed)
         y = np.zeros((len(c1), len(p1), 9))
@@ -532,7 +533,7 @@ class ScrewFitPredictor(_FitPredictor):
         self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool | None] | None = None, seed: int = 0
     ) -> FitState:
         c1, p1, c2, p2, prism, typed = self._checked(cloud1, pose1, cloud2, pose2, prismatic)
-        moved = np.flatnonzero(np.abs(p2 - p1) > 1e-9)
+        moved = moved_joints(p1, p2)
 
         def guesses_of(i1, i2):
             return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)

@@ -17,6 +17,12 @@ from partmotion_core.fit.geometry import Motion, compose
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
 MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
+MOVED = 1e-9  # a joint whose position changed by more than this (rounding) moved between the frames
+
+
+def moved_joints(pose1: np.ndarray, pose2: np.ndarray) -> np.ndarray:
+    """Indices of the joints that moved between the two frames."""
+    return np.flatnonzero(np.abs(np.asarray(pose2, float) - np.asarray(pose1, float)) > MOVED)
 
 
 @dataclass

@@ -21,6 +21,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from partmotion_core.fit.geometry import at_most
+from partmotion_core.fit.joints import moved_joints
 from partmotion_core.metrics import kabsch
 from partmotion_core.model import MOVED_SPACINGS
 
@@ -186,7 +187,7 @@ def fit_screws(
     points near a hinge, which barely move, are thereby no longer left behind."""
     pose1, pose2 = np.atleast_1d(pose1).astype(float), np.atleast_1d(pose2).astype(float)
     prismatic = np.zeros(len(pose1), bool) if prismatic is None else np.asarray(prismatic, bool)
-    joints = np.flatnonzero(np.abs(pose2 - pose1) > 1e-9)
+    joints = moved_joints(pose1, pose2)
     tree2, gap = cKDTree(points2), spacing(points1)
     stay = tree2.query(points1)[0]  # each point's distance to I2 if it did not move
     seeds, targets = points1[stay > MOVED_SPACINGS * gap], points2[moving_mask(points2, points1)]
