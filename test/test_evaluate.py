@@ -128,3 +128,22 @@ def test_the_joints_figure_draws_samples_with_several_joints_moving(tiny_data, t
         )
         == 1
     )
+
+
+def test_a_set_of_few_objects_gets_a_table_row_per_object(tiny_data):
+    from partmotion_core.apps.evaluate import evaluate, format_report, identity_method
+    from partmotion_core.data.dataset import load_split
+
+    data = load_split(tiny_data, "train")
+    data = {k: v[:6] for k, v in data.items()}
+
+    def half_way(data, i):  # moves every point half way to its true place at φ3
+        return (data["points1"][i] + data["target1"][i]) / 2, None
+
+    report = evaluate(data, {"half": half_way, "identity": identity_method}, with_emd=False, progress=False)
+    objects = sorted(set(data["object_id"].tolist()))
+    assert sorted(report["per_object"]) == objects and len(objects) > 1
+    rows = [r for r in format_report(report).splitlines() if r.startswith("| ") and r.split(" | ")[0][2:] in objects]
+    assert len(rows) == len(objects)
+    for o in objects:
+        assert report["per_object"][o]["half"]["ratio"] == pytest.approx(0.5, abs=1e-4)

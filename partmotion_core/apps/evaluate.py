@@ -15,7 +15,8 @@ truth (metrics.py): the median axis error (degrees), the median pivot distance f
 line (×100), the median slide direction error (degrees), the mean moving-part IoU and the share
 of joints whose type is right; with several joints moving, the same per joint index. A method
 that refuses a sample (more joints than it takes) is counted under `refused`. --types-unknown
-tells the fits no joint types. --pose-noise tells the methods noisy φ1, φ2 and adds the told-pose
+tells the fits no joint types. A set of at most 24 objects (the real ones) is also reported per
+object: a rule is judged object by object. --pose-noise tells the methods noisy φ1, φ2 and adds the told-pose
 floor: what a perfect fit told those poses still gets wrong.
 """
 
@@ -53,6 +54,7 @@ HEADERS = dict(
 ) | {"axis": "axis °", "pivot": "pivot", "slide": "slide °", "iou": "IoU", "type": "type right"}
 UNSCALED = ("pae", "axis", "slide", "iou", "type")  # degrees and ratios; the rest are lengths, reported ×100
 MEDIANS = ("axis", "pivot", "slide")  # a few joints found on the wrong edge must not hide the typical one
+MAX_OBJECT_ROWS = 24  # a per-object table for sets of at most this many objects (the real ones)
 # (data, sample index) -> (predicted I1 at φ3, the joints the method found or None); a method
 # that refuses the sample (more joints than it takes, say) raises ValueError and is counted
 Method = Callable[[dict[str, np.ndarray], int], tuple[np.ndarray, list[EstimatedJoint] | None]]
@@ -235,9 +237,15 @@ def evaluate(
         out["samples"] = int(np.sum(select_rows))
         return out
 
+    objects = data["object_id"]
     report = {
         "per_category": {str(c): summarise(categories == c) for c in np.unique(categories)},
         "overall": summarise(np.ones(n, dtype=bool)),
+        # per object where the set holds few (the real objects: a rule is judged object by object)
+        "per_object": {
+            str(o): summarise(objects == o) | {"iou_median": _iou_medians(rows, objects == o)}
+            for o in (np.unique(objects) if len(np.unique(objects)) <= MAX_OBJECT_ROWS else [])
+        },
         # per joint index over every sample that moves it: axis/slide and pivot medians, IoU and
         # type-right means, and the IoU's median (several joints moving: which joint each method
         # gets wrong, and how its typical part is)
@@ -253,6 +261,14 @@ def evaluate(
         },
     }
     return report
+
+
+def _iou_medians(rows: dict[str, list[dict]], selected: np.ndarray) -> dict[str, float | None]:
+    """Per method the median over the selected samples of each sample's mean part IoU."""
+    return {
+        name: summary("iou", [r.get("iou", np.nan) for r, s in zip(rs, selected) if s], median=True)
+        for name, rs in rows.items()
+    }
 
 
 def _cells(m: dict, keys) -> str:
@@ -273,6 +289,8 @@ def format_report(report: dict) -> str:
         for name, m in r.items():
             if isinstance(m, dict):
                 lines.append(f"| {name} | {_cells(m, COLUMNS)} | {m.get('refused', 0)} |")
+    if report.get("per_object"):
+        lines += _object_table(report["per_object"])
     if any(len(joints) > 1 for joints in report.get("per_joint", {}).values()):
         lines += [
             "\n### per joint (every sample that moves it)",
@@ -287,6 +305,26 @@ def format_report(report: dict) -> str:
                     f"| {name} | {k} | {m['samples']} | {_cells(m, ARTICULATION_METRICS + ('iou_median',))} |"
                 )
     return "\n".join(lines)
+
+
+def _object_table(per_object: dict[str, dict]) -> list[str]:
+    """One row per object: per method its moving-part EPE over the identity's, its median part
+    IoU and its share of joints typed right."""
+    methods = [k for k, m in next(iter(per_object.values())).items() if isinstance(m, dict)]
+    methods = [k for k in methods if k not in ("identity", "iou_median")]
+    cols = [f"{k} ×identity | {k} IoU median | {k} type right" for k in methods]
+    lines = [
+        "\n### per object",
+        "| object | samples | " + " | ".join(cols) + " |",
+        "| --- " * (2 + 3 * len(methods)) + "|",
+    ]
+    for obj, r in per_object.items():
+        cells = []
+        for k in methods:
+            m = {"ratio": r[k].get("ratio"), "iou_median": r["iou_median"].get(k), "type": r[k].get("type")}
+            cells.append(_cells(m, ("ratio", "iou_median", "type")))
+        lines.append(f"| {obj} | {r['samples']} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
