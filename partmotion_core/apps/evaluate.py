@@ -16,8 +16,8 @@ line (×100), the median slide direction error (degrees), the mean moving-part I
 of joints whose type is right; with several joints moving, the same per joint index. A method
 that refuses a sample (more joints than it takes) is counted under `refused`. --types-unknown
 tells the fits no joint types. A set of at most 24 objects (the real ones) is also reported per
-object: a rule is judged object by object. --pose-noise tells the methods noisy φ1, φ2 and adds the told-pose
-floor: what a perfect fit told those poses still gets wrong.
+object: a rule is judged object by object. --pose-noise tells the methods noisy φ1, φ2 and adds
+the told-pose floor: what a perfect fit told those poses still gets wrong.
 """
 
 from __future__ import annotations
