@@ -163,6 +163,16 @@ def check_pair(
     return c1, p1, c2, p2, prism, typed
 
 
+def check_viewpoint(viewpoint, name: str) -> np.ndarray | None:
+    """A frame's sensor position in its cloud's frame as a 3-vector, or None (unknown)."""
+    if viewpoint is None:
+        return None
+    v = np.asarray(viewpoint, float).reshape(-1)
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise ValueError(f"{name} must be the sensor's position (3 finite numbers) or None (unknown)")
+    return v
+
+
 def check_reach(clouds: np.ndarray, cloud1: np.ndarray) -> np.ndarray:
     """clouds (Q, N, 3) if finite and within MAX_REACH sizes of cloud1's centre; ValueError otherwise."""
     if not np.isfinite(clouds).all():
@@ -222,9 +232,20 @@ class Predictor:
 
     @torch.no_grad()
     def encode(
-        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool] | None = None, seed: int = 0
+        self,
+        cloud1,
+        pose1,
+        cloud2,
+        pose2,
+        prismatic: Sequence[bool] | None = None,
+        seed: int = 0,
+        viewpoint1=None,
+        viewpoint2=None,
     ) -> PairState:
-        """Encode the two observed frames once. prismatic[j] marks joints measured in metres."""
+        """Encode the two observed frames once. prismatic[j] marks joints measured in metres.
+        viewpoint1, viewpoint2: each frame's sensor position, checked; the grid encoder sees the
+        clouds alone (the fits use them: HybridPredictor)."""
+        check_viewpoint(viewpoint1, "viewpoint1"), check_viewpoint(viewpoint2, "viewpoint2")
         c1, p1, c2, p2, prism, typed = check_pair(
             cloud1, pose1, cloud2, pose2, prismatic, self.max_joints, "the model", moving=False
         )
@@ -334,6 +355,8 @@ class FitPoints:
     cloud1: np.ndarray
     cloud2: np.ndarray
     seed: int
+    viewpoint1: np.ndarray | None = None  # each frame's sensor, in the clouds' frame (None: unknown)
+    viewpoint2: np.ndarray | None = None
 
     def __post_init__(self):
         rng = np.random.default_rng(self.seed)
@@ -342,7 +365,7 @@ class FitPoints:
 
     @cached_property
     def clouds(self) -> tuple[Cloud, Cloud]:
-        return Cloud(self.cloud1[self.i1]), Cloud(self.cloud2[self.i2])
+        return Cloud(self.cloud1[self.i1], self.viewpoint1), Cloud(self.cloud2[self.i2], self.viewpoint2)
 
 
 @dataclass
@@ -378,6 +401,10 @@ class _FitPredictor:
         self.time_budget = time_budget
         self.pose_sigma = pose_sigma
         self.max_joints = max_joints
+
+    @staticmethod
+    def _viewpoints(viewpoint1, viewpoint2) -> tuple[np.ndarray | None, np.ndarray | None]:
+        return check_viewpoint(viewpoint1, "viewpoint1"), check_viewpoint(viewpoint2, "viewpoint2")
 
     def _checked(self, cloud1, pose1, cloud2, pose2, prismatic):
         return check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
@@ -476,8 +503,21 @@ class HybridPredictor(_FitPredictor):
         self.model = model
 
     def encode(
-        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool | None] | None = None, seed: int = 0
+        self,
+        cloud1,
+        pose1,
+        cloud2,
+        pose2,
+        prismatic: Sequence[bool | None] | None = None,
+        seed: int = 0,
+        viewpoint1=None,
+        viewpoint2=None,
     ) -> FitState:
+        """The joints fitted between the two frames (FitState). prismatic[j]: True for metres,
+        False for radians, None where the type is not given (the fit finds it). viewpoint1,
+        viewpoint2: each frame's sensor position in the clouds' frame (the origin for a cloud in
+        its camera's frame); with them a single view's hidden surfaces are unknown to the fit, not
+        moved. None: unknown, every surface taken as seen."""
         c1, p1, c2, p2, prism, typed = self._checked(cloud1, pose1, cloud2, pose2, prismatic)
         delta, moved = np.abs(p2 - p1), moved_joints(p1, p2)
         told = np.sort(moved[np.argsort(-delta[moved], kind="stable")][: self.model.max_joints])
@@ -498,7 +538,7 @@ class HybridPredictor(_FitPredictor):
         def searched(i1, i2):
             return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
 
-        pts = FitPoints(c1, c2, seed)
+        pts = FitPoints(c1, c2, seed, *self._viewpoints(viewpoint1, viewpoint2))
         fit = self._fit(pts, p1, p2, guesses_of)
         # the start judged: where the decoded motion explains the pair clearly worse than staying
         # put, the classical search's start is fitted too and the lower pair loss wins
@@ -530,15 +570,30 @@ class ScrewFitPredictor(_FitPredictor):
     Δφ gives) and prismatic ones in metres; otherwise angles are searched and rates fitted."""
 
     def encode(
-        self, cloud1, pose1, cloud2, pose2, prismatic: Sequence[bool | None] | None = None, seed: int = 0
+        self,
+        cloud1,
+        pose1,
+        cloud2,
+        pose2,
+        prismatic: Sequence[bool | None] | None = None,
+        seed: int = 0,
+        viewpoint1=None,
+        viewpoint2=None,
     ) -> FitState:
+        """The joints fitted between the two frames (FitState). prismatic[j]: True for metres,
+        False for radians, None where the type is not given (the fit finds it). viewpoint1,
+        viewpoint2: each frame's sensor position in the clouds' frame (the origin for a cloud in
+        its camera's frame); with them a single view's hidden surfaces are unknown to the fit, not
+        moved. None: unknown, every surface taken as seen."""
         c1, p1, c2, p2, prism, typed = self._checked(cloud1, pose1, cloud2, pose2, prismatic)
         moved = moved_joints(p1, p2)
 
         def guesses_of(i1, i2):
             return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
 
-        return self._fit(FitPoints(c1, c2, seed), p1, p2, guesses_of)
+        return self._fit(
+            FitPoints(c1, c2, seed, *self._viewpoints(viewpoint1, viewpoint2)), p1, p2, guesses_of
+        )
 
 
 METHODS = ("hybrid", "screw-fit", "model")

@@ -121,8 +121,9 @@ def told_pose_floor(data, i) -> tuple[np.ndarray, None]:
 
 def encode_sample(predictor, data: dict[str, np.ndarray], i: int, types_given: bool = True):
     """Any method of load_predictor's encode of sample i's two frames (its joints, seed i), told
-    the poses `told1`, `told2` where the data has them (with_told_poses), else the true ones, and
-    the joints' types unless not types_given (the fits then find them)."""
+        the poses `told1`, `told2` where the data has them (with_told_poses), else the true ones, and
+        the joints' types unless not types_given (the fits then find them), and each frame's sensor
+    position where the data has one (single views)."""
     j = int(data["joint_mask"][i].sum())
     return predictor.encode(
         data["points1"][i],
@@ -131,7 +132,15 @@ def encode_sample(predictor, data: dict[str, np.ndarray], i: int, types_given: b
         data.get("told2", data["pose2"])[i][:j],
         prismatic=(data["joint_type"][i][:j] == 1) if types_given else [None] * j,
         seed=i,
+        viewpoint1=_viewpoint(data, "viewpoint1", i),
+        viewpoint2=_viewpoint(data, "viewpoint2", i),
     )
+
+
+def _viewpoint(data: dict[str, np.ndarray], key: str, i: int) -> np.ndarray | None:
+    """Sample i's sensor position for a frame where the data has one (single views), else None."""
+    v = data.get(key)
+    return None if v is None or not np.isfinite(v[i]).all() else v[i].astype(float)
 
 
 def with_told_poses(data: dict[str, np.ndarray], sigma: float, seed: int = 0) -> dict[str, np.ndarray]:

@@ -52,6 +52,9 @@ class Sample:
     scale: float  # sensor metres per canonical unit
     placement: np.ndarray  # (4, 4) object -> sensor
     up: np.ndarray  # (3,) gravity-up direction in the canonical frame
+    # (3,) the sensor of each frame in the canonical frame (single views); NaN for whole clouds
+    viewpoint1: np.ndarray
+    viewpoint2: np.ndarray
     category: str
     object_id: str
 
@@ -226,6 +229,8 @@ def make_sample(
         scale=scale,
         placement=placement,
         up=np.array([0.0, 0.0, 1.0], np.float32),  # canonical frame is not rotated: sensor +z
+        viewpoint1=canon(cams[0]) if cams[0] is not None else np.full(3, np.nan, np.float32),
+        viewpoint2=canon(cams[1]) if cams[1] is not None else np.full(3, np.nan, np.float32),
         category=obj.category,
         object_id=obj.name,
     )

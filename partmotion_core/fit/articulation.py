@@ -36,7 +36,16 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from partmotion_core.fit.association import associate
-from partmotion_core.fit.geometry import Cloud, Motion, axis_point, cauchy, compose, inverse, move
+from partmotion_core.fit.geometry import (
+    Cloud,
+    Motion,
+    axis_point,
+    cauchy,
+    compose,
+    inverse,
+    move,
+    staying_cost,
+)
 from partmotion_core.fit.joint_fit import FittedJoint, Frames, JointFit, Other, Params, fit_joint, free_rate
 from partmotion_core.fit.joints import MIN_PART_POINTS, REVOLUTE, Articulation, InitialGuess, JointMotion
 
@@ -232,7 +241,8 @@ def _pair_loss(frames: Frames, fitted: dict[int, FittedJoint]) -> float:
     else by staying, against the whole other cloud; robust (Cauchy) cost per point. A motion counts
     only on its own part: any motion carries some points onto some surface."""
     c1, c2 = frames.c1, frames.c2
-    d1, d2 = c2.surface_distance(c1.points)[0], c1.surface_distance(c2.points)[0]
+    d1 = staying_cost(c1, c2, c2.surface_distance(c1.points)[0])
+    d2 = staying_cost(c2, c1, c1.surface_distance(c2.points)[0])
     m1, m2 = np.full(len(d1), np.inf), np.full(len(d2), np.inf)
     for f in fitted.values():
         if _failed(f):

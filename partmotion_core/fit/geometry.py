@@ -8,6 +8,8 @@ import threading
 import numpy as np
 from scipy.spatial import cKDTree
 
+from partmotion_core.fit.visibility import UNKNOWN_SPACINGS, single_view
+
 Motion = tuple[np.ndarray, np.ndarray]  # (R, t): x -> R x + t
 
 
@@ -97,10 +99,12 @@ CAP_SPACINGS = 4.0  # surface_distance's bounded search: spacings beyond the lar
 
 
 class Cloud:
-    """A cloud with its tree, normals and spacing, and trees of its labelled subsets."""
+    """A cloud with its tree, normals and spacing, and trees of its labelled subsets; with the
+    viewpoint of the sensor that took it (a single view), what that sensor could see."""
 
-    def __init__(self, points: np.ndarray):
+    def __init__(self, points: np.ndarray, viewpoint: np.ndarray | None = None):
         self.points = points
+        self.viewpoint = viewpoint
         self.tree = cKDTree(points)
         # one neighbour query for the normals, the median spacing and the local one
         dist, idx = self.tree.query(points, k=min(NORMAL_NEIGHBOURS, len(points)))
@@ -111,8 +115,23 @@ class Cloud:
         # still on the surface
         self.local = np.maximum(dist[:, min(4, len(points)) - 1], self.gap)
         self.local_max = float(self.local.max())
+        # None: no viewpoint given, or the cloud is no single view from it (every point unknown)
+        self.view = single_view(points, viewpoint, self.gap)
+        self._hidden: dict[int, tuple[Cloud, np.ndarray]] = {}
         self._subsets: dict[bytes, tuple[np.ndarray, cKDTree]] = {}
         self._lock = threading.Lock()  # the starts of one joint are fitted in parallel
+
+    def hidden(self, other: Cloud) -> np.ndarray:
+        """Which points of the other frame's cloud this cloud's sensor could not see (they lie
+        behind its surface); none where this cloud has no view."""
+        with self._lock:
+            found = self._hidden.get(id(other))
+        if found is None or found[0] is not other:
+            mask = np.zeros(len(other.points), bool) if self.view is None else self.view.hidden(other.points)
+            found = (other, mask)
+            with self._lock:
+                self._hidden[id(other)] = found
+        return found[1]
 
     def subset_tree(self, subset: np.ndarray) -> tuple[np.ndarray, cKDTree]:
         """(indices, tree) of a subset; the few subsets one EM round asks for again are cached."""
@@ -168,3 +187,11 @@ class Cloud:
         if far is not None:
             out[far] = np.inf
         return out, j
+
+
+def staying_cost(cloud: Cloud, other: Cloud, distance: np.ndarray) -> np.ndarray:
+    """The cost of cloud's points staying put, from their distance to the other cloud's surface:
+    where the other frame's sensor could not see a point (it lay behind what that frame saw), the
+    distance says nothing of motion, and the cost is at most UNKNOWN_SPACINGS spacings."""
+    cap = UNKNOWN_SPACINGS * max(cloud.gap, other.gap)
+    return np.where(other.hidden(cloud), np.minimum(distance, cap), distance)

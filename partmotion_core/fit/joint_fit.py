@@ -22,6 +22,7 @@ from partmotion_core.fit.geometry import (
     flood,
     inverse,
     move,
+    staying_cost,
     tangent_basis,
 )
 from partmotion_core.fit.guesses import alternatives, from_seeds
@@ -110,8 +111,11 @@ class JointFit:
         # Staying put is measured against the whole other cloud (what is left to explain), so a
         # part's labels in one cloud cannot make the other's static points look moving (a hinge
         # post next to a door leaf); it does not depend on the motion, so it is measured once.
-        self.stay1 = c2.surface_distance(c1.points, active2)[0]
-        self.stay2 = c1.surface_distance(c2.points, active1)[0]
+        # the distance itself for the count of what only moving explains (a drawer's front hidden
+        # behind itself pulled out is still explained by its motion alone); the cost for the rest
+        self.off1 = c2.surface_distance(c1.points, active2)[0]
+        self.off2 = c1.surface_distance(c2.points, active1)[0]
+        self.stay1, self.stay2 = staying_cost(c1, c2, self.off1), staying_cost(c2, c1, self.off2)
         other1, other2 = np.full(len(c1.points), np.inf), np.full(len(c2.points), np.inf)
         for o in others:  # what staying explains better needs no exact other distance (cap)
             p1 = np.ones(len(c1.points), bool) if o.part1 is None else o.part1
@@ -135,12 +139,13 @@ class JointFit:
     def explain(self, params: Params, mov1: np.ndarray | None, mov2: np.ndarray | None, others: bool = True):
         """Static and moving costs of every point of both clouds, against the other cloud's parts
         (the whole other cloud where no labels are known yet); "static" includes being explained
-        by a joint still to fit. A moving cost more than two spacings above the static one may be
+        by a joint still to fit (others=False: staying alone, by the distance, hidden points too).
+        A moving cost more than two spacings above the static one may be
         inf (a bounded search)."""
         fwd = self.forward(params)
         m2 = self.active2 if mov2 is None else self.active2 & mov2
         m1 = self.active1 if mov1 is None else self.active1 & mov1
-        stat1, stat2 = (self.static1, self.static2) if others else (self.stay1, self.stay2)
+        stat1, stat2 = (self.static1, self.static2) if others else (self.off1, self.off2)
         # a moving cost two spacings above the static one decides nothing (_resolve, clear_movers
         # and articulation._start_holds compare them a spacing or two apart): it may come back inf
         move1 = self.c2.surface_distance(move(self.c1.points, fwd), m2, stat1 + 2 * self.gap)[0]
@@ -406,7 +411,8 @@ class Frames:
     def __post_init__(self):
         self.k1 = at_most(np.ones(len(self.c1.points), bool), SCORE_POINTS)
         self.k2 = at_most(np.ones(len(self.c2.points), bool), SCORE_POINTS)
-        self.q1, self.q2 = Cloud(self.c1.points[self.k1]), Cloud(self.c2.points[self.k2])
+        self.q1 = Cloud(self.c1.points[self.k1], self.c1.viewpoint)
+        self.q2 = Cloud(self.c2.points[self.k2], self.c2.viewpoint)
 
 
 @dataclass
