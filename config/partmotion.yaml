@@ -16,6 +16,7 @@ partmotion_node:
     cloud_topic: points
     joint_state_topic: joint_states
     publish_predictions: true
+    viewpoint: sensor           # the cloud frame's origin is the depth sensor; unknown: every surface taken as seen
     target_frame: ""            # if set, clouds in other frames are dropped
     crop_min: [0.0]             # crop box corners x, y, z; one value: no crop
     crop_max: [0.0]

@@ -76,6 +76,8 @@ def encode(job: Job) -> EncodedPair:
         second.points,
         second.pose[moved],
         prismatic=[t for t, m in zip(types, moved) if m],
+        viewpoint1=s.sensor,
+        viewpoint2=s.sensor,
     )
     ms = (time.perf_counter() - t) * 1000
     names = [n for n, m in zip(job.names, moved) if m]

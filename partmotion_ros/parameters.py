@@ -27,6 +27,7 @@ from partmotion_ros.intake import (
 )
 
 DEVICES = ("cpu", "cuda", "auto")
+VIEWPOINTS = ("sensor", "unknown")
 
 
 def _param(default, description: str, limits=None, choices=(), read_only: bool = False):
@@ -109,6 +110,14 @@ class Settings:
         SYNC_TOLERANCE, "largest time gap (s) between a cloud and its joint state", limits=(0.0, 10.0)
     )
     publish_predictions: bool = _param(True, "publish the latest prediction on ~/predicted_points")
+    viewpoint: str = _param(
+        "sensor",
+        "where each cloud was seen from (the fits): sensor: the cloud frame's origin is the depth "
+        "sensor (a camera's frame), so what one frame's sensor could not see is unknown to the fit, "
+        "not moved (a cloud that is no single view from there is taken as whole); unknown: every "
+        "surface is taken as seen (clouds merged from several sensors, or moved to another frame)",
+        choices=VIEWPOINTS,
+    )
     target_frame: str = _param(
         "",
         "if set, clouds in any other frame are dropped (no tf lookup: the node works in the cloud's frame)",
@@ -195,6 +204,11 @@ class Settings:
         if (lo >= hi).any():
             raise ValueError(f"crop_min {lo.tolist()} must lie below crop_max {hi.tolist()} on every axis")
         return lo, hi
+
+    @property
+    def sensor(self) -> np.ndarray | None:
+        """Each frame's sensor position in its cloud's frame, as the fits take it (None: unknown)."""
+        return np.zeros(3) if self.viewpoint == "sensor" else None
 
     def types(self, joints: Sequence[str]) -> list[bool | None]:
         """Per joint: True (prismatic), False (revolute) or None (to be found: infer_joint_types)."""
