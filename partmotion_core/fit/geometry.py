@@ -8,7 +8,7 @@ import threading
 import numpy as np
 from scipy.spatial import cKDTree
 
-from partmotion_core.fit.visibility import UNKNOWN_SPACINGS, single_view
+from partmotion_core.fit.visibility import UNKNOWN_SPACINGS, View
 
 Motion = tuple[np.ndarray, np.ndarray]  # (R, t): x -> R x + t
 
@@ -115,8 +115,8 @@ class Cloud:
         # still on the surface
         self.local = np.maximum(dist[:, min(4, len(points)) - 1], self.gap)
         self.local_max = float(self.local.max())
-        # None: no viewpoint given, or the cloud is no single view from it (every point unknown)
-        self.view = single_view(points, viewpoint, self.gap)
+        # None: no viewpoint given (a whole cloud, or views merged): every surface taken as seen
+        self.view = None if viewpoint is None else View(points, viewpoint, self.gap)
         self._hidden: dict[int, tuple[Cloud, np.ndarray]] = {}
         self._subsets: dict[bytes, tuple[np.ndarray, cKDTree]] = {}
         self._lock = threading.Lock()  # the starts of one joint are fitted in parallel
