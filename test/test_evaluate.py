@@ -143,7 +143,11 @@ def test_a_set_of_few_objects_gets_a_table_row_per_object(tiny_data):
     report = evaluate(data, {"half": half_way, "identity": identity_method}, with_emd=False, progress=False)
     objects = sorted(set(data["object_id"].tolist()))
     assert sorted(report["per_object"]) == objects and len(objects) > 1
-    rows = [r for r in format_report(report).splitlines() if r.startswith("| ") and r.split(" | ")[0][2:] in objects]
+    rows = [
+        r
+        for r in format_report(report).splitlines()
+        if r.startswith("| ") and r.split(" | ")[0][2:] in objects
+    ]
     assert len(rows) == len(objects)
     for o in objects:
         assert report["per_object"][o]["half"]["ratio"] == pytest.approx(0.5, abs=1e-4)
