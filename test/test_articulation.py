@@ -346,3 +346,30 @@ def test_a_hinge_off_its_part_counts_as_a_failed_fit(observed_pair):
     away = np.cross(pair.axis, [1.0, 0.0, 0.0] if abs(pair.axis[0]) < 0.9 else [0.0, 1.0, 0.0])
     far = replace(fitted.params, pivot=fitted.params.pivot + 3 * pair.extent * away / np.linalg.norm(away))
     assert _hinge_off_part(replace(fitted, params=far))
+
+
+def _grid(x0, x1, y0, y1, z, step=0.05):
+    x, y = np.meshgrid(np.arange(x0, x1 + 1e-9, step), np.arange(y0, y1 + 1e-9, step))
+    return np.stack([x.ravel(), y.ravel(), np.full(x.size, z)], 1)
+
+
+@pytest.mark.parametrize("lip", [True, False])
+def test_a_slide_seen_moving_in_one_frame_only_counts_that_frames_evidence(lip):
+    """A plate lying on a table at φ1 (a drawer nested in its cabinet) is explained by staying
+    there; slid off the table's edge at φ2, only moving explains it. With a few points that only
+    moving explains at φ1 too (the plate's raised lip), the frame that shows the motion counts."""
+    from partmotion_core.fit.geometry import Cloud
+    from partmotion_core.fit.joint_fit import JointFit, Params
+
+    table = _grid(0.0, 1.0, 0.0, 1.0, 0.0)
+    plate = _grid(0.3, 0.7, 0.3, 0.7, 0.02)
+    if lip:
+        plate = np.concatenate([plate, _grid(0.3, 0.7, 0.3, 0.35, 0.3)])
+    slide = np.array([0.8, 0.0, 0.0])
+    c1, c2 = Cloud(np.concatenate([table, plate])), Cloud(np.concatenate([table, plate + slide]))
+    ones1, ones2 = np.ones(len(c1.points), bool), np.ones(len(c2.points), bool)
+    fit = JointFit(c1, c2, ones1, ones2, 0.8, False)
+    clear = fit.clear_movers(Params(PRISMATIC, np.array([1.0, 0, 0]), plate.mean(0), 1.0))
+    # with the lip: most of the slid-out plate (its edge lies near the table's), not the lip's
+    # count at φ1; without: no evidence at φ1, no joint
+    assert (0.8 * len(plate) <= clear <= len(plate)) if lip else clear == 0

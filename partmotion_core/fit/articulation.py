@@ -306,8 +306,11 @@ def _pick_type(tries: list[FittedJoint]) -> tuple[int, float]:
     """Of one joint's fits as each type it may be (one where the type was given), the index of
     the one that explains the pair best (a fit that failed loses to one that did not; where all
     failed, the lower loss still names the type, not the order they came in), and how much worse
-    the other explains it (its loss over the best's, minus 1; NaN with one fit)."""
-    score = [(_failed(f), f.loss if np.isfinite(f.loss) else np.inf) for f in tries]
+    the other explains it (its loss over the best's, minus 1; NaN with one fit; below 0 where the
+    better explaining fit failed)."""
+    # a hinge off its part is a slide's motion passing as a far-off hinge: where every fit
+    # failed, the others come first
+    score = [(_failed(f), _hinge_off_part(f), f.loss if np.isfinite(f.loss) else np.inf) for f in tries]
     best = min(range(len(tries)), key=score.__getitem__)
     if len(tries) == 1:
         return best, float("nan")

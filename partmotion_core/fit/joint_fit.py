@@ -39,6 +39,7 @@ _STARTS = ThreadPoolExecutor(HYPOTHESES_REFINED, thread_name_prefix="partmotion-
 # it overflow: a step changes the log-rate by at most RATE_STEP, and the rate stays in RATE_LIMITS.
 RATE_STEP = 1.0
 RATE_LIMITS = (1e-4, 1e4)
+ONE_SIDED_SHARE = 0.1  # clear_movers: the least share of one cloud's count the other must show
 
 
 @dataclass
@@ -229,13 +230,15 @@ class JointFit:
 
     def clear_movers(self, params: Params) -> int:
         """Points that only the motion explains (staying put leaves them two spacings farther from
-        the other cloud), the fewer of the two clouds': a motion that explains none is no joint,
-        however low its loss (the better of two explanations is never worse than staying)."""
+        the other cloud): a motion that explains none is no joint, however low its loss (the better
+        of two explanations is never worse than staying). Counted in the cloud that shows more of
+        them where the other shows a few (ONE_SIDED_SHARE of as many): a drawer nested in its
+        cabinet at φ1 lies near the cabinet's surfaces, and only pulled out does it show its motion."""
         stat1, move1, stat2, move2 = self.explain(params, None, None, others=False)
         a1, a2 = self.active1, self.active2
-        return int(
-            min((a1 & (move1 < stat1 - 2 * self.gap)).sum(), (a2 & (move2 < stat2 - 2 * self.gap)).sum())
-        )
+        n1 = int((a1 & (move1 < stat1 - 2 * self.gap)).sum())
+        n2 = int((a2 & (move2 < stat2 - 2 * self.gap)).sum())
+        return max(n1, n2) if min(n1, n2) >= ONE_SIDED_SHARE * max(n1, n2) else min(n1, n2)
 
     # --- motion -----------------------------------------------------------------------------
     def _residuals(self, params: Params, src1, tgt1, n1, src2, tgt2, n2):
