@@ -37,6 +37,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from partmotion.srv import GetArticulation, PredictCloud
+from partmotion_core.fit.joints import type_unsure
 from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.predictor import AnyPredictor, FitState, load_predictor
 from partmotion_ros.encoding import EncodedPair, EncodeWorker, Job
@@ -403,9 +404,10 @@ def _fit_status(pair: EncodedPair | None) -> dict[str, str]:
     out = {}
     for jm in pair.state.articulation.joints:
         name = names[jm.joint] if jm.joint < len(names) else str(jm.joint)
-        found = (
-            f" (found: the other type's loss {jm.type_margin:+.0%})" if np.isfinite(jm.type_margin) else ""
-        )
+        found = ""
+        if np.isfinite(jm.type_margin):
+            sure = "UNSURE, " if type_unsure(jm.type_margin) else ""
+            found = f" (found: {sure}margin {jm.type_margin:+.2f})"
         parent = f", on {names[jm.parent]}" if 0 <= jm.parent < len(names) else ""
         out[f"fit {name}"] = (
             f"{jm.type}{found}{parent}, residual {jm.residual:.3f}, {jm.points} points, rate {jm.rate:.2f}"

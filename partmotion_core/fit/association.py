@@ -32,7 +32,6 @@ from partmotion_core.fit.geometry import (
     hinge_pivots,
     inverse,
     move,
-    staying_cost,
 )
 from partmotion_core.fit.joint_fit import JointFit, Params, finite
 from partmotion_core.fit.joints import PRISMATIC, InitialGuess
@@ -70,8 +69,10 @@ def associate(
     parent (-1: the static body). starts: per joint the caller's guesses, one per type it may be;
     a joint no candidate supports keeps the caller's."""
     gap = max(c1.gap, c2.gap)
-    stay1 = staying_cost(c1, c2, c2.tree.query(c1.points)[0])
-    stay2 = staying_cost(c2, c1, c1.tree.query(c2.points)[0])
+    # the distances themselves, hidden points too: with their staying costs capped (as the joints'
+    # fits take them) every joint moving from one camera measured 0.534x -> 0.525x on the kitchen
+    # objects and 0.164x -> 0.154x on the doors, though the one cabinet of four doors 0.58x -> 0.86x
+    stay1, stay2 = c2.tree.query(c1.points)[0], c1.tree.query(c2.points)[0]
     seeds1, seeds2 = stay1 > SEED_SPACINGS * gap, stay2 > SEED_SPACINGS * gap
     if seeds1.sum() < MIN_SUPPORT or seeds2.sum() < MIN_SUPPORT:
         return starts, {j: -1 for j in starts}

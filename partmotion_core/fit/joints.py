@@ -17,6 +17,10 @@ from partmotion_core.fit.geometry import Motion, compose
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
 MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
+# a found type's margin below this is unsure: on the real one-joint pairs the held hinges nearest
+# the rule won by 0.08 to 0.16, the nearest slides by 0.19, the wrong ones (both fits failed) by
+# 0.08 to 0.29
+TYPE_SURE = 0.3
 MOVED = 1e-9  # a joint whose position changed by more than this (rounding) moved between the frames
 
 
@@ -46,8 +50,7 @@ class JointMotion:
     # units known): half the gap between the told and the seen motion, the noise split evenly
     shift: float = 0.0
     parent: int = -1  # the joint whose part carries this one (-1: the static body)
-    # the type was not given: how much worse the other type explains the pair (its loss over this
-    # one's, minus 1); NaN when the caller gave the type
+    # the type was not given: the margin it was found by (EstimatedJoint); NaN when it was given
     type_margin: float = float("nan")
 
     def transform(self, dphi: float) -> Motion:
@@ -131,9 +134,11 @@ class EstimatedJoint:
     (points; its largest extent). fallback: the fit failed and this is its start. labels: (N1,)
     part label of every point of I1, 0 static, j + 1 moved by joint j (one array, shared by the
     pair's joints). parent: the joint whose part carries this one (-1: the static body; the axis
-    and pivot are as they lay at φ1). type_margin: where the type was not given, how much worse
-    the other type explains the pair (its fit's loss over this one's, minus 1; below 0 where the
-    other explained it better but its fit failed); NaN where given."""
+    and pivot are as they lay at φ1). type_margin: where the type was not given, the margin it was
+    found by: the log of the other type's fit's loss over this one's, a slide's loss raised by half
+    where both fits held (a hinge must explain the pair half as well again: fit/articulation.py);
+    below TYPE_SURE the type is unsure, below 0 the other explained it better but its fit failed;
+    NaN where given."""
 
     joint: int
     type: str
@@ -147,6 +152,15 @@ class EstimatedJoint:
     labels: np.ndarray
     parent: int = -1
     type_margin: float = float("nan")
+
+    @property
+    def type_unsure(self) -> bool:
+        return type_unsure(self.type_margin)
+
+
+def type_unsure(margin: float) -> bool:
+    """A type found (not given) by a margin below TYPE_SURE."""
+    return bool(np.isfinite(margin) and margin < TYPE_SURE)
 
 
 def estimated_joint(
