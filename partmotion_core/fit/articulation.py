@@ -310,17 +310,17 @@ def _pick_type(tries: list[FittedJoint]) -> tuple[int, float]:
     """Of one joint's fits as each type it may be (one where the type was given), the index of
     the one that explains the pair best (a fit that failed loses to one that did not; where all
     failed, the lower loss still names the type, not the order they came in), and the margin it
-    won by: the log of the other's loss over its own, the slide's loss raised by HINGE_MARGIN
+    won by: the log of the other's loss over its own, the hinge's loss raised by HINGE_MARGIN
     where both held (NaN with one fit; below 0 where the better explaining fit failed; below
     TYPE_SURE the type is unsure)."""
     # a hinge off its part is a slide's motion passing as a far-off hinge: where every fit
     # failed, the others come first
     score = [(_failed(f), _hinge_off_part(f), f.loss if np.isfinite(f.loss) else np.inf) for f in tries]
     held = [not s[0] for s in score]
-    # where both held, a hinge must explain the pair HINGE_MARGIN better than the slide: a hinge
-    # far enough off turns a drawer by Δφ about as well as it slides
+    # where both held, a hinge must explain the pair HINGE_MARGIN better than the slide (its loss
+    # is raised by that): a hinge far enough off turns a drawer by Δφ about as well as it slides
     score = [
-        (s[0], s[1], s[2] * (1.0 + HINGE_MARGIN) if all(held) and f.params.type != REVOLUTE else s[2])
+        (s[0], s[1], s[2] * (1.0 + HINGE_MARGIN) if all(held) and f.params.type == REVOLUTE else s[2])
         for s, f in zip(score, tries)
     ]
     best = min(range(len(tries)), key=score.__getitem__)

@@ -135,7 +135,7 @@ class EstimatedJoint:
     part label of every point of I1, 0 static, j + 1 moved by joint j (one array, shared by the
     pair's joints). parent: the joint whose part carries this one (-1: the static body; the axis
     and pivot are as they lay at φ1). type_margin: where the type was not given, the margin it was
-    found by: the log of the other type's fit's loss over this one's, a slide's loss raised by half
+    found by: the log of the other type's fit's loss over this one's, a hinge's loss raised by half
     where both fits held (a hinge must explain the pair half as well again: fit/articulation.py);
     below TYPE_SURE the type is unsure, below 0 the other explained it better but its fit failed;
     NaN where given."""
