@@ -54,10 +54,6 @@ MIN_CLEAR_POINTS = 12  # a motion that explains fewer points than this that stay
 # a smooth learned field moves static points a little: only clearly worse than staying is doubted
 DOUBT_MARGIN = 1.25
 RENAME_MARGIN = 0.2  # a start goes to a joint whose magnitude explains its part this much better
-# A type not given, both fits holding: on the real one-joint pairs (kitchen and doors, whole and
-# from one camera) every hinge that held explained the pair at least 62 % better than its slide,
-# and every slide at most 58 % better than its hinge, some a little worse
-HINGE_MARGIN = 0.5
 KEPT_SHARE = 0.5  # of a failed fit's start's part, the most its motion may carry clearly off the other cloud
 
 
@@ -309,20 +305,13 @@ def _hinge_off_part(f: FittedJoint) -> bool:
 def _pick_type(tries: list[FittedJoint]) -> tuple[int, float]:
     """Of one joint's fits as each type it may be (one where the type was given), the index of
     the one that explains the pair best (a fit that failed loses to one that did not; where all
-    failed, the lower loss still names the type, not the order they came in), and the margin it
-    won by: the log of the other's loss over its own, the hinge's loss raised by HINGE_MARGIN
-    where both held (NaN with one fit; below 0 where the better explaining fit failed; below
-    TYPE_SURE the type is unsure)."""
+    failed, a hinge off its part comes last and the lower loss names the type, not the order they
+    came in), and the margin it
+    won by: the log of the other's loss over its own (NaN with one fit; below 0 where the better
+    explaining fit failed; below TYPE_SURE the type is unsure)."""
     # a hinge off its part is a slide's motion passing as a far-off hinge: where every fit
     # failed, the others come first
     score = [(_failed(f), _hinge_off_part(f), f.loss if np.isfinite(f.loss) else np.inf) for f in tries]
-    held = [not s[0] for s in score]
-    # where both held, a hinge must explain the pair HINGE_MARGIN better than the slide (its loss
-    # is raised by that): a hinge far enough off turns a drawer by Δφ about as well as it slides
-    score = [
-        (s[0], s[1], s[2] * (1.0 + HINGE_MARGIN) if all(held) and f.params.type == REVOLUTE else s[2])
-        for s, f in zip(score, tries)
-    ]
     best = min(range(len(tries)), key=score.__getitem__)
     if len(tries) == 1:
         return best, float("nan")

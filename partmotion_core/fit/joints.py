@@ -17,9 +17,10 @@ from partmotion_core.fit.geometry import Motion, compose
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
 MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back
-# a found type's margin below this is unsure: on the real one-joint pairs the held hinges nearest
-# the rule won by 0.08 to 0.16, the nearest slides by 0.19, the wrong ones (both fits failed) by
-# 0.08 to 0.29
+# a found type's margin below this is unsure: on the real one-joint pairs (kitchen and doors, whole
+# and from one camera) the eight types found wrong won by -0.10 to 0.29 (all but one where both
+# fits failed), every hinge whose fit held by 0.48 or more; slides won by -0.22 to 0.46 (a far-off
+# hinge turns a drawer almost as it slides)
 TYPE_SURE = 0.3
 MOVED = 1e-9  # a joint whose position changed by more than this (rounding) moved between the frames
 
@@ -135,10 +136,8 @@ class EstimatedJoint:
     part label of every point of I1, 0 static, j + 1 moved by joint j (one array, shared by the
     pair's joints). parent: the joint whose part carries this one (-1: the static body; the axis
     and pivot are as they lay at φ1). type_margin: where the type was not given, the margin it was
-    found by: the log of the other type's fit's loss over this one's, a hinge's loss raised by half
-    where both fits held (a hinge must explain the pair half as well again: fit/articulation.py);
-    below TYPE_SURE the type is unsure, below 0 the other explained it better but its fit failed;
-    NaN where given."""
+    found by: the log of the other type's fit's loss over this one's; below TYPE_SURE the type is
+    unsure, below 0 the other explained it better but its fit failed; NaN where given."""
 
     joint: int
     type: str
