@@ -210,8 +210,12 @@ def test_live_replay_matches_offline(ros, namespace, predictors, name, method):
     live = np.stack([read_xyz(c).points for c in response.clouds])
 
     offline_predictor = predictors[method]
+    sensor = np.zeros(3)  # the node's default viewpoint: each cloud frame's origin is its sensor
     offline = offline_predictor.predict(
-        offline_predictor.encode(first.points, first.pose, second.points, second.pose), gt.poses
+        offline_predictor.encode(
+            first.points, first.pose, second.points, second.pose, viewpoint1=sensor, viewpoint2=sensor
+        ),
+        gt.poses,
     )
     np.testing.assert_allclose(live, offline, atol=1e-4)
     moving = gt.labels >= 0
