@@ -402,12 +402,25 @@ class _FitPredictor:
         self.pose_sigma = pose_sigma
         self.max_joints = max_joints
 
-    @staticmethod
-    def _viewpoints(viewpoint1, viewpoint2) -> tuple[np.ndarray | None, np.ndarray | None]:
-        return check_viewpoint(viewpoint1, "viewpoint1"), check_viewpoint(viewpoint2, "viewpoint2")
-
-    def _checked(self, cloud1, pose1, cloud2, pose2, prismatic):
-        return check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
+    def encode(
+        self,
+        cloud1,
+        pose1,
+        cloud2,
+        pose2,
+        prismatic: Sequence[bool | None] | None = None,
+        seed: int = 0,
+        viewpoint1=None,
+        viewpoint2=None,
+    ) -> FitState:
+        """The joints fitted between the two frames (FitState). prismatic[j]: True for metres,
+        False for radians, None where the type is not given (the fit finds it). viewpoint1,
+        viewpoint2: each frame's sensor position in the clouds' frame (the origin for a cloud in
+        its camera's frame); with them a single view's hidden surfaces are unknown to the fit, not
+        moved. None: unknown, every surface taken as seen."""
+        c1, p1, c2, p2, prism, typed = check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
+        views = check_viewpoint(viewpoint1, "viewpoint1"), check_viewpoint(viewpoint2, "viewpoint2")
+        return self._encode(c1, p1, c2, p2, prism, typed, FitPoints(c1, c2, seed, *views), seed)
 
     def _fit(self, pts: FitPoints, p1: np.ndarray, p2: np.ndarray, guesses_of) -> FitState:
         """The articulation fit on pts, started from guesses_of(indices into cloud1, into cloud2),
@@ -502,23 +515,8 @@ class HybridPredictor(_FitPredictor):
         super().__init__(units_known, time_budget, pose_sigma, max_joints)
         self.model = model
 
-    def encode(
-        self,
-        cloud1,
-        pose1,
-        cloud2,
-        pose2,
-        prismatic: Sequence[bool | None] | None = None,
-        seed: int = 0,
-        viewpoint1=None,
-        viewpoint2=None,
-    ) -> FitState:
-        """The joints fitted between the two frames (FitState). prismatic[j]: True for metres,
-        False for radians, None where the type is not given (the fit finds it). viewpoint1,
-        viewpoint2: each frame's sensor position in the clouds' frame (the origin for a cloud in
-        its camera's frame); with them a single view's hidden surfaces are unknown to the fit, not
-        moved. None: unknown, every surface taken as seen."""
-        c1, p1, c2, p2, prism, typed = self._checked(cloud1, pose1, cloud2, pose2, prismatic)
+    def _encode(self, c1, p1, c2, p2, prism, typed, pts: FitPoints, seed: int) -> FitState:
+        """encode on the checked pair: the model's decoded screws as the starts."""
         delta, moved = np.abs(p2 - p1), moved_joints(p1, p2)
         told = np.sort(moved[np.argsort(-delta[moved], kind="stable")][: self.model.max_joints])
         state = self.model._encode(c1, p1[told], c2, p2[told], prism[told], seed)
@@ -538,7 +536,6 @@ class HybridPredictor(_FitPredictor):
         def searched(i1, i2):
             return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
 
-        pts = FitPoints(c1, c2, seed, *self._viewpoints(viewpoint1, viewpoint2))
         fit = self._fit(pts, p1, p2, guesses_of)
         # the start judged: where the decoded motion explains the pair clearly worse than staying
         # put, the classical search's start is fitted too and the lower pair loss wins
@@ -569,31 +566,14 @@ class ScrewFitPredictor(_FitPredictor):
     No checkpoint. units_known: revolute joints in radians (the search tries hinges at the angle
     Δφ gives) and prismatic ones in metres; otherwise angles are searched and rates fitted."""
 
-    def encode(
-        self,
-        cloud1,
-        pose1,
-        cloud2,
-        pose2,
-        prismatic: Sequence[bool | None] | None = None,
-        seed: int = 0,
-        viewpoint1=None,
-        viewpoint2=None,
-    ) -> FitState:
-        """The joints fitted between the two frames (FitState). prismatic[j]: True for metres,
-        False for radians, None where the type is not given (the fit finds it). viewpoint1,
-        viewpoint2: each frame's sensor position in the clouds' frame (the origin for a cloud in
-        its camera's frame); with them a single view's hidden surfaces are unknown to the fit, not
-        moved. None: unknown, every surface taken as seen."""
-        c1, p1, c2, p2, prism, typed = self._checked(cloud1, pose1, cloud2, pose2, prismatic)
+    def _encode(self, c1, p1, c2, p2, prism, typed, pts: FitPoints, seed: int) -> FitState:
+        """encode on the checked pair: the classical search's starts."""
         moved = moved_joints(p1, p2)
 
         def guesses_of(i1, i2):
             return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
 
-        return self._fit(
-            FitPoints(c1, c2, seed, *self._viewpoints(viewpoint1, viewpoint2)), p1, p2, guesses_of
-        )
+        return self._fit(pts, p1, p2, guesses_of)
 
 
 METHODS = ("hybrid", "screw-fit", "model")
