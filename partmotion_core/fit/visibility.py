@@ -6,8 +6,7 @@ inner face of a door seen only once it turned). Whole clouds (every surface, or 
 several sensors) have no viewpoint: the caller says so (None). No test on the cloud tells a
 single view from a whole cloud: the kitchen objects' single views have as many points behind
 others along a ray (seen through a rack's wires, beside the many depth edges) as their whole
-clouds seen from a camera; a viewpoint given for a whole cloud costs little (one joint, whole
-clouds: the same ×identity, docs/several_joints.md).
+clouds seen from a camera (docs/kitchen.md).
 """
 
 from __future__ import annotations
