@@ -117,7 +117,9 @@ def test_a_joint_of_a_type_not_given_is_fitted_both_ways_and_the_evidence_picks(
     told = hybrid.encode(c1, pair.q1, c2, pair.q2, prismatic=[True])
     found = hybrid.encode(c1, pair.q1, c2, pair.q2, prismatic=[None])
     (joint,) = hybrid.articulation(found)
-    assert joint.type == "prismatic" and joint.type_margin > 0.05  # measured 0.17
+    # measured 0.16 (the log of the hinge's loss over the slide's): right, and flagged unsure, as a
+    # slide beside a far-off hinge mostly is
+    assert joint.type == "prismatic" and joint.type_margin > 0.05 and joint.type_unsure
     assert np.isnan(hybrid.articulation(told)[0].type_margin)
     q3 = pair.q2 * 1.1
     target = moved_positions(pair.obj, pair.o1, pair.q1, q3, pair.placement)[pair.moving]
