@@ -245,7 +245,8 @@ class Predictor:
         """Encode the two observed frames once. prismatic[j] marks joints measured in metres.
         viewpoint1, viewpoint2: each frame's sensor position, checked; the grid encoder sees the
         clouds alone (the fits use them: HybridPredictor)."""
-        check_viewpoint(viewpoint1, "viewpoint1"), check_viewpoint(viewpoint2, "viewpoint2")
+        check_viewpoint(viewpoint1, "viewpoint1")
+        check_viewpoint(viewpoint2, "viewpoint2")
         c1, p1, c2, p2, prism, typed = check_pair(
             cloud1, pose1, cloud2, pose2, prismatic, self.max_joints, "the model", moving=False
         )

@@ -114,8 +114,8 @@ class Settings:
         "sensor",
         "where each cloud was seen from (the fits): sensor: the cloud frame's origin is the depth "
         "sensor (a camera's frame), so what one frame's sensor could not see is unknown to the fit, "
-        "not moved (a cloud that is no single view from there is taken as whole); unknown: every "
-        "surface is taken as seen (clouds merged from several sensors, or moved to another frame)",
+        "not moved; unknown: every surface is taken as seen (whole clouds, clouds merged from several "
+        "sensors, or moved to another frame)",
         choices=VIEWPOINTS,
     )
     target_frame: str = _param(

@@ -121,8 +121,8 @@ def told_pose_floor(data, i) -> tuple[np.ndarray, None]:
 
 def encode_sample(predictor, data: dict[str, np.ndarray], i: int, types_given: bool = True):
     """Any method of load_predictor's encode of sample i's two frames (its joints, seed i), told
-        the poses `told1`, `told2` where the data has them (with_told_poses), else the true ones, and
-        the joints' types unless not types_given (the fits then find them), and each frame's sensor
+    the poses `told1`, `told2` where the data has them (with_told_poses), else the true ones, the
+    joints' types unless not types_given (the fits then find them), and each frame's sensor
     position where the data has one (single views)."""
     j = int(data["joint_mask"][i].sum())
     return predictor.encode(
@@ -247,13 +247,14 @@ def evaluate(
         return out
 
     objects = data["object_id"]
+    names = np.unique(objects)
     report = {
         "per_category": {str(c): summarise(categories == c) for c in np.unique(categories)},
         "overall": summarise(np.ones(n, dtype=bool)),
         # per object where the set holds few (the real objects: a rule is judged object by object)
         "per_object": {
             str(o): summarise(objects == o) | {"iou_median": _iou_medians(rows, objects == o)}
-            for o in (np.unique(objects) if len(np.unique(objects)) <= MAX_OBJECT_ROWS else [])
+            for o in (names if len(names) <= MAX_OBJECT_ROWS else [])
         },
         # per joint index over every sample that moves it: axis/slide and pivot medians, IoU and
         # type-right means, and the IoU's median (several joints moving: which joint each method

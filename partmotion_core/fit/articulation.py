@@ -306,9 +306,8 @@ def _pick_type(tries: list[FittedJoint]) -> tuple[int, float]:
     """Of one joint's fits as each type it may be (one where the type was given), the index of
     the one that explains the pair best (a fit that failed loses to one that did not; where all
     failed, a hinge off its part comes last and the lower loss names the type, not the order they
-    came in), and the margin it
-    won by: the log of the other's loss over its own (NaN with one fit; below 0 where the better
-    explaining fit failed; below TYPE_SURE the type is unsure)."""
+    came in), and the margin it won by: the log of the other's loss over its own (NaN with one fit;
+    below 0 where the better explaining fit failed; below TYPE_SURE the type is unsure)."""
     # a hinge off its part is a slide's motion passing as a far-off hinge: where every fit
     # failed, the others come first
     score = [(_failed(f), _hinge_off_part(f), f.loss if np.isfinite(f.loss) else np.inf) for f in tries]

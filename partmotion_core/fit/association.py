@@ -69,9 +69,9 @@ def associate(
     parent (-1: the static body). starts: per joint the caller's guesses, one per type it may be;
     a joint no candidate supports keeps the caller's."""
     gap = max(c1.gap, c2.gap)
-    # the distances themselves, hidden points too: with their staying costs capped (as the joints'
-    # fits take them) every joint moving from one camera measured 0.534x -> 0.525x on the kitchen
-    # objects and 0.164x -> 0.154x on the doors, though the one cabinet of four doors 0.58x -> 0.86x
+    # the distances themselves, hidden points too: every joint moving from one camera measured
+    # 0.525x on the kitchen objects and 0.154x on the doors, against 0.534x and 0.164x with the
+    # staying costs capped as the joints' fits take them (the cabinet of four doors: 0.86x, 0.58x)
     stay1, stay2 = c2.tree.query(c1.points)[0], c1.tree.query(c2.points)[0]
     seeds1, seeds2 = stay1 > SEED_SPACINGS * gap, stay2 > SEED_SPACINGS * gap
     if seeds1.sum() < MIN_SUPPORT or seeds2.sum() < MIN_SUPPORT:

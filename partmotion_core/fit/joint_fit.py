@@ -141,8 +141,7 @@ class JointFit:
         """Static and moving costs of every point of both clouds, against the other cloud's parts
         (the whole other cloud where no labels are known yet); "static" includes being explained
         by a joint still to fit (others=False: staying alone, by the distance, hidden points too).
-        A moving cost more than two spacings above the static one may be
-        inf (a bounded search)."""
+        A moving cost more than two spacings above the static one may be inf (a bounded search)."""
         fwd = self.forward(params)
         m2 = self.active2 if mov2 is None else self.active2 & mov2
         m1 = self.active1 if mov1 is None else self.active1 & mov1
