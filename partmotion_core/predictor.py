@@ -44,6 +44,14 @@ from partmotion_core.fit.joints import (
     moved_joints,
 )
 from partmotion_core.fit.refine import RefineConfig, refine_decoder
+from partmotion_core.fit.registration import (
+    FREE_CAMERA,
+    STILL,
+    CameraConfig,
+    CameraMotion,
+    check_camera_motion,
+    register_pair,
+)
 from partmotion_core.fit.screw_fit import fit_screws
 from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel, move
 
@@ -74,6 +82,7 @@ class PairState:
     features: torch.Tensor  # (1, N1, C) decoder inputs of cloud1's points, computed once
     # this pair's refined decoder (Predictor.refine), else the trained one
     decoder: MotionDecoder | None = None
+    camera: CameraMotion = STILL  # how the sensor moved between the frames (frame 2 -> frame 1)
 
     @property
     def n_joints(self) -> int:
@@ -122,12 +131,22 @@ def check_poses(n_joints: int, poses) -> np.ndarray:
 
 
 def check_pair(
-    cloud1, pose1, cloud2, pose2, prismatic, max_joints: int, taker: str = "the fit", moving: bool = True
+    cloud1,
+    pose1,
+    cloud2,
+    pose2,
+    prismatic,
+    max_joints: int,
+    taker: str = "the fit",
+    moving: bool = True,
+    overlap: bool = True,
 ):
     """Validated (cloud1, pose1, cloud2, pose2, prismatic, typed) as arrays; ValueError with one
     sentence. prismatic: per joint True (metres), False (radians) or None (type not given; typed
     is False there and prismatic False). max_joints: the most joints `taker` takes, of those that
-    moved (moving: a joint held still costs the fits nothing) or of all in the pose vector."""
+    moved (moving: a joint held still costs the fits nothing) or of all in the pose vector.
+    overlap: the clouds must overlap in space (one sensor frame; a camera that may have moved is
+    checked once registered, check_overlap)."""
     c1, c2 = _cloud(cloud1, "cloud1"), _cloud(cloud2, "cloud2")
     p1, p2 = _pose(pose1, "pose1"), _pose(pose2, "pose2")
     if p1.shape != p2.shape:
@@ -156,11 +175,17 @@ def check_pair(
             f"the clouds' extents ({e1:.3g} m and {e2:.3g} m) differ by more than {MAX_EXTENT_RATIO:g} "
             "times: the two frames do not show one object"
         )
-    if (np.maximum(lo1, lo2) > np.minimum(hi1, hi2)).any():
+    if overlap:
+        check_overlap(c1, c2)
+    return c1, p1, c2, p2, prism, typed
+
+
+def check_overlap(c1: np.ndarray, c2: np.ndarray) -> None:
+    """ValueError unless the two clouds' bounding boxes overlap (in the first cloud's frame)."""
+    if (np.maximum(c1.min(0), c2.min(0)) > np.minimum(c1.max(0), c2.max(0))).any():
         raise ValueError(
             "the two clouds do not overlap in space: the frames do not show one object from one sensor frame"
         )
-    return c1, p1, c2, p2, prism, typed
 
 
 def check_viewpoint(viewpoint, name: str) -> np.ndarray | None:
@@ -195,18 +220,25 @@ class Predictor:
         checkpoint: dict | None = None,
         device: str = "cpu",
         refine: RefineConfig | None = None,
+        camera: CameraConfig = FREE_CAMERA,
     ):
         self.model = model.eval().to(device)
         self.device = device
         self.checkpoint = checkpoint or {}
         self.refine = refine  # None: predict with the trained decoder (partmotion_core.fit.refine)
+        self.camera = camera
 
     @classmethod
     def load(
-        cls, path: str | Path | None = None, device: str = "cpu", refine: RefineConfig | None = None
+        cls,
+        path: str | Path | None = None,
+        device: str = "cpu",
+        refine: RefineConfig | None = None,
+        camera: CameraConfig = FREE_CAMERA,
     ) -> Predictor:
         """Load a checkpoint (default: the one shipped with the package). device: cpu, cuda or auto.
-        refine: fit a copy of the decoder to each encoded pair's second frame (see fit/refine.py)."""
+        refine: fit a copy of the decoder to each encoded pair's second frame (see fit/refine.py).
+        camera: whether the sensor may have moved between the frames (fit/registration.py)."""
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
@@ -214,7 +246,7 @@ class Predictor:
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError("device 'cuda' was asked for but CUDA is not available")
         model, ckpt = load_checkpoint(path or DEFAULT_CHECKPOINT, device)
-        return cls(model, ckpt, device, refine)
+        return cls(model, ckpt, device, refine, camera)
 
     @property
     def max_joints(self) -> int:
@@ -241,21 +273,34 @@ class Predictor:
         seed: int = 0,
         viewpoint1=None,
         viewpoint2=None,
+        camera_motion=None,
     ) -> PairState:
         """Encode the two observed frames once. prismatic[j] marks joints measured in metres.
         viewpoint1, viewpoint2: each frame's sensor position, checked; the grid encoder sees the
-        clouds alone (the fits use them: HybridPredictor)."""
-        check_viewpoint(viewpoint1, "viewpoint1")
-        check_viewpoint(viewpoint2, "viewpoint2")
+        clouds alone (the fits use them: HybridPredictor). camera_motion: a guess (4, 4, frame 2 ->
+        frame 1) of how the sensor moved, refined; with the camera "auto" the frames are registered
+        in any case, and the encoder sees cloud2 in cloud1's frame (state.camera says how)."""
+        views = check_viewpoint(viewpoint1, "viewpoint1"), check_viewpoint(viewpoint2, "viewpoint2")
         c1, p1, c2, p2, prism, typed = check_pair(
-            cloud1, pose1, cloud2, pose2, prismatic, self.max_joints, "the model", moving=False
+            cloud1,
+            pose1,
+            cloud2,
+            pose2,
+            prismatic,
+            self.max_joints,
+            "the model",
+            moving=False,
+            overlap=self.camera.mode == "still",
         )
         if not typed.all():
             raise ValueError(
                 "the model method needs every joint's type (prismatic True or False); the fits "
                 "(hybrid, screw-fit) find a type not given"
             )
-        return self._encode(c1, p1, c2, p2, prism, seed)
+        pts, camera = registered(FitPoints(c1, c2, seed, *views), self.camera, camera_motion)
+        state = self._encode(c1, p1, pts.cloud2, p2, prism, seed)
+        state.camera = camera
+        return state
 
     @torch.no_grad()
     def _encode(self, c1, p1, c2, p2, prism, seed: int) -> PairState:
@@ -368,6 +413,31 @@ class FitPoints:
     def clouds(self) -> tuple[Cloud, Cloud]:
         return Cloud(self.cloud1[self.i1], self.viewpoint1), Cloud(self.cloud2[self.i2], self.viewpoint2)
 
+    def moved(self, camera: CameraMotion) -> FitPoints:
+        """These points with cloud2 (and its sensor) brought into cloud1's frame by camera."""
+        rot, t = camera.rotation, camera.translation
+        out = FitPoints(
+            self.cloud1,
+            self.cloud2 @ rot.T + t,
+            self.seed,
+            self.viewpoint1,
+            None if self.viewpoint2 is None else rot @ self.viewpoint2 + t,
+        )
+        out.clouds = (self.clouds[0], Cloud(out.cloud2[out.i2], out.viewpoint2))  # cloud1's stays
+        return out
+
+
+def registered(pts: FitPoints, cfg: CameraConfig, camera_motion=None) -> tuple[FitPoints, CameraMotion]:
+    """The pair's points with cloud2 in cloud1's frame, and how the sensor moved (register_pair;
+    camera_motion: the caller's guess, checked); ValueError where the frames share no static
+    body, the sensor moved beyond cfg's bound or the registered clouds do not overlap."""
+    guess = check_camera_motion(camera_motion)
+    camera = register_pair(*pts.clouds, cfg, guess) if cfg.mode != "still" or guess is not None else STILL
+    if camera.moved:
+        pts = pts.moved(camera)
+    check_overlap(pts.cloud1, pts.cloud2)
+    return pts, camera
+
 
 @dataclass
 class FitState:
@@ -379,6 +449,7 @@ class FitState:
     labels: np.ndarray
     pose1: np.ndarray
     pose2: np.ndarray
+    camera: CameraMotion = STILL  # how the sensor moved between the frames (frame 2 -> frame 1)
 
     @property
     def n_joints(self) -> int:
@@ -389,7 +460,8 @@ class _FitPredictor:
     """What the two fit methods share: the articulation fit of a pair from their initial guesses,
     and predictions as the fitted rigid motion of each part. time_budget: seconds the fit may take
     (past it, it stops with the best motion so far and says so in its notes); None: no bound.
-    max_joints: the most joints a pair may have (work per pair is bounded)."""
+    max_joints: the most joints a pair may have (work per pair is bounded). camera: whether the
+    sensor may have moved between the frames (fit/registration.py)."""
 
     def __init__(
         self,
@@ -397,11 +469,13 @@ class _FitPredictor:
         time_budget: float | None = None,
         pose_sigma: float = 0.0,
         max_joints: int = MAX_JOINTS,
+        camera: CameraConfig = FREE_CAMERA,
     ):
         self.units_known = units_known
         self.time_budget = time_budget
         self.pose_sigma = pose_sigma
         self.max_joints = max_joints
+        self.camera = camera
 
     def encode(
         self,
@@ -413,15 +487,25 @@ class _FitPredictor:
         seed: int = 0,
         viewpoint1=None,
         viewpoint2=None,
+        camera_motion=None,
     ) -> FitState:
         """The joints fitted between the two frames (FitState). prismatic[j]: True for metres,
         False for radians, None where the type is not given (the fit finds it). viewpoint1,
-        viewpoint2: each frame's sensor position in the clouds' frame (the origin for a cloud in
+        viewpoint2: each frame's sensor position in its cloud's frame (the origin for a cloud in
         its camera's frame); with them a single view's hidden surfaces are unknown to the fit, not
-        moved. None: unknown, every surface taken as seen."""
-        c1, p1, c2, p2, prism, typed = check_pair(cloud1, pose1, cloud2, pose2, prismatic, self.max_joints)
+        moved. None: unknown, every surface taken as seen. camera_motion: a guess (4, 4, frame 2 ->
+        frame 1) of how the sensor moved (from tf or odometry), refined by the registration. With
+        the camera "auto" the frames are registered in any case; the joints and predictions are in
+        cloud1's frame, and state.camera says how the sensor moved and how well the static body
+        agrees with it."""
+        c1, p1, c2, p2, prism, typed = check_pair(
+            cloud1, pose1, cloud2, pose2, prismatic, self.max_joints, overlap=self.camera.mode == "still"
+        )
         views = check_viewpoint(viewpoint1, "viewpoint1"), check_viewpoint(viewpoint2, "viewpoint2")
-        return self._encode(c1, p1, c2, p2, prism, typed, FitPoints(c1, c2, seed, *views), seed)
+        pts, camera = registered(FitPoints(c1, c2, seed, *views), self.camera, camera_motion)
+        state = self._encode(c1, p1, pts.cloud2, p2, prism, typed, pts, seed)
+        state.camera = camera
+        return state
 
     def _fit(self, pts: FitPoints, p1: np.ndarray, p2: np.ndarray, guesses_of) -> FitState:
         """The articulation fit on pts, started from guesses_of(indices into cloud1, into cloud2),
@@ -512,8 +596,9 @@ class HybridPredictor(_FitPredictor):
         time_budget: float | None = None,
         pose_sigma: float = 0.0,
         max_joints: int = MAX_JOINTS,
+        camera: CameraConfig = FREE_CAMERA,
     ):
-        super().__init__(units_known, time_budget, pose_sigma, max_joints)
+        super().__init__(units_known, time_budget, pose_sigma, max_joints, camera)
         self.model = model
 
     def _encode(self, c1, p1, c2, p2, prism, typed, pts: FitPoints, seed: int) -> FitState:
@@ -594,6 +679,7 @@ def load_predictor(
     time_budget: float | None = None,
     pose_sigma: float = 0.0,
     max_joints: int = MAX_JOINTS,
+    camera: CameraConfig = FREE_CAMERA,
 ) -> AnyPredictor:
     """Any method behind the same encode/predict calls.
 
@@ -607,7 +693,9 @@ def load_predictor(
     deviation, radians or metres; the fits, units known): above 0 the fits take each joint's motion
     between the frames from the frames, pulled towards Δφ by that noise, instead of exactly Δφ;
     at most MAX_POSE_SIGMA. max_joints: the most joints a pair may have for the fits, in
-    JOINT_BOUND (the model alone takes its own number, 3 for the shipped one)."""
+    JOINT_BOUND (the model alone takes its own number, 3 for the shipped one). camera: whether
+    the sensor may have moved between the frames and by how much at most (CameraConfig: "auto"
+    registers the static body, "still" takes the frames as one sensor frame)."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{method}'")
     if refine is not None and method != "model":
@@ -627,8 +715,8 @@ def load_predictor(
     if method == "screw-fit":
         if checkpoint is not None:
             raise ValueError("the screw fit takes no checkpoint")
-        return ScrewFitPredictor(units_known, time_budget, pose_sigma, max_joints)
-    model = Predictor.load(checkpoint, device, refine)
+        return ScrewFitPredictor(units_known, time_budget, pose_sigma, max_joints, camera)
+    model = Predictor.load(checkpoint, device, refine, camera)
     if method == "model":
         return model
-    return HybridPredictor(model, units_known, time_budget, pose_sigma, max_joints)
+    return HybridPredictor(model, units_known, time_budget, pose_sigma, max_joints, camera)

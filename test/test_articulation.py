@@ -234,16 +234,24 @@ FIT_FUZZ_PAIRS = [20, pytest.param(2000, marks=pytest.mark.eval)]
 @pytest.mark.parametrize("pairs", FIT_FUZZ_PAIRS)
 def test_the_fits_return_on_random_valid_pairs_told_noisy_poses(pairs):
     """Random objects of every category, random poses within their limits, told with noise, in
-    other units or swapped, every method, units known and not: encode returns, and the answer
-    is finite. No exception from inside a fit reaches the caller."""
+    other units or swapped, every method, units known and not, the camera still or moved by up
+    to 20 cm and 15 degrees with the methods registering: encode returns, and the answer is
+    finite. No exception from inside a fit reaches the caller; a camera that moves may be
+    refused in one sentence (a motion taken for the camera's beyond the bound, say)."""
     from hypothesis import HealthCheck, given, settings
     from hypothesis import strategies as st
 
     from partmotion_core.data.observe import ObservationConfig, observe, random_placement
     from partmotion_core.data.procedural import ALL_CATEGORIES, make_object
+    from partmotion_core.data.samples import random_camera_motion
+    from partmotion_core.fit.registration import CameraConfig
     from partmotion_core.predictor import METHODS, load_predictor
 
-    predictors = {(m, u): load_predictor(m, units_known=u) for m in METHODS for u in (True, False)}
+    still = CameraConfig("still")
+    predictors = {
+        (m, u): load_predictor(m, units_known=u, camera=still) for m in METHODS for u in (True, False)
+    }
+    free = {(m, u): load_predictor(m, units_known=u) for m in METHODS for u in (True, False)}
 
     @settings(
         max_examples=pairs,
@@ -259,8 +267,9 @@ def test_the_fits_return_on_random_valid_pairs_told_noisy_poses(pairs):
         st.sampled_from([0.0, 0.01, 0.05, 0.3]),
         st.sampled_from([1.0, 1.0, 0.02, 20.0]),
         st.booleans(),
+        st.booleans(),
     )
-    def fit(category, seed, key, pose_noise, units, flip):
+    def fit(category, seed, key, pose_noise, units, flip, moving):
         obj = make_object(category, seed)
         if len(obj.movable_joints) > 3:
             return  # more joints than the model takes: refused by design, in one sentence
@@ -278,8 +287,17 @@ def test_the_fits_return_on_random_valid_pairs_told_noisy_poses(pairs):
         if np.min(np.abs(told2 - told1)) < 1e-3:
             return  # a joint that did not move: the node holds it, the Predictor refuses it
         prismatic = [j.type == "prismatic" for j in obj.movable_joints]
-        p = predictors[key]
-        state = p.encode(c1, told1, c2, told2, prismatic=prismatic)
+        p = (free if moving else predictors)[key]
+        if moving:
+            m = random_camera_motion(rng, (0.2, 15.0), np.zeros(3))
+            c2 = (c2 - m[:3, 3]) @ m[:3, :3]  # seen from the moved sensor
+            try:
+                state = p.encode(c1, told1, c2, told2, prismatic=prismatic)
+            except ValueError as e:
+                assert "camera" in str(e) or "static body" in str(e) or "overlap" in str(e), str(e)
+                return
+        else:
+            state = p.encode(c1, told1, c2, told2, prismatic=prismatic)
         assert np.isfinite(p.predict(state, (told1 + told2) / 2)).all()
         for joint in p.articulation(state):
             assert np.isfinite([*joint.axis, *joint.pivot, joint.rate]).all()

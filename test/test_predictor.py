@@ -9,6 +9,7 @@ import torch
 from partmotion_core import Predictor
 from partmotion_core.apps.train import TrainConfig
 from partmotion_core.checkpoint import save_checkpoint
+from partmotion_core.fit.registration import CameraConfig
 from partmotion_core.model import PartMotionModel
 from partmotion_core.predictor import check_reach
 
@@ -58,6 +59,7 @@ def test_predictor_api_and_errors(tmp_path, tiny):
         0.0,
     )
     p = Predictor.load(tmp_path / "p.pt")
+    still = Predictor(p.model, camera=CameraConfig("still"))
     rng = np.random.default_rng(0)
     c1 = rng.random((5000, 3)) * [2, 1, 1] + [3, 0, 0]  # metres, far from the origin
     c2 = c1 + 0.01
@@ -84,7 +86,11 @@ def test_predictor_api_and_errors(tmp_path, tiny):
         (lambda: Predictor.load(tmp_path / "none.pt"), "does not exist"),
         (lambda: p.encode(c1, 1e300, c2, 0.6), "beyond ±100"),
         (lambda: p.encode(c1, 0.1, c1 * 5, 0.6), "differ by more than 3 times"),
-        (lambda: p.encode(c1, 0.1, c1 + 100.0, 0.6), "do not overlap"),
+        (lambda: p.encode(c1, 0.1, c1 + 100.0, 0.6), "camera moved by 1.* beyond the bound"),
+        (lambda: still.encode(c1, 0.1, c1 + 100.0, 0.6), "do not overlap"),
+        (lambda: p.encode(c1, 0.1, c2, 0.6, camera_motion=np.eye(3)), "4x4 transform"),
+        (lambda: p.encode(c1, 0.1, c2, 0.6, camera_motion=2 * np.eye(4)), "no rigid transform"),
+        (lambda: still.encode(c1, 0.1, c2, 0.6, camera_motion=np.eye(4)), "give one or the other"),
         (lambda: check_reach(np.full((1, 5, 3), np.nan), c1), "not finite"),
         (lambda: check_reach(c1[None] + 1e4, c1), "more than 2 times its size"),
     ]

@@ -36,6 +36,7 @@ from partmotion_core.data.render import prediction_sheet
 from partmotion_core.fit.geometry import move
 from partmotion_core.fit.joints import MIN_PART_POINTS, PRISMATIC, REVOLUTE, EstimatedJoint, JointMotion
 from partmotion_core.fit.refine import RefineConfig
+from partmotion_core.fit.registration import CAMERA_MODES, CameraConfig, CameraMotion
 from partmotion_core.metrics import (
     ARTICULATION_METRICS,
     POINT_METRICS,
@@ -55,9 +56,12 @@ HEADERS = dict(
 UNSCALED = ("pae", "axis", "slide", "iou", "type")  # degrees and ratios; the rest are lengths, reported ×100
 MEDIANS = ("axis", "pivot", "slide")  # a few joints found on the wrong edge must not hide the typical one
 MAX_OBJECT_ROWS = 24  # a per-object table for sets of at most this many objects (the real ones)
-# (data, sample index) -> (predicted I1 at φ3, the joints the method found or None); a method
-# that refuses the sample (more joints than it takes, say) raises ValueError and is counted
-Method = Callable[[dict[str, np.ndarray], int], tuple[np.ndarray, list[EstimatedJoint] | None]]
+# (data, sample index) -> (predicted I1 at φ3, the joints the method found or None, the camera
+# motion it found or None); a method that refuses the sample (more joints than it takes, say)
+# raises ValueError and is counted
+Method = Callable[
+    [dict[str, np.ndarray], int], tuple[np.ndarray, list[EstimatedJoint] | None, CameraMotion | None]
+]
 
 
 def select(data: dict[str, np.ndarray], per_category: int | None, seed: int = 0) -> dict[str, np.ndarray]:
@@ -95,11 +99,11 @@ def most_joints_per_category(data: dict[str, np.ndarray]) -> list[int]:
     return sorted(rows)
 
 
-def identity_method(data, i) -> tuple[np.ndarray, None]:
-    return data["points1"][i], None
+def identity_method(data, i) -> tuple[np.ndarray, None, None]:
+    return data["points1"][i], None, None
 
 
-def told_pose_floor(data, i) -> tuple[np.ndarray, None]:
+def told_pose_floor(data, i) -> tuple[np.ndarray, None, None]:
     """The true motion to φ3 from the told φ1, less the share of its error the frames show: what a
     perfect fit told noisy poses still gets wrong. Of the readings' errors e1, e2 the frames show
     e2 - e1 (they show the true Δφ), never (e1 + e2) / 2, by which each part stays off at φ3."""
@@ -116,7 +120,7 @@ def told_pose_floor(data, i) -> tuple[np.ndarray, None]:
             scale=float(data["joint_rate"][i][j]),
         )
         out[part] = move(x3[part], true.transform(off))
-    return out, None
+    return out, None, None
 
 
 def encode_sample(predictor, data: dict[str, np.ndarray], i: int, types_given: bool = True):
@@ -164,9 +168,36 @@ def predictor_method(predictor, types_given: bool = True) -> Method:
     def predict(data, i):
         state = encode_sample(predictor, data, i, types_given)
         pose3 = data["pose3"][i][None, : state.n_joints]
-        return predictor.predict(state, pose3)[0], predictor.articulation(state)
+        return predictor.predict(state, pose3)[0], predictor.articulation(state), state.camera
 
     return predict
+
+
+def camera_metrics(camera: CameraMotion, truth: np.ndarray, scale: float) -> dict[str, float]:
+    """A found camera motion against the true one (4, 4, canonical units): whether it says
+    still exactly where the camera was, and where it moved, the rotation's error (degrees) and
+    the translation's at the object's centre (mm)."""
+    moved = bool(np.abs(truth - np.eye(4)).max() > 1e-6)
+    out = {"still_right": float(camera.moved == moved)}
+    if moved:
+        cos = (np.trace(camera.rotation.T @ truth[:3, :3]) - 1) / 2
+        out["camera_deg"] = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        out["camera_mm"] = float(np.linalg.norm(camera.translation - truth[:3, 3]) * scale * 1000)
+    return out
+
+
+def _camera_summary(rows: list[dict]) -> dict[str, float | None]:
+    """The camera metrics over samples: medians and 90th percentiles of the errors (moved
+    cameras), the share of samples whose stillness was called right."""
+    out: dict[str, float | None] = {}
+    for k in ("camera_deg", "camera_mm"):
+        v = np.array([r[k] for r in rows if k in r])
+        out[f"{k}_median"] = float(np.median(v)) if len(v) else None
+        out[f"{k}_p90"] = float(np.percentile(v, 90)) if len(v) else None
+    right = [r["still_right"] for r in rows if "still_right" in r]
+    out["still_right"] = float(np.mean(right)) if right else None
+    out["moved"] = int(sum("camera_deg" in r for r in rows))
+    return out
 
 
 def summary(metric: str, values, median: bool = False) -> float | None:
@@ -205,11 +236,13 @@ def evaluate(
         args = {k: data[k][i] for k in keys if k in data}
         for name, method in methods.items():
             try:
-                pred, joints = method(data, i)
+                pred, joints, camera = method(data, i)
             except ValueError:
                 rows[name].append({"refused": 1.0})
                 continue
             row = sample_metrics(pred=pred, with_emd=with_emd, **args)
+            if camera is not None and "camera_motion" in data:
+                row |= camera_metrics(camera, data["camera_motion"][i].astype(float), float(data["scale"][i]))
             if joints is not None:
                 found = joint_metrics(
                     joints,
@@ -256,6 +289,10 @@ def evaluate(
             str(o): summarise(objects == o) | {"iou_median": _iou_medians(rows, objects == o)}
             for o in (names if len(names) <= MAX_OBJECT_ROWS else [])
         },
+        # the camera motion found against the true one, per method that finds one
+        "camera": {
+            name: _camera_summary(rs) for name, rs in rows.items() if any("still_right" in r for r in rs)
+        },
         # per joint index over every sample that moves it: axis/slide and pivot medians, IoU and
         # type-right means, and the IoU's median (several joints moving: which joint each method
         # gets wrong, and how its typical part is)
@@ -301,6 +338,22 @@ def format_report(report: dict) -> str:
                 lines.append(f"| {name} | {_cells(m, COLUMNS)} | {m.get('refused', 0)} |")
     if report.get("per_object"):
         lines += _object_table(report["per_object"])
+    if report.get("camera"):
+        keys = (
+            "moved",
+            "still_right",
+            "camera_deg_median",
+            "camera_deg_p90",
+            "camera_mm_median",
+            "camera_mm_p90",
+        )
+        lines += [
+            "\n### camera motion (errors over the moved cameras; mm at the object's centre)",
+            "| method | moved | still right | rotation ° median | p90 | translation mm median | p90 |",
+            "| --- " * 7 + "|",
+        ]
+        for name, m in report["camera"].items():
+            lines.append(f"| {name} | {m['moved']} | {_cells(m, keys[1:])} |")
     if any(len(joints) > 1 for joints in report.get("per_joint", {}).values()):
         lines += [
             "\n### per joint (every sample that moves it)",
@@ -388,6 +441,13 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="the fits' stated noise of the told poses (load_predictor's pose_sigma); 0: taken as exact",
     )
+    p.add_argument(
+        "--camera",
+        choices=CAMERA_MODES,
+        default="auto",
+        help="auto: the methods register the static body (the sensor may have moved); still: the "
+        "frames are taken as one sensor frame",
+    )
     args = p.parse_args(argv)
     try:
         if args.per_category is not None and args.per_category < 1:
@@ -401,7 +461,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.pose_noise:
             data = with_told_poses(data, args.pose_noise)
         units_known = manifest["spec"]["sample"].get("pose_units", "joint") == "joint"
-        fits = dict(units_known=units_known, pose_sigma=args.pose_sigma)
+        camera = CameraConfig(args.camera)
+        fits = dict(units_known=units_known, pose_sigma=args.pose_sigma, camera=camera)
         typed = not args.types_unknown
         joint_rows = most_joints_per_category(data) if args.joints_figure is not None else []
         if args.joints_figure is not None and not joint_rows:
@@ -412,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
         if "hybrid" in args.methods:
             methods["hybrid"] = predictor_method(load_predictor("hybrid", args.checkpoint, **fits), typed)
         if "model" in args.methods:
-            methods["model"] = predictor_method(load_predictor("model", args.checkpoint))
+            methods["model"] = predictor_method(load_predictor("model", args.checkpoint, camera=camera))
         if args.refine_steps:
             refine = RefineConfig(steps=args.refine_steps)
             methods["model + refine"] = predictor_method(

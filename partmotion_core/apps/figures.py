@@ -135,7 +135,7 @@ def several_joints_figure(method: Method, data: dict, indices: list[int], out: s
     fig = plt.figure(figsize=(2.5 * cols, 2.6 * len(indices)))
     moved = moving_joints(data)
     for r, i in enumerate(indices):
-        prediction, joints = method(data, i)
+        prediction, joints, _ = method(data, i)
         fitted = joints[0].labels - 1 if joints else np.full(len(data["points1"][i]), -1)
         mask = data["joint_mask"][i]
         pose = lambda k: np.array2string(data[f"pose{k}"][i][mask], precision=2)  # noqa: E731

@@ -3,7 +3,8 @@
   partmotion-data generate --out DIR --categories door oven --objects-per-category 20 \\
       --samples-per-object 10 --points 2048 --seed 0 \
       [--partial | --fixed-camera [--depth-noise M] [--depth-noise-model range]
-      [--flying-pixels F]] [--clutter floor wall box gripper] [--urdf PATH ...]
+      [--flying-pixels F]] [--clutter floor wall box gripper] [--camera-motion M DEG] \
+      [--urdf PATH ...]
   partmotion-data render DIR --out sheet.png
 """
 
@@ -75,6 +76,15 @@ def _parser() -> argparse.ArgumentParser:
         f"({round(100 * CLUTTER_SHARE)} %% of each cloud's points)",
     )
     g.add_argument(
+        "--camera-motion",
+        nargs=2,
+        type=float,
+        default=[0.0, 0.0],
+        metavar=("METRES", "DEGREES"),
+        help="the sensor moves by up to METRES and turns by DEGREES/2 to DEGREES between the first "
+        "and the second frame; the second cloud is in its own frame (the truth in the first)",
+    )
+    g.add_argument(
         "--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent"
     )
     g.add_argument("--outliers", type=float, default=0.0, help="fraction of outlier points")
@@ -133,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
                 )
             if not 0 <= args.flying_pixels < 0.5:
                 raise ValueError("--flying-pixels is a fraction of the points, from 0 to 0.5")
+            if not (0 <= args.camera_motion[0] <= 2 and 0 <= args.camera_motion[1] <= 90):
+                raise ValueError("--camera-motion is a distance of 0 to 2 m and an angle of 0 to 90 degrees")
             ranged = args.depth_noise_model == "range"
             if not args.categories and not args.urdf:
                 raise ValueError("give procedural --categories or --urdf objects")
@@ -156,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                     pose_mode=args.pose_mode,
                     move=args.move,
                     pose_units=args.pose_units,
+                    camera_motion=(args.camera_motion[0], args.camera_motion[1]),
                 ),
                 holdout_categories=args.holdout_categories,
                 urdf=[str(p) for p in args.urdf],

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
+from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject, rotation_about
 from partmotion_core.data.clutter import with_clutter
 from partmotion_core.data.observe import (
     OUTLIER,
@@ -52,9 +52,12 @@ class Sample:
     scale: float  # sensor metres per canonical unit
     placement: np.ndarray  # (4, 4) object -> sensor
     up: np.ndarray  # (3,) gravity-up direction in the canonical frame
-    # (3,) the sensor of each frame in the canonical frame (single views); NaN for whole clouds
+    # (3,) the sensor of each frame in its own frame, canonical units (single views); NaN for whole clouds
     viewpoint1: np.ndarray
     viewpoint2: np.ndarray
+    # (4, 4) frame 2 -> frame 1, canonical units: how the sensor moved between the frames
+    # (identity for a still one); points2 and viewpoint2 are in frame 2, everything else in frame 1
+    camera_motion: np.ndarray
     category: str
     object_id: str
 
@@ -71,6 +74,9 @@ class SampleConfig:
     # "joint": φ in radians / canonical lengths; "fraction": φ as a fraction of each joint's range
     # (0..1), as a robot that only knows "how far open" reports it
     pose_units: str = "joint"
+    # (metres, degrees): the sensor moves by up to this far and turns by half to all of this angle
+    # between the first and the second frame (a head turning, a base backing up); 0, 0: still
+    camera_motion: tuple[float, float] = (0.0, 0.0)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -85,6 +91,7 @@ class SampleConfig:
             d["min_delta"],
             d.get("move", "all"),
             d.get("pose_units", "joint"),
+            tuple(d.get("camera_motion", (0.0, 0.0))),
         )
 
 
@@ -156,6 +163,22 @@ def _cameras(obj, ocfg: ObservationConfig, placement, q1, rng) -> list:
     return cams * 3 if ocfg.fixed_camera else cams
 
 
+def random_camera_motion(
+    rng: np.random.Generator, bound: tuple[float, float], pivot: np.ndarray
+) -> np.ndarray:
+    """frame 2 -> frame 1 (4, 4): the sensor turned about `pivot` (the camera, or the sensor
+    origin for whole clouds) by half to all of bound[1] degrees about a random axis and moved by
+    up to bound[0] metres in a random direction; the identity where bound is (0, 0)."""
+    out = np.eye(4)
+    if bound[0] <= 0 and bound[1] <= 0:
+        return out
+    axis, direction = rng.normal(size=3), rng.normal(size=3)
+    rot = rotation_about(axis / np.linalg.norm(axis), np.deg2rad(bound[1] * rng.uniform(0.5, 1.0)))
+    out[:3, :3] = rot
+    out[:3, 3] = pivot - rot @ pivot + direction / np.linalg.norm(direction) * bound[0] * rng.uniform(0, 1)
+    return out
+
+
 def _labels(obj: ArticulatedObject, active: np.ndarray, o) -> np.ndarray:
     """Per point: the index among the active joints of the one that moves it, -1 static."""
     if len(active) == len(obj.limits):
@@ -184,6 +207,11 @@ def make_sample(
     active, (p1, p2, p3), (q1, q2, q3) = _joint_poses(obj, cfg, rng, poses)
     placement = random_placement(rng, cfg.observation.max_tilt_deg)
     cams = _cameras(obj, cfg.observation, placement, q1, rng)
+    # the second frame's sensor moved: it sees from camera_motion applied to its camera, and its
+    # points are expressed in its own frame (the truth stays in the first frame)
+    moved = random_camera_motion(rng, cfg.camera_motion, np.zeros(3) if cams[0] is None else cams[0])
+    if cams[1] is not None:
+        cams[1] = moved[:3, :3] @ cams[1] + moved[:3, 3]
     scene, clutter = obj, None
     if cfg.observation.clutter:  # one scene for the three frames: the clutter stays put
         scene, clutter = with_clutter(obj, cfg.observation.clutter, active, rng)
@@ -192,7 +220,11 @@ def make_sample(
     ]
     target = moved_positions(scene, obs[0], q1, q3, placement)
 
-    center, scale = canonical_frame(obs[0].points, obs[1].points)
+    center, scale = canonical_frame(obs[0].points, obs[1].points)  # of the scene: one frame
+    back = np.linalg.inv(moved)  # frame 1 -> frame 2
+    points2 = obs[1].points @ back[:3, :3].T + back[:3, 3]
+    camera_motion = moved.copy()  # the same motion in canonical units
+    camera_motion[:3, 3] = (moved[:3, :3] @ center + moved[:3, 3] - center) / scale
     prismatic = np.array([obj.movable_joints[k].type == PRISMATIC for k in active])
     unit = np.where(prismatic, scale, 1.0)  # joint units per canonical unit
     if cfg.pose_units == "fraction":  # joint units per unit of φ
@@ -210,7 +242,7 @@ def make_sample(
 
     return Sample(
         points1=canon(obs[0].points),
-        points2=canon(obs[1].points),
+        points2=canon(points2),
         points3=canon(obs[2].points),
         pose1=((p1 - offset) / per_phi).astype(np.float32),
         pose2=((p2 - offset) / per_phi).astype(np.float32),
@@ -230,7 +262,12 @@ def make_sample(
         placement=placement,
         up=np.array([0.0, 0.0, 1.0], np.float32),  # canonical frame is not rotated: sensor +z
         viewpoint1=canon(cams[0]) if cams[0] is not None else np.full(3, np.nan, np.float32),
-        viewpoint2=canon(cams[1]) if cams[1] is not None else np.full(3, np.nan, np.float32),
+        viewpoint2=(
+            canon(back[:3, :3] @ cams[1] + back[:3, 3])
+            if cams[1] is not None
+            else np.full(3, np.nan, np.float32)
+        ),
+        camera_motion=camera_motion.astype(np.float32),
         category=obj.category,
         object_id=obj.name,
     )

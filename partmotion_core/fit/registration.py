@@ -1,0 +1,299 @@
+"""The static body registered between the frames: how the sensor moved, as the object sees it.
+
+A camera that moved between the two frames makes the whole object look moved. The static body is
+what agrees under one rigid motion of the frames: most of the object, its surroundings, whatever
+no joint moved. The registration is a robust point-to-plane ICP (Cauchy weights whose scale
+shrinks from a few percent of the object to about a spacing, so a moving part, a side only one
+frame saw and flying pixels stop pulling), from the identity, from a caller's guess, and where
+neither holds from a few turned starts around the clouds' centroids. Its agreement is the share
+of each cloud's points lying on the other after the motion (the static body's share of the view);
+the identity is kept ("still") unless the motion makes clearly more of the clouds agree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from partmotion_core.fit.geometry import Cloud, Motion, compose, inverse, move
+
+AGREE_SPACINGS = 2.5  # a point lies on the other cloud within this many spacings of its surface
+# the identity is kept unless a motion makes this much more of the clouds agree (a share)
+STILL_MARGIN = 0.05
+# below this share agreeing at the identity the frames are searched from turned starts: a still
+# camera leaves the static body in place, which is more than this of any view measured
+SEARCH_BELOW = 0.3
+TURNS_DEG = 12.0  # the turned starts: this many degrees about each axis, either way
+COARSE_POINTS = 384  # of the second cloud, each start's coarse ICP works on
+COARSE_STEPS, FINE_STEPS = 14, 12
+START_SIGMA = 0.05  # of the object's extent: the Cauchy scale the coarse ICP starts at
+POINT_WEIGHT = 0.1  # a small point-to-point term keeps planes from sliding along themselves
+MIN_AGREEMENT = 0.15  # less of the clouds agreeing than this under any motion: no shared static body
+# this much agreeing at the identity, and the identity an optimum (a few tight ICP steps from it
+# move the scene by less than LOCAL_SPACINGS): still. The ICP run on from a still pair may walk
+# off onto a large moving part.
+STILL_SHARE = 0.25
+LOCAL_STEPS, LOCAL_SPACINGS = 5, 2.5
+KEEP_SHARE = 0.5  # the rigid sets agreeing this well beside the best are the static body's candidates
+MIN_REST_SHARE = 0.1  # the best set's points taken away, this much of both clouds left is searched
+FINAL_STEPS = 30
+
+
+@dataclass(frozen=True)
+class CameraMotion:
+    """Frame 2 -> frame 1 (x1 = R x2 + t): the sensor's motion between the frames as the static
+    body shows it. source: "still" (the identity: the frames are one sensor frame), "registered"
+    (found by the registration) or "given" (the caller's guess, refined). agreement: the share of
+    both clouds' points lying on the other under it."""
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    source: str
+    agreement: float
+
+    @property
+    def moved(self) -> bool:
+        return self.source != "still"
+
+    @property
+    def matrix(self) -> np.ndarray:
+        out = np.eye(4)
+        out[:3, :3], out[:3, 3] = self.rotation, self.translation
+        return out
+
+    @property
+    def angle_deg(self) -> float:
+        return float(np.degrees(np.arccos(np.clip((np.trace(self.rotation) - 1) / 2, -1.0, 1.0))))
+
+    @property
+    def distance(self) -> float:
+        """How far the second frame's origin (its sensor, for a cloud in the camera's frame) lies
+        from the first's."""
+        return float(np.linalg.norm(self.translation))
+
+
+STILL = CameraMotion(np.eye(3), np.zeros(3), "still", float("nan"))
+
+
+def agreement(c1: Cloud, c2: Cloud, rt: Motion) -> float:
+    """The share of both clouds' points lying on the other cloud's surface with c2 moved by rt."""
+    near = AGREE_SPACINGS * max(c1.gap, c2.gap)
+    d2 = c1.surface_distance(move(c2.points, rt), cap=np.full(len(c2.points), near))[0]
+    d1 = c2.surface_distance(move(c1.points, inverse(rt)), cap=np.full(len(c1.points), near))[0]
+    return float(((d1 < near).mean() + (d2 < near).mean()) / 2)
+
+
+def _rotation(w: np.ndarray) -> np.ndarray:
+    """exp of the rotation vector w (Rodrigues)."""
+    angle = float(np.linalg.norm(w))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = w / angle
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
+
+
+def icp(c1: Cloud, x: np.ndarray, rt: Motion, sigmas: np.ndarray) -> Motion:
+    """Robust point-to-plane ICP of the points x (of frame 2) onto c1's surface from rt, one
+    Gauss–Newton step per Cauchy scale in sigmas."""
+    for sigma in sigmas:
+        y = move(x, rt)
+        d, j = c1.tree.query(y, distance_upper_bound=4 * sigma + c1.local_max)
+        ok = np.isfinite(d)
+        if ok.sum() < 6:
+            break
+        y, p, n = y[ok], c1.points[j[ok]], c1.normals[j[ok]]
+        r = np.einsum("ij,ij->i", y - p, n)
+        # the weight from the distance to the surface, not to its plane: a point beyond the
+        # other cloud's edge (a side only this frame saw) lies off it however flat it is
+        off = np.sqrt(r**2 + np.maximum(0.0, d[ok] - c1.local[j[ok]]) ** 2)
+        w = 1.0 / (1.0 + (off / sigma) ** 2)
+        # rows: d r / d(w, v) for x' = x + w × x + v, point-to-plane and (weighted) point-to-point
+        a = np.concatenate([np.cross(y, n), n], axis=1)
+        h = (a * w[:, None]).T @ a
+        g = (a * w[:, None]).T @ r
+        # point-to-point: component k's row is (y × e_k, e_k)
+        b = np.concatenate(
+            [np.cross(y[:, None, :], np.eye(3)[None]), np.broadcast_to(np.eye(3), (len(y), 3, 3))], axis=2
+        )
+        wp = POINT_WEIGHT * w
+        h += np.einsum("n,nki,nkj->ij", wp, b, b)
+        g += np.einsum("n,nki,nk->i", wp, b, y - p)
+        step = -np.linalg.solve(h + 1e-9 * np.eye(6), g)
+        rt = compose((_rotation(step[:3]), step[3:]), rt)
+    return rt
+
+
+def _turned_starts(x: np.ndarray, onto: np.ndarray) -> list[Motion]:
+    """x's centroid laid on onto's, x unturned and turned by TURNS_DEG about each axis."""
+    m1, m2 = onto.mean(0), x.mean(0)
+    out = []
+    for w in [np.zeros(3)] + [s * np.radians(TURNS_DEG) * e for e in np.eye(3) for s in (1, -1)]:
+        rot = _rotation(w)
+        out.append((rot, m1 - rot @ m2))
+    return out
+
+
+def _angle(rot: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(rot) - 1) / 2, -1.0, 1.0))))
+
+
+class _Search:
+    """The ICP's local optima between two clouds: each a rigid set of the scene laid on itself
+    (the static body, or a part that moved with its own motion), with its agreement."""
+
+    def __init__(self, c1: Cloud, c2: Cloud):
+        self.c1, self.c2 = c1, c2
+        self.extent = float((c1.points.max(0) - c1.points.min(0)).max())
+        self.floor = max(c1.gap, c2.gap)
+        self.near = AGREE_SPACINGS * self.floor
+        self.fine = np.full(FINE_STEPS, self.floor)
+        self.coarse = np.geomspace(max(START_SIGMA * self.extent, self.floor), self.floor, COARSE_STEPS)
+        self.found: list[tuple[Motion, str, float]] = []
+
+    def add(self, rt: Motion, source: str) -> None:
+        """rt refined on the whole of c2 and kept, unless an optimum found before is the same."""
+        rt = icp(self.c1, self.c2.points, rt, self.fine)
+        for o, _, _ in self.found:
+            if _angle(o[0].T @ rt[0]) < 1.0 and self.size(compose(rt, inverse(o))) < 2 * self.floor:
+                return
+        self.found.append((rt, source, agreement(self.c1, self.c2, rt)))
+
+    def size(self, rt: Motion) -> float:
+        """How far a motion moves the scene: c2's centroid's displacement plus its turn at half the
+        object's extent."""
+        m = self.c2.points.mean(0)
+        return float(np.linalg.norm(move(m[None], rt)[0] - m) + np.radians(_angle(rt[0])) * self.extent / 2)
+
+    def search(self, x: np.ndarray, onto: Cloud, keep: int) -> None:
+        """The turned starts of x onto a cloud, coarse; the `keep` whose points lie best on it refined."""
+        starts = [icp(onto, x, s, self.coarse) for s in _turned_starts(x, onto.points)]
+        share = [float((onto.surface_distance(move(x, rt))[0] < self.near).mean()) for rt in starts]
+        for k in np.argsort(share)[::-1][:keep]:
+            self.add(starts[k], "registered")
+
+    def peel(self) -> None:
+        """The best optimum's points taken away and the rest searched: the second rigid set (the
+        static body, where a part is the larger)."""
+        best = max(self.found, key=lambda f: f[2])[0]
+        rest2 = self.c1.surface_distance(move(self.c2.points, best))[0] >= self.near
+        rest1 = self.c2.surface_distance(move(self.c1.points, inverse(best)))[0] >= self.near
+        if min(rest1.sum(), rest2.sum()) < MIN_REST_SHARE * len(self.c2.points):
+            return
+        x = self.c2.points[rest2][:: max(1, int(rest2.sum()) // COARSE_POINTS)]
+        self.search(x, Cloud(self.c1.points[rest1]), 1)
+
+
+def register(c1: Cloud, c2: Cloud, guess: Motion | None = None) -> CameraMotion:
+    """The camera motion between the frames (frame 2 -> frame 1; module docstring).
+
+    Still where STILL_SHARE of the clouds agree at the identity and the ICP from it finds nothing
+    clearly better (a still camera leaves the static body exactly in place). Otherwise the ICP's
+    optima from the identity, the guess and turned starts are the rigid sets of the scene, and of
+    those agreeing at least KEEP_SHARE as well as the best, the one that moved the least (or lies
+    nearest the guess) is the static body's: a door may be larger than its frame, but a camera
+    turns less than a door opens."""
+    sr = _Search(c1, c2)
+    at_rest = agreement(c1, c2, (np.eye(3), np.zeros(3)))
+    sr.found.append(((np.eye(3), np.zeros(3)), "still", at_rest))
+    sr.add((np.eye(3), np.zeros(3)), "registered")
+    # a few tight steps from the identity: a still camera leaves the static body exactly in place,
+    # so the identity is an optimum; a camera that moved a little leaves it sliding
+    local = icp(c1, c2.points, (np.eye(3), np.zeros(3)), np.full(LOCAL_STEPS, 0.5 * sr.floor))
+    optimum = sr.size(local) < LOCAL_SPACINGS * sr.floor
+
+    def beaten() -> bool:
+        return not optimum
+
+    if guess is None and at_rest >= STILL_SHARE and not beaten():
+        return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
+    x = c2.points[:: max(1, len(c2.points) // COARSE_POINTS)]
+    if guess is not None:
+        sr.add(icp(c1, x, guess, sr.coarse), "given")
+    else:
+        sr.search(x, c1, 2)
+        sr.peel()
+    if beaten():  # the identity is no optimum: the camera moved
+        sr.found = [f for f in sr.found if f[1] != "still"]
+    best = max(f[2] for f in sr.found)
+    pool = [f for f in sr.found if f[2] >= KEEP_SHARE * best]
+    near = (lambda rt: sr.size(rt)) if guess is None else (lambda rt: sr.size(compose(rt, inverse(guess))))
+    (rot, t), source, share = min(pool, key=lambda f: near(f[0]))
+    if source == "still":
+        return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
+    # the final steps on what the first frame's sensor could see of the second's points: a side
+    # only the moved camera saw has nothing to lie on
+    seen = slice(None) if c1.view is None else ~c1.view.hidden(move(c2.points, (rot, t)))
+    rot, t = icp(c1, c2.points[seen], (rot, t), np.geomspace(sr.floor, 0.5 * sr.floor, FINAL_STEPS))
+    return CameraMotion(rot, t, source, agreement(c1, c2, (rot, t)))
+
+
+CAMERA_MODES = ("auto", "still")
+TRANSLATION_RANGE = (0.0, 5.0)  # metres: max_translation's range
+ROTATION_RANGE = (0.0, 90.0)  # degrees: max_rotation's range
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Whether the sensor may have moved between the frames: "auto" (the fit finds out, and says
+    "still" where it did not) or "still" (the frames are one sensor frame: no registration). A
+    motion found beyond max_translation (metres, of the second frame's origin: its sensor, for a
+    cloud in the camera's frame) or max_rotation (degrees) is refused."""
+
+    mode: str = "auto"
+    max_translation: float = 0.5
+    max_rotation: float = 30.0
+
+    def __post_init__(self):
+        if self.mode not in CAMERA_MODES:
+            raise ValueError(f"camera mode must be one of {', '.join(CAMERA_MODES)}, got '{self.mode}'")
+        for name, value, (lo, hi) in (
+            ("max_translation", self.max_translation, TRANSLATION_RANGE),
+            ("max_rotation", self.max_rotation, ROTATION_RANGE),
+        ):
+            if not lo <= value <= hi:  # also refuses NaN
+                raise ValueError(f"{name} must lie in {lo:g} to {hi:g}, got {value}")
+
+
+def check_camera_motion(matrix) -> Motion | None:
+    """A caller's camera motion guess (4, 4: frame 2 -> frame 1, a rigid transform) as (R, t), or
+    None; ValueError with one sentence where it is no rigid transform."""
+    if matrix is None:
+        return None
+    m = np.asarray(matrix, float)
+    if m.shape != (4, 4) or not np.isfinite(m).all():
+        raise ValueError("camera_motion must be a finite 4x4 transform (frame 2 -> frame 1)")
+    rot = m[:3, :3]
+    if not np.allclose(m[3], [0, 0, 0, 1]) or not np.allclose(rot.T @ rot, np.eye(3), atol=1e-4):
+        raise ValueError(
+            "camera_motion is no rigid transform: its rotation must be orthonormal, its last row 0 0 0 1"
+        )
+    if np.linalg.det(rot) < 0:
+        raise ValueError("camera_motion is a reflection, not a rotation")
+    return rot, m[:3, 3]
+
+
+def register_pair(c1: Cloud, c2: Cloud, cfg: CameraConfig, guess: Motion | None = None) -> CameraMotion:
+    """The camera motion of a pair as cfg allows (register; with mode "still", the identity and
+    no registration); ValueError where the frames share no static body or the sensor moved beyond
+    the bound."""
+    if cfg.mode == "still":
+        if guess is not None:
+            raise ValueError("camera_motion was given but the camera is 'still': give one or the other")
+        return STILL
+    found = register(c1, c2, guess)
+    if found.agreement < MIN_AGREEMENT:
+        raise ValueError(
+            f"the two frames share no static body: at most {100 * found.agreement:.0f} % of their points "
+            "agree under any camera motion; they do not show one object"
+        )
+    if found.distance > cfg.max_translation or found.angle_deg > cfg.max_rotation:
+        raise ValueError(
+            f"the camera moved by {found.distance:.3g} m and {found.angle_deg:.3g} degrees between the "
+            f"frames, beyond the bound ({cfg.max_translation:g} m, {cfg.max_rotation:g} degrees); refused"
+        )
+    return found
+
+
+FREE_CAMERA = CameraConfig()  # the default: the camera may have moved, by the default bounds
