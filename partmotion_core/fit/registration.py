@@ -5,9 +5,13 @@ what agrees under one rigid motion of the frames: most of the object, its surrou
 no joint moved. The registration is a robust point-to-plane ICP (Cauchy weights whose scale
 shrinks from a few percent of the object to about a spacing, so a moving part, a side only one
 frame saw and flying pixels stop pulling), from the identity, from a caller's guess, and where
-neither holds from a few turned starts around the clouds' centroids. Its agreement is the share
-of each cloud's points lying on the other after the motion (the static body's share of the view);
-the identity is kept ("still") unless the motion makes clearly more of the clouds agree.
+the identity does not hold from a few turned starts around the clouds' centroids, and again on
+what the best optimum leaves. Its agreement is the share of each cloud's points lying on the
+other after the motion (the static body's share of the view). Of the optima agreeing nearly as
+well as the best, the one that moved the scene least is the static body's: a part may be larger
+than its body (a door's leaf), but a camera turns less than a door opens. Where a part both is
+the larger and moved less than the camera, the wrong set wins: a guess from the robot's tf
+(camera_motion) settles it.
 """
 
 from __future__ import annotations
@@ -18,26 +22,26 @@ import numpy as np
 
 from partmotion_core.fit.geometry import Cloud, Motion, compose, inverse, move
 
-AGREE_SPACINGS = 2.5  # a point lies on the other cloud within this many spacings of its surface
-# the identity is kept unless a motion makes this much more of the clouds agree (a share)
-STILL_MARGIN = 0.05
-# below this share agreeing at the identity the frames are searched from turned starts: a still
-# camera leaves the static body in place, which is more than this of any view measured
-SEARCH_BELOW = 0.3
+# a point lies on the other cloud within this many spacings of its surface: tight, so that a
+# plane slid along itself (a wrong optimum) agrees less than the static body laid on itself
+AGREE_SPACINGS = 1.0
 TURNS_DEG = 12.0  # the turned starts: this many degrees about each axis, either way
 COARSE_POINTS = 384  # of the second cloud, each start's coarse ICP works on
-COARSE_STEPS, FINE_STEPS = 14, 12
+COARSE_STEPS, FINE_STEPS = 14, 20
 START_SIGMA = 0.05  # of the object's extent: the Cauchy scale the coarse ICP starts at
 POINT_WEIGHT = 0.1  # a small point-to-point term keeps planes from sliding along themselves
-MIN_AGREEMENT = 0.15  # less of the clouds agreeing than this under any motion: no shared static body
+# less of the clouds agreeing than this under the motion found: no shared static body (real pairs
+# measured agree at 0.14 or more under their true motion: a door larger than its frame, one camera)
+MIN_AGREEMENT = 0.1
 # this much agreeing at the identity, and the identity an optimum (a few tight ICP steps from it
 # move the scene by less than LOCAL_SPACINGS): still. The ICP run on from a still pair may walk
 # off onto a large moving part.
-STILL_SHARE = 0.25
+STILL_SHARE = 0.15
 LOCAL_STEPS, LOCAL_SPACINGS = 5, 2.5
-KEEP_SHARE = 0.5  # the rigid sets agreeing this well beside the best are the static body's candidates
+KEEP_SHARE = 0.6  # the rigid sets agreeing this well beside the best are the static body's candidates
 MIN_REST_SHARE = 0.1  # the best set's points taken away, this much of both clouds left is searched
 FINAL_STEPS = 30
+GUESS_SPACINGS = 4.0
 
 
 @dataclass(frozen=True)
@@ -148,7 +152,7 @@ class _Search:
         self.extent = float((c1.points.max(0) - c1.points.min(0)).max())
         self.floor = max(c1.gap, c2.gap)
         self.near = AGREE_SPACINGS * self.floor
-        self.fine = np.full(FINE_STEPS, self.floor)
+        self.fine = np.geomspace(2 * self.floor, 0.5 * self.floor, FINE_STEPS)
         self.coarse = np.geomspace(max(START_SIGMA * self.extent, self.floor), self.floor, COARSE_STEPS)
         self.found: list[tuple[Motion, str, float]] = []
 
@@ -188,38 +192,34 @@ class _Search:
 def register(c1: Cloud, c2: Cloud, guess: Motion | None = None) -> CameraMotion:
     """The camera motion between the frames (frame 2 -> frame 1; module docstring).
 
-    Still where STILL_SHARE of the clouds agree at the identity and the ICP from it finds nothing
-    clearly better (a still camera leaves the static body exactly in place). Otherwise the ICP's
-    optima from the identity, the guess and turned starts are the rigid sets of the scene, and of
-    those agreeing at least KEEP_SHARE as well as the best, the one that moved the least (or lies
-    nearest the guess) is the static body's: a door may be larger than its frame, but a camera
-    turns less than a door opens."""
+    With a guess: the guess refined. Otherwise still where STILL_SHARE of the clouds agree at the
+    identity and it is an optimum (a still camera leaves the static body exactly in place); else
+    the ICP's optima from the identity and turned starts are the rigid sets of the scene, and of
+    those agreeing at least KEEP_SHARE as well as the best, the one that moved the least is the
+    static body's (a door may be larger than its frame, but a camera turns less than a door
+    opens)."""
     sr = _Search(c1, c2)
     at_rest = agreement(c1, c2, (np.eye(3), np.zeros(3)))
     sr.found.append(((np.eye(3), np.zeros(3)), "still", at_rest))
-    sr.add((np.eye(3), np.zeros(3)), "registered")
     # a few tight steps from the identity: a still camera leaves the static body exactly in place,
     # so the identity is an optimum; a camera that moved a little leaves it sliding
     local = icp(c1, c2.points, (np.eye(3), np.zeros(3)), np.full(LOCAL_STEPS, 0.5 * sr.floor))
     optimum = sr.size(local) < LOCAL_SPACINGS * sr.floor
-
-    def beaten() -> bool:
-        return not optimum
-
-    if guess is None and at_rest >= STILL_SHARE and not beaten():
+    if guess is None and at_rest >= STILL_SHARE and optimum:
         return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
     x = c2.points[:: max(1, len(c2.points) // COARSE_POINTS)]
-    if guess is not None:
-        sr.add(icp(c1, x, guess, sr.coarse), "given")
+    if guess is not None:  # off by centimetres: the coarse steps from a few spacings, then refined
+        rt = icp(c1, x, guess, np.geomspace(GUESS_SPACINGS * sr.floor, sr.floor, COARSE_STEPS))
+        (rot, t), source = icp(c1, c2.points, rt, sr.fine), "given"
     else:
+        sr.add((np.eye(3), np.zeros(3)), "registered")
         sr.search(x, c1, 2)
         sr.peel()
-    if beaten():  # the identity is no optimum: the camera moved
-        sr.found = [f for f in sr.found if f[1] != "still"]
-    best = max(f[2] for f in sr.found)
-    pool = [f for f in sr.found if f[2] >= KEEP_SHARE * best]
-    near = (lambda rt: sr.size(rt)) if guess is None else (lambda rt: sr.size(compose(rt, inverse(guess))))
-    (rot, t), source, share = min(pool, key=lambda f: near(f[0]))
+        if not optimum:  # the camera moved
+            sr.found = [f for f in sr.found if f[1] != "still"]
+        best = max(f[2] for f in sr.found)
+        pool = [f for f in sr.found if f[2] >= KEEP_SHARE * best]
+        (rot, t), source, _ = min(pool, key=lambda f: sr.size(f[0]))
     if source == "still":
         return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
     # the final steps on what the first frame's sensor could see of the second's points: a side
@@ -290,8 +290,10 @@ def register_pair(c1: Cloud, c2: Cloud, cfg: CameraConfig, guess: Motion | None 
         )
     if found.distance > cfg.max_translation or found.angle_deg > cfg.max_rotation:
         raise ValueError(
-            f"the camera moved by {found.distance:.3g} m and {found.angle_deg:.3g} degrees between the "
-            f"frames, beyond the bound ({cfg.max_translation:g} m, {cfg.max_rotation:g} degrees); refused"
+            f"the frames' static body agrees only with the camera moved by {found.distance:.3g} m and "
+            f"{found.angle_deg:.3g} degrees, beyond the bound ({cfg.max_translation:g} m, "
+            f"{cfg.max_rotation:g} degrees): the camera moved farther than allowed, or the frames do not "
+            "show one object; refused"
         )
     return found
 
