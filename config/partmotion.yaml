@@ -17,6 +17,9 @@ partmotion_node:
     joint_state_topic: joint_states
     publish_predictions: true
     viewpoint: sensor           # the cloud frame's origin is the depth sensor; unknown: every surface taken as seen
+    camera: auto                # the camera may move between the frames (the static body is registered); still: one sensor frame
+    max_camera_translation: 0.5 # m: a pair whose sensor moved farther is refused
+    max_camera_rotation: 30.0   # degrees: a pair whose sensor turned more is refused
     target_frame: ""            # if set, clouds in other frames are dropped
     crop_min: [0.0]             # crop box corners x, y, z; one value: no crop
     crop_max: [0.0]

@@ -18,8 +18,9 @@
 #              handle on a door leaf); -1: the static body. The axis and pivot are as they lay in
 #              the first frame; the part's motion is its parent's composed with its own
 # type_found:  the type was not given (infer_joint_types) and the fit chose it
-# type_margin: with type_found, how much worse the other type explained the pair (its fit's
-#              loss over this one's, minus 1: 0.5 is clear, 0.02 a near tie); NaN otherwise
+# type_margin: with type_found, how much worse the other type explained the pair: the log of
+#              its fit's loss over this one's (below 0.3 the type is unsure, and ~/status says
+#              so); NaN otherwise
 string name
 string type
 geometry_msgs/Vector3 axis

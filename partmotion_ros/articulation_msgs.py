@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Vector3
+from geometry_msgs.msg import Point, Quaternion, Transform, Vector3
+from scipy.spatial.transform import Rotation
 from visualization_msgs.msg import Marker, MarkerArray
 
 from partmotion.msg import ArticulatedJoint
 from partmotion_core.fit.joints import PRISMATIC, EstimatedJoint
+from partmotion_core.fit.registration import CameraMotion
 from partmotion_ros.pointcloud2 import create_cloud
 
 NAMESPACE = "partmotion"
@@ -36,6 +38,16 @@ def joint_msgs(joints: list[EstimatedJoint], names: list[str]) -> list[Articulat
         )
         for jm in joints
     ]
+
+
+def camera_msg(camera: CameraMotion) -> tuple[str, Transform]:
+    """The camera motion's source and its transform (second frame -> first) as ROS holds them."""
+    x, y, z, w = Rotation.from_matrix(camera.rotation).as_quat()
+    t = camera.translation
+    return camera.source, Transform(
+        translation=Vector3(x=float(t[0]), y=float(t[1]), z=float(t[2])),
+        rotation=Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)),
+    )
 
 
 def segmentation_cloud(cloud1: np.ndarray, labels: np.ndarray, frame_id: str, stamp: Time):

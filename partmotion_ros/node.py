@@ -39,7 +39,9 @@ from visualization_msgs.msg import MarkerArray
 from partmotion.srv import GetArticulation, PredictCloud
 from partmotion_core.fit.joints import type_unsure
 from partmotion_core.fit.refine import RefineConfig
+from partmotion_core.fit.registration import CameraConfig
 from partmotion_core.predictor import AnyPredictor, FitState, load_predictor
+from partmotion_ros.articulation_msgs import camera_msg
 from partmotion_ros.encoding import EncodedPair, EncodeWorker, Job
 from partmotion_ros.intake import CloudDropped, FrameIntake, stamp_msg
 from partmotion_ros.memory import release_freed
@@ -118,6 +120,7 @@ class PartMotion:
             time_budget=None if s.method == "model" else s.fit_time_budget,
             pose_sigma=0.0 if s.method == "model" else s.pose_sigma,
             max_joints=s.max_joints,
+            camera=CameraConfig(s.camera, s.max_camera_translation, s.max_camera_rotation),
         )
         with self._lock:
             self.intake = FrameIntake(
@@ -274,6 +277,8 @@ class PartMotion:
         response.joint_names = list(pair.names)
         response.first_stamp, response.second_stamp = stamp_msg(first.stamp_ns), stamp_msg(second.stamp_ns)
         response.first_positions, response.second_positions = first.pose.tolist(), second.pose.tolist()
+        response.camera, response.camera_motion = camera_msg(pair.state.camera)
+        response.camera_agreement = float(pair.state.camera.agreement)
         held = [n for n, m in zip(pair.names, pair.moved) if not m]
         response.message = f"{len(response.joints)} moving joint(s)" + (
             f"; held still: {', '.join(held)}" if held else ""
@@ -359,6 +364,7 @@ class PartMotion:
                 "frame id": pair.first.frame_id if pair else "",
                 "frame changes": str(intake.buffer.frame_changes),
                 "encode ms": f"{pair.encode_ms:.1f}" if pair else "nan",
+                "camera": _camera_status(pair),
                 **_fit_status(pair),
                 **{k.replace("_", " "): str(v) for k, v in self.counts.items()},
                 "last error": self.last_error,
@@ -393,6 +399,19 @@ def _tune(intake: FrameIntake, s: Settings) -> None:
     intake.pairer.max_position = s.max_joint_position
     intake.target_frame, intake.crop = s.target_frame, s.crop()
     intake.max_points, intake.max_range = s.max_points, s.max_range
+
+
+def _camera_status(pair: EncodedPair | None) -> str:
+    """How the camera moved between the pair's frames, as the fit found it."""
+    if pair is None:
+        return ""
+    c = pair.state.camera
+    if not c.moved:
+        return "still" + (f" (agreement {c.agreement:.2f})" if np.isfinite(c.agreement) else "")
+    return (
+        f"{c.source}: moved {c.distance:.3f} m, turned {c.angle_deg:.2f} deg (agreement {c.agreement:.2f}), "
+        f"t {np.round(c.translation, 4).tolist()}"
+    )
 
 
 def _fit_status(pair: EncodedPair | None) -> dict[str, str]:

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
+from partmotion_core.fit.registration import CAMERA_MODES, FREE_CAMERA, ROTATION_RANGE, TRANSLATION_RANGE
 from partmotion_core.predictor import DEFAULT_METHOD, JOINT_BOUND, MAX_JOINTS, MAX_POSE_SIGMA, METHODS
 from partmotion_ros.intake import (
     MAX_EXTRAPOLATION,
@@ -117,6 +118,26 @@ class Settings:
         "not moved; unknown: every surface is taken as seen (whole clouds, clouds merged from several "
         "sensors, or moved to another frame)",
         choices=VIEWPOINTS,
+    )
+    camera: str = _param(
+        FREE_CAMERA.mode,
+        "auto: the camera may move between the two frames of a pair (a turning head, a backing base): "
+        "the static body is registered and the joints are found relative to it, in the first cloud's "
+        "frame; still: the two clouds are taken as one sensor frame",
+        choices=CAMERA_MODES,
+        read_only=True,
+    )
+    max_camera_translation: float = _param(
+        FREE_CAMERA.max_translation,
+        "camera auto: a pair whose sensor moved farther than this (m) between its frames is refused",
+        limits=TRANSLATION_RANGE,
+        read_only=True,
+    )
+    max_camera_rotation: float = _param(
+        FREE_CAMERA.max_rotation,
+        "camera auto: a pair whose sensor turned by more than this (degrees) between its frames is refused",
+        limits=ROTATION_RANGE,
+        read_only=True,
     )
     target_frame: str = _param(
         "",

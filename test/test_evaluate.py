@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from partmotion_core.apps.train import TrainConfig
@@ -138,7 +139,7 @@ def test_a_set_of_few_objects_gets_a_table_row_per_object(tiny_data):
     data = {k: v[:6] for k, v in data.items()}
 
     def half_way(data, i):  # moves every point half way to its true place at φ3
-        return (data["points1"][i] + data["target1"][i]) / 2, None
+        return (data["points1"][i] + data["target1"][i]) / 2, None, None
 
     report = evaluate(data, {"half": half_way, "identity": identity_method}, with_emd=False, progress=False)
     objects = sorted(set(data["object_id"].tolist()))
@@ -151,3 +152,24 @@ def test_a_set_of_few_objects_gets_a_table_row_per_object(tiny_data):
     assert len(rows) == len(objects)
     for o in objects:
         assert report["per_object"][o]["half"]["ratio"] == pytest.approx(0.5, abs=1e-4)
+
+
+def test_a_camera_motion_is_judged_at_the_object_in_metres():
+    from partmotion_core.apps.evaluate import camera_metrics
+    from partmotion_core.data.articulated import rotation_about
+    from partmotion_core.fit.registration import STILL, CameraMotion
+
+    truth = np.eye(4)
+    truth[:3, :3] = rotation_about(np.array([0.0, 0.0, 1.0]), np.radians(10.0))
+    truth[:3, 3] = [0.1, 0.0, 0.0]  # canonical units, 2 m each
+    found = CameraMotion(
+        rotation_about(np.array([0.0, 0.0, 1.0]), np.radians(10.5)),
+        np.array([0.1, 0.001, 0.0]),
+        "registered",
+        0.9,
+    )
+    m = camera_metrics(found, truth, 2.0)
+    assert m["still_right"] == 1.0
+    assert m["camera_deg"] == pytest.approx(0.5) and m["camera_mm"] == pytest.approx(2.0)
+    assert camera_metrics(STILL, truth, 2.0)["still_right"] == 0.0
+    assert camera_metrics(STILL, np.eye(4), 2.0) == {"still_right": 1.0}

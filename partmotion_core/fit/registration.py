@@ -34,10 +34,10 @@ POINT_WEIGHT = 0.1  # a small point-to-point term keeps planes from sliding alon
 # measured agree at 0.14 or more under their true motion: a door larger than its frame, one camera)
 MIN_AGREEMENT = 0.1
 # this much agreeing at the identity, and the identity an optimum (a few tight ICP steps from it
-# move the scene by less than LOCAL_SPACINGS): still. The ICP run on from a still pair may walk
-# off onto a large moving part.
+# move the scene by less than LOCAL_SPACINGS, or gain less than LOCAL_GAIN times its agreement):
+# still. The ICP run on from a still pair may walk off onto a large moving part.
 STILL_SHARE = 0.15
-LOCAL_STEPS, LOCAL_SPACINGS = 5, 2.5
+LOCAL_STEPS, LOCAL_SPACINGS, LOCAL_GAIN = 5, 2.5, 1.2
 KEEP_SHARE = 0.6  # the rigid sets agreeing this well beside the best are the static body's candidates
 MIN_REST_SHARE = 0.1  # the best set's points taken away, this much of both clouds left is searched
 FINAL_STEPS = 30
@@ -202,9 +202,12 @@ def register(c1: Cloud, c2: Cloud, guess: Motion | None = None) -> CameraMotion:
     at_rest = agreement(c1, c2, (np.eye(3), np.zeros(3)))
     sr.found.append(((np.eye(3), np.zeros(3)), "still", at_rest))
     # a few tight steps from the identity: a still camera leaves the static body exactly in place,
-    # so the identity is an optimum; a camera that moved a little leaves it sliding
-    local = icp(c1, c2.points, (np.eye(3), np.zeros(3)), np.full(LOCAL_STEPS, 0.5 * sr.floor))
-    optimum = sr.size(local) < LOCAL_SPACINGS * sr.floor
+    # so the identity is an optimum; a camera that moved a little leaves it sliding onto more
+    # agreement (a still one's large moving part may pull it along, gaining little)
+    # (on what the first frame's sensor could see: a side only the second saw slides it too)
+    seen = slice(None) if c1.view is None else ~c1.hidden(c2)
+    local = icp(c1, c2.points[seen], (np.eye(3), np.zeros(3)), np.full(LOCAL_STEPS, 0.5 * sr.floor))
+    optimum = sr.size(local) < LOCAL_SPACINGS * sr.floor or agreement(c1, c2, local) <= LOCAL_GAIN * at_rest
     if guess is None and at_rest >= STILL_SHARE and optimum:
         return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
     x = c2.points[:: max(1, len(c2.points) // COARSE_POINTS)]
