@@ -77,6 +77,7 @@ bags: setup
 	$(BAG) --out bags/microwave_joint_rate --category microwave --seed 2 --joint-rate 30
 	$(BAG) --out bags/oven_noisy --category oven --seed 3 --noise 0.005 --outliers 0.02
 	$(BAG) --out bags/cabinet_one_door --category cabinet --seed 11 --open-joint 2
+	$(BAG) --out bags/door_moving_camera --category door --seed 0 --camera-motion 0.15 10
 
 # The paper's experiments (docs/results/ holds the committed full run). QUICK=1: minutes.
 experiments: setup

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
@@ -21,6 +22,7 @@ from partmotion_ros.bag.player import play, rclpy_qos
 from partmotion_ros.bag.record import CLOUD_TOPIC, JOINT_TOPIC, Recording, record_synthetic
 from partmotion_ros.bag.replay import evaluate_bag, format_bag_report, read_ground_truth, replay_pairs
 from partmotion_ros.harness import wait_for
+from partmotion_ros.intake import stamp_ns
 from partmotion_ros.node import PartMotionNode
 from partmotion_ros.pointcloud2 import read_xyz
 
@@ -38,6 +40,7 @@ FLOORS = {
     "microwave_joint_rate": {"hybrid": 0.13, "model": 0.39, "screw-fit": 0.13},
     "oven_noisy": {"hybrid": 0.11, "model": 0.45, "screw-fit": 0.10},
     "cabinet_one_door": {"hybrid": 0.10, "model": 0.42, "screw-fit": 0.15},
+    "door_moving_camera": {"hybrid": 0.09, "model": 0.20, "screw-fit": 0.09},
 }
 
 
@@ -162,10 +165,13 @@ def test_player_keeps_the_recorded_qos():
     assert rclpy_qos(topics[JOINT_TOPIC].qos).reliability == ReliabilityPolicy.RELIABLE
 
 
-@pytest.mark.parametrize("name,method", [("laptop_partial", "model"), ("door", "hybrid")])
+@pytest.mark.parametrize(
+    "name,method", [("laptop_partial", "model"), ("door", "hybrid"), ("door_moving_camera", "hybrid")]
+)
 def test_live_replay_matches_offline(ros, namespace, predictors, name, method):
     """Play a bag into a running node, ask ~/predict for the ground-truth poses: the answer is the
-    offline replay's prediction, and as accurate against the truth."""
+    offline replay's prediction, as accurate against the truth, in the first cloud's frame and
+    stamp; ~/status says how the camera moved (registered, where it did)."""
     context, executor = ros
     node = PartMotionNode(
         context=context,
@@ -174,9 +180,14 @@ def test_live_replay_matches_offline(ros, namespace, predictors, name, method):
             Parameter("cloud_topic", value=CLOUD_TOPIC),
             Parameter("joint_state_topic", value=JOINT_TOPIC),
             Parameter("method", value=method),
+            # the moving camera's bag holds whole clouds, as the parameter's description says to tell
+            # (with "sensor" its pair's fit is at 0.13x the identity, 0.04x told: docs/camera.md)
+            Parameter("viewpoint", value="unknown" if name == "door_moving_camera" else "sensor"),
         ],
     )
     player = Node("partmotion_test_player", context=context, namespace=namespace)
+    statuses = []
+    player.create_subscription(DiagnosticArray, "partmotion_node/status", statuses.append, 10)
     client = player.create_client(PredictCloud, "partmotion_node/predict")
     reset = player.create_client(Trigger, "partmotion_node/reset")
     executor.add_node(node)
@@ -207,10 +218,21 @@ def test_live_replay_matches_offline(ros, namespace, predictors, name, method):
     response = future.result()
     assert response.success, response.message
     assert response.extrapolated == [False, False, False, True, True]
+    assert all(
+        c.header.frame_id == first.frame_id and stamp_ns(c.header.stamp) == first.stamp_ns
+        for c in response.clouds
+    )
     live = np.stack([read_xyz(c).points for c in response.clouds])
+    moved = (
+        "sensor_poses" in gt.description
+        and np.abs(np.array(gt.description["sensor_poses"][-1]) - np.eye(4)).max() > 0
+    )
+    assert wait_for(lambda: any(_camera(m) for m in statuses), 10)
+    assert _camera(statuses[-1]).startswith("registered" if moved else "still")
 
     offline_predictor = predictors[method]
-    sensor = np.zeros(3)  # the node's default viewpoint: each cloud frame's origin is its sensor
+    # the node's viewpoint: each cloud frame's origin is its sensor, or unknown
+    sensor = None if name == "door_moving_camera" else np.zeros(3)
     offline = offline_predictor.predict(
         offline_predictor.encode(
             first.points, first.pose, second.points, second.pose, viewpoint1=sensor, viewpoint2=sensor
@@ -222,6 +244,11 @@ def test_live_replay_matches_offline(ros, namespace, predictors, name, method):
     epe = np.linalg.norm(live - gt.targets, axis=-1)[:, moving].mean()
     identity = np.linalg.norm(first.points[None] - gt.targets, axis=-1)[:, moving].mean()
     assert epe <= FLOORS[name][method] * identity
+
+
+def _camera(status: DiagnosticArray) -> str:
+    """The camera entry of a ~/status message ('' before a pair)."""
+    return next((kv.value for s in status.status for kv in s.values if kv.key == "camera"), "")
 
 
 # -- bad bags: one clear sentence, exit status 1, no traceback ---------------------------------

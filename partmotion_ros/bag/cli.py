@@ -33,6 +33,7 @@ def _record(args) -> int:
         outliers=args.outliers,
         open_joint=args.open_joint,
         publish_all=args.publish_all,
+        camera_motion=tuple(args.camera_motion),
     )
     d = record_synthetic(args.out, rec, overwrite=args.overwrite)
     print(
@@ -134,6 +135,14 @@ def parser() -> argparse.ArgumentParser:
         "--publish-all",
         action="store_true",
         help="with --open-joint, publish every joint's state (the closed ones held at their limits)",
+    )
+    r.add_argument(
+        "--camera-motion",
+        nargs=2,
+        type=float,
+        default=[0.0, 0.0],
+        metavar=("METRES", "DEGREES"),
+        help="the sensor moves by METRES and turns by DEGREES from the first frame to the last",
     )
     r.add_argument("--overwrite", action="store_true")
     r.set_defaults(run=_record)

@@ -25,7 +25,7 @@ import numpy as np
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Header, String
 
-from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
+from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject, rotation_about
 from partmotion_core.data.observe import (
     ObservationConfig,
     moved_positions,
@@ -72,6 +72,10 @@ class Recording:
     # with open_joint, publish every joint's state all the same, the closed ones still at their lower
     # limits: a cabinet driver reporting all its doors while one of them opens
     publish_all: bool = False
+    # (metres, degrees): the sensor moves steadily by this far in a random direction and turns by
+    # this much about a random axis through itself from the first frame to the last (a head
+    # following the handle); each cloud is in the sensor's frame at its stamp
+    camera_motion: tuple[float, float] = (0.0, 0.0)
 
 
 def find_object(
@@ -125,6 +129,23 @@ def _check_recording(rec: Recording, obj: ArticulatedObject) -> None:
         raise ValueError(f"open joint {rec.open_joint} is not one of the {n} movable joints of {obj.name}")
     if rec.publish_all and rec.open_joint is None:
         raise ValueError("publish_all needs open_joint (without it every joint is published already)")
+    if not (0 <= rec.camera_motion[0] <= 2 and 0 <= rec.camera_motion[1] <= 90):
+        raise ValueError("the camera motion is a distance of 0 to 2 m and an angle of 0 to 90 degrees")
+
+
+def _sensor_poses(rec: Recording, rng: np.random.Generator, pivot: np.ndarray) -> np.ndarray:
+    """(frames, 4, 4): each frame's sensor frame -> the first's, moving steadily by
+    rec.camera_motion about pivot (the camera, or the sensor frame's origin) over the recording."""
+    metres, degrees = rec.camera_motion
+    out = np.repeat(np.eye(4)[None], rec.frames, axis=0)
+    if metres <= 0 and degrees <= 0:
+        return out
+    axis, direction = rng.normal(size=3), rng.normal(size=3)
+    axis, direction = axis / np.linalg.norm(axis), direction / np.linalg.norm(direction)
+    for k, f in enumerate(np.linspace(0.0, 1.0, rec.frames)):
+        rot = rotation_about(axis, np.radians(degrees * f))
+        out[k, :3, :3], out[k, :3, 3] = rot, pivot - rot @ pivot + direction * metres * f
+    return out
 
 
 def _sensor_messages(rec, opening, frames, frame_t, shown, names, t0) -> list[tuple[int, str, object]]:
@@ -207,7 +228,14 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
         center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
         camera = random_camera(rng, placement, center, float((b[1] - b[0]).max()), obj.front)
     frame_t = np.arange(rec.frames) * period
-    frames = [observe(obj, opening.pose_at_time(t), placement, ocfg, rng, camera) for t in frame_t]
+    sensor = _sensor_poses(rec, rng, np.zeros(3) if camera is None else camera)
+    frames = []
+    for t, pose in zip(frame_t, sensor):  # seen from the sensor where it is, in its own frame
+        seen_from = None if camera is None else pose[:3, :3] @ camera + pose[:3, 3]
+        obs = observe(obj, opening.pose_at_time(t), placement, ocfg, rng, seen_from)
+        back = np.linalg.inv(pose)
+        obs.points = obs.points @ back[:3, :3].T + back[:3, 3]
+        frames.append(obs)
 
     t0 = int(rec.start_s * 1e9)
     queries = opening.pose_at(np.array(QUERY_FRACTIONS))
@@ -228,6 +256,8 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
         "reference_pose": q_ref[shown].tolist(),
         "query_poses": queries[:, shown].tolist(),
         "frame_poses": [opening.pose_at_time(t)[shown].tolist() for t in frame_t],
+        # each frame's sensor frame -> the first frame's (4x4); the truth is in the first frame's
+        "sensor_poses": sensor.tolist(),
     }
     messages = _sensor_messages(rec, opening, frames, frame_t, shown, names, t0)
     end = max(m[0] for m in messages) + 100_000_000
