@@ -505,6 +505,12 @@ class _FitPredictor:
         pts, camera = registered(FitPoints(c1, c2, seed, *views), self.camera, camera_motion)
         state = self._encode(c1, p1, pts.cloud2, p2, prism, typed, pts, seed)
         state.camera = camera
+        if camera.rival is not None:  # still or moved by about a spacing: the pair loss judges
+            moved = pts.moved(camera.rival)
+            rival = self._encode(c1, p1, moved.cloud2, p2, prism, typed, moved, seed)
+            rival.camera = camera.rival
+            if clearly_lower(rival.articulation.loss, state.articulation.loss):
+                return rival
         return state
 
     def _fit(self, pts: FitPoints, p1: np.ndarray, p2: np.ndarray, guesses_of) -> FitState:

@@ -163,6 +163,39 @@ def bench_methods(repeats: int = 9) -> None:
     table("Every method on one door (2048 points per frame, 2 threads)", rows)
 
 
+def bench_camera(repeats: int = 7) -> None:
+    """The default's encode on the benchmarks' door with the camera still (no registration),
+    free on the still pair (found still), and free with the second frame seen from a sensor moved
+    by 15 cm and 10 degrees (registered); the goal: free at most 1.3× still."""
+    from partmotion_core.data.articulated import rotation_about
+    from partmotion_core.fit.registration import CameraConfig
+    from partmotion_core.predictor import DEFAULT_METHOD, load_predictor
+
+    torch.set_num_threads(2)
+    c1, c2 = _door_pair()
+    rot = rotation_about(np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0]), np.radians(10.0))
+    moved = (c2 - 0.1 * np.array([1.0, -1.0, 0.5])) @ rot  # x1 = rot x2 + t
+    still, free = load_predictor(DEFAULT_METHOD, camera=CameraConfig("still")), load_predictor(DEFAULT_METHOD)
+    p50 = {}
+    for name, p, second in (
+        ("still", still, c2),
+        ("free, still pair", free, c2),
+        ("free, moved", free, moved),
+    ):
+        enc = time_calls(p, c1, 0.3, second, 1.0, repeats + 1, np.linspace(0, 1.4, 2))[0][1:]
+        p50[name] = float(np.median(enc))
+    base = p50["still"]
+    rows = [
+        (
+            f"camera {name}: encode p50",
+            f"{ms * 1000:.0f} ms ({ms / base:.2f}× still)",
+            "≤ 1.3× still" if name != "still" else "-",
+        )
+        for name, ms in p50.items()
+    ]
+    table(f"The camera free or still ({DEFAULT_METHOD}, one door, 2048 points per frame, 2 threads)", rows)
+
+
 def bench_training(steps: int = 6, batch_size: int = 16) -> None:
     from partmotion_core.apps.train import MODEL_INPUTS, TrainConfig, training_loss
     from partmotion_core.model import PRESETS, PartMotionModel
@@ -354,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-bench", description=__doc__)
     p.add_argument(
         "--only",
-        choices=["data", "model", "methods", "profile", "scaling", "joints", "training"],
+        choices=["data", "model", "methods", "camera", "profile", "scaling", "joints", "training"],
         nargs="*",
         default=None,
     )
@@ -366,13 +399,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.latency_child:
         _latency_child(args.checkpoint)
         return 0
-    only = set(args.only or ["data", "model", "methods", "profile", "scaling", "joints", "training"])
+    only = set(
+        args.only or ["data", "model", "methods", "camera", "profile", "scaling", "joints", "training"]
+    )
     if "data" in only:
         bench_data()
     if "model" in only:
         bench_model(args.checkpoint)
     if "methods" in only:
         bench_methods()
+    if "camera" in only:
+        bench_camera()
     if "profile" in only:
         bench_profile()
     if "scaling" in only:

@@ -38,6 +38,7 @@ MIN_AGREEMENT = 0.1
 # still. The ICP run on from a still pair may walk off onto a large moving part.
 STILL_SHARE = 0.15
 LOCAL_STEPS, LOCAL_SPACINGS, LOCAL_GAIN = 5, 2.5, 1.2
+RIVAL_SPACINGS = 1.0  # a still pair whose tight steps moved the scene this far has a rival motion
 KEEP_SHARE = 0.6  # the rigid sets agreeing this well beside the best are the static body's candidates
 MIN_REST_SHARE = 0.1  # the best set's points taken away, this much of both clouds left is searched
 FINAL_STEPS = 30
@@ -49,12 +50,15 @@ class CameraMotion:
     """Frame 2 -> frame 1 (x1 = R x2 + t): the sensor's motion between the frames as the static
     body shows it. source: "still" (the identity: the frames are one sensor frame), "registered"
     (found by the registration) or "given" (the caller's guess, refined). agreement: the share of
-    both clouds' points lying on the other under it."""
+    both clouds' points lying on the other under it. rival: for a still one, the small motion
+    the registration could not tell from it (a camera that moved by about a spacing, or a large
+    part pulling the ICP along), for the fits to judge; None where there is none."""
 
     rotation: np.ndarray
     translation: np.ndarray
     source: str
     agreement: float
+    rival: CameraMotion | None = None
 
     @property
     def moved(self) -> bool:
@@ -209,7 +213,9 @@ def register(c1: Cloud, c2: Cloud, guess: Motion | None = None) -> CameraMotion:
     local = icp(c1, c2.points[seen], (np.eye(3), np.zeros(3)), np.full(LOCAL_STEPS, 0.5 * sr.floor))
     optimum = sr.size(local) < LOCAL_SPACINGS * sr.floor or agreement(c1, c2, local) <= LOCAL_GAIN * at_rest
     if guess is None and at_rest >= STILL_SHARE and optimum:
-        return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
+        if sr.size(local) < RIVAL_SPACINGS * sr.floor:
+            return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
+        return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest, _refined(sr, local, "registered"))
     x = c2.points[:: max(1, len(c2.points) // COARSE_POINTS)]
     if guess is not None:  # off by centimetres: the coarse steps from a few spacings, then refined
         rt = icp(c1, x, guess, np.geomspace(GUESS_SPACINGS * sr.floor, sr.floor, COARSE_STEPS))
@@ -225,10 +231,15 @@ def register(c1: Cloud, c2: Cloud, guess: Motion | None = None) -> CameraMotion:
         (rot, t), source, _ = min(pool, key=lambda f: sr.size(f[0]))
     if source == "still":
         return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
-    # the final steps on what the first frame's sensor could see of the second's points: a side
-    # only the moved camera saw has nothing to lie on
-    seen = slice(None) if c1.view is None else ~c1.view.hidden(move(c2.points, (rot, t)))
-    rot, t = icp(c1, c2.points[seen], (rot, t), np.geomspace(sr.floor, 0.5 * sr.floor, FINAL_STEPS))
+    return _refined(sr, (rot, t), source)
+
+
+def _refined(sr: _Search, rt: Motion, source: str) -> CameraMotion:
+    """The final steps, on what the first frame's sensor could see of the second's points (a side
+    only the moved camera saw has nothing to lie on)."""
+    c1, c2 = sr.c1, sr.c2
+    seen = slice(None) if c1.view is None else ~c1.view.hidden(move(c2.points, rt))
+    rot, t = icp(c1, c2.points[seen], rt, np.geomspace(sr.floor, 0.5 * sr.floor, FINAL_STEPS))
     return CameraMotion(rot, t, source, agreement(c1, c2, (rot, t)))
 
 
