@@ -3,6 +3,7 @@
 import logging
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -203,6 +204,25 @@ def test_sample_canonical_frame_and_targets():
     # back to the sensor frame
     sensor = s.points1 * s.scale + s.center
     assert np.linalg.norm(sensor.mean(0) - s.placement[:3, 3]) < 2.0
+
+
+@pytest.mark.parametrize("partial", [False, True])
+def test_a_moved_camera_sees_the_second_frame_in_its_own_frame(partial):
+    obj = make_object("cabinet", 3)
+    cfg = SampleConfig(ObservationConfig(partial=partial, fixed_camera=partial), move="one")
+    still = make_sample(obj, cfg, np.random.default_rng(2))
+    moved = make_sample(obj, replace(cfg, camera_motion=(0.2, 15.0)), np.random.default_rng(2))
+    np.testing.assert_array_equal(still.camera_motion, np.eye(4))
+    rot, t = moved.camera_motion[:3, :3].astype(float), moved.camera_motion[:3, 3].astype(float)
+    angle = np.degrees(np.arccos(np.clip((np.trace(rot) - 1) / 2, -1, 1)))
+    assert 7.5 - 1e-4 <= angle <= 15.0 + 1e-4
+    # the second frame's static points, brought back by the motion, lie on the first frame's
+    static1, static2 = moved.points1[moved.labels1 == -1], moved.points2[moved.labels2 == -1]
+    back = static2 @ rot.T + t
+    near = lambda x: np.median(np.min(np.linalg.norm(x[:, None] - static1[None], axis=-1), axis=1))  # noqa: E731
+    assert near(back) < 0.03 and near(static2) > 3 * near(back)
+    if partial:  # the one camera, carried with the sensor: the same place in each frame's own frame
+        np.testing.assert_allclose(moved.viewpoint2, moved.viewpoint1, atol=1e-5)
 
 
 def test_placements_vary_yaw_and_stay_upright():

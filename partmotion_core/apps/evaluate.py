@@ -186,6 +186,11 @@ def camera_metrics(camera: CameraMotion, truth: np.ndarray, scale: float) -> dic
     return out
 
 
+def _camera_moved(data: dict[str, np.ndarray], i: int) -> bool:
+    """Whether sample i's camera moved between its frames (a dataset from before says still)."""
+    return "camera_motion" in data and bool(np.abs(data["camera_motion"][i] - np.eye(4)).max() > 1e-6)
+
+
 def _camera_summary(rows: list[dict]) -> dict[str, float | None]:
     """The camera metrics over samples: medians and 90th percentiles of the errors (moved
     cameras), the share of samples whose stillness was called right."""
@@ -442,6 +447,13 @@ def main(argv: list[str] | None = None) -> int:
         help="the fits' stated noise of the told poses (load_predictor's pose_sigma); 0: taken as exact",
     )
     p.add_argument(
+        "--camera-figure",
+        type=Path,
+        default=None,
+        help="PNG of up to four samples whose camera moved: the frames as seen, registered, and the "
+        "first method's prediction",
+    )
+    p.add_argument(
         "--camera",
         choices=CAMERA_MODES,
         default="auto",
@@ -504,6 +516,20 @@ def main(argv: list[str] | None = None) -> int:
 
         fit = methods["hybrid"] if "hybrid" in methods else methods["screw-fit"]
         several_joints_figure(fit, data, joint_rows, args.joints_figure)
+    if args.camera_figure is not None:
+        from partmotion_core.apps.figures import camera_figure
+
+        moved = [i for i in range(len(data["points1"])) if _camera_moved(data, i)][:4]
+        if not moved:
+            print("partmotion-eval: error: --camera-figure needs samples whose camera moved", file=sys.stderr)
+            return 1
+        name = args.methods[0]
+        first = (
+            load_predictor("model", args.checkpoint, camera=camera)
+            if name == "model"
+            else load_predictor(name, None if name == "screw-fit" else args.checkpoint, **fits)
+        )
+        camera_figure(first, data, moved, args.camera_figure)
     print(format_report(report))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

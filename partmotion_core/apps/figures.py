@@ -180,3 +180,31 @@ def _draw_axis(
     ends = np.stack([mid - 0.6 * length * axis, mid + 0.6 * length * axis])
     colour = _PART_COLOURS[j % len(_PART_COLOURS)] * 0.7  # darker than the part's points
     ax.plot(*ends.T, color=colour, lw=2.4, ls="--" if fallback else "-")
+
+
+def camera_figure(predictor, data: dict, indices: list[int], out: str | Path) -> Path:
+    """Per sample (a camera that moved): the two frames as the sensor gave them (I1 grey, I2
+    blue), I2 brought into I1's frame by the camera motion the method found, and its prediction
+    of I1 at φ3 (red) beside the truth (grey)."""
+    fig = plt.figure(figsize=(7.5, 2.6 * len(indices)))
+    for r, i in enumerate(indices):
+        state = encode_sample(predictor, data, i)
+        c = state.camera
+        p1, p2 = data["points1"][i], data["points2"][i]
+        pred = predictor.predict(state, data["pose3"][i][None, : state.n_joints])[0]
+        panels = (
+            ((p1, p2), f"{data['object_id'][i]}: the frames as seen"),
+            ((p1, p2 @ c.rotation.T + c.translation), f"registered ({c.source}, {c.angle_deg:.1f}°)"),
+            ((data["target1"][i], pred), "prediction at φ3 (red), truth (grey)"),
+        )
+        for k, ((a, b), title) in enumerate(panels):
+            ax = _axes(fig, len(indices), 3, r * 3 + k)
+            step = max(1, len(a) // 1500)
+            ax.scatter(*a[::step].T, c="0.6", s=1, depthshade=False)
+            ax.scatter(*b[::step].T, c="tab:blue" if k < 2 else "crimson", s=1, depthshade=False)
+            for set_lim in (ax.set_xlim, ax.set_ylim, ax.set_zlim):
+                set_lim(-0.8, 0.8)
+            ax.set_box_aspect((1, 1, 1))
+            ax.set_xticks([]), ax.set_yticks([]), ax.set_zticks([])
+            ax.set_title(title, fontsize=7)
+    return _save(fig, out, dpi=90)
