@@ -193,15 +193,23 @@ class _Search:
         self.search(x, Cloud(self.c1.points[rest1]), 1)
 
 
-def register(c1: Cloud, c2: Cloud, guess: Motion | None = None) -> CameraMotion:
+def _within(rt: Motion, bound: tuple[float, float]) -> bool:
+    """Whether a motion moves the second frame's origin by at most bound[0] and turns it by at
+    most bound[1] degrees."""
+    return bool(np.linalg.norm(rt[1]) <= bound[0] and _angle(rt[0]) <= bound[1])
+
+
+def register(
+    c1: Cloud, c2: Cloud, guess: Motion | None = None, bound: tuple[float, float] | None = None
+) -> CameraMotion:
     """The camera motion between the frames (frame 2 -> frame 1; module docstring).
 
     With a guess: the guess refined. Otherwise still where STILL_SHARE of the clouds agree at the
     identity and it is an optimum (a still camera leaves the static body exactly in place); else
     the ICP's optima from the identity and turned starts are the rigid sets of the scene, and of
-    those agreeing at least KEEP_SHARE as well as the best, the one that moved the least is the
-    static body's (a door may be larger than its frame, but a camera turns less than a door
-    opens)."""
+    those within bound (metres, degrees) agreeing at least KEEP_SHARE as well as the best, the one
+    that moved the least is the static body's (a door may be larger than its frame, but a camera
+    turns less than a door opens)."""
     sr = _Search(c1, c2)
     at_rest = agreement(c1, c2, (np.eye(3), np.zeros(3)))
     sr.found.append(((np.eye(3), np.zeros(3)), "still", at_rest))
@@ -226,8 +234,12 @@ def register(c1: Cloud, c2: Cloud, guess: Motion | None = None) -> CameraMotion:
         sr.peel()
         if not optimum:  # the camera moved
             sr.found = [f for f in sr.found if f[1] != "still"]
-        best = max(f[2] for f in sr.found)
-        pool = [f for f in sr.found if f[2] >= KEEP_SHARE * best]
+        # a motion beyond the bound is no camera's (a large part laid on itself); all beyond: the
+        # refusal says so
+        within = [f for f in sr.found if bound is None or _within(f[0], bound)]
+        found = within or sr.found
+        best = max(f[2] for f in found)
+        pool = [f for f in found if f[2] >= KEEP_SHARE * best]
         (rot, t), source, _ = min(pool, key=lambda f: sr.size(f[0]))
     if source == "still":
         return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
@@ -296,7 +308,7 @@ def register_pair(c1: Cloud, c2: Cloud, cfg: CameraConfig, guess: Motion | None 
         if guess is not None:
             raise ValueError("camera_motion was given but the camera is 'still': give one or the other")
         return STILL
-    found = register(c1, c2, guess)
+    found = register(c1, c2, guess, (cfg.max_translation, cfg.max_rotation))
     if found.agreement < MIN_AGREEMENT:
         raise ValueError(
             f"the two frames share no static body: at most {100 * found.agreement:.0f} % of their points "
