@@ -209,7 +209,7 @@ def register(
     the ICP's optima from the identity and turned starts are the rigid sets of the scene, and of
     those within bound (metres, degrees) agreeing at least KEEP_SHARE as well as the best, the one
     that moved the least is the static body's (a door may be larger than its frame, but a camera
-    turns less than a door opens)."""
+    turns less than a door opens); where none is, the one within the bound that agrees best."""
     sr = _Search(c1, c2)
     at_rest = agreement(c1, c2, (np.eye(3), np.zeros(3)))
     sr.found.append(((np.eye(3), np.zeros(3)), "still", at_rest))
@@ -236,10 +236,10 @@ def register(
             sr.found = [f for f in sr.found if f[1] != "still"]
         # a motion beyond the bound is no camera's (a large part laid on itself); all beyond: the
         # refusal says so
-        within = [f for f in sr.found if bound is None or _within(f[0], bound)]
-        found = within or sr.found
-        best = max(f[2] for f in found)
-        pool = [f for f in found if f[2] >= KEEP_SHARE * best]
+        within = [f for f in sr.found if bound is None or _within(f[0], bound)] or sr.found
+        best = max(f[2] for f in sr.found)
+        # where every set agreeing nearly as well as the best is beyond the bound, the best within it
+        pool = [f for f in within if f[2] >= KEEP_SHARE * best] or [max(within, key=lambda f: f[2])]
         (rot, t), source, _ = min(pool, key=lambda f: sr.size(f[0]))
     if source == "still":
         return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
