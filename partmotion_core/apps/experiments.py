@@ -5,8 +5,9 @@
 Every table runs under the observation conditions of CONDITIONS: clean full surfaces; a partial
 single view (a different camera per frame); a fixed camera, with fixed or range-dependent depth
 noise and flying pixels; noise (Gaussian σ = 0.5% of the extent plus 2% outliers); clutter around
-the object; and φ as a fraction of the joint range, which takes the angle away from the classical
-baseline.
+the object; φ as a fraction of the joint range, which takes the angle away from the classical
+baseline; and the robot's camera moved between the frames (the methods register the static body;
+its model is fine-tuned on moved pairs as seen).
 The clean-condition models are the given checkpoints (the shipped ones by default); for every other
 condition they are fine-tuned on that condition's data. Tables (EPE beside the paper's metric):
   1 unseen objects of the training categories       4 interpolation and extrapolation of φ
@@ -51,6 +52,14 @@ CONDITIONS = {
         "flying_pixels": 0.01,
     },
     "clutter": {"clutter": CLUTTER_KINDS},
+    "moved_camera": {
+        "partial": True,
+        "fixed_camera": True,
+        "depth_noise": RANGE_NOISE[0],
+        "depth_noise_quadratic": RANGE_NOISE[1],
+        "flying_pixels": 0.01,
+        "camera_motion": (0.2, 15.0),
+    },
 }
 DESCRIPTIONS = {
     "clean": "full surface, exact",
@@ -63,6 +72,8 @@ DESCRIPTIONS = {
     "flying pixels at depth edges",
     "clutter": "a static floor, wall and box around the object and a gripper on the moving part (a third "
     "of the points)",
+    "moved_camera": "robot_camera with the sensor moved by up to 20 cm and turned 7.5-15 degrees between "
+    "the frames (the methods register the static body)",
 }
 FEW_SHOT = (("oven", "refrigerator"), ("refrigerator", "oven"), ("door", "laptop"))
 # Transfer to a new category is a question about categories, not sensors: two conditions show it,
@@ -113,8 +124,10 @@ FULL = Budget(
 # ---------------------------------------------------------------------------------------------
 def sample_config(condition: str, points: int, pose_mode: str = "any") -> SampleConfig:
     c = dict(CONDITIONS[condition])
-    units = c.pop("pose_units", "joint")
-    return SampleConfig(ObservationConfig(points=points, **c), pose_mode=pose_mode, pose_units=units)
+    units, moved = c.pop("pose_units", "joint"), c.pop("camera_motion", (0.0, 0.0))
+    return SampleConfig(
+        ObservationConfig(points=points, **c), pose_mode=pose_mode, pose_units=units, camera_motion=moved
+    )
 
 
 def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpec]:
