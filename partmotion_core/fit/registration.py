@@ -237,9 +237,13 @@ def register(
         # a motion beyond the bound is no camera's (a large part laid on itself); all beyond: the
         # refusal says so
         within = [f for f in sr.found if bound is None or _within(f[0], bound)] or sr.found
-        best = max(f[2] for f in sr.found)
-        # where every set agreeing nearly as well as the best is beyond the bound, the best within it
-        pool = [f for f in within if f[2] >= KEEP_SHARE * best] or [max(within, key=lambda f: f[2])]
+        best = max(sr.found, key=lambda f: f[2])
+        # where every set agreeing nearly as well as the best is beyond the bound, the best within
+        # it, if it agrees at all (else the best: refused as beyond the bound)
+        fallback = max(within, key=lambda f: f[2])
+        pool = [f for f in within if f[2] >= KEEP_SHARE * best[2]] or [
+            fallback if fallback[2] >= MIN_AGREEMENT else best
+        ]
         (rot, t), source, _ = min(pool, key=lambda f: sr.size(f[0]))
     if source == "still":
         return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)

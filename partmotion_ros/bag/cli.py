@@ -101,9 +101,8 @@ def _eval(args) -> int:
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="partmotion-bag", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
+def _record_parser(sub) -> None:
+    """record-synthetic's arguments."""
     r = sub.add_parser("record-synthetic", help="simulate a robot watching an object open; write an MCAP bag")
     r.add_argument("--out", required=True, type=Path)
     r.add_argument("--category", required=True, choices=ALL_CATEGORIES)
@@ -146,6 +145,12 @@ def parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--overwrite", action="store_true")
     r.set_defaults(run=_record)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="partmotion-bag", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    _record_parser(sub)
     i = sub.add_parser("info", help="topics, message counts, duration")
     i.add_argument("bag", type=Path)
     i.set_defaults(run=_info)
