@@ -23,6 +23,13 @@ from partmotion_core.data.render import contact_sheet
 from partmotion_core.data.samples import POSE_MODES, POSE_UNITS, SampleConfig
 
 
+def camera_motion_argument(p: argparse.ArgumentParser, help: str) -> None:
+    """--camera-motion METRES DEGREES, as the generators take it."""
+    p.add_argument(
+        "--camera-motion", nargs=2, type=float, default=[0.0, 0.0], metavar=("METRES", "DEGREES"), help=help
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="partmotion-data", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -75,13 +82,9 @@ def _parser() -> argparse.ArgumentParser:
         help=f"static {', '.join(CLUTTER_KINDS[:3])} around the object and a gripper on the moving part "
         f"({round(100 * CLUTTER_SHARE)} %% of each cloud's points)",
     )
-    g.add_argument(
-        "--camera-motion",
-        nargs=2,
-        type=float,
-        default=[0.0, 0.0],
-        metavar=("METRES", "DEGREES"),
-        help="the sensor moves by up to METRES and turns by DEGREES/2 to DEGREES between the first "
+    camera_motion_argument(
+        g,
+        "the sensor moves by up to METRES and turns by DEGREES/2 to DEGREES between the first "
         "and the second frame; the second cloud is in its own frame (the truth in the first)",
     )
     g.add_argument(

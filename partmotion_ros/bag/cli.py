@@ -13,6 +13,7 @@ import json
 import sys
 from pathlib import Path
 
+from partmotion_core.data.cli import camera_motion_argument
 from partmotion_core.data.procedural import ALL_CATEGORIES
 from partmotion_ros.bag.mcap import BagError, bag_info
 from partmotion_ros.bag.record import Recording, record_synthetic
@@ -135,13 +136,8 @@ def _record_parser(sub) -> None:
         action="store_true",
         help="with --open-joint, publish every joint's state (the closed ones held at their limits)",
     )
-    r.add_argument(
-        "--camera-motion",
-        nargs=2,
-        type=float,
-        default=[0.0, 0.0],
-        metavar=("METRES", "DEGREES"),
-        help="the sensor moves by METRES and turns by DEGREES from the first frame to the last",
+    camera_motion_argument(
+        r, "the sensor moves by METRES and turns by DEGREES from the first frame to the last"
     )
     r.add_argument("--overwrite", action="store_true")
     r.set_defaults(run=_record)
