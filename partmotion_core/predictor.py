@@ -432,7 +432,12 @@ def registered(pts: FitPoints, cfg: CameraConfig, camera_motion=None) -> tuple[F
     camera_motion: the caller's guess, checked); ValueError where the frames share no static
     body, the sensor moved beyond cfg's bound or the registered clouds do not overlap."""
     guess = check_camera_motion(camera_motion)
-    camera = register_pair(*pts.clouds, cfg, guess) if cfg.mode != "still" or guess is not None else STILL
+    if cfg.mode == "still":  # one sensor frame: nothing registered, no clouds built for it
+        if guess is not None:
+            raise ValueError("camera_motion was given but the camera is 'still': give one or the other")
+        camera = STILL
+    else:
+        camera = register_pair(*pts.clouds, cfg, guess)
     if camera.moved:
         pts = pts.moved(camera)
     check_overlap(pts.cloud1, pts.cloud2)

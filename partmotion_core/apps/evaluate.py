@@ -43,6 +43,7 @@ from partmotion_core.metrics import (
     emd,
     joint_metrics,
     mean_over_joints,
+    rotation_angle_deg,
     sample_metrics,
 )
 from partmotion_core.predictor import METHODS, load_predictor
@@ -177,18 +178,22 @@ def camera_metrics(camera: CameraMotion, truth: np.ndarray, scale: float) -> dic
     """A found camera motion against the true one (4, 4, canonical units): whether it says
     still exactly where the camera was, and where it moved, the rotation's error (degrees) and
     the translation's at the object's centre (mm)."""
-    moved = bool(np.abs(truth - np.eye(4)).max() > 1e-6)
+    moved = _moved(truth)
     out = {"still_right": float(camera.moved == moved)}
     if moved:
-        cos = (np.trace(camera.rotation.T @ truth[:3, :3]) - 1) / 2
-        out["camera_deg"] = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        out["camera_deg"] = rotation_angle_deg(camera.rotation, truth[:3, :3])
         out["camera_mm"] = float(np.linalg.norm(camera.translation - truth[:3, 3]) * scale * 1000)
     return out
 
 
+def _moved(truth: np.ndarray) -> bool:
+    """Whether a true camera motion (4, 4) moved the camera."""
+    return bool(np.abs(truth - np.eye(4)).max() > 1e-6)
+
+
 def _camera_moved(data: dict[str, np.ndarray], i: int) -> bool:
     """Whether sample i's camera moved between its frames (a dataset from before says still)."""
-    return "camera_motion" in data and bool(np.abs(data["camera_motion"][i] - np.eye(4)).max() > 1e-6)
+    return "camera_motion" in data and _moved(data["camera_motion"][i])
 
 
 def _camera_summary(rows: list[dict]) -> dict[str, float | None]:

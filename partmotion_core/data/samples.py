@@ -163,20 +163,27 @@ def _cameras(obj, ocfg: ObservationConfig, placement, q1, rng) -> list:
     return cams * 3 if ocfg.fixed_camera else cams
 
 
+def sensor_motion(axis: np.ndarray, degrees: float, shift: np.ndarray, pivot: np.ndarray) -> np.ndarray:
+    """(4, 4) a sensor turned by `degrees` about the unit axis through `pivot`, then moved by
+    `shift`: its new frame -> its old one."""
+    out = np.eye(4)
+    rot = rotation_about(axis, np.deg2rad(degrees))
+    out[:3, :3], out[:3, 3] = rot, pivot - rot @ pivot + shift
+    return out
+
+
 def random_camera_motion(
     rng: np.random.Generator, bound: tuple[float, float], pivot: np.ndarray
 ) -> np.ndarray:
     """frame 2 -> frame 1 (4, 4): the sensor turned about `pivot` (the camera, or the sensor
     origin for whole clouds) by half to all of bound[1] degrees about a random axis and moved by
     up to bound[0] metres in a random direction; the identity where bound is (0, 0)."""
-    out = np.eye(4)
     if bound[0] <= 0 and bound[1] <= 0:
-        return out
+        return np.eye(4)
     axis, direction = rng.normal(size=3), rng.normal(size=3)
-    rot = rotation_about(axis / np.linalg.norm(axis), np.deg2rad(bound[1] * rng.uniform(0.5, 1.0)))
-    out[:3, :3] = rot
-    out[:3, 3] = pivot - rot @ pivot + direction / np.linalg.norm(direction) * bound[0] * rng.uniform(0, 1)
-    return out
+    degrees = bound[1] * rng.uniform(0.5, 1.0)
+    shift = direction / np.linalg.norm(direction) * bound[0] * rng.uniform(0, 1)
+    return sensor_motion(axis / np.linalg.norm(axis), degrees, shift, pivot)
 
 
 def _labels(obj: ArticulatedObject, active: np.ndarray, o) -> np.ndarray:

@@ -20,7 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from partmotion_core.data.articulated import rotation_about
 from partmotion_core.fit.geometry import Cloud, Motion, compose, inverse, move
+from partmotion_core.metrics import rotation_angle_deg
 
 # a point lies on the other cloud within this many spacings of its surface: tight, so that a
 # plane slid along itself (a wrong optimum) agrees less than the static body laid on itself
@@ -65,14 +67,8 @@ class CameraMotion:
         return self.source != "still"
 
     @property
-    def matrix(self) -> np.ndarray:
-        out = np.eye(4)
-        out[:3, :3], out[:3, 3] = self.rotation, self.translation
-        return out
-
-    @property
     def angle_deg(self) -> float:
-        return float(np.degrees(np.arccos(np.clip((np.trace(self.rotation) - 1) / 2, -1.0, 1.0))))
+        return _angle(self.rotation)
 
     @property
     def distance(self) -> float:
@@ -93,13 +89,9 @@ def agreement(c1: Cloud, c2: Cloud, rt: Motion) -> float:
 
 
 def _rotation(w: np.ndarray) -> np.ndarray:
-    """exp of the rotation vector w (Rodrigues)."""
+    """exp of the rotation vector w."""
     angle = float(np.linalg.norm(w))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = w / angle
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
+    return np.eye(3) if angle < 1e-12 else rotation_about(w / angle, angle)
 
 
 def icp(c1: Cloud, x: np.ndarray, rt: Motion, sigmas: np.ndarray) -> Motion:
@@ -144,7 +136,8 @@ def _turned_starts(x: np.ndarray, onto: np.ndarray) -> list[Motion]:
 
 
 def _angle(rot: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(rot) - 1) / 2, -1.0, 1.0))))
+    """The turn of a rotation, degrees."""
+    return rotation_angle_deg(rot, np.eye(3))
 
 
 class _Search:
@@ -164,7 +157,7 @@ class _Search:
         """rt refined on the whole of c2 and kept, unless an optimum found before is the same."""
         rt = icp(self.c1, self.c2.points, rt, self.fine)
         for o, _, _ in self.found:
-            if _angle(o[0].T @ rt[0]) < 1.0 and self.size(compose(rt, inverse(o))) < 2 * self.floor:
+            if rotation_angle_deg(rt[0], o[0]) < 1.0 and self.size(compose(rt, inverse(o))) < 2 * self.floor:
                 return
         self.found.append((rt, source, agreement(self.c1, self.c2, rt)))
 
@@ -305,13 +298,8 @@ def check_camera_motion(matrix) -> Motion | None:
 
 
 def register_pair(c1: Cloud, c2: Cloud, cfg: CameraConfig, guess: Motion | None = None) -> CameraMotion:
-    """The camera motion of a pair as cfg allows (register; with mode "still", the identity and
-    no registration); ValueError where the frames share no static body or the sensor moved beyond
-    the bound."""
-    if cfg.mode == "still":
-        if guess is not None:
-            raise ValueError("camera_motion was given but the camera is 'still': give one or the other")
-        return STILL
+    """The camera motion of a pair whose camera may have moved (register, within cfg's bound);
+    ValueError where the frames share no static body or the sensor moved beyond the bound."""
     found = register(c1, c2, guess, (cfg.max_translation, cfg.max_rotation))
     if found.agreement < MIN_AGREEMENT:
         raise ValueError(

@@ -25,7 +25,7 @@ import numpy as np
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Header, String
 
-from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject, rotation_about
+from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
 from partmotion_core.data.observe import (
     ObservationConfig,
     moved_positions,
@@ -35,6 +35,7 @@ from partmotion_core.data.observe import (
     random_placement,
 )
 from partmotion_core.data.procedural import ALL_CATEGORIES, make_object
+from partmotion_core.data.samples import sensor_motion
 from partmotion_ros.bag.mcap import BagWriter
 from partmotion_ros.intake import stamp_msg
 from partmotion_ros.pointcloud2 import create_cloud
@@ -137,15 +138,16 @@ def _sensor_poses(rec: Recording, rng: np.random.Generator, pivot: np.ndarray) -
     """(frames, 4, 4): each frame's sensor frame -> the first's, moving steadily by
     rec.camera_motion about pivot (the camera, or the sensor frame's origin) over the recording."""
     metres, degrees = rec.camera_motion
-    out = np.repeat(np.eye(4)[None], rec.frames, axis=0)
     if metres <= 0 and degrees <= 0:
-        return out
+        return np.repeat(np.eye(4)[None], rec.frames, axis=0)
     axis, direction = rng.normal(size=3), rng.normal(size=3)
     axis, direction = axis / np.linalg.norm(axis), direction / np.linalg.norm(direction)
-    for k, f in enumerate(np.linspace(0.0, 1.0, rec.frames)):
-        rot = rotation_about(axis, np.radians(degrees * f))
-        out[k, :3, :3], out[k, :3, 3] = rot, pivot - rot @ pivot + direction * metres * f
-    return out
+    return np.stack(
+        [
+            sensor_motion(axis, degrees * f, direction * metres * f, pivot)
+            for f in np.linspace(0, 1, rec.frames)
+        ]
+    )
 
 
 def _sensor_messages(rec, opening, frames, frame_t, shown, names, t0) -> list[tuple[int, str, object]]:
