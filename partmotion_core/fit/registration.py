@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from partmotion_core.data.articulated import rotation_about
 from partmotion_core.fit.geometry import Cloud, Motion, compose, inverse, move
 from partmotion_core.metrics import rotation_angle_deg
 
@@ -41,9 +40,12 @@ MIN_AGREEMENT = 0.1
 STILL_SHARE = 0.15
 LOCAL_STEPS, LOCAL_SPACINGS, LOCAL_GAIN = 5, 2.5, 1.2
 RIVAL_SPACINGS = 1.0  # a still pair whose tight steps moved the scene this far has a rival motion
+# an optimum this share of whose agreeing points agree under no better one is a rigid set of its own
+OWN_FRACTION = 0.3
 KEEP_SHARE = 0.6  # the rigid sets agreeing this well beside the best are the static body's candidates
 MIN_REST_SHARE = 0.1  # the best set's points taken away, this much of both clouds left is searched
-FINAL_STEPS = 30
+FINAL_STEPS, FINAL_ROUNDS = 30, 3
+TRIM_SPACINGS = 2.0  # the final steps work on the points lying this near c1's surface
 GUESS_SPACINGS = 4.0
 
 
@@ -88,51 +90,78 @@ def agreement(c1: Cloud, c2: Cloud, rt: Motion) -> float:
     return float(((d1 < near).mean() + (d2 < near).mean()) / 2)
 
 
-def _rotation(w: np.ndarray) -> np.ndarray:
-    """exp of the rotation vector w."""
-    angle = float(np.linalg.norm(w))
-    return np.eye(3) if angle < 1e-12 else rotation_about(w / angle, angle)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (np.cross's axis handling costs more than the product here)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _rotations(w: np.ndarray) -> np.ndarray:
+    """exp of the rotation vectors w (S, 3): Rodrigues, batched."""
+    angle = np.linalg.norm(w, axis=1)
+    k = w / np.maximum(angle, 1e-12)[:, None]
+    kx = np.zeros((len(w), 3, 3))
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    kx = kx - kx.transpose(0, 2, 1)
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+
+
+def icp_starts(c1: Cloud, x: np.ndarray, starts: list[Motion], sigmas: np.ndarray) -> list[Motion]:
+    """Robust point-to-plane ICP of the points x (of frame 2) onto c1's surface from each start,
+    one Gauss–Newton step per Cauchy scale in sigmas, every start stepped together."""
+    rot = np.stack([r for r, _ in starts])
+    t = np.stack([v for _, v in starts])
+    live = np.ones(len(starts), bool)  # a start left with under six points near c1 stops there
+    for sigma in sigmas:
+        y = np.einsum("sij,nj->sni", rot, x) + t[:, None]
+        d, j = c1.tree.query(y, distance_upper_bound=4 * sigma + c1.local_max)
+        ok = np.isfinite(d)
+        live &= ok.sum(1) >= 6
+        if not live.any():
+            break
+        j = np.where(ok, j, 0)
+        p, n = c1.points[j], c1.normals[j]
+        e = y - p
+        r = (e * n).sum(-1)
+        # the weight from the distance to the surface, not to its plane: a point beyond the
+        # other cloud's edge (a side only this frame saw) lies off it however flat it is
+        off = np.sqrt(r**2 + np.maximum(0.0, np.where(ok, d, 0.0) - c1.local[j]) ** 2)
+        w = np.where(ok, 1.0 / (1.0 + (off / sigma) ** 2), 0.0)
+        # rows: d r / d(w, v) for x' = x + w × x + v, point-to-plane and (weighted) point-to-point
+        a = np.concatenate([_cross(y, n), n], axis=2)
+        h = np.einsum("sni,snj->sij", a * w[..., None], a)
+        g = np.einsum("sni,sn->si", a * w[..., None], r)
+        # point-to-point: component k's row is (y × e_k, e_k), whose sums over k are closed forms
+        wp = POINT_WEIGHT * w
+        swy = np.einsum("sn,sni->si", wp, y)
+        h[:, :3, :3] += np.einsum("sn,sn->s", wp, (y * y).sum(-1))[:, None, None] * np.eye(3)
+        h[:, :3, :3] -= np.einsum("sni,snj->sij", y * wp[..., None], y)
+        skew = np.zeros((len(rot), 3, 3))
+        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -swy[:, 2], swy[:, 1], -swy[:, 0]
+        skew = skew - skew.transpose(0, 2, 1)
+        h[:, :3, 3:] += skew
+        h[:, 3:, :3] -= skew
+        h[:, 3:, 3:] += wp.sum(1)[:, None, None] * np.eye(3)
+        g[:, :3] += np.einsum("sn,sni->si", wp, _cross(y, e))
+        g[:, 3:] += np.einsum("sn,sni->si", wp, e)
+        step = -np.linalg.solve(h + 1e-9 * np.eye(6), g[..., None])[..., 0] * live[:, None]
+        turn = _rotations(step[:, :3])
+        rot, t = turn @ rot, np.einsum("sij,sj->si", turn, t) + step[:, 3:]
+    return list(zip(rot, t))
 
 
 def icp(c1: Cloud, x: np.ndarray, rt: Motion, sigmas: np.ndarray) -> Motion:
-    """Robust point-to-plane ICP of the points x (of frame 2) onto c1's surface from rt, one
-    Gauss–Newton step per Cauchy scale in sigmas."""
-    for sigma in sigmas:
-        y = move(x, rt)
-        d, j = c1.tree.query(y, distance_upper_bound=4 * sigma + c1.local_max)
-        ok = np.isfinite(d)
-        if ok.sum() < 6:
-            break
-        y, p, n = y[ok], c1.points[j[ok]], c1.normals[j[ok]]
-        r = np.einsum("ij,ij->i", y - p, n)
-        # the weight from the distance to the surface, not to its plane: a point beyond the
-        # other cloud's edge (a side only this frame saw) lies off it however flat it is
-        off = np.sqrt(r**2 + np.maximum(0.0, d[ok] - c1.local[j[ok]]) ** 2)
-        w = 1.0 / (1.0 + (off / sigma) ** 2)
-        # rows: d r / d(w, v) for x' = x + w × x + v, point-to-plane and (weighted) point-to-point
-        a = np.concatenate([np.cross(y, n), n], axis=1)
-        h = (a * w[:, None]).T @ a
-        g = (a * w[:, None]).T @ r
-        # point-to-point: component k's row is (y × e_k, e_k)
-        b = np.concatenate(
-            [np.cross(y[:, None, :], np.eye(3)[None]), np.broadcast_to(np.eye(3), (len(y), 3, 3))], axis=2
-        )
-        wp = POINT_WEIGHT * w
-        h += np.einsum("n,nki,nkj->ij", wp, b, b)
-        g += np.einsum("n,nki,nk->i", wp, b, y - p)
-        step = -np.linalg.solve(h + 1e-9 * np.eye(6), g)
-        rt = compose((_rotation(step[:3]), step[3:]), rt)
-    return rt
+    """icp_starts from one start."""
+    return icp_starts(c1, x, [rt], sigmas)[0]
 
 
 def _turned_starts(x: np.ndarray, onto: np.ndarray) -> list[Motion]:
     """x's centroid laid on onto's, x unturned and turned by TURNS_DEG about each axis."""
     m1, m2 = onto.mean(0), x.mean(0)
-    out = []
-    for w in [np.zeros(3)] + [s * np.radians(TURNS_DEG) * e for e in np.eye(3) for s in (1, -1)]:
-        rot = _rotation(w)
-        out.append((rot, m1 - rot @ m2))
-    return out
+    turns = [np.zeros(3)] + [s * np.radians(TURNS_DEG) * e for e in np.eye(3) for s in (1, -1)]
+    return [(rot, m1 - rot @ m2) for rot in _rotations(np.array(turns))]
 
 
 def _angle(rot: np.ndarray) -> float:
@@ -153,13 +182,26 @@ class _Search:
         self.coarse = np.geomspace(max(START_SIGMA * self.extent, self.floor), self.floor, COARSE_STEPS)
         self.found: list[tuple[Motion, str, float]] = []
 
-    def add(self, rt: Motion, source: str) -> None:
-        """rt refined on the whole of c2 and kept, unless an optimum found before is the same."""
-        rt = icp(self.c1, self.c2.points, rt, self.fine)
+    def add(self, rt: Motion, source: str, x: np.ndarray | None = None, onto: Cloud | None = None) -> None:
+        """rt refined (on x onto a cloud: the whole of c2 onto c1 unless given) and kept, unless an
+        optimum found before is the same."""
+        rt = icp(onto or self.c1, self.c2.points if x is None else x, rt, self.fine)
         for o, _, _ in self.found:
             if rotation_angle_deg(rt[0], o[0]) < 1.0 and self.size(compose(rt, inverse(o))) < 2 * self.floor:
                 return
         self.found.append((rt, source, agreement(self.c1, self.c2, rt)))
+
+    def distinct(self) -> list[tuple[Motion, str, float]]:
+        """The optima that are rigid sets of their own, best first: one whose agreeing points mostly
+        agree under a better one too is that set slid along its planes (a wrong optimum), not
+        another set."""
+        out, covered = [], np.zeros(len(self.c2.points), bool)
+        for f in sorted(self.found, key=lambda f: -f[2]):
+            on = self.c1.surface_distance(move(self.c2.points, f[0]))[0] < self.near
+            if not out or (on & ~covered).sum() >= OWN_FRACTION * on.sum():
+                out.append(f)
+            covered |= on
+        return out
 
     def size(self, rt: Motion) -> float:
         """How far a motion moves the scene: c2's centroid's displacement plus its turn at half the
@@ -167,12 +209,13 @@ class _Search:
         m = self.c2.points.mean(0)
         return float(np.linalg.norm(move(m[None], rt)[0] - m) + np.radians(_angle(rt[0])) * self.extent / 2)
 
-    def search(self, x: np.ndarray, onto: Cloud, keep: int) -> None:
-        """The turned starts of x onto a cloud, coarse; the `keep` whose points lie best on it refined."""
-        starts = [icp(onto, x, s, self.coarse) for s in _turned_starts(x, onto.points)]
+    def search(self, x: np.ndarray, onto: Cloud, keep: int, fine: np.ndarray | None = None) -> None:
+        """The turned starts of x onto a cloud, coarse; the `keep` whose points lie best on it refined
+        (on fine onto the cloud where given, else on the whole of c2 onto c1)."""
+        starts = icp_starts(onto, x, _turned_starts(x, onto.points), self.coarse)
         share = [float((onto.surface_distance(move(x, rt))[0] < self.near).mean()) for rt in starts]
         for k in np.argsort(share)[::-1][:keep]:
-            self.add(starts[k], "registered")
+            self.add(starts[k], "registered", fine, None if fine is None else onto)
 
     def peel(self) -> None:
         """The best optimum's points taken away and the rest searched: the second rigid set (the
@@ -182,8 +225,9 @@ class _Search:
         rest1 = self.c2.surface_distance(move(self.c1.points, inverse(best)))[0] >= self.near
         if min(rest1.sum(), rest2.sum()) < MIN_REST_SHARE * len(self.c2.points):
             return
-        x = self.c2.points[rest2][:: max(1, int(rest2.sum()) // COARSE_POINTS)]
-        self.search(x, Cloud(self.c1.points[rest1]), 1)
+        # refined on the rest alone: the whole clouds' best set, a few spacings off, pulls it along
+        x = self.c2.points[rest2]
+        self.search(x[:: max(1, len(x) // COARSE_POINTS)], Cloud(self.c1.points[rest1]), 1, x)
 
 
 def _within(rt: Motion, bound: tuple[float, float]) -> bool:
@@ -214,6 +258,12 @@ def register(
     local = icp(c1, c2.points[seen], (np.eye(3), np.zeros(3)), np.full(LOCAL_STEPS, 0.5 * sr.floor))
     optimum = sr.size(local) < LOCAL_SPACINGS * sr.floor or agreement(c1, c2, local) <= LOCAL_GAIN * at_rest
     if guess is None and at_rest >= STILL_SHARE and optimum:
+        # what the identity leaves searched: where a motion found there also explains what agrees
+        # at the identity, the camera moved and slid the scene's planes along themselves (shelves
+        # under a turn about their normal); a still camera's rest is a part, explaining other points
+        sr.peel()
+        optimum = any(f[1] == "still" for f in sr.distinct())
+    if guess is None and at_rest >= STILL_SHARE and optimum:
         if sr.size(local) < RIVAL_SPACINGS * sr.floor:
             return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
         return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest, _refined(sr, local, "registered"))
@@ -229,8 +279,9 @@ def register(
             sr.found = [f for f in sr.found if f[1] != "still"]
         # a motion beyond the bound is no camera's (a large part laid on itself); all beyond: the
         # refusal says so
-        within = [f for f in sr.found if bound is None or _within(f[0], bound)] or sr.found
-        best = max(sr.found, key=lambda f: f[2])
+        sets = sr.distinct()
+        within = [f for f in sets if bound is None or _within(f[0], bound)] or sets
+        best = sets[0]
         # where every set agreeing nearly as well as the best is beyond the bound, the best within
         # it, if it agrees at all (else the best: refused as beyond the bound)
         fallback = max(within, key=lambda f: f[2])
@@ -247,9 +298,15 @@ def _refined(sr: _Search, rt: Motion, source: str) -> CameraMotion:
     """The final steps, on what the first frame's sensor could see of the second's points (a side
     only the moved camera saw has nothing to lie on)."""
     c1, c2 = sr.c1, sr.c2
-    seen = slice(None) if c1.view is None else ~c1.view.hidden(move(c2.points, rt))
-    rot, t = icp(c1, c2.points[seen], rt, np.geomspace(sr.floor, 0.5 * sr.floor, FINAL_STEPS))
-    return CameraMotion(rot, t, source, agreement(c1, c2, (rot, t)))
+    for _ in range(FINAL_ROUNDS):
+        # on the rigid set the motion lays on c1 (trimmed): a large part a few spacings off pulls it
+        on = c1.surface_distance(move(c2.points, rt))[0] < TRIM_SPACINGS * sr.floor
+        if c1.view is not None:
+            on &= ~c1.view.hidden(move(c2.points, rt))
+        if on.sum() < 6:
+            break
+        rt = icp(c1, c2.points[on], rt, np.geomspace(sr.floor, 0.5 * sr.floor, FINAL_STEPS // FINAL_ROUNDS))
+    return CameraMotion(rt[0], rt[1], source, agreement(c1, c2, rt))
 
 
 CAMERA_MODES = ("auto", "still")
