@@ -53,22 +53,22 @@ eval: setup
 
 # ROS_DOMAIN_ID: a domain of its own, so the demo does not meet other graphs on this machine.
 demo: setup
-	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-77} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.demo --out out/demo
+	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-77} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.tools.demo --out out/demo
 
 bench: setup
 	$(ROS_ENV) $(PY) -m partmotion_core.apps.bench
-	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-78} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.bench --only round-trips
+	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-78} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.tools.bench --only round-trips
 
 # The installed node under a long stream (FRAMES=10000 clouds at 30 Hz by default) and under the
 # largest input and answer its bounds allow, per method.
 soak: setup
-	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-78} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.bench --only stream largest --frames $${FRAMES:-10000}
+	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-78} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.tools.bench --only stream largest --frames $${FRAMES:-10000}
 
 clean:
 	rm -rf build install log
 
 # The committed bags (bags/README.md lists them); regenerating gives the same files' contents.
-BAG := $(ROS_ENV) $(PY) -m partmotion_ros.bag.cli record-synthetic --overwrite
+BAG := $(ROS_ENV) $(PY) -m partmotion_ros.tools.bag.cli record-synthetic --overwrite
 bags: setup
 	$(BAG) --out bags/door --category door --seed 0
 	$(BAG) --out bags/drawer --category table --seed 0 --joints 1

@@ -24,7 +24,7 @@ setup(
             "partmotion-data = partmotion_core.data.cli:main",
             "partmotion-train = partmotion_core.apps.train:main",
             "partmotion-eval = partmotion_core.apps.evaluate:main",
-            "partmotion-bag = partmotion_ros.bag.cli:main",
+            "partmotion-bag = partmotion_ros.tools.bag.cli:main",
             "partmotion-experiments = partmotion_core.apps.experiments:main",
         ]
     },

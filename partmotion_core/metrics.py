@@ -24,7 +24,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from partmotion_core.data.articulated import rotation_about
+from partmotion_core.rigid import kabsch, rotation_about, rotation_angle_deg
 
 
 # ---------------------------------------------------------------------------------------------
@@ -58,20 +58,6 @@ def epe(pred: np.ndarray, target: np.ndarray, mask: np.ndarray | None = None) ->
             return float("nan")
         d = d[mask]
     return float(d.mean())
-
-
-def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rigid (R, t) minimising |R src + t - dst|²."""
-    cs, cd = src.mean(0), dst.mean(0)
-    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return r, cd - r @ cs
-
-
-def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    c = (np.trace(a @ b.T) - 1) / 2
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
 def part_pose_error(

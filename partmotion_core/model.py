@@ -40,6 +40,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from partmotion_core.rigid import MOVED_SPACINGS
+
 
 @dataclass
 class ModelConfig:
@@ -181,9 +183,6 @@ def local_rotation(xyz: torch.Tensor, d: torch.Tensor, smooth: int = 32, k: int 
     )
     hinge = -field[..., 3:] * g / ((g * g).sum(-1, keepdim=True) + 0.05**2)
     return torch.cat([omega, hinge], dim=-1)
-
-
-MOVED_SPACINGS = 3.0  # a point farther than this many point spacings from the other frame has moved
 
 
 def point_spacing(xyz: torch.Tensor) -> torch.Tensor:

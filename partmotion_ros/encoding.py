@@ -18,7 +18,7 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from partmotion.msg import ArticulatedJoint
-from partmotion_core.predictor import AnyPredictor, FitState, PairState
+from partmotion_core.predictor import FitState, Method, PairState
 from partmotion_ros.articulation_msgs import (
     SWEEP_STEPS,
     articulation_markers,
@@ -36,7 +36,7 @@ class Job:
     """A pair to encode, and the method that encodes it. generation: the node's at the hand-over
     (a later ~/reset, deactivate or cleanup bumps it, and the finished encode is discarded)."""
 
-    predictor: AnyPredictor
+    predictor: Method
     first: Frame
     second: Frame
     names: tuple[str, ...]  # every observed joint, in the order of the frames' poses

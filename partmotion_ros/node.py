@@ -40,7 +40,7 @@ from partmotion.srv import GetArticulation, PredictCloud
 from partmotion_core.fit.joints import type_unsure
 from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.fit.registration import CameraConfig
-from partmotion_core.predictor import AnyPredictor, FitState, load_predictor
+from partmotion_core.predictor import FitState, Method, load_predictor
 from partmotion_ros.articulation_msgs import camera_msg
 from partmotion_ros.encoding import EncodedPair, EncodeWorker, Job
 from partmotion_ros.intake import CloudDropped, FrameIntake, stamp_msg
@@ -74,7 +74,7 @@ class PartMotion:
         self._active = False
         self.pair: EncodedPair | None = None
         self.intake: FrameIntake | None = None
-        self.predictor: AnyPredictor | None = None
+        self.predictor: Method | None = None
         self._inputs: list = []  # the subscriptions
         self._status_timer = None
         self._outputs: dict[str, object] = {}  # the publishers
@@ -288,7 +288,7 @@ class PartMotion:
             response.message += f"; the fit fell back for {', '.join(fell)}"
         return response
 
-    def _predict(self, request, response, pair: EncodedPair, s: Settings, predictor: AnyPredictor):
+    def _predict(self, request, response, pair: EncodedPair, s: Settings, predictor: Method):
         """The answer to a request on this pair and these settings; a refusal in the message."""
         names = list(pair.names)
         order = list(request.joint_names) or names
@@ -309,7 +309,7 @@ class PartMotion:
             return self._answer(poses, response, pair, s, predictor)
         return response
 
-    def _answer(self, poses: np.ndarray, response, pair: EncodedPair, s: Settings, predictor: AnyPredictor):
+    def _answer(self, poses: np.ndarray, response, pair: EncodedPair, s: Settings, predictor: Method):
         """Predict at well-formed poses unless they lie out of the pair's reach or the answer
         would pass max_response_points."""
         first, second = pair.first, pair.second

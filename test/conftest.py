@@ -15,8 +15,8 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 @pytest.fixture
 def ros():
     """(context, executor): an rclpy context of its own, spinning in a thread until the test ends
-    (partmotion_ros.harness.spinning)."""
-    from partmotion_ros.harness import spinning
+    (partmotion_ros.tools.harness.spinning)."""
+    from partmotion_ros.tools.harness import spinning
 
     with spinning() as context_and_executor:
         yield context_and_executor

@@ -4,12 +4,12 @@ kept exactly, robust starts, and clear fallbacks."""
 import numpy as np
 import pytest
 
-from partmotion_core.data.articulated import rotation_about
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
 from partmotion_core.fit.articulation import fit_articulation
 from partmotion_core.fit.joints import PRISMATIC, REVOLUTE, InitialGuess
 from partmotion_core.metrics import axis_error_deg, line_distance
+from partmotion_core.rigid import rotation_about
 
 
 def tilted(axis, degrees, rng):

@@ -6,8 +6,8 @@ import yaml
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState, PointCloud2
 
-from partmotion_ros.bag.mcap import BagError, BagMessage, bag_info, read_bag, write_bag
 from partmotion_ros.pointcloud2 import create_cloud, read_xyz
+from partmotion_ros.tools.bag.mcap import BagError, BagMessage, bag_info, read_bag, write_bag
 
 TOPICS = {"points": (PointCloud2, "sensor"), "joint_states": (JointState, "reliable")}
 

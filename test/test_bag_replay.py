@@ -16,15 +16,15 @@ from std_srvs.srv import Trigger
 
 from partmotion.srv import PredictCloud
 from partmotion_core.predictor import HybridPredictor, Predictor, ScrewFitPredictor
-from partmotion_ros.bag import cli as bag_cli
-from partmotion_ros.bag.mcap import BagMessage, bag_info, read_bag, write_bag
-from partmotion_ros.bag.player import play, rclpy_qos
-from partmotion_ros.bag.record import CLOUD_TOPIC, JOINT_TOPIC, Recording, record_synthetic
-from partmotion_ros.bag.replay import evaluate_bag, format_bag_report, read_ground_truth, replay_pairs
-from partmotion_ros.harness import wait_for
 from partmotion_ros.intake import stamp_ns
 from partmotion_ros.node import PartMotionNode
 from partmotion_ros.pointcloud2 import read_xyz
+from partmotion_ros.tools.bag import cli as bag_cli
+from partmotion_ros.tools.bag.mcap import BagMessage, bag_info, read_bag, write_bag
+from partmotion_ros.tools.bag.player import play, rclpy_qos
+from partmotion_ros.tools.bag.record import CLOUD_TOPIC, JOINT_TOPIC, Recording, record_synthetic
+from partmotion_ros.tools.bag.replay import evaluate_bag, format_bag_report, read_ground_truth, replay_pairs
+from partmotion_ros.tools.harness import wait_for
 
 BAGS = Path(__file__).resolve().parent.parent / "bags"
 BUNDLED = sorted(p.name for p in BAGS.iterdir() if (p / "metadata.yaml").is_file())

@@ -4,10 +4,10 @@ first cloud's frame; a still camera's answer left as it was; frames of two objec
 import numpy as np
 import pytest
 
-from partmotion_core.data.articulated import rotation_about
 from partmotion_core.fit.registration import CameraConfig
-from partmotion_core.metrics import axis_error_deg, rotation_angle_deg
+from partmotion_core.metrics import axis_error_deg
 from partmotion_core.predictor import load_predictor
+from partmotion_core.rigid import rotation_about, rotation_angle_deg
 
 
 def _seen_from_moved_sensor(points: np.ndarray, rot: np.ndarray, t: np.ndarray) -> np.ndarray:

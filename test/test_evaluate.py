@@ -73,8 +73,8 @@ def test_the_told_pose_floor_keeps_only_the_error_the_frames_cannot_show(tiny_da
     exact. Told φ1 + e, φ2 + e, they show none of it: each part stays e off at φ3."""
     import numpy as np
 
-    from partmotion_core.apps.evaluate import told_pose_floor
     from partmotion_core.data.dataset import load_split
+    from partmotion_core.evaluation import told_pose_floor
     from partmotion_core.metrics import epe
 
     data = load_split(tiny_data, "test")
@@ -132,8 +132,9 @@ def test_the_joints_figure_draws_samples_with_several_joints_moving(tiny_data, t
 
 
 def test_a_set_of_few_objects_gets_a_table_row_per_object(tiny_data):
-    from partmotion_core.apps.evaluate import evaluate, format_report, identity_method
     from partmotion_core.data.dataset import load_split
+    from partmotion_core.evaluation import evaluate, identity_method
+    from partmotion_core.report import format_report
 
     data = load_split(tiny_data, "train")
     data = {k: v[:6] for k, v in data.items()}
@@ -155,9 +156,9 @@ def test_a_set_of_few_objects_gets_a_table_row_per_object(tiny_data):
 
 
 def test_a_camera_motion_is_judged_at_the_object_in_metres():
-    from partmotion_core.apps.evaluate import camera_metrics
-    from partmotion_core.data.articulated import rotation_about
+    from partmotion_core.evaluation import camera_metrics
     from partmotion_core.fit.registration import STILL, CameraMotion
+    from partmotion_core.rigid import rotation_about
 
     truth = np.eye(4)
     truth[:3, :3] = rotation_about(np.array([0.0, 0.0, 1.0]), np.radians(10.0))

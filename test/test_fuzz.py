@@ -19,7 +19,9 @@ from std_srvs.srv import Trigger
 from partmotion.srv import GetArticulation, PredictCloud
 from partmotion_core.data.observe import ObservationConfig, observe, random_placement
 from partmotion_core.data.procedural import make_object
-from partmotion_ros.harness import (
+from partmotion_ros.intake import MAX_RANGE
+from partmotion_ros.pointcloud2 import create_cloud, read_xyz
+from partmotion_ros.tools.harness import (
     INSTALLED_LIFECYCLE_NODE,
     INSTALLED_NODE,
     LifecycleClient,
@@ -27,8 +29,6 @@ from partmotion_ros.harness import (
     memory_mb,
     wait_for,
 )
-from partmotion_ros.intake import MAX_RANGE
-from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
 JOINT = "door_hinge"
 # inputs of all kinds (clouds, joint states, requests, resets, pairs) per executable: `make test`

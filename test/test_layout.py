@@ -39,6 +39,28 @@ def test_the_core_imports_nothing_from_the_ros_side():
             assert not ros, f"{path.relative_to(ROOT)}:{node.lineno} imports {ros[0]}"
 
 
+def _imports(path: Path) -> list[tuple[int, str]]:
+    """Every module a file imports, top level or inside functions, with its line."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            out.append((node.lineno, node.module or ""))
+    return out
+
+
+def test_the_ros_side_imports_nothing_of_the_applications():
+    """The node and its tools use the library (the report module included), never the command lines."""
+    found = [
+        f"{path.relative_to(ROOT)}:{line} imports {name}"
+        for path in sorted((ROOT / "partmotion_ros").rglob("*.py"))
+        for line, name in _imports(path)
+        if name.startswith("partmotion_core.apps")
+    ]
+    assert not found, found
+
+
 def test_the_tree_is_lint_clean():
     ruff = Path(sys.executable).with_name("ruff")
     for args in (["check"], ["format", "--check"]):
@@ -52,11 +74,13 @@ def _functions(path: Path):
             yield node, node.end_lineno - node.lineno + 1
 
 
-def test_the_ros_side_reads_in_short_functions():
-    """No function of partmotion_ros over 60 lines; the node's constructor within 40."""
+def test_the_tree_reads_in_short_functions():
+    """No function of partmotion_core or partmotion_ros over 60 lines; the node's constructor
+    within 40."""
     long = [
         f"{path.relative_to(ROOT)}:{fn.lineno} {fn.name} ({lines} lines)"
-        for path in sorted((ROOT / "partmotion_ros").rglob("*.py"))
+        for package in ("partmotion_core", "partmotion_ros")
+        for path in sorted((ROOT / package).rglob("*.py"))
         for fn, lines in _functions(path)
         if lines > 60
     ]

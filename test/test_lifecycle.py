@@ -16,16 +16,16 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState, PointCloud2
 
 from partmotion.srv import PredictCloud
-from partmotion_ros.harness import (
+from partmotion_ros.lifecycle_node import ManagedPartMotionNode
+from partmotion_ros.node import PartMotionNode
+from partmotion_ros.pointcloud2 import create_cloud, read_xyz
+from partmotion_ros.tools.harness import (
     INSTALLED_LIFECYCLE_NODE,
     LifecycleClient,
     installed_node,
     memory_mb,
     wait_for,
 )
-from partmotion_ros.lifecycle_node import ManagedPartMotionNode
-from partmotion_ros.node import PartMotionNode
-from partmotion_ros.pointcloud2 import create_cloud, read_xyz
 
 Q1, Q2 = 0.2, 1.1
 

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 
-from partmotion_core.data.articulated import rotation_about
 from partmotion_core.fit.joints import EstimatedJoint
 from partmotion_core.metrics import (
     articulation_metrics,
@@ -20,6 +19,7 @@ from partmotion_core.metrics import (
     part_iou,
     part_pose_error,
 )
+from partmotion_core.rigid import rotation_about
 
 
 def test_an_axis_and_its_negative_are_one_joint():

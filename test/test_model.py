@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 
-from partmotion_core.data.articulated import rotation_about
 from partmotion_core.model import (
     PartMotionModel,
     ball_query,
@@ -19,6 +18,7 @@ from partmotion_core.model import (
     scatter_to_grid,
     screw_scale,
 )
+from partmotion_core.rigid import rotation_about
 
 
 def batch(b=2, n=128, j=3, seed=0):

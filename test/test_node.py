@@ -18,9 +18,9 @@ from partmotion.srv import GetArticulation, PredictCloud
 from partmotion_core.data.observe import ObservationConfig, moved_positions, observe, random_placement
 from partmotion_core.data.procedural import make_object
 from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
-from partmotion_ros.harness import INSTALLED_NODE, wait_for
 from partmotion_ros.node import PartMotionNode, StartupError
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
+from partmotion_ros.tools.harness import INSTALLED_NODE, wait_for
 
 POSES = (0.3, 1.1)
 QUERIES = [0.1, 0.7, 1.3]

@@ -8,9 +8,9 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 
 from partmotion.srv import PredictCloud
-from partmotion_ros.harness import wait_for
 from partmotion_ros.node import PartMotionNode
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
+from partmotion_ros.tools.harness import wait_for
 
 
 def test_pointcloud2_over_dds_is_bit_exact(ros):

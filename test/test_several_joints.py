@@ -160,7 +160,7 @@ def test_more_joints_than_the_bound_are_refused_in_our_words(observed_pair):
     c1, c2 = pair.clouds
     with pytest.raises(ValueError, match="the fit takes at most 1 joints moving at once, got 2"):
         load_predictor("screw-fit", max_joints=1).encode(c1, pair.q1, c2, pair.q2)
-    held = check_pair(c1, [*pair.q1, 0.5], c2, [*pair.q2, 0.5], None, max_joints=2)[1]
+    held = check_pair(c1, [*pair.q1, 0.5], c2, [*pair.q2, 0.5], None, max_joints=2).pose1
     assert held.tolist() == [0.9, 0.2, 0.5]
     with pytest.raises(ValueError, match="the model takes at most 3 joints, got 4"):
         load_predictor("model").encode(c1, [0, 0, 0, 0.1], c2, [0.1, 0, 0, 0.2])

@@ -1,6 +1,6 @@
 """`make bench`: the library's benchmarks printed as tables (speed goals are checked here, never in
 tests): data generation, the predictor's latency and memory, every method side by side, training
-throughput. The node's own are in partmotion_ros.bench."""
+throughput. The node's own are in partmotion_ros.tools.bench."""
 
 from __future__ import annotations
 
@@ -20,13 +20,7 @@ from partmotion_core.data.dataset import DatasetSpec, generate
 from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.samples import SampleConfig
 from partmotion_core.predictor import METHODS
-
-
-def table(title: str, rows: list[tuple[str, str, str]]) -> None:
-    print(f"\n## {title}\n")
-    print("| measure | value | goal |\n| --- | --- | --- |")
-    for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]} |")
+from partmotion_core.report import markdown_table
 
 
 def bench_data(samples: int = 1000, points: int = 2048) -> None:
@@ -51,7 +45,7 @@ def bench_data(samples: int = 1000, points: int = 2048) -> None:
         t = time.perf_counter()
         generate(out + "/p", spec_partial, progress=False)
         partial = (time.perf_counter() - t) / (len(spec.categories) * 20)
-    table(
+    markdown_table(
         "Data generation",
         [
             (f"{n} samples × 3 × {points} points, full surface (write included)", f"{full:.1f} s", "< 60 s"),
@@ -117,7 +111,7 @@ def bench_model(checkpoint: str | None = None) -> None:
         subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
     )
     ms = lambda xs, q=50: f"{np.percentile(xs, q) * 1000:.1f} ms"
-    table(
+    markdown_table(
         "Predictor latency (default preset, 2048 points per frame, 2 threads)",
         [
             ("encode p50 / p95", f"{ms(r['encode'])} / {ms(r['encode'], 95)}", "p50 ≤ 100 ms"),
@@ -160,16 +154,16 @@ def bench_methods(repeats: int = 9) -> None:
     rows.append(
         (f"{DEFAULT_METHOD} encode / model encode, p50", f"{p50[DEFAULT_METHOD] / p50['model']:.1f}×", "≤ 2×")
     )
-    table("Every method on one door (2048 points per frame, 2 threads)", rows)
+    markdown_table("Every method on one door (2048 points per frame, 2 threads)", rows)
 
 
 def bench_camera(repeats: int = 7) -> None:
     """The default's encode on the benchmarks' door with the camera still (no registration),
     free on the still pair (found still), and free with the second frame seen from a sensor moved
     by 15 cm and 10 degrees (registered); the goal: free at most 1.3× still."""
-    from partmotion_core.data.articulated import rotation_about
     from partmotion_core.fit.registration import CameraConfig
     from partmotion_core.predictor import DEFAULT_METHOD, load_predictor
+    from partmotion_core.rigid import rotation_about
 
     torch.set_num_threads(2)
     c1, c2 = _door_pair()
@@ -193,7 +187,9 @@ def bench_camera(repeats: int = 7) -> None:
         )
         for name, ms in p50.items()
     ]
-    table(f"The camera free or still ({DEFAULT_METHOD}, one door, 2048 points per frame, 2 threads)", rows)
+    markdown_table(
+        f"The camera free or still ({DEFAULT_METHOD}, one door, 2048 points per frame, 2 threads)", rows
+    )
 
 
 def bench_training(steps: int = 6, batch_size: int = 16) -> None:
@@ -236,7 +232,7 @@ def bench_training(steps: int = 6, batch_size: int = 16) -> None:
                 "-",
             )
         )
-    table("Training throughput (this machine, all threads)", rows)
+    markdown_table("Training throughput (this machine, all threads)", rows)
 
 
 def bench_joints(repeats: int = 3) -> None:
@@ -277,7 +273,9 @@ def bench_joints(repeats: int = 3) -> None:
                     f"≤ {moving}× one",
                 )
             )
-    table("Encode by joints moving (a cabinet of five parts, 2048 points per frame, 2 threads)", rows)
+    markdown_table(
+        "Encode by joints moving (a cabinet of five parts, 2048 points per frame, 2 threads)", rows
+    )
 
 
 # the stages of the default encode a profile reports: (label, module path suffix, function)
@@ -347,7 +345,7 @@ def bench_profile(repeats: int = 6) -> None:
                 f"{cum / repeats / total:.0%}",
             )
         )
-    table(
+    markdown_table(
         f"Where the {DEFAULT_METHOD} encode's time goes (door, 2048 points per frame, 2 threads, profiled)",
         rows,
     )
@@ -380,7 +378,7 @@ def bench_scaling(sizes: tuple[int, ...] = (1024, 2048, 4096, 8192, 16384), repe
                     "≤ n log n",
                 )
             )
-    table("Encode by resolution (the door pair, 2 threads)", rows)
+    markdown_table("Encode by resolution (the door pair, 2 threads)", rows)
 
 
 def main(argv: list[str] | None = None) -> int:

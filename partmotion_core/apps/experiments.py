@@ -256,7 +256,7 @@ def _evaluate(task: dict) -> dict:
     """One table cell group: methods on a dataset split (run in a worker process)."""
     import torch
 
-    from partmotion_core.apps.evaluate import evaluate, identity_method, predictor_method, select
+    from partmotion_core.evaluation import evaluate, identity_method, predictor_method, select
     from partmotion_core.predictor import load_predictor
 
     torch.set_num_threads(1)
@@ -305,80 +305,42 @@ def run_evaluations(tasks: dict[str, dict], workers: int, done: Path) -> dict[st
 # ---------------------------------------------------------------------------------------------
 # the whole run
 # ---------------------------------------------------------------------------------------------
-def run(
-    out: str | Path,
-    budget: Budget,
-    checkpoint: Path,
-    ablation: Path,
-    real: list[str],
-    workers: int = 1,
-    conditions: tuple[str, ...] = tuple(CONDITIONS),
-    progress: bool = True,
-    command: str = "",
-) -> dict:
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    say = print if progress else (lambda *a, **k: None)
-    specs = {c: datasets(c, budget, real) for c in conditions}
-    say(f"[{time.perf_counter() - t0:6.0f} s] data: {sum(len(v) for v in specs.values())} datasets")
-    for c, group in specs.items():
-        for name, spec in group.items():
-            path = out / "data" / c / name
-            if not (path / "manifest.json").is_file():
-                generate(path, spec, workers=workers, progress=False)
-
-    # models per condition: the given clean ones, fine-tuned for the others; few-shot pretraining
+def _train_models(out: Path, budget: Budget, checkpoint: Path, ablation: Path, conditions, workers: int):
+    """The models per condition (the given clean ones, fine-tuned for the others) and the few-shot
+    pretraining and fine-tuning, trained; {condition: {"model": path, "w/o NIR": path}}."""
     models = {}
     jobs: list[TrainJob] = []
-    ft_steps = max(1, budget.pretrain_steps // 20)
     few_shot = [c for c in conditions if c in FEW_SHOT_CONDITIONS]
     for c in conditions:
         main = out / "data" / c / "main"
         if c == "clean":
             models[c] = {"model": checkpoint, "w/o NIR": ablation}
-        else:
-            m = TrainJob(
-                main, out / "runs" / c / "model", budget.finetune_steps, budget.batch_size, checkpoint
-            )
-            a = TrainJob(
-                main,
-                out / "runs" / c / "nonir",
-                budget.finetune_steps,
-                budget.batch_size,
-                ablation,
-                no_grid=True,
-            )
-            jobs += [m, a]
-            models[c] = {"model": m.out / "best.pt", "w/o NIR": a.out / "best.pt"}
+            continue
+        runs = out / "runs" / c
+        m = TrainJob(main, runs / "model", budget.finetune_steps, budget.batch_size, checkpoint)
+        a = TrainJob(main, runs / "nonir", budget.finetune_steps, budget.batch_size, ablation, no_grid=True)
+        jobs += [m, a]
+        models[c] = {"model": m.out / "best.pt", "w/o NIR": a.out / "best.pt"}
     for c in few_shot:
         for a in sorted({a for a, _ in FEW_SHOT}):
-            jobs.append(
-                TrainJob(
-                    out / "data" / c / f"pretrain_{a}",
-                    out / "runs" / c / f"pretrain_{a}",
-                    budget.pretrain_steps,
-                    budget.batch_size,
-                )
-            )
+            data, run_dir = out / "data" / c / f"pretrain_{a}", out / "runs" / c / f"pretrain_{a}"
+            jobs.append(TrainJob(data, run_dir, budget.pretrain_steps, budget.batch_size))
     run_training(jobs, workers, out / "train.log")
+    ft_steps = max(1, budget.pretrain_steps // 20)
     jobs = []
     for c in few_shot:
+        runs = out / "runs" / c
         for a, new in FEW_SHOT:
             data = out / "data" / c / f"fewshot_{new}"
-            jobs.append(
-                TrainJob(
-                    data,
-                    out / "runs" / c / f"{a}_to_{new}",
-                    ft_steps,
-                    budget.batch_size,
-                    out / "runs" / c / f"pretrain_{a}" / "best.pt",
-                )
-            )
-            jobs.append(TrainJob(data, out / "runs" / c / f"only_{new}", ft_steps, budget.batch_size))
+            pretrained = runs / f"pretrain_{a}" / "best.pt"
+            jobs.append(TrainJob(data, runs / f"{a}_to_{new}", ft_steps, budget.batch_size, pretrained))
+            jobs.append(TrainJob(data, runs / f"only_{new}", ft_steps, budget.batch_size))
     run_training(jobs, workers, out / "train.log")
-    say(f"[{time.perf_counter() - t0:6.0f} s] training done")
+    return models
 
+
+def _tasks(out: Path, budget: Budget, models: dict, conditions, real: list[str]) -> dict[str, dict]:
+    """Every evaluation of the run: its data, methods and sample counts, by name."""
     tasks: dict[str, dict] = {}
     for c in conditions:
         base = {"per_category": budget.test_per_category, "split": "test", "angles_known": c != "fraction"}
@@ -396,7 +358,7 @@ def run(
         tasks[f"multipart/{c}"] = {**base, "data": str(d / "multipart"), "methods": full, "joints": 2}
         if real:
             tasks[f"real/{c}"] = {**base, "data": str(d / "real"), "methods": full, "per_category": None}
-        for a, new in FEW_SHOT if c in few_shot else ():
+        for a, new in FEW_SHOT if c in FEW_SHOT_CONDITIONS else ():
             r = out / "runs" / c
             tasks[f"fewshot/{a}_to_{new}/{c}"] = {
                 **base,
@@ -410,9 +372,37 @@ def run(
                     "identity": "identity",
                 },
             }
-    results = run_evaluations(tasks, workers, out / "evaluations")
-    say(f"[{time.perf_counter() - t0:6.0f} s] evaluation done")
+    return tasks
 
+
+def run(
+    out: str | Path,
+    budget: Budget,
+    checkpoint: Path,
+    ablation: Path,
+    real: list[str],
+    workers: int = 1,
+    conditions: tuple[str, ...] = tuple(CONDITIONS),
+    progress: bool = True,
+    command: str = "",
+) -> dict:
+    """The experiments: their data generated, their models trained, every evaluation run, and
+    report.json, report.md and the figures written under out."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    say = print if progress else (lambda *a, **k: None)
+    specs = {c: datasets(c, budget, real) for c in conditions}
+    say(f"[{time.perf_counter() - t0:6.0f} s] data: {sum(len(v) for v in specs.values())} datasets")
+    for c, group in specs.items():
+        for name, spec in group.items():
+            path = out / "data" / c / name
+            if not (path / "manifest.json").is_file():
+                generate(path, spec, workers=workers, progress=False)
+    models = _train_models(out, budget, checkpoint, ablation, conditions, workers)
+    say(f"[{time.perf_counter() - t0:6.0f} s] training done")
+    results = run_evaluations(_tasks(out, budget, models, conditions, real), workers, out / "evaluations")
+    say(f"[{time.perf_counter() - t0:6.0f} s] evaluation done")
     report = {
         "budget": asdict(budget),
         "conditions": {c: CONDITIONS[c] for c in conditions},
@@ -434,9 +424,9 @@ def run(
 # figures and the report
 # ---------------------------------------------------------------------------------------------
 def make_figures(out: Path, models: dict, conditions) -> list[Path]:
-    from partmotion_core.apps.evaluate import first_per_category, predictor_method
     from partmotion_core.apps.figures import motion_field_figure, pose_strip_figure
     from partmotion_core.data.render import prediction_sheet
+    from partmotion_core.evaluation import first_per_category, predictor_method
     from partmotion_core.predictor import load_predictor
 
     paths, loaded = [], {}
@@ -556,8 +546,8 @@ def verdicts(results: dict, prefix: str, conditions) -> list[str]:
     return lines
 
 
-def format_markdown(report: dict, figures: list[Path]) -> str:
-    res, conds = report["results"], list(report["conditions"])
+def _intro(report: dict, conds: list[str]) -> list[str]:
+    """The budget, the conditions and the command that produced the report."""
     b = report["budget"]
     md = [
         "# PartMotion experiments",
@@ -575,6 +565,12 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
     ]
     if report.get("command"):
         md += ["Produced by:", "", "```bash", report["command"], "```", ""]
+    return md
+
+
+def _unseen(res: dict, conds: list[str], report: dict) -> list[str]:
+    """Section 1: unseen objects of the training categories (paper Table 1)."""
+    md: list[str] = []
     md += [
         "## 1. Unseen objects of the training categories (paper Table 1)",
         "",
@@ -601,6 +597,12 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
                 + [""]
             )
             md += _table(res, "unseen", conds, "emd", cat, with_ratio=False) + [""]
+    return md
+
+
+def _few_shot(res: dict, conds: list[str], report: dict) -> list[str]:
+    """Section 2: few-shot transfer to a new category (paper Table 2)."""
+    md: list[str] = []
     few = [c for c in conds if c in FEW_SHOT_CONDITIONS]
     md += [
         "## 2. Few-shot transfer to a new category (paper Table 2)",
@@ -621,6 +623,12 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
             + _table(res, f"fewshot/{a}_to_{new}", conds, "emd", with_ratio=False)
             + [""]
         )
+    return md
+
+
+def _cd_pae(res: dict, conds: list[str], report: dict) -> list[str]:
+    """Section 3: CD and PAE (paper Table 3)."""
+    md: list[str] = []
     md += ["## 3. CD and PAE (paper Table 3), unseen objects", "", "### Chamfer distance", ""]
     md += _table(res, "unseen", conds, "cd", with_ratio=False) + ["", "### PAE (revolute parts, degrees)", ""]
     md += _table(res, "unseen", conds, "pae", with_ratio=False) + [
@@ -629,6 +637,12 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
         "",
     ]
     md += _table(res, "unseen", conds, "pte", with_ratio=False) + [""]
+    return md
+
+
+def _poses(res: dict, conds: list[str], report: dict) -> list[str]:
+    """Sections 4 and 5: interpolation and extrapolation of φ, multi-part objects."""
+    md: list[str] = []
     md += ["## 4. Interpolation and extrapolation of φ (paper Table 4): refrigerator, oven, door, table", ""]
     for mode in ("interpolate", "extrapolate"):
         md += [f"### {mode}: moving-part EPE", ""] + _table(res, mode, conds, "epe_moving") + [""]
@@ -645,6 +659,12 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
         + [""]
     )
     md += ["### EMD", ""] + _table(res, "multipart", conds, "emd", with_ratio=False) + [""]
+    return md
+
+
+def _real_and_joints(res: dict, conds: list[str], report: dict) -> list[str]:
+    """Sections 6 and 7: the real objects, and the joints read off the frames."""
+    md: list[str] = []
     if any(k.startswith("real/") for k in res):
         md += [
             "## 6. Real PartNet-Mobility objects, zero-shot (never trained on)",
@@ -680,6 +700,14 @@ def format_markdown(report: dict, figures: list[Path]) -> str:
                 md += (
                     [f"### {prefix}: {title}", ""] + _table(res, prefix, conds, key, with_ratio=False) + [""]
                 )
+    return md
+
+
+def format_markdown(report: dict, figures: list[Path]) -> str:
+    res, conds = report["results"], list(report["conditions"])
+    md = _intro(report, conds)
+    for section in (_unseen, _few_shot, _cd_pae, _poses, _real_and_joints):
+        md += section(res, conds, report)
     md += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures] + [""]
     return "\n".join(md)
 

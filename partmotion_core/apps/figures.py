@@ -15,8 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from partmotion_core.apps.evaluate import Method, encode_sample, moving_joints  # noqa: E402
 from partmotion_core.data.render import _PART_COLOURS, _axes, _save, draw_cloud, part_colours  # noqa: E402
+from partmotion_core.evaluation import EvalMethod, encode_sample, moving_joints  # noqa: E402
 from partmotion_core.predictor import PairState, Predictor  # noqa: E402
 
 
@@ -126,9 +126,9 @@ def pose_strip_figure(
     return _save(fig, out, dpi=90)
 
 
-def several_joints_figure(method: Method, data: dict, indices: list[int], out: str | Path) -> Path:
+def several_joints_figure(method: EvalMethod, data: dict, indices: list[int], out: str | Path) -> Path:
     """Per sample (several joints moving): I1 and I2 coloured by their true parts; I1 coloured by
-    the parts a fit method (evaluate's Method) found, with its axes, beside the true parts and
+    the parts a fit method (evaluation.EvalMethod) found, with its axes, beside the true parts and
     axes; its prediction at φ3 coloured by its parts, beside the truth. A part taken by the wrong
     joint shows in the fitted panel's colours, a joint that fell back by its dashed axis."""
     cols = 6

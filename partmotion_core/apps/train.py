@@ -306,6 +306,40 @@ def check_replicas(model: PartMotionModel, world: int, rank: int, rows: list[dic
         raise RuntimeError(f"DDP ranks ended with different weights: {[float(g) for g in gathered]}")
 
 
+def _draw(
+    train_b: Batches, draw: torch.Tensor | None, tcfg: TrainConfig, gen: torch.Generator
+) -> torch.Tensor:
+    """A batch's sample indices: uniform, or by the categories' weights."""
+    if draw is None:
+        return torch.randint(0, train_b.size, (tcfg.batch_size,), generator=gen)
+    return torch.multinomial(draw, tcfg.batch_size, replacement=True, generator=gen)
+
+
+def _train_step(net, model: PartMotionModel, opt, batch: dict, tcfg: TrainConfig, device) -> float:
+    """One optimiser step on a batch; its loss."""
+    batch = {k: v.to(device) for k, v in batch.items()}
+    pred, screw = net(*(batch[k] for k in MODEL_INPUTS), return_screw=True)
+    loss = training_loss(pred, screw, batch, tcfg)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+    opt.step()
+    return loss.item()
+
+
+def _save(
+    out: Path, model, tcfg: TrainConfig, manifest: dict, opt, row: dict, best: float, last: bool
+) -> float:
+    """last.pt at this step, and best.pt where the validation moving-part EPE is the best yet (or
+    at the last step, with no validation split); the best EPE so far."""
+    metrics = {k: v for k, v in row.items() if k.startswith("val_")}
+    save_checkpoint(out / "last.pt", model, tcfg, manifest, row["step"], opt, metrics, row["wall_s"])
+    if row.get("val_epe_moving", float("inf")) < best or last:
+        best = row.get("val_epe_moving", best)
+        save_checkpoint(out / "best.pt", model, tcfg, manifest, row["step"], None, metrics, row["wall_s"])
+    return best
+
+
 def train(
     data: str | Path | Sequence[str | Path],
     out: str | Path,
@@ -337,31 +371,18 @@ def train(
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter() - wall0
-    bar = tqdm(
-        range(start, tcfg.steps),
-        initial=start,
-        total=tcfg.steps,
-        desc="train",
-        disable=rank != 0 or not progress,
-    )
+    quiet = rank != 0 or not progress
+    bar = tqdm(range(start, tcfg.steps), initial=start, total=tcfg.steps, desc="train", disable=quiet)
     for step in bar:
-        if draw is None:
-            idx = torch.randint(0, train_b.size, (tcfg.batch_size,), generator=gen)
-        else:
-            idx = torch.multinomial(draw, tcfg.batch_size, replacement=True, generator=gen)
-        batch = {k: v.to(device) for k, v in train_b.get(idx, model.cfg.points, gen).items()}
-        pred, screw = net(*(batch[k] for k in MODEL_INPUTS), return_screw=True)
-        loss = training_loss(pred, screw, batch, tcfg)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
+        loss = _train_step(
+            net, model, opt, train_b.get(_draw(train_b, draw, tcfg, gen), model.cfg.points, gen), tcfg, device
+        )
         sched.step()
         if rank != 0:
             continue
         row = {
             "step": step + 1,
-            "loss": loss.item(),
+            "loss": loss,
             "lr": sched.get_last_lr()[0],
             "wall_s": time.perf_counter() - t0,
         }
@@ -371,13 +392,7 @@ def train(
             bar.set_postfix(val_epe_moving=f"{row['val_epe_moving']:.2f}")
         rows.append(row)
         if "val_epe_moving" in row or done:
-            metrics = {k: v for k, v in row.items() if k.startswith("val_")}
-            save_checkpoint(out / "last.pt", model, tcfg, manifest, step + 1, opt, metrics, row["wall_s"])
-            if row.get("val_epe_moving", float("inf")) < best or (val_b is None and done):
-                best = row.get("val_epe_moving", best)
-                save_checkpoint(
-                    out / "best.pt", model, tcfg, manifest, step + 1, None, metrics, row["wall_s"]
-                )
+            best = _save(out, model, tcfg, manifest, opt, row, best, val_b is None and done)
             write_logs(out, rows)
     bar.close()
     if world > 1:

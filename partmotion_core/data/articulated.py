@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from partmotion_core.rigid import rotation_about
+
 REVOLUTE, PRISMATIC, CONTINUOUS, FIXED = "revolute", "prismatic", "continuous", "fixed"
 MOVABLE = (REVOLUTE, PRISMATIC, CONTINUOUS)
 
@@ -58,13 +60,6 @@ class Joint:
         elif self.type in (REVOLUTE, CONTINUOUS):
             m[:3, :3] = rotation_about(self.axis, q)
         return m
-
-
-def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues' rotation matrix for a unit axis."""
-    x, y, z = axis
-    k = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
 
 
 @dataclass

@@ -30,24 +30,8 @@ def camera_motion_argument(p: argparse.ArgumentParser, help: str) -> None:
     )
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="partmotion-data", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    g = sub.add_parser("generate", help="write a sharded dataset with manifest.json")
-    g.add_argument("--out", required=True, type=Path)
-    g.add_argument(
-        "--categories",
-        nargs="*",
-        default=list(CATEGORIES),
-        choices=ALL_CATEGORIES,
-        metavar="CATEGORY",
-        help="procedural categories, by default the paper's eight (none: URDF objects only); "
-        "cabinet has up to nine parts: give it --move one",
-    )
-    g.add_argument("--objects-per-category", type=int, default=20)
-    g.add_argument("--samples-per-object", type=int, default=10)
-    g.add_argument("--points", type=int, default=2048)
-    g.add_argument("--seed", type=int, default=0)
+def _sensor_arguments(g: argparse.ArgumentParser) -> None:
+    """generate's options of how the sensor sees the object: single views, noise, clutter, motion."""
     g.add_argument("--partial", action="store_true", help="single-view clouds, a different camera per frame")
     g.add_argument(
         "--fixed-camera",
@@ -87,6 +71,27 @@ def _parser() -> argparse.ArgumentParser:
         "the sensor moves by up to METRES and turns by DEGREES/2 to DEGREES between the first "
         "and the second frame; the second cloud is in its own frame (the truth in the first)",
     )
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="partmotion-data", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    g = sub.add_parser("generate", help="write a sharded dataset with manifest.json")
+    g.add_argument("--out", required=True, type=Path)
+    g.add_argument(
+        "--categories",
+        nargs="*",
+        default=list(CATEGORIES),
+        choices=ALL_CATEGORIES,
+        metavar="CATEGORY",
+        help="procedural categories, by default the paper's eight (none: URDF objects only); "
+        "cabinet has up to nine parts: give it --move one",
+    )
+    g.add_argument("--objects-per-category", type=int, default=20)
+    g.add_argument("--samples-per-object", type=int, default=10)
+    g.add_argument("--points", type=int, default=2048)
+    g.add_argument("--seed", type=int, default=0)
+    _sensor_arguments(g)
     g.add_argument(
         "--noise", type=float, default=0.0, help="Gaussian sigma as a fraction of the object extent"
     )
@@ -127,60 +132,70 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_generate(args: argparse.Namespace) -> None:
+    """ValueError (FileNotFoundError) with one sentence for generate's arguments that do not hold."""
+    for path in args.urdf:
+        if not path.is_file():
+            raise FileNotFoundError(f"URDF {path} does not exist")
+    if min(args.objects_per_category, args.samples_per_object, args.points) < 1:
+        raise ValueError("object, sample and point counts must be positive")
+    if args.depth_noise < 0 or args.noise < 0:
+        raise ValueError("noise must not be negative")
+    single = args.partial or args.fixed_camera
+    if (args.depth_noise or args.depth_noise_model == "range" or args.flying_pixels) and not single:
+        raise ValueError(
+            "depth noise and flying pixels are for single views: add --partial or --fixed-camera"
+        )
+    if not 0 <= args.flying_pixels < 0.5:
+        raise ValueError("--flying-pixels is a fraction of the points, from 0 to 0.5")
+    if not (0 <= args.camera_motion[0] <= 2 and 0 <= args.camera_motion[1] <= 90):
+        raise ValueError("--camera-motion is a distance of 0 to 2 m and an angle of 0 to 90 degrees")
+    if not args.categories and not args.urdf:
+        raise ValueError("give procedural --categories or --urdf objects")
+
+
+def _generate(args: argparse.Namespace) -> None:
+    """The dataset generate's arguments ask for, written."""
+    ranged = args.depth_noise_model == "range"
+    spec = DatasetSpec(
+        categories=args.categories,
+        objects_per_category=args.objects_per_category,
+        samples_per_object=args.samples_per_object,
+        seed=args.seed,
+        sample=SampleConfig(
+            ObservationConfig(
+                points=args.points,
+                partial=args.partial or args.fixed_camera,
+                fixed_camera=args.fixed_camera,
+                depth_noise=args.depth_noise or (RANGE_NOISE[0] if ranged else 0.0),
+                depth_noise_quadratic=RANGE_NOISE[1] if ranged else 0.0,
+                flying_pixels=args.flying_pixels,
+                clutter=tuple(dict.fromkeys(args.clutter)),
+                noise=args.noise,
+                outliers=args.outliers,
+            ),
+            pose_mode=args.pose_mode,
+            move=args.move,
+            pose_units=args.pose_units,
+            camera_motion=(args.camera_motion[0], args.camera_motion[1]),
+        ),
+        holdout_categories=args.holdout_categories,
+        urdf=[str(p) for p in args.urdf],
+        urdf_split=args.urdf_split,
+        urdf_scale=args.urdf_scale,
+    )
+    manifest = generate(args.out, spec, workers=args.workers)
+    counts = ", ".join(f"{s} {manifest['splits'][s]['samples']}" for s in SPLITS)
+    print(f"wrote {args.out}: {counts} samples of {args.points} points, J = {manifest['n_joints']}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
     try:
         if args.command == "generate":
-            for path in args.urdf:
-                if not path.is_file():
-                    raise FileNotFoundError(f"URDF {path} does not exist")
-            if min(args.objects_per_category, args.samples_per_object, args.points) < 1:
-                raise ValueError("object, sample and point counts must be positive")
-            if args.depth_noise < 0 or args.noise < 0:
-                raise ValueError("noise must not be negative")
-            single = args.partial or args.fixed_camera
-            if (args.depth_noise or args.depth_noise_model == "range" or args.flying_pixels) and not single:
-                raise ValueError(
-                    "depth noise and flying pixels are for single views: add --partial or --fixed-camera"
-                )
-            if not 0 <= args.flying_pixels < 0.5:
-                raise ValueError("--flying-pixels is a fraction of the points, from 0 to 0.5")
-            if not (0 <= args.camera_motion[0] <= 2 and 0 <= args.camera_motion[1] <= 90):
-                raise ValueError("--camera-motion is a distance of 0 to 2 m and an angle of 0 to 90 degrees")
-            ranged = args.depth_noise_model == "range"
-            if not args.categories and not args.urdf:
-                raise ValueError("give procedural --categories or --urdf objects")
-            spec = DatasetSpec(
-                categories=args.categories,
-                objects_per_category=args.objects_per_category,
-                samples_per_object=args.samples_per_object,
-                seed=args.seed,
-                sample=SampleConfig(
-                    ObservationConfig(
-                        points=args.points,
-                        partial=args.partial or args.fixed_camera,
-                        fixed_camera=args.fixed_camera,
-                        depth_noise=args.depth_noise or (RANGE_NOISE[0] if ranged else 0.0),
-                        depth_noise_quadratic=RANGE_NOISE[1] if ranged else 0.0,
-                        flying_pixels=args.flying_pixels,
-                        clutter=tuple(dict.fromkeys(args.clutter)),
-                        noise=args.noise,
-                        outliers=args.outliers,
-                    ),
-                    pose_mode=args.pose_mode,
-                    move=args.move,
-                    pose_units=args.pose_units,
-                    camera_motion=(args.camera_motion[0], args.camera_motion[1]),
-                ),
-                holdout_categories=args.holdout_categories,
-                urdf=[str(p) for p in args.urdf],
-                urdf_split=args.urdf_split,
-                urdf_scale=args.urdf_scale,
-            )
-            manifest = generate(args.out, spec, workers=args.workers)
-            counts = ", ".join(f"{s} {manifest['splits'][s]['samples']}" for s in SPLITS)
-            print(f"wrote {args.out}: {counts} samples of {args.points} points, J = {manifest['n_joints']}")
+            _check_generate(args)
+            _generate(args)
         else:
             read_manifest(args.dataset)
             data = load_split(args.dataset, args.split)

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from partmotion_core.data.articulated import ArticulatedObject, SurfaceDraw, rotation_about
+from partmotion_core.data.articulated import ArticulatedObject, SurfaceDraw
 from partmotion_core.data.clutter import CLUTTER_SHARE
+from partmotion_core.rigid import rotation_about
 
 OUTLIER = -2  # label of points that belong to no link (outliers, flying pixels)
 # Nguyen, Izadi, Lovell 2012 (Kinect): axial sigma about 1.2 mm + 1.9 mm per m² of range

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject, rotation_about
+from partmotion_core.data.articulated import PRISMATIC, ArticulatedObject
 from partmotion_core.data.clutter import with_clutter
 from partmotion_core.data.observe import (
     OUTLIER,
@@ -24,6 +24,7 @@ from partmotion_core.data.observe import (
     random_camera,
     random_placement,
 )
+from partmotion_core.rigid import canonical_frame, rotation_about
 
 POSE_MODES = ("any", "interpolate", "extrapolate")
 POSE_UNITS = ("joint", "fraction")
@@ -93,14 +94,6 @@ class SampleConfig:
             d.get("pose_units", "joint"),
             tuple(d.get("camera_motion", (0.0, 0.0))),
         )
-
-
-def canonical_frame(points1: np.ndarray, points2: np.ndarray) -> tuple[np.ndarray, float]:
-    """(center, scale) of the canonical frame of a pair: the centre of the bounding box of
-    I1 ∪ I2 and its largest extent; canonical = (x - center) / scale."""
-    both = np.concatenate([points1, points2])
-    lo, hi = both.min(axis=0), both.max(axis=0)
-    return (lo + hi) / 2, float((hi - lo).max())
 
 
 def sample_poses(limits: np.ndarray, mode: str, min_delta: float, rng: np.random.Generator):
@@ -195,15 +188,57 @@ def _labels(obj: ArticulatedObject, active: np.ndarray, o) -> np.ndarray:
     return lab
 
 
+def _observations(
+    obj: ArticulatedObject,
+    cfg: SampleConfig,
+    rng: np.random.Generator,
+    placement: np.ndarray,
+    active: np.ndarray,
+    qs: tuple[np.ndarray, np.ndarray, np.ndarray],
+):
+    """The scene (the object, with its clutter), its three observations, each frame's camera
+    (None: a whole cloud) and the second sensor's motion (4, 4, world)."""
+    cams = _cameras(obj, cfg.observation, placement, qs[0], rng)
+    # the second frame's sensor moved: it sees from camera_motion applied to its camera, and its
+    # points are expressed in its own frame (the truth stays in the first frame)
+    moved = random_camera_motion(rng, cfg.camera_motion, np.zeros(3) if cams[0] is None else cams[0])
+    if cams[1] is not None:
+        cams[1] = moved[:3, :3] @ cams[1] + moved[:3, 3]
+    scene, clutter = obj, None
+    if cfg.observation.clutter:  # one scene for the three frames: the clutter stays put
+        scene, clutter = with_clutter(obj, cfg.observation.clutter, active, rng)
+    obs = [observe(scene, q, placement, cfg.observation, rng, cam, clutter) for q, cam in zip(qs, cams)]
+    return scene, obs, cams, moved
+
+
+def _phi_units(pose_units: str, limits: np.ndarray, unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(offset, joint units per unit of φ) per joint: φ in joint units (scaled like the points), or
+    as a fraction of each joint's range."""
+    if pose_units == "fraction":
+        return limits[:, 0], limits[:, 1] - limits[:, 0]
+    return np.zeros(len(limits)), unit
+
+
+def _viewpoint(cam: np.ndarray | None, frame: np.ndarray, canon) -> np.ndarray:
+    """A frame's camera in canonical units of that frame (4, 4 from the first), NaN for a whole cloud."""
+    return np.full(3, np.nan, np.float32) if cam is None else canon(frame[:3, :3] @ cam + frame[:3, 3])
+
+
+def _canonical_motion(moved: np.ndarray, center: np.ndarray, scale: float) -> np.ndarray:
+    """A rigid motion (4, 4, world units) as the same motion in canonical units."""
+    out = moved.copy()
+    out[:3, 3] = (moved[:3, :3] @ center + moved[:3, 3] - center) / scale
+    return out.astype(np.float32)
+
+
 def make_sample(
     obj: ArticulatedObject,
     cfg: SampleConfig,
     rng: np.random.Generator,
     poses: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> Sample:
-    """One sample of `obj` at a random placement (poses drawn unless given, joint units).
-
-    With cfg.move == "one" (objects with many joints, e.g. real cabinets), one random joint k moves
+    """One sample of `obj` at a random placement (poses drawn unless given, joint units). With
+    cfg.move == "one" (objects with many joints, e.g. real cabinets), one random joint k moves
     between the frames, the others keep one random position; φ is then the 1-vector of joint k and
     labels mark the points joint k moves (its whole subtree)."""
     if cfg.move not in ("all", "one"):
@@ -213,36 +248,18 @@ def make_sample(
     limits = obj.limits
     active, (p1, p2, p3), (q1, q2, q3) = _joint_poses(obj, cfg, rng, poses)
     placement = random_placement(rng, cfg.observation.max_tilt_deg)
-    cams = _cameras(obj, cfg.observation, placement, q1, rng)
-    # the second frame's sensor moved: it sees from camera_motion applied to its camera, and its
-    # points are expressed in its own frame (the truth stays in the first frame)
-    moved = random_camera_motion(rng, cfg.camera_motion, np.zeros(3) if cams[0] is None else cams[0])
-    if cams[1] is not None:
-        cams[1] = moved[:3, :3] @ cams[1] + moved[:3, 3]
-    scene, clutter = obj, None
-    if cfg.observation.clutter:  # one scene for the three frames: the clutter stays put
-        scene, clutter = with_clutter(obj, cfg.observation.clutter, active, rng)
-    obs = [
-        observe(scene, q, placement, cfg.observation, rng, cam, clutter) for q, cam in zip((q1, q2, q3), cams)
-    ]
+    scene, obs, cams, moved = _observations(obj, cfg, rng, placement, active, (q1, q2, q3))
     target = moved_positions(scene, obs[0], q1, q3, placement)
 
     center, scale = canonical_frame(obs[0].points, obs[1].points)  # of the scene: one frame
     back = np.linalg.inv(moved)  # frame 1 -> frame 2
     points2 = obs[1].points @ back[:3, :3].T + back[:3, 3]
-    camera_motion = moved.copy()  # the same motion in canonical units
-    camera_motion[:3, 3] = (moved[:3, :3] @ center + moved[:3, 3] - center) / scale
     prismatic = np.array([obj.movable_joints[k].type == PRISMATIC for k in active])
     unit = np.where(prismatic, scale, 1.0)  # joint units per canonical unit
-    if cfg.pose_units == "fraction":  # joint units per unit of φ
-        offset, per_phi = limits[active, 0], limits[active, 1] - limits[active, 0]
-    else:
-        offset, per_phi = np.zeros(len(active)), unit
+    offset, per_phi = _phi_units(cfg.pose_units, limits[active], unit)
 
     axis, point = obj.joint_frames(q1)
-    axis, point = axis[active], point[active]
-    axis = axis @ placement[:3, :3].T
-    point = point @ placement[:3, :3].T + placement[:3, 3]
+    axis, point = axis[active] @ placement[:3, :3].T, point[active] @ placement[:3, :3].T + placement[:3, 3]
 
     def canon(x):
         return ((x - center) / scale).astype(np.float32)
@@ -268,13 +285,9 @@ def make_sample(
         scale=scale,
         placement=placement,
         up=np.array([0.0, 0.0, 1.0], np.float32),  # canonical frame is not rotated: sensor +z
-        viewpoint1=canon(cams[0]) if cams[0] is not None else np.full(3, np.nan, np.float32),
-        viewpoint2=(
-            canon(back[:3, :3] @ cams[1] + back[:3, 3])
-            if cams[1] is not None
-            else np.full(3, np.nan, np.float32)
-        ),
-        camera_motion=camera_motion.astype(np.float32),
+        viewpoint1=_viewpoint(cams[0], np.eye(4), canon),
+        viewpoint2=_viewpoint(cams[1], back, canon),  # in the second frame's own
+        camera_motion=_canonical_motion(moved, center, scale),
         category=obj.category,
         object_id=obj.name,
     )

@@ -84,6 +84,49 @@ def category_of(urdf_path: Path) -> str:
     return urdf_path.parent.name.rsplit("_", 1)[0].lower()
 
 
+def _joint_range(
+    j,
+    path: Path,
+    s: float,
+    continuous_range: tuple[float, float],
+    unlimited_revolute_range: tuple[float, float],
+) -> tuple[str, float, float]:
+    """A URDF joint's type and limits as imported (load_urdf: what moves, in what range, scaled)."""
+    jtype = j.type
+    lower = upper = 0.0
+    if jtype == CONTINUOUS:
+        lower, upper = continuous_range
+    elif jtype in MOVABLE:
+        if j.limit is None or j.limit.lower is None or j.limit.upper is None:
+            if jtype == "revolute":
+                lower, upper = unlimited_revolute_range
+                log.warning(
+                    "revolute joint %s in %s has no limits; using [%g, %g]", j.name, path, lower, upper
+                )
+            else:
+                log.warning("prismatic joint %s in %s has no limits; imported as fixed", j.name, path)
+                jtype = FIXED
+        else:
+            lower, upper = sorted((float(j.limit.lower), float(j.limit.upper)))
+            if upper - lower < 1e-6:
+                log.warning(
+                    "joint %s in %s has degenerate limits [%g, %g]; imported as fixed",
+                    j.name,
+                    path,
+                    lower,
+                    upper,
+                )
+                jtype, lower, upper = FIXED, 0.0, 0.0
+            elif jtype == "prismatic":
+                lower, upper = lower * s, upper * s
+    elif jtype != FIXED:
+        log.warning(
+            "joint %s in %s has type %s, which we do not model; imported as fixed", j.name, path, jtype
+        )
+        jtype = FIXED
+    return jtype, lower, upper
+
+
 def load_urdf(
     path: str | Path,
     scale: float = 1.0,
@@ -124,38 +167,7 @@ def load_urdf(
     for j in robot.joints:
         origin = np.array(j.origin if j.origin is not None else np.eye(4), dtype=float)
         origin[:3, 3] *= s
-        jtype = j.type
-        lower = upper = 0.0
-        if jtype == CONTINUOUS:
-            lower, upper = continuous_range
-        elif jtype in MOVABLE:
-            if j.limit is None or j.limit.lower is None or j.limit.upper is None:
-                if jtype == "revolute":
-                    lower, upper = unlimited_revolute_range
-                    log.warning(
-                        "revolute joint %s in %s has no limits; using [%g, %g]", j.name, path, lower, upper
-                    )
-                else:
-                    log.warning("prismatic joint %s in %s has no limits; imported as fixed", j.name, path)
-                    jtype = FIXED
-            else:
-                lower, upper = sorted((float(j.limit.lower), float(j.limit.upper)))
-                if upper - lower < 1e-6:
-                    log.warning(
-                        "joint %s in %s has degenerate limits [%g, %g]; imported as fixed",
-                        j.name,
-                        path,
-                        lower,
-                        upper,
-                    )
-                    jtype, lower, upper = FIXED, 0.0, 0.0
-                elif jtype == "prismatic":
-                    lower, upper = lower * s, upper * s
-        elif jtype != FIXED:
-            log.warning(
-                "joint %s in %s has type %s, which we do not model; imported as fixed", j.name, path, jtype
-            )
-            jtype = FIXED
+        jtype, lower, upper = _joint_range(j, path, s, continuous_range, unlimited_revolute_range)
         axis = j.axis if j.axis is not None else (1.0, 0.0, 0.0)
         joints.append(Joint(j.name, jtype, j.parent, j.child, origin, axis, lower, upper))
     obj = ArticulatedObject(path.parent.name, links, joints, category_of(path))

@@ -36,18 +36,10 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from partmotion_core.fit.association import associate
-from partmotion_core.fit.geometry import (
-    Cloud,
-    Motion,
-    axis_point,
-    cauchy,
-    compose,
-    inverse,
-    move,
-    staying_cost,
-)
+from partmotion_core.fit.geometry import Cloud, axis_point, cauchy, staying_cost
 from partmotion_core.fit.joint_fit import FittedJoint, Frames, JointFit, Other, Params, fit_joint, free_rate
 from partmotion_core.fit.joints import MIN_PART_POINTS, REVOLUTE, Articulation, InitialGuess, JointMotion
+from partmotion_core.rigid import Motion, compose, inverse, move
 
 TIE_MARGIN = 0.03  # the chosen-together starts win when their fit's pair loss is this much lower
 MIN_CLEAR_POINTS = 12  # a motion that explains fewer points than this that staying put cannot is no joint
@@ -92,17 +84,7 @@ def fit_articulation(
     rate_sigma = {
         j: np.sqrt(2.0) * pose_sigma / max(abs(d), 1e-9) if pose_sigma > 0 else None for j, d in dphi.items()
     }
-    # the hypotheses of which part moved by which joint, as (starts, parents, explore): the
-    # caller's starts, and with several joints moving (units known: each joint's magnitude names
-    # its part) the ones chosen together (each a search's best already: no alternatives beside
-    # them) and the caller's renamed by magnitude; each is fitted in full and the one that
-    # explains the pair best wins
-    hypotheses = [(starts, {j: -1 for j in starts}, True)]
-    if len(starts) > 1 and units_known:
-        hypotheses.append((*associate(frames.c1, frames.c2, dphi, starts), False))
-        renamed = renamed_by_magnitude(frames, starts, dphi)
-        if renamed is not None:
-            hypotheses.append((renamed, {j: -1 for j in starts}, True))
+    hypotheses = _hypotheses(frames, starts, dphi, units_known)
     fits = [_fit_joints(frames, h, p, dphi, rate_sigma, explore) for h, p, explore in hypotheses]
     losses = [_pair_loss(frames, f[0]) for f in fits]
     # near ties go to the earlier hypothesis (the caller's starts first: the learned model's, on
@@ -120,10 +102,27 @@ def fit_articulation(
         jm = replace(
             _result(frames, chosen[j], fitted[j], labels, notes), type_margin=margin[j], parent=parent[j]
         )
-        if pose_sigma > 0 and units_known and not jm.fallback:  # the joint moves in its units from φ1 as seen
+        if pose_sigma > 0 and units_known and not jm.fallback:  # moves in its units from φ1 as seen
             jm = replace(jm, scale=1.0, shift=dphi[j] * (1.0 - jm.scale) / 2)
         joints.append(jm)
     return Articulation(pose1, pose2, joints, labels, notes, losses[best])
+
+
+def _hypotheses(
+    frames: Frames, starts: dict[int, list[InitialGuess]], dphi: dict[int, float], units_known: bool
+):
+    """The hypotheses of which part moved by which joint, as (starts, parents, explore): the
+    caller's starts, and with several joints moving (units known: each joint's magnitude names its
+    part) the ones chosen together (each a search's best already: no alternatives beside them) and
+    the caller's renamed by magnitude; each is fitted in full and the one that explains the pair
+    best wins."""
+    hypotheses = [(starts, {j: -1 for j in starts}, True)]
+    if len(starts) > 1 and units_known:
+        hypotheses.append((*associate(frames.c1, frames.c2, dphi, starts), False))
+        renamed = renamed_by_magnitude(frames, starts, dphi)
+        if renamed is not None:
+            hypotheses.append((renamed, {j: -1 for j in starts}, True))
+    return hypotheses
 
 
 def renamed_by_magnitude(
@@ -168,6 +167,41 @@ def renamed_by_magnitude(
     return out
 
 
+def _second_pass(
+    frames: Frames,
+    order: list[int],
+    fitted: dict[int, FittedJoint],
+    chosen: dict[int, InitialGuess],
+    parent: dict[int, int],
+    dphi: dict[int, float],
+    rate_sigma: dict[int, float | None],
+) -> None:
+    """Each joint fitted once more (in place) from its fit, with every other joint at its own: an
+    early joint gives back what a later one explains."""
+    for j in order:
+        rest = [fitted[k] for k in order if k != j]
+        f = fitted[j]
+        again = InitialGuess(
+            j,
+            f.params.type,
+            f.params.axis,
+            f.params.pivot,
+            f.mov1 if f.mov1.any() else chosen[j].mask,
+            f.params.scale,
+        )
+        fitted[j] = fit_joint(
+            frames,
+            ~np.any([o.mov1 for o in rest], axis=0),
+            ~np.any([o.mov2 for o in rest], axis=0),
+            again,
+            dphi[j],
+            [Other(o.motion, o.mov1, o.mov2) for o in rest],
+            rate_sigma[j],
+            None if parent[j] < 0 else fitted[parent[j]].motion,
+            explore=False,
+        )
+
+
 def _fit_joints(
     frames: Frames,
     starts: dict[int, list[InitialGuess]],
@@ -210,28 +244,7 @@ def _fit_joints(
         fitted[j], chosen[j] = tries[best], starts[j][best]
         active1, active2 = active1 & ~fitted[j].mov1, active2 & ~fitted[j].mov2
     if len(order) > 1 and time.monotonic() < frames.deadline:
-        for j in order:
-            rest = [fitted[k] for k in order if k != j]
-            f = fitted[j]
-            again = InitialGuess(
-                j,
-                f.params.type,
-                f.params.axis,
-                f.params.pivot,
-                f.mov1 if f.mov1.any() else chosen[j].mask,
-                f.params.scale,
-            )
-            fitted[j] = fit_joint(
-                frames,
-                ~np.any([o.mov1 for o in rest], axis=0),
-                ~np.any([o.mov2 for o in rest], axis=0),
-                again,
-                dphi[j],
-                [Other(o.motion, o.mov1, o.mov2) for o in rest],
-                rate_sigma[j],
-                None if parent[j] < 0 else fitted[parent[j]].motion,
-                explore=False,
-            )
+        _second_pass(frames, order, fitted, chosen, parent, dphi, rate_sigma)
     return fitted, chosen, margin
 
 

@@ -22,21 +22,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from partmotion_core.data.articulated import rotation_about
-from partmotion_core.fit.geometry import (
-    Cloud,
-    Motion,
-    compose,
-    flood,
-    hinge_pivot,
-    hinge_pivots,
-    inverse,
-    move,
-)
+from partmotion_core.fit.geometry import Cloud, flood, hinge_pivot, hinge_pivots
 from partmotion_core.fit.joint_fit import JointFit, Params, finite
 from partmotion_core.fit.joints import PRISMATIC, InitialGuess
 from partmotion_core.fit.screw_fit import fibonacci_directions
-from partmotion_core.metrics import kabsch
+from partmotion_core.rigid import Motion, compose, inverse, kabsch, move, rotation_about
 
 SEED_SPACINGS = 3.0  # a seed lies this many point spacings from the other cloud
 LAND_SPACINGS = 2.0  # a seed moved within this many spacings of the other cloud is explained
@@ -60,6 +50,28 @@ class Candidate:
     guess: InitialGuess
     motion: Motion
     parent: int = -1
+
+
+def _ride(
+    picks: dict[int, Candidate | None],
+    seeds: _Seeds,
+    starts: dict[int, list[InitialGuess]],
+    dphi: dict[int, float],
+    off2: np.ndarray,
+) -> None:
+    """A joint left without a part of its own may ride on a part chosen: searched carried by each,
+    and picked (in place) where that explains clearly more."""
+    for j in [j for j in starts if picks.get(j) is None]:
+        unexplained = seeds.explained(picks.values()) > 0.5
+        carried = [
+            c
+            for p in picks.values()
+            if p is not None
+            for c in _carried(p, seeds, unexplained, starts[j], dphi[j], off2)
+        ]
+        scores = [seeds.score(picks | {j: c}) for c in carried]
+        if carried and seeds.score(picks) - min(scores) >= MIN_SUPPORT / 2:
+            picks[j] = carried[int(np.argmin(scores))]
 
 
 def associate(
@@ -100,18 +112,7 @@ def associate(
                 )
         options[j] = _best(found, seeds, dphi[j], PER_JOINT)
     picks = _select(options, seeds, sorted(starts, key=lambda j: -abs(dphi[j])))
-    # a joint left without a part of its own may ride on a part chosen: search it carried by each
-    for j in [j for j in starts if picks.get(j) is None]:
-        unexplained = seeds.explained(picks.values()) > 0.5
-        carried = [
-            c
-            for p in picks.values()
-            if p is not None
-            for c in _carried(p, seeds, unexplained, starts[j], dphi[j], off2)
-        ]
-        scores = [seeds.score(picks | {j: c}) for c in carried]
-        if carried and seeds.score(picks) - min(scores) >= MIN_SUPPORT / 2:
-            picks[j] = carried[int(np.argmin(scores))]
+    _ride(picks, seeds, starts, dphi, off2)
     owner = seeds.owner(picks)
     out = {}
     for j, gs in starts.items():

@@ -10,22 +10,6 @@ from scipy.spatial import cKDTree
 
 from partmotion_core.fit.visibility import UNKNOWN_SPACINGS, View
 
-Motion = tuple[np.ndarray, np.ndarray]  # (R, t): x -> R x + t
-
-
-def move(x: np.ndarray, rt: Motion) -> np.ndarray:
-    return x @ rt[0].T + rt[1]
-
-
-def inverse(rt: Motion) -> Motion:
-    return rt[0].T, -rt[0].T @ rt[1]
-
-
-def compose(outer: Motion, inner: Motion) -> Motion:
-    """x -> outer(inner(x))."""
-    return outer[0] @ inner[0], outer[0] @ inner[1] + outer[1]
-
-
 NORMAL_NEIGHBOURS = 12
 
 

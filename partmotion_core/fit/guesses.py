@@ -9,9 +9,9 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from partmotion_core.data.articulated import rotation_about
 from partmotion_core.fit.geometry import hinge_pivot
 from partmotion_core.fit.joints import MIN_PART_POINTS, PRISMATIC, REVOLUTE, InitialGuess
+from partmotion_core.rigid import rotation_about
 
 
 def guesses_from_decoded_screws(

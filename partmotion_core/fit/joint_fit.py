@@ -13,20 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from partmotion_core.fit.geometry import (
-    Cloud,
-    Motion,
-    at_most,
-    cauchy,
-    compose,
-    flood,
-    inverse,
-    move,
-    staying_cost,
-    tangent_basis,
-)
+from partmotion_core.fit.geometry import Cloud, at_most, cauchy, flood, staying_cost, tangent_basis
 from partmotion_core.fit.guesses import alternatives, from_seeds
 from partmotion_core.fit.joints import REVOLUTE, InitialGuess, JointMotion
+from partmotion_core.rigid import Motion, compose, inverse, move
 
 POINT_WEIGHT = 0.1  # share of the point-to-point term beside the point-to-plane one
 OUTER_ITERS, INNER_ITERS = 12, 6  # EM rounds; Gauss–Newton steps per round

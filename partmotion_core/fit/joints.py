@@ -12,8 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from partmotion_core.data.articulated import rotation_about
-from partmotion_core.fit.geometry import Motion, compose
+from partmotion_core.rigid import Motion, compose, rotation_about
 
 REVOLUTE, PRISMATIC = "revolute", "prismatic"
 MIN_PART_POINTS = 30  # a moving part with fewer points than this is not a part: the fit falls back

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from partmotion_core.fit.geometry import Cloud, Motion, compose, inverse, move
-from partmotion_core.metrics import rotation_angle_deg
+from partmotion_core.fit.geometry import Cloud
+from partmotion_core.rigid import Motion, compose, inverse, move, rotation_angle_deg, rotations, skew
 
 # a point lies on the other cloud within this many spacings of its surface: tight, so that a
 # plane slid along itself (a wrong optimum) agrees less than the static body laid on itself
@@ -40,6 +40,7 @@ MIN_AGREEMENT = 0.1
 STILL_SHARE = 0.15
 LOCAL_STEPS, LOCAL_SPACINGS, LOCAL_GAIN = 5, 2.5, 1.2
 RIVAL_SPACINGS = 1.0  # a still pair whose tight steps moved the scene this far has a rival motion
+RIVAL_GAIN = 2.0  # as has one where a set of the rest within the bound agrees this many times better
 # an optimum this share of whose agreeing points agree under no better one is a rigid set of its own
 OWN_FRACTION = 0.3
 KEEP_SHARE = 0.6  # the rigid sets agreeing this well beside the best are the static body's candidates
@@ -97,17 +98,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
-def _rotations(w: np.ndarray) -> np.ndarray:
-    """exp of the rotation vectors w (S, 3): Rodrigues, batched."""
-    angle = np.linalg.norm(w, axis=1)
-    k = w / np.maximum(angle, 1e-12)[:, None]
-    kx = np.zeros((len(w), 3, 3))
-    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    kx = kx - kx.transpose(0, 2, 1)
-    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
-
-
 def icp_starts(c1: Cloud, x: np.ndarray, starts: list[Motion], sigmas: np.ndarray) -> list[Motion]:
     """Robust point-to-plane ICP of the points x (of frame 2) onto c1's surface from each start,
     one Gauss–Newton step per Cauchy scale in sigmas, every start stepped together."""
@@ -138,16 +128,13 @@ def icp_starts(c1: Cloud, x: np.ndarray, starts: list[Motion], sigmas: np.ndarra
         swy = np.einsum("sn,sni->si", wp, y)
         h[:, :3, :3] += np.einsum("sn,sn->s", wp, (y * y).sum(-1))[:, None, None] * np.eye(3)
         h[:, :3, :3] -= np.einsum("sni,snj->sij", y * wp[..., None], y)
-        skew = np.zeros((len(rot), 3, 3))
-        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -swy[:, 2], swy[:, 1], -swy[:, 0]
-        skew = skew - skew.transpose(0, 2, 1)
-        h[:, :3, 3:] += skew
-        h[:, 3:, :3] -= skew
+        h[:, :3, 3:] += skew(swy)
+        h[:, 3:, :3] -= skew(swy)
         h[:, 3:, 3:] += wp.sum(1)[:, None, None] * np.eye(3)
         g[:, :3] += np.einsum("sn,sni->si", wp, _cross(y, e))
         g[:, 3:] += np.einsum("sn,sni->si", wp, e)
         step = -np.linalg.solve(h + 1e-9 * np.eye(6), g[..., None])[..., 0] * live[:, None]
-        turn = _rotations(step[:, :3])
+        turn = rotations(step[:, :3])
         rot, t = turn @ rot, np.einsum("sij,sj->si", turn, t) + step[:, 3:]
     return list(zip(rot, t))
 
@@ -157,11 +144,11 @@ def icp(c1: Cloud, x: np.ndarray, rt: Motion, sigmas: np.ndarray) -> Motion:
     return icp_starts(c1, x, [rt], sigmas)[0]
 
 
-def _turned_starts(x: np.ndarray, onto: np.ndarray) -> list[Motion]:
-    """x's centroid laid on onto's, x unturned and turned by TURNS_DEG about each axis."""
+def _turned_starts(x: np.ndarray, onto: np.ndarray, turned: bool = True) -> list[Motion]:
+    """x's centroid laid on onto's, x unturned and (turned) turned by TURNS_DEG about each axis."""
     m1, m2 = onto.mean(0), x.mean(0)
-    turns = [np.zeros(3)] + [s * np.radians(TURNS_DEG) * e for e in np.eye(3) for s in (1, -1)]
-    return [(rot, m1 - rot @ m2) for rot in _rotations(np.array(turns))]
+    turns = [np.zeros(3)] + [s * np.radians(TURNS_DEG) * e for e in np.eye(3) for s in (1, -1)] * turned
+    return [(rot, m1 - rot @ m2) for rot in rotations(np.array(turns))]
 
 
 def _angle(rot: np.ndarray) -> float:
@@ -191,12 +178,13 @@ class _Search:
                 return
         self.found.append((rt, source, agreement(self.c1, self.c2, rt)))
 
-    def distinct(self) -> list[tuple[Motion, str, float]]:
-        """The optima that are rigid sets of their own, best first: one whose agreeing points mostly
-        agree under a better one too is that set slid along its planes (a wrong optimum), not
-        another set."""
+    def distinct(self, bound: tuple[float, float] | None = None) -> list[tuple[Motion, str, float]]:
+        """The optima (within bound, where given) that are rigid sets of their own, best first: one
+        whose agreeing points mostly agree under a better one too is that set slid along its planes
+        (a wrong optimum), not another set."""
         out, covered = [], np.zeros(len(self.c2.points), bool)
-        for f in sorted(self.found, key=lambda f: -f[2]):
+        within = [f for f in self.found if bound is None or _within(f[0], bound)]
+        for f in sorted(within, key=lambda f: -f[2]):
             on = self.c1.surface_distance(move(self.c2.points, f[0]))[0] < self.near
             if not out or (on & ~covered).sum() >= OWN_FRACTION * on.sum():
                 out.append(f)
@@ -209,17 +197,19 @@ class _Search:
         m = self.c2.points.mean(0)
         return float(np.linalg.norm(move(m[None], rt)[0] - m) + np.radians(_angle(rt[0])) * self.extent / 2)
 
-    def search(self, x: np.ndarray, onto: Cloud, keep: int, fine: np.ndarray | None = None) -> None:
-        """The turned starts of x onto a cloud, coarse; the `keep` whose points lie best on it refined
-        (on fine onto the cloud where given, else on the whole of c2 onto c1)."""
-        starts = icp_starts(onto, x, _turned_starts(x, onto.points), self.coarse)
+    def search(
+        self, x: np.ndarray, onto: Cloud, keep: int, fine: np.ndarray | None = None, turned: bool = True
+    ) -> None:
+        """The (turned) starts of x onto a cloud, coarse; the `keep` whose points lie best on it
+        refined (on fine onto the cloud where given, else on the whole of c2 onto c1)."""
+        starts = icp_starts(onto, x, _turned_starts(x, onto.points, turned), self.coarse)
         share = [float((onto.surface_distance(move(x, rt))[0] < self.near).mean()) for rt in starts]
         for k in np.argsort(share)[::-1][:keep]:
             self.add(starts[k], "registered", fine, None if fine is None else onto)
 
-    def peel(self) -> None:
-        """The best optimum's points taken away and the rest searched: the second rigid set (the
-        static body, where a part is the larger)."""
+    def peel(self, turned: bool = True) -> None:
+        """The best optimum's points taken away and the rest searched (from turned starts too): the
+        second rigid set (the static body, where a part is the larger)."""
         best = max(self.found, key=lambda f: f[2])[0]
         rest2 = self.c1.surface_distance(move(self.c2.points, best))[0] >= self.near
         rest1 = self.c2.surface_distance(move(self.c1.points, inverse(best)))[0] >= self.near
@@ -227,7 +217,7 @@ class _Search:
             return
         # refined on the rest alone: the whole clouds' best set, a few spacings off, pulls it along
         x = self.c2.points[rest2]
-        self.search(x[:: max(1, len(x) // COARSE_POINTS)], Cloud(self.c1.points[rest1]), 1, x)
+        self.search(x[:: max(1, len(x) // COARSE_POINTS)], Cloud(self.c1.points[rest1]), 1, x, turned)
 
 
 def _within(rt: Motion, bound: tuple[float, float]) -> bool:
@@ -242,11 +232,13 @@ def register(
     """The camera motion between the frames (frame 2 -> frame 1; module docstring).
 
     With a guess: the guess refined. Otherwise still where STILL_SHARE of the clouds agree at the
-    identity and it is an optimum (a still camera leaves the static body exactly in place); else
-    the ICP's optima from the identity and turned starts are the rigid sets of the scene, and of
-    those within bound (metres, degrees) agreeing at least KEEP_SHARE as well as the best, the one
-    that moved the least is the static body's (a door may be larger than its frame, but a camera
-    turns less than a door opens); where none is, the one within the bound that agrees best."""
+    identity and it is an optimum (a still camera leaves the static body exactly in place), with
+    a rival for the fits to judge where the registration cannot rule one out (_still); else the
+    ICP's optima from the identity and turned starts are the rigid sets of the scene (less those
+    that are a better one slid along its planes), and of those within bound (metres, degrees)
+    agreeing at least KEEP_SHARE as well as the best, the one that moved the least is the static
+    body's (a door may be larger than its frame, but a camera turns less than a door opens);
+    where none is, the one within the bound that agrees best."""
     sr = _Search(c1, c2)
     at_rest = agreement(c1, c2, (np.eye(3), np.zeros(3)))
     sr.found.append(((np.eye(3), np.zeros(3)), "still", at_rest))
@@ -258,15 +250,7 @@ def register(
     local = icp(c1, c2.points[seen], (np.eye(3), np.zeros(3)), np.full(LOCAL_STEPS, 0.5 * sr.floor))
     optimum = sr.size(local) < LOCAL_SPACINGS * sr.floor or agreement(c1, c2, local) <= LOCAL_GAIN * at_rest
     if guess is None and at_rest >= STILL_SHARE and optimum:
-        # what the identity leaves searched: where a motion found there also explains what agrees
-        # at the identity, the camera moved and slid the scene's planes along themselves (shelves
-        # under a turn about their normal); a still camera's rest is a part, explaining other points
-        sr.peel()
-        optimum = any(f[1] == "still" for f in sr.distinct())
-    if guess is None and at_rest >= STILL_SHARE and optimum:
-        if sr.size(local) < RIVAL_SPACINGS * sr.floor:
-            return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
-        return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest, _refined(sr, local, "registered"))
+        return _still(sr, at_rest, local, bound)
     x = c2.points[:: max(1, len(c2.points) // COARSE_POINTS)]
     if guess is not None:  # off by centimetres: the coarse steps from a few spacings, then refined
         rt = icp(c1, x, guess, np.geomspace(GUESS_SPACINGS * sr.floor, sr.floor, COARSE_STEPS))
@@ -294,18 +278,41 @@ def register(
     return _refined(sr, (rot, t), source)
 
 
-def _refined(sr: _Search, rt: Motion, source: str) -> CameraMotion:
+def _still(sr: _Search, at_rest: float, local: Motion, bound: tuple[float, float] | None) -> CameraMotion:
+    """The identity, and the rival motion the fits' pair loss judges it against where the
+    registration cannot rule one out. What the identity leaves is searched: a set there within the
+    bound that explains what agrees at the identity too (a camera that moved slid the scene's
+    planes along themselves, shelves under a turn about their normal; or a leaf laid on itself,
+    whose hinge side agrees under both) or agrees far better than it (the camera's motion, or a
+    still pair's large part) is the rival; else the tight steps' slide, where it is a spacing.
+    (From the unturned start alone: a third of the identity's cost, and what it must find, the
+    rest of a scene the camera moved, lies within the coarse steps' reach of it.)"""
+    sr.peel(turned=False)
+    sets = sr.distinct(bound)
+    covered = not any(f[1] == "still" for f in sets)
+    rivals = [f for f in sets if f[1] != "still" and (covered or f[2] >= RIVAL_GAIN * at_rest)]
+    if rivals:
+        rival = _refined(sr, rivals[0][0], "registered")
+    elif sr.size(local) >= RIVAL_SPACINGS * sr.floor:
+        rival = _refined(sr, local, "registered", trim=False)
+    else:
+        rival = None
+    return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest, rival)
+
+
+def _refined(sr: _Search, rt: Motion, source: str, trim: bool = True) -> CameraMotion:
     """The final steps, on what the first frame's sensor could see of the second's points (a side
-    only the moved camera saw has nothing to lie on)."""
+    only the moved camera saw has nothing to lie on); trimmed to the rigid set rt lays on c1 (a
+    large part a few spacings off pulls it), or on all of them for a still pair's slide of about a
+    spacing (trimmed, it walks onto a part)."""
     c1, c2 = sr.c1, sr.c2
-    for _ in range(FINAL_ROUNDS):
-        # on the rigid set the motion lays on c1 (trimmed): a large part a few spacings off pulls it
-        on = c1.surface_distance(move(c2.points, rt))[0] < TRIM_SPACINGS * sr.floor
-        if c1.view is not None:
-            on &= ~c1.view.hidden(move(c2.points, rt))
+    for _ in range(FINAL_ROUNDS if trim else 1):
+        seen = np.ones(len(c2.points), bool) if c1.view is None else ~c1.view.hidden(move(c2.points, rt))
+        on = seen & (c1.surface_distance(move(c2.points, rt))[0] < TRIM_SPACINGS * sr.floor) if trim else seen
         if on.sum() < 6:
             break
-        rt = icp(c1, c2.points[on], rt, np.geomspace(sr.floor, 0.5 * sr.floor, FINAL_STEPS // FINAL_ROUNDS))
+        steps = FINAL_STEPS // FINAL_ROUNDS if trim else FINAL_STEPS
+        rt = icp(c1, c2.points[on], rt, np.geomspace(sr.floor, 0.5 * sr.floor, steps))
     return CameraMotion(rt[0], rt[1], source, agreement(c1, c2, rt))
 
 

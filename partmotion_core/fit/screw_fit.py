@@ -22,8 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from partmotion_core.fit.geometry import at_most
 from partmotion_core.fit.joints import moved_joints
-from partmotion_core.metrics import kabsch
-from partmotion_core.model import MOVED_SPACINGS
+from partmotion_core.rigid import MOVED_SPACINGS, kabsch, spacing
 
 
 def fibonacci_directions(n: int) -> np.ndarray:
@@ -151,11 +150,6 @@ def screw_power(rot: np.ndarray, t: np.ndarray, s: float) -> tuple[np.ndarray, n
 def moving_mask(points1: np.ndarray, points2: np.ndarray, factor: float = MOVED_SPACINGS) -> np.ndarray:
     """Points of I1 farther from I2 than `factor` times I1's own median point spacing."""
     return cKDTree(points2).query(points1)[0] > factor * spacing(points1)
-
-
-def spacing(points: np.ndarray) -> float:
-    """Median distance from a point to its nearest neighbour."""
-    return float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
 
 
 @dataclass

@@ -32,14 +32,14 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState, PointCloud2
 
 from partmotion.srv import PredictCloud
-from partmotion_core.apps.bench import table
 from partmotion_core.data.observe import ObservationConfig, observe, random_placement
 from partmotion_core.data.procedural import make_object
 from partmotion_core.predictor import METHODS
-from partmotion_ros.harness import installed_node, memory_mb, spinning, wait_for
+from partmotion_core.report import markdown_table
 from partmotion_ros.intake import MAX_POINTS, MAX_RESPONSE_POINTS
 from partmotion_ros.node import LATCHED
 from partmotion_ros.pointcloud2 import create_cloud
+from partmotion_ros.tools.harness import installed_node, memory_mb, spinning, wait_for
 
 ANGLES = np.linspace(0.1, 1.2, 12)  # the swing; frames go up and down it
 
@@ -244,7 +244,7 @@ def round_trips(method: str, calls: int = 30) -> None:
             rows.append(
                 (f"predictor alone, {n} pose(s), p50 / p95", f"{ms(own, 50)} / {ms(own, 95)} ms", "-")
             )
-    table(f"Node over DDS, method {method} (the installed node, 2048-point clouds)", rows)
+    markdown_table(f"Node over DDS, method {method} (the installed node, 2048-point clouds)", rows)
 
 
 def main(argv: list[str] | None = None) -> int:

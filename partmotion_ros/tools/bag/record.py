@@ -36,9 +36,9 @@ from partmotion_core.data.observe import (
 )
 from partmotion_core.data.procedural import ALL_CATEGORIES, make_object
 from partmotion_core.data.samples import sensor_motion
-from partmotion_ros.bag.mcap import BagWriter
 from partmotion_ros.intake import stamp_msg
 from partmotion_ros.pointcloud2 import create_cloud
+from partmotion_ros.tools.bag.mcap import BagWriter
 
 CLOUD_TOPIC = "/camera/points"
 JOINT_TOPIC = "/joint_states"

@@ -14,7 +14,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
-from partmotion_ros.bag.mcap import BagError, bag_info, message_class, read_bag
+from partmotion_ros.tools.bag.mcap import BagError, bag_info, message_class, read_bag
 
 
 def rclpy_qos(offered: Qos | None) -> QoSProfile:

@@ -23,7 +23,7 @@ from rclpy.node import Node
 
 # The executables `ros2 run partmotion partmotion_node` (and partmotion_lifecycle_node, the managed
 # one) start, in this checkout's install/.
-INSTALLED = Path(__file__).resolve().parents[1] / "install/partmotion/lib/partmotion"
+INSTALLED = Path(__file__).resolve().parents[2] / "install/partmotion/lib/partmotion"
 INSTALLED_NODE = INSTALLED / "partmotion_node"
 INSTALLED_LIFECYCLE_NODE = INSTALLED / "partmotion_lifecycle_node"
 

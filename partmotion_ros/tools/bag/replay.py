@@ -1,5 +1,5 @@
 """Offline replay of a bag: frames paired exactly as the node pairs them, predictions scored
-against the bag's ground truth (see partmotion_ros.bag.record for the topics). No DDS involved."""
+against the bag's ground truth (see partmotion_ros.tools.bag.record for the topics). No DDS involved."""
 
 from __future__ import annotations
 
@@ -11,8 +11,6 @@ from pathlib import Path
 import numpy as np
 from sensor_msgs.msg import PointCloud2
 
-from partmotion_core.apps.evaluate import summary
-from partmotion_core.data.samples import canonical_frame
 from partmotion_core.fit.joints import MIN_PART_POINTS, EstimatedJoint
 from partmotion_core.metrics import (
     ARTICULATION_METRICS,
@@ -21,9 +19,14 @@ from partmotion_core.metrics import (
     emd,
     sample_metrics,
 )
-from partmotion_core.predictor import AnyPredictor
-from partmotion_ros.bag.mcap import BagError, bag_info, read_bag
-from partmotion_ros.bag.record import (
+from partmotion_core.predictor import Method
+from partmotion_core.report import summary
+from partmotion_core.rigid import canonical_frame
+from partmotion_ros.intake import MAX_EXTRAPOLATION, MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake
+from partmotion_ros.pairing import Frame, check_queries, moved_joints
+from partmotion_ros.pointcloud2 import CloudFormatError, read_field, read_xyz
+from partmotion_ros.tools.bag.mcap import BagError, bag_info, read_bag
+from partmotion_ros.tools.bag.record import (
     CLOUD_TOPIC,
     GT_CLOUDS,
     GT_DESCRIPTION,
@@ -31,9 +34,6 @@ from partmotion_ros.bag.record import (
     GT_TARGETS,
     JOINT_TOPIC,
 )
-from partmotion_ros.intake import MAX_EXTRAPOLATION, MIN_POSE_DELTA, SYNC_TOLERANCE, CloudDropped, FrameIntake
-from partmotion_ros.pairing import Frame, check_queries, moved_joints
-from partmotion_ros.pointcloud2 import CloudFormatError, read_field, read_xyz
 
 
 @dataclass
@@ -122,7 +122,7 @@ def read_ground_truth(path: str | Path) -> GroundTruth:
 
 def evaluate_bag(
     path: str | Path,
-    predictors: Mapping[str, AnyPredictor],
+    predictors: Mapping[str, Method],
     sync_tolerance: float = SYNC_TOLERANCE,
     min_pose_delta: float = MIN_POSE_DELTA,
     with_emd: bool = True,
@@ -209,7 +209,7 @@ def _mean(rows: list[dict], metric: str) -> float | None:
     return None if not np.isfinite(vals).any() else float(np.nanmean(vals) * (1 if metric == "pae" else 100))
 
 
-def _predicted(predictors: Mapping[str, AnyPredictor], gt, first, second, moved: np.ndarray, canon):
+def _predicted(predictors: Mapping[str, Method], gt, first, second, moved: np.ndarray, canon):
     """Per method, its prediction at the ground-truth queries and the metrics of its joints."""
     d = gt.description
     prismatic = np.array([t == "prismatic" for t in d["joint_types"]])

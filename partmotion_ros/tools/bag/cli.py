@@ -15,9 +15,9 @@ from pathlib import Path
 
 from partmotion_core.data.cli import camera_motion_argument
 from partmotion_core.data.procedural import ALL_CATEGORIES
-from partmotion_ros.bag.mcap import BagError, bag_info
-from partmotion_ros.bag.record import Recording, record_synthetic
 from partmotion_ros.intake import MIN_POSE_DELTA, SYNC_TOLERANCE
+from partmotion_ros.tools.bag.mcap import BagError, bag_info
+from partmotion_ros.tools.bag.record import Recording, record_synthetic
 
 
 def _record(args) -> int:
@@ -58,7 +58,7 @@ def _play(args) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from partmotion_ros.bag.player import play
+    from partmotion_ros.tools.bag.player import play
 
     bag_info(args.bag)  # a bad bag fails before ROS starts
     rclpy.init()
@@ -76,7 +76,7 @@ def _play(args) -> int:
 
 def _eval(args) -> int:
     from partmotion_core.predictor import load_predictor
-    from partmotion_ros.bag.replay import evaluate_bag, format_bag_report
+    from partmotion_ros.tools.bag.replay import evaluate_bag, format_bag_report
 
     predictors = {
         "hybrid": load_predictor("hybrid", args.model),

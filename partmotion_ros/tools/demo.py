@@ -35,8 +35,8 @@ from partmotion_core.fit.joints import PRISMATIC
 from partmotion_core.metrics import axis_error_deg, emd, line_distance, part_iou
 from partmotion_core.predictor import DEFAULT_METHOD, METHODS
 from partmotion_ros.articulation_msgs import SWEEP_STEPS, far_corner
-from partmotion_ros.harness import INSTALLED_NODE, installed_node
 from partmotion_ros.pointcloud2 import create_cloud, read_field, read_xyz
+from partmotion_ros.tools.harness import INSTALLED_NODE, installed_node
 
 
 def spin_until(executor, predicate, timeout: float) -> bool:

@@ -1,0 +1,123 @@
+"""The evaluations' report: every metric summarised over samples as it is printed (a mean ×100,
+medians where a few outliers must not hide the typical case), and the markdown tables that
+partmotion-eval, the experiments, the bag replay and the benchmarks print."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from partmotion_core.metrics import ARTICULATION_METRICS, POINT_METRICS
+
+METRICS = POINT_METRICS + ARTICULATION_METRICS
+COLUMNS = ("emd", "cd", "epe", "epe_moving", "ratio", "epe_static", "epe_clutter", "pae", "pte")
+COLUMNS += ARTICULATION_METRICS
+HEADERS = dict(
+    zip(COLUMNS, ("EMD", "CD", "EPE", "EPE moving", "×identity", "EPE static", "EPE clutter", "PAE °", "PTE"))
+) | {"axis": "axis °", "pivot": "pivot", "slide": "slide °", "iou": "IoU", "type": "type right"}
+UNSCALED = ("pae", "axis", "slide", "iou", "type")  # degrees and ratios; the rest are lengths, reported ×100
+MEDIANS = ("axis", "pivot", "slide")  # a few joints found on the wrong edge must not hide the typical one
+
+
+def summary(metric: str, values, median: bool = False) -> float | None:
+    """A metric over samples as reported: the mean (the median for MEDIANS, or asked), ×100
+    unless UNSCALED; None where no sample has it."""
+    v = np.asarray(values, dtype=float)
+    v = v[~np.isnan(v)]
+    if not len(v):
+        return None
+    middle = np.median(v) if median or metric in MEDIANS else v.mean()
+    return float(middle * (1 if metric in UNSCALED else 100))
+
+
+def camera_summary(rows: list[dict]) -> dict[str, float | None]:
+    """The camera metrics over samples: medians and 90th percentiles of the errors (moved
+    cameras), the share of samples whose stillness was called right."""
+    out: dict[str, float | None] = {}
+    for k in ("camera_deg", "camera_mm"):
+        v = np.array([r[k] for r in rows if k in r])
+        out[f"{k}_median"] = float(np.median(v)) if len(v) else None
+        out[f"{k}_p90"] = float(np.percentile(v, 90)) if len(v) else None
+    right = [r["still_right"] for r in rows if "still_right" in r]
+    out["still_right"] = float(np.mean(right)) if right else None
+    out["moved"] = int(sum("camera_deg" in r for r in rows))
+    return out
+
+
+def _cells(m: dict, keys) -> str:
+    """A table row's cells: each metric to two decimals, '-' where a method has none."""
+    return " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in keys)
+
+
+def format_report(report: dict) -> str:
+    lines = []
+    for group, r in list(report["per_category"].items()) + [("overall", report["overall"])]:
+        floor = r.get("emd_floor")
+        lines.append(
+            f"\n### {group} ({r['samples']} samples"
+            + (f", EMD floor {floor:.2f})" if floor is not None else ")")
+        )
+        lines.append("| method | " + " | ".join(HEADERS[k] for k in COLUMNS) + " | refused |")
+        lines.append("| --- " * (len(COLUMNS) + 2) + "|")
+        for name, m in r.items():
+            if isinstance(m, dict):
+                lines.append(f"| {name} | {_cells(m, COLUMNS)} | {m.get('refused', 0)} |")
+    if report.get("per_object"):
+        lines += _object_table(report["per_object"])
+    if report.get("camera"):
+        keys = (
+            "moved",
+            "still_right",
+            "camera_deg_median",
+            "camera_deg_p90",
+            "camera_mm_median",
+            "camera_mm_p90",
+        )
+        lines += [
+            "\n### camera motion (errors over the moved cameras; mm at the object's centre)",
+            "| method | moved | still right | rotation ° median | p90 | translation mm median | p90 |",
+            "| --- " * 7 + "|",
+        ]
+        for name, m in report["camera"].items():
+            lines.append(f"| {name} | {m['moved']} | {_cells(m, keys[1:])} |")
+    if any(len(joints) > 1 for joints in report.get("per_joint", {}).values()):
+        lines += [
+            "\n### per joint (every sample that moves it)",
+            "| method | joint | samples | "
+            + " | ".join(HEADERS[k] for k in ARTICULATION_METRICS)
+            + " | IoU median |",
+            "| --- " * (len(ARTICULATION_METRICS) + 4) + "|",
+        ]
+        for name, joints in report["per_joint"].items():
+            for k, m in joints.items():
+                lines.append(
+                    f"| {name} | {k} | {m['samples']} | {_cells(m, ARTICULATION_METRICS + ('iou_median',))} |"
+                )
+    return "\n".join(lines)
+
+
+def _object_table(per_object: dict[str, dict]) -> list[str]:
+    """One row per object: per method its moving-part EPE over the identity's, its median part
+    IoU and its share of joints typed right."""
+    methods = [k for k, m in next(iter(per_object.values())).items() if isinstance(m, dict)]
+    methods = [k for k in methods if k not in ("identity", "iou_median")]
+    cols = [f"{k} ×identity | {k} IoU median | {k} type right" for k in methods]
+    lines = [
+        "\n### per object",
+        "| object | samples | " + " | ".join(cols) + " |",
+        "| --- " * (2 + 3 * len(methods)) + "|",
+    ]
+    for obj, r in per_object.items():
+        cells = []
+        for k in methods:
+            m = {"ratio": r[k].get("ratio"), "iou_median": r["iou_median"].get(k), "type": r[k].get("type")}
+            cells.append(_cells(m, ("ratio", "iou_median", "type")))
+        lines.append(f"| {obj} | {r['samples']} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def markdown_table(title: str, rows: list[tuple[str, str, str]]) -> None:
+    """Print a benchmark's table: measure, value, goal."""
+    print(f"\n## {title}\n")
+    print("| measure | value | goal |\n| --- | --- | --- |")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]} |")
