@@ -183,7 +183,7 @@ class _Search:
         whose agreeing points mostly agree under a better one too is that set slid along its planes
         (a wrong optimum), not another set."""
         out, covered = [], np.zeros(len(self.c2.points), bool)
-        within = [f for f in self.found if bound is None or _within(f[0], bound)]
+        within = [f for f in self.found if bound is None or _within(self.c1, self.c2, f[0], bound)]
         for f in sorted(within, key=lambda f: -f[2]):
             on = self.c1.surface_distance(move(self.c2.points, f[0]))[0] < self.near
             if not out or (on & ~covered).sum() >= OWN_FRACTION * on.sum():
@@ -220,10 +220,19 @@ class _Search:
         self.search(x[:: max(1, len(x) // COARSE_POINTS)], Cloud(self.c1.points[rest1]), 1, x, turned)
 
 
-def _within(rt: Motion, bound: tuple[float, float]) -> bool:
-    """Whether a motion moves the second frame's origin by at most bound[0] and turns it by at
-    most bound[1] degrees."""
-    return bool(np.linalg.norm(rt[1]) <= bound[0] and _angle(rt[0]) <= bound[1])
+def sensor_shift(c1: Cloud, c2: Cloud, rt: Motion) -> float:
+    """How far the sensor moved under rt: from the first frame's viewpoint to the second's, where
+    both clouds have one, else how far the second frame's origin lies from the first's (its
+    sensor, for a cloud in the camera's frame)."""
+    if c1.view is None or c2.view is None:
+        return float(np.linalg.norm(rt[1]))
+    return float(np.linalg.norm(move(c2.view.viewpoint[None], rt)[0] - c1.view.viewpoint))
+
+
+def _within(c1: Cloud, c2: Cloud, rt: Motion, bound: tuple[float, float]) -> bool:
+    """Whether a motion moves the sensor by at most bound[0] and turns it by at most bound[1]
+    degrees."""
+    return bool(sensor_shift(c1, c2, rt) <= bound[0] and _angle(rt[0]) <= bound[1])
 
 
 def register(
@@ -264,7 +273,7 @@ def register(
         # a motion beyond the bound is no camera's (a large part laid on itself); all beyond: the
         # refusal says so
         sets = sr.distinct()
-        within = [f for f in sets if bound is None or _within(f[0], bound)] or sets
+        within = [f for f in sets if bound is None or _within(c1, c2, f[0], bound)] or sets
         best = sets[0]
         # where every set agreeing nearly as well as the best is beyond the bound, the best within
         # it, if it agrees at all (else the best: refused as beyond the bound)
@@ -325,8 +334,9 @@ ROTATION_RANGE = (0.0, 90.0)  # degrees: max_rotation's range
 class CameraConfig:
     """Whether the sensor may have moved between the frames: "auto" (the fit finds out, and says
     "still" where it did not) or "still" (the frames are one sensor frame: no registration). A
-    motion found beyond max_translation (metres, of the second frame's origin: its sensor, for a
-    cloud in the camera's frame) or max_rotation (degrees) is refused."""
+    motion found beyond max_translation (metres the sensor moved: from the first frame's viewpoint
+    to the second's where both are given, else the second frame's origin, its sensor for a cloud
+    in the camera's frame) or max_rotation (degrees) is refused."""
 
     mode: str = "auto"
     max_translation: float = 0.5
@@ -370,9 +380,10 @@ def register_pair(c1: Cloud, c2: Cloud, cfg: CameraConfig, guess: Motion | None 
             f"the two frames share no static body: at most {100 * found.agreement:.0f} % of their points "
             "agree under any camera motion; they do not show one object"
         )
-    if found.distance > cfg.max_translation or found.angle_deg > cfg.max_rotation:
+    shift = sensor_shift(c1, c2, (found.rotation, found.translation))
+    if shift > cfg.max_translation or found.angle_deg > cfg.max_rotation:
         raise ValueError(
-            f"the frames' static body agrees only with the camera moved by {found.distance:.3g} m and "
+            f"the frames' static body agrees only with the camera moved by {shift:.3g} m and "
             f"{found.angle_deg:.3g} degrees, beyond the bound ({cfg.max_translation:g} m, "
             f"{cfg.max_rotation:g} degrees): the camera moved farther than allowed, or the frames do not "
             "show one object; refused"
