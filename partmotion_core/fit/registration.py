@@ -147,7 +147,9 @@ def icp(c1: Cloud, x: np.ndarray, rt: Motion, sigmas: np.ndarray) -> Motion:
 def _turned_starts(x: np.ndarray, onto: np.ndarray, turned: bool = True) -> list[Motion]:
     """x's centroid laid on onto's, x unturned and (turned) turned by TURNS_DEG about each axis."""
     m1, m2 = onto.mean(0), x.mean(0)
-    turns = [np.zeros(3)] + [s * np.radians(TURNS_DEG) * e for e in np.eye(3) for s in (1, -1)] * turned
+    turns = [np.zeros(3)]
+    if turned:
+        turns += [s * np.radians(TURNS_DEG) * e for e in np.eye(3) for s in (1, -1)]
     return [(rot, m1 - rot @ m2) for rot in rotations(np.array(turns))]
 
 
@@ -374,19 +376,20 @@ def check_camera_motion(matrix) -> Motion | None:
 def register_pair(c1: Cloud, c2: Cloud, cfg: CameraConfig, guess: Motion | None = None) -> CameraMotion:
     """The camera motion of a pair whose camera may have moved (register, within cfg's bound);
     ValueError where the frames share no static body or the sensor moved beyond the bound."""
-    found = register(c1, c2, guess, (cfg.max_translation, cfg.max_rotation))
+    bound = (cfg.max_translation, cfg.max_rotation)
+    found = register(c1, c2, guess, bound)
     if found.agreement < MIN_AGREEMENT:
         raise ValueError(
             f"the two frames share no static body: at most {100 * found.agreement:.0f} % of their points "
             "agree under any camera motion; they do not show one object"
         )
-    shift = sensor_shift(c1, c2, (found.rotation, found.translation))
-    if shift > cfg.max_translation or found.angle_deg > cfg.max_rotation:
+    rt = (found.rotation, found.translation)
+    if not _within(c1, c2, rt, bound):
+        moved = f"{sensor_shift(c1, c2, rt):.3g} m and {found.angle_deg:.3g} degrees"
         raise ValueError(
-            f"the frames' static body agrees only with the camera moved by {shift:.3g} m and "
-            f"{found.angle_deg:.3g} degrees, beyond the bound ({cfg.max_translation:g} m, "
-            f"{cfg.max_rotation:g} degrees): the camera moved farther than allowed, or the frames do not "
-            "show one object; refused"
+            f"the frames' static body agrees only with the camera moved by {moved}, beyond the bound "
+            f"({cfg.max_translation:g} m, {cfg.max_rotation:g} degrees): the camera moved farther than "
+            "allowed, or the frames do not show one object; refused"
         )
     return found
 

@@ -136,16 +136,18 @@ class _FitPredictor:
                 time_budget=self.time_budget,
                 pose_sigma=self.pose_sigma,
             )
-        except (
-            Exception
-        ) as e:  # the pair passed check_pair: a failure inside the fit is ours, not the caller's
+        # the pair passed check_pair: a failure inside the fit is ours, not the caller's
+        except Exception as e:
             art = fallback_articulation(p1, p2, guesses, len(i1), type(e).__name__)
         labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
         return FitState(art, c1, labels, p1, p2)
 
-    def _classical_guesses(self, c1, p1, c2, p2, prism, typed, joints) -> list[InitialGuess]:
-        """Starts for `joints` from the classical axis search (the other joints held in it); a
-        joint whose type is not given gets a start of each type from its rigid motion."""
+    def _classical_guesses(self, pair: CheckedPair, i1, i2, joints) -> list[InitialGuess]:
+        """Starts for `joints` from the classical axis search on the pair's points i1, i2 (the
+        other joints held in it); a joint whose type is not given gets a start of each type from
+        its rigid motion."""
+        c1, c2, p1, p2 = pair.cloud1[i1], pair.cloud2[i2], pair.pose1, pair.pose2
+        prism, typed = pair.prismatic, pair.typed
         held = np.where(np.isin(np.arange(len(p1)), joints), p2, p1)
         fit = fit_screws(c1, p1, c2, held, prism & typed, self.units_known)
 
@@ -214,14 +216,7 @@ class HybridPredictor(_FitPredictor):
     def _encode(self, pair: CheckedPair, pts: FitPoints, seed: int) -> FitState:
         """encode on the checked pair, its clouds in one frame: the model's decoded screws as the
         starts."""
-        c1, p1, c2, p2, prism, typed = (
-            pair.cloud1,
-            pair.pose1,
-            pair.cloud2,
-            pair.pose2,
-            pair.prismatic,
-            pair.typed,
-        )
+        c1, p1, p2 = pair.cloud1, pair.pose1, pair.pose2
         delta, moved = np.abs(p2 - p1), moved_joints(p1, p2)
         told = np.sort(moved[np.argsort(-delta[moved], kind="stable")][: self.model.max_joints])
         state = self.model.encode_checked(pair.joints(told), seed)
@@ -231,15 +226,15 @@ class HybridPredictor(_FitPredictor):
 
         def guesses_of(i1, i2):
             # a joint whose type is not given gets a revolute start, then a prismatic one
-            out = guesses_from_decoded_screws(c1[i1], y[i1], learned, prism & typed)
-            untyped = learned[~typed[learned]]
+            out = guesses_from_decoded_screws(c1[i1], y[i1], learned, pair.prismatic & pair.typed)
+            untyped = learned[~pair.typed[learned]]
             out += guesses_from_decoded_screws(c1[i1], y[i1], untyped, np.ones(len(p1), bool))
             if rest.size:
-                out += self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, rest)
+                out += self._classical_guesses(pair, i1, i2, rest)
             return out
 
         def searched(i1, i2):
-            return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
+            return self._classical_guesses(pair, i1, i2, moved)
 
         fit = self._fit(pts, p1, p2, guesses_of)
         # the start judged: where the decoded motion explains the pair clearly worse than staying
@@ -273,17 +268,9 @@ class ScrewFitPredictor(_FitPredictor):
 
     def _encode(self, pair: CheckedPair, pts: FitPoints, seed: int) -> FitState:
         """encode on the checked pair, its clouds in one frame: the classical search's starts."""
-        c1, p1, c2, p2, prism, typed = (
-            pair.cloud1,
-            pair.pose1,
-            pair.cloud2,
-            pair.pose2,
-            pair.prismatic,
-            pair.typed,
-        )
-        moved = moved_joints(p1, p2)
+        moved = moved_joints(pair.pose1, pair.pose2)
 
         def guesses_of(i1, i2):
-            return self._classical_guesses(c1[i1], p1, c2[i2], p2, prism, typed, moved)
+            return self._classical_guesses(pair, i1, i2, moved)
 
-        return self._fit(pts, p1, p2, guesses_of)
+        return self._fit(pts, pair.pose1, pair.pose2, guesses_of)
