@@ -23,7 +23,7 @@ PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard srv/* msg/* script
 	$(wildcard config/*) $(wildcard launch/*) \
 	$(shell find partmotion_core partmotion_ros -type f -not -path '*/__pycache__/*' -not -name '*.pyc')
 
-.PHONY: setup build test eval demo bench soak bags experiments clean
+.PHONY: setup build test eval demo bench soak bags experiments results clean
 setup: $(BUILD_STAMP)
 
 $(REQ_STAMP): requirements.txt setup.py tools/repair_ros_wheels.py
@@ -44,9 +44,10 @@ $(BUILD_STAMP): $(REQ_STAMP) $(PKG_SOURCES)
 build: setup
 
 # The evaluations (every bag x method, the fuzz at full length, the longer experiments run) are
-# marked `eval` and run by `make eval`; `make test` is what CI runs.
+# marked `eval` and run by `make eval`; `make test` is what CI runs. Two workers: most tests wait on
+# processes and DDS as much as they compute (the suite: 340 s in one process, 196 s in two).
 test: setup
-	$(ROS_ENV) $(PY) -m pytest -q -m "not eval" --durations=10 test
+	$(ROS_ENV) $(PY) -m pytest -q -m "not eval" -n 2 --durations=10 test
 
 eval: setup
 	$(ROS_ENV) $(PY) -m pytest -q -m eval -rA --durations=10 test
@@ -54,6 +55,11 @@ eval: setup
 # ROS_DOMAIN_ID: a domain of its own, so the demo does not meet other graphs on this machine.
 demo: setup
 	$(ROS_ENV) ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-77} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(PY) -m partmotion_ros.tools.demo --out out/demo
+
+# Every set of docs/results/sets.toml made and evaluated (hours), then the pages' tables written.
+results: setup
+	$(PY) -m partmotion_core.apps.results measure
+	$(PY) -m partmotion_core.apps.results tables
 
 bench: setup
 	$(ROS_ENV) $(PY) -m partmotion_core.apps.bench

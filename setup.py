@@ -26,6 +26,7 @@ setup(
             "partmotion-eval = partmotion_core.apps.evaluate:main",
             "partmotion-bag = partmotion_ros.tools.bag.cli:main",
             "partmotion-experiments = partmotion_core.apps.experiments:main",
+            "partmotion-results = partmotion_core.apps.results:main",
         ]
     },
 )

@@ -121,3 +121,66 @@ def markdown_table(title: str, rows: list[tuple[str, str, str]]) -> None:
     print("| measure | value | goal |\n| --- | --- | --- |")
     for r in rows:
         print(f"| {r[0]} | {r[1]} | {r[2]} |")
+
+
+# ---------------------------------------------------------------------------------------------
+# the docs' tables, made from saved reports (partmotion-results)
+# ---------------------------------------------------------------------------------------------
+def cell(report: dict, method: str, metric: str = "ratio") -> str:
+    """One set's metric of one method as a docs' table shows it: the moving-part EPE over the
+    identity's to three decimals (and the refusals), other metrics to two; '-' where it has none."""
+    m = report["overall"].get(method)
+    if m is None or m.get(metric) is None:
+        return "-"
+    text = f"{m[metric]:.3f}" if metric == "ratio" else f"{m[metric]:.2f}"
+    refused = m.get("refused", 0)
+    return f"{text} ({refused} of {report['overall']['samples']} refused)" if refused else text
+
+
+def grid_table(columns: list[str], rows: list[tuple[str, list[dict]]], method: str, metric: str) -> str:
+    """A table of sets: a row per label, a cell per saved report (cell)."""
+    lines = ["| set | " + " | ".join(columns) + " |", "| --- " * (len(columns) + 1) + "|"]
+    lines += [
+        f"| {label} | " + " | ".join(cell(r, method, metric) for r in reports) + " |"
+        for label, reports in rows
+    ]
+    return "\n".join(lines)
+
+
+def objects_table(columns: list[tuple[str, dict]], method: str) -> str:
+    """One row per object of the first report, a cell per report: the method's moving-part EPE over
+    the identity's and, in brackets, its median part IoU; the last row over every object."""
+    lines = ["| object | " + " | ".join(c for c, _ in columns) + " |", "| --- " * (len(columns) + 1) + "|"]
+
+    def one(r: dict) -> str:
+        iou = r.get("iou_median", {}).get(method)
+        ratio = r.get(method, {}).get("ratio")
+        return "-" if ratio is None else f"{ratio:.2f}" + ("" if iou is None else f" ({iou:.2f})")
+
+    objects = list(columns[0][1]["per_object"])
+    for obj in objects:
+        cells = [one(r["per_object"][obj]) if obj in r.get("per_object", {}) else "-" for _, r in columns]
+        lines.append(f"| {obj} | " + " | ".join(cells) + " |")
+    overall = [one(r["overall"]) for _, r in columns]
+    lines.append("| every object | " + " | ".join(overall) + " |")
+    return "\n".join(lines)
+
+
+def camera_table(rows: list[tuple[str, dict]], method: str) -> str:
+    """The camera motion a method found on each set's moved pairs against the truth."""
+    lines = [
+        "| set | said moved | rotation ° median / p90 | translation mm median / p90 |",
+        "| --- | --- | --- | --- |",
+    ]
+    for label, r in rows:
+        m = r.get("camera", {}).get(method, {})
+        answered = r["overall"]["samples"] - r["overall"].get(method, {}).get("refused", 0)
+
+        def pair(k: str) -> str:
+            a, b = m.get(f"{k}_median"), m.get(f"{k}_p90")
+            return "-" if a is None else f"{a:.2g} / {b:.2g}"
+
+        lines.append(
+            f"| {label} | {m.get('moved', 0)} of {answered} | {pair('camera_deg')} | {pair('camera_mm')} |"
+        )
+    return "\n".join(lines)

@@ -21,7 +21,7 @@ def test_tiny_run_writes_every_table_and_figure(tmp_path, conditions):
         finetune_steps=1,
         pretrain_steps=1,
         batch_size=2,
-        fewshot_objects=14,
+        fewshot_objects=6,
     )
     report = run(
         tmp_path,

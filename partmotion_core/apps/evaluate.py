@@ -46,7 +46,8 @@ from partmotion_core.evaluation import (
 )
 from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.fit.registration import CAMERA_MODES, CameraConfig
-from partmotion_core.predictor import METHODS, load_predictor
+from partmotion_core.predictor import DEFAULT_CHECKPOINT, METHODS, load_predictor
+from partmotion_core.provenance import checkpoint_id, code_version
 from partmotion_core.report import format_report
 
 
@@ -201,6 +202,11 @@ def main(argv: list[str] | None = None) -> int:
         fits = dict(units_known=units_known, pose_sigma=args.pose_sigma, camera=camera)
         methods = _methods(args, fits, camera)
         report = evaluate(data, methods, with_emd=not args.no_emd)
+        report["provenance"] = {
+            "code": code_version(),
+            "checkpoint": checkpoint_id(args.checkpoint or DEFAULT_CHECKPOINT),
+            "arguments": sys.argv[1:] if argv is None else list(argv),
+        }
     except (ValueError, FileNotFoundError) as e:
         print(f"partmotion-eval: error: {e}", file=sys.stderr)
         return 1

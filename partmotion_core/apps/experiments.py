@@ -94,7 +94,7 @@ class Budget:
     finetune_steps: int  # clean model -> each other condition
     pretrain_steps: int  # few-shot pretraining on one category; fine-tuning gets 1/20 of it
     batch_size: int
-    fewshot_objects: int = 20  # of the new category: 8 to fine-tune on, the rest to test (and 2 to validate)
+    fewshot_objects: int = 20  # of the new category (6 or more): half to test, 2 to validate, rest to tune
 
 
 QUICK = Budget(
@@ -185,7 +185,7 @@ def datasets(condition: str, b: Budget, real: list[str]) -> dict[str, DatasetSpe
             samples_per_object=b.samples,
             seed=3,
             sample=s(),
-            fractions=((n - 12) / n, 2 / n, 10 / n),  # 8 train, 2 val, 10 test objects
+            fractions=((n - n // 2 - 2) / n, 2 / n, (n // 2) / n),  # of 20: 8 train, 2 val, 10 test
         )
     return out
 
