@@ -161,33 +161,22 @@ def type_unsure(margin: float) -> bool:
     return bool(np.isfinite(margin) and margin < TYPE_SURE)
 
 
-def estimated_joint(
-    cloud1: np.ndarray,
-    labels: np.ndarray,
-    joint: int,
-    type: str,
-    axis: np.ndarray,
-    pivot: np.ndarray,
-    rate: float,
-    residual: float = float("nan"),
-    fallback: bool = False,
-    parent: int = -1,
-    type_margin: float = float("nan"),
-) -> EstimatedJoint:
-    """An EstimatedJoint, its part's size measured on cloud1's points labelled joint + 1."""
-    part = cloud1[labels == joint + 1]
+def estimated_joint(cloud1: np.ndarray, labels: np.ndarray, motion: JointMotion) -> EstimatedJoint:
+    """A joint's motion as an EstimatedJoint, its part's size measured on cloud1's points labelled
+    motion.joint + 1."""
+    part = cloud1[labels == motion.joint + 1]
     extent = float((part.max(0) - part.min(0)).max()) if len(part) else 0.0
     return EstimatedJoint(
-        int(joint),
-        type,
-        np.array(axis, float),
-        np.array(pivot, float),
-        float(rate),
-        float(residual),
+        int(motion.joint),
+        motion.type,
+        np.array(motion.axis, float),
+        np.array(motion.pivot, float),
+        float(motion.rate),
+        float(motion.residual),
         len(part),
         extent,
-        bool(fallback),
+        bool(motion.fallback),
         labels,
-        int(parent),
-        float(type_margin),
+        int(motion.parent),
+        float(motion.type_margin),
     )

@@ -174,22 +174,8 @@ class _FitPredictor:
 
     def articulation(self, state: FitState) -> list[EstimatedJoint]:
         """The fitted joints, in joint order, with the part labels of every point of cloud1."""
-        return [
-            estimated_joint(
-                state.cloud1,
-                state.labels,
-                jm.joint,
-                jm.type,
-                jm.axis,
-                jm.pivot,
-                jm.rate,
-                jm.residual,
-                jm.fallback,
-                jm.parent,
-                jm.type_margin,
-            )
-            for jm in sorted(state.articulation.joints, key=lambda jm: jm.joint)
-        ]
+        joints = sorted(state.articulation.joints, key=lambda jm: jm.joint)
+        return [estimated_joint(state.cloud1, state.labels, jm) for jm in joints]
 
 
 class HybridPredictor(_FitPredictor):

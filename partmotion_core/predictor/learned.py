@@ -12,7 +12,7 @@ import torch
 
 from partmotion_core.checkpoint import load_checkpoint
 from partmotion_core.fit.guesses import guesses_from_decoded_screws
-from partmotion_core.fit.joints import PRISMATIC, EstimatedJoint, estimated_joint, moved_joints
+from partmotion_core.fit.joints import PRISMATIC, EstimatedJoint, JointMotion, estimated_joint, moved_joints
 from partmotion_core.fit.refine import RefineConfig, refine_decoder
 from partmotion_core.fit.registration import FREE_CAMERA, STILL, CameraConfig, CameraMotion
 from partmotion_core.model import Encoding, MotionDecoder, PartMotionModel, move
@@ -227,6 +227,6 @@ class Predictor:
                 np.where(g.mask, np.linalg.norm(rates, axis=1) / g.scale, 0.0) if g.mask is not None else 0.0
             )
         labels = np.array([0] + [g.joint + 1 for g in guesses])[claim.argmax(0)]  # no claim: 0, static
-        return [
-            estimated_joint(state.cloud1, labels, g.joint, g.type, g.axis, g.pivot, g.scale) for g in guesses
-        ]
+        # the decoded screws' rate is the motion per unit of φ; nothing was fitted (residual NaN)
+        motions = [JointMotion(g.joint, g.type, g.axis, g.pivot, rate=g.scale) for g in guesses]
+        return [estimated_joint(state.cloud1, labels, m) for m in motions]

@@ -1,0 +1,35 @@
+"""partmotion-results writes a page's tables from saved evaluations, and says which set is missing."""
+
+import json
+
+import pytest
+
+from partmotion_core.apps.results import render
+
+PAGE = """Before.
+<!-- results: grid hybrid ratio
+columns: still | moved
+doors: a b -->
+stale text
+<!-- end results -->
+<!-- results: provenance -->
+<!-- end results -->
+After.
+"""
+
+
+def report(ratio: float, refused: int = 0) -> dict:
+    made = {"code": "abc1234", "checkpoint": "d.pt (0)"}
+    return {"overall": {"hybrid": {"ratio": ratio, "refused": refused}, "samples": 4}, "provenance": made}
+
+
+def test_a_block_is_written_from_its_sets_and_a_missing_set_is_named(tmp_path):
+    (tmp_path / "a.json").write_text(json.dumps(report(0.1234)))
+    (tmp_path / "b.json").write_text(json.dumps(report(0.5, refused=1)))
+    out = render(PAGE, tmp_path)
+    assert "| doors | 0.123 | 0.500 (1 of 4 refused) |" in out and "stale text" not in out
+    assert "the code of abc1234 with d.pt (0)" in out
+    assert out.startswith("Before.") and out.endswith("After.\n") and render(out, tmp_path) == out
+    (tmp_path / "b.json").unlink()
+    with pytest.raises(ValueError, match="no saved evaluation b.json"):
+        render(PAGE, tmp_path)
