@@ -397,6 +397,9 @@ def train(
     bar.close()
     if world > 1:
         check_replicas(model, world, rank, rows, out)
+        # the ranks leave together: a rank that exited while rank 0 still wrote the logs now and
+        # then aborted at its interpreter's exit (docs/journal.md, "the DDP test's abort")
+        dist.barrier()
     return out / "best.pt"
 
 
