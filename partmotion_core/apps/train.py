@@ -293,7 +293,9 @@ def resume_from(out: Path, model: PartMotionModel, opt: torch.optim.Optimizer, d
 
 
 def check_replicas(model: PartMotionModel, world: int, rank: int, rows: list[dict], out: Path) -> None:
-    """DDP keeps replicas identical; check it rather than trust it (logged, RuntimeError if not)."""
+    """DDP keeps replicas identical; check it rather than trust it (logged, RuntimeError if not).
+    Then the ranks meet, so they leave together: a rank that exited while rank 0 still wrote the
+    logs now and then aborted at its interpreter's exit (docs/journal.md, "the DDP test's abort")."""
     checksum = torch.stack([p.detach().double().sum() for p in model.parameters()]).sum().reshape(1).cpu()
     gathered = [torch.zeros_like(checksum) for _ in range(world)]
     dist.all_gather(gathered, checksum)
@@ -302,6 +304,7 @@ def check_replicas(model: PartMotionModel, world: int, rank: int, rows: list[dic
         rows[-1]["ranks_agree"] = agree
         rows[-1]["world_size"] = world
         write_logs(out, rows)
+    dist.barrier()
     if not agree:
         raise RuntimeError(f"DDP ranks ended with different weights: {[float(g) for g in gathered]}")
 
@@ -397,9 +400,6 @@ def train(
     bar.close()
     if world > 1:
         check_replicas(model, world, rank, rows, out)
-        # the ranks leave together: a rank that exited while rank 0 still wrote the logs now and
-        # then aborted at its interpreter's exit (docs/journal.md, "the DDP test's abort")
-        dist.barrier()
     return out / "best.pt"
 
 
