@@ -33,3 +33,18 @@ def test_a_block_is_written_from_its_sets_and_a_missing_set_is_named(tmp_path):
     (tmp_path / "b.json").unlink()
     with pytest.raises(ValueError, match="no saved evaluation b.json"):
         render(PAGE, tmp_path)
+
+
+def test_every_set_of_the_plan_parses_as_its_commands():
+    import tomllib
+
+    from partmotion_core.apps.evaluate import _parser as eval_parser
+    from partmotion_core.apps.results import RESULTS
+    from partmotion_core.data.cli import _parser as data_parser
+
+    plan = tomllib.loads((RESULTS / "sets.toml").read_text())
+    groups = {k: " ".join(f"{o}.urdf" for o in v) for k, v in plan["objects"].items()}
+    for name, s in plan["sets"].items():
+        made = plan["sets"][s.get("data", name)]
+        data_parser().parse_args(["generate", "--out", "x", *made["generate"].format(**groups).split()])
+        eval_parser().parse_args(["--data", "x", *s["evaluate"].split()])
