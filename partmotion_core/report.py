@@ -147,6 +147,14 @@ def grid_table(columns: list[str], rows: list[tuple[str, list[dict]]], method: s
     return "\n".join(lines)
 
 
+def methods_table(methods: list[str], rows: list[tuple[str, dict]], metric: str) -> str:
+    """A table of sets: a row per set, a cell per method (cell)."""
+    lines = ["| set | " + " | ".join(methods) + " |", "| --- " * (len(methods) + 1) + "|"]
+    for label, r in rows:
+        lines.append(f"| {label} | " + " | ".join(cell(r, m, metric) for m in methods) + " |")
+    return "\n".join(lines)
+
+
 def objects_table(columns: list[tuple[str, dict]], method: str) -> str:
     """One row per object of the first report, a cell per report: the method's moving-part EPE over
     the identity's and, in brackets, its median part IoU; the last row over every object."""

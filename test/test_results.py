@@ -48,3 +48,11 @@ def test_every_set_of_the_plan_parses_as_its_commands():
         made = plan["sets"][s.get("data", name)]
         data_parser().parse_args(["generate", "--out", "x", *made["generate"].format(**groups).split()])
         eval_parser().parse_args(["--data", "x", *s["evaluate"].split()])
+
+
+def test_a_methods_block_gives_a_cell_per_method(tmp_path):
+    r = report(0.2)
+    r["overall"]["model"] = {"ratio": 0.9, "refused": 0}
+    (tmp_path / "a.json").write_text(json.dumps(r))
+    out = render("<!-- results: methods ratio hybrid model\ndoors: a -->\n<!-- end results -->\n", tmp_path)
+    assert "| set | hybrid | model |" in out and "| doors | 0.200 | 0.900 |" in out

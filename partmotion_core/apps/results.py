@@ -16,6 +16,8 @@ asks for a table in a comment, and `tables` writes it below, up to `<!-- end res
   sets: kitchen_one_whole kitchen_all_whole -->
   <!-- results: camera hybrid              the camera motion found, a row per set
   doors, whole: doors_one_whole_moved -->
+  <!-- results: methods ratio hybrid model   a row per set, a cell per method
+  doors, whole: doors_one_whole_still -->
   <!-- results: provenance -->             the code and checkpoint of the page's tables, once
 """
 
@@ -28,7 +30,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from partmotion_core.report import camera_table, grid_table, objects_table
+from partmotion_core.report import camera_table, grid_table, methods_table, objects_table
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results"
@@ -69,7 +71,9 @@ def _table(spec: str, load) -> str:
         return objects_table([(c, load(s)) for c, s in zip(columns, sets)], method)
     if kind == "camera":
         return camera_table([(label, load(s)) for label, s in rows], method)
-    raise ValueError(f"unknown table kind '{kind}' (grid, objects, camera, provenance)")
+    if kind == "methods":  # methods METRIC METHOD...
+        return methods_table(words[2:], [(label, load(s)) for label, s in rows], words[1])
+    raise ValueError(f"unknown table kind '{kind}' (grid, objects, camera, methods, provenance)")
 
 
 def render(text: str, evaluations: Path) -> str:
