@@ -150,8 +150,8 @@ def _check_generate(args: argparse.Namespace) -> None:
         raise ValueError("--flying-pixels is a fraction of the points, from 0 to 0.5")
     if not (0 <= args.camera_motion[0] <= 2 and 0 <= args.camera_motion[1] <= 90):
         raise ValueError("--camera-motion is a distance of 0 to 2 m and an angle of 0 to 90 degrees")
-    if not args.categories and not args.urdf:
-        raise ValueError("give procedural --categories or --urdf objects")
+    if not args.categories and not args.holdout_categories and not args.urdf:
+        raise ValueError("give procedural --categories (or --holdout-categories) or --urdf objects")
 
 
 def _generate(args: argparse.Namespace) -> None:
