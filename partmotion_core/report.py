@@ -137,49 +137,47 @@ def cell(report: dict, method: str, metric: str = "ratio") -> str:
     return f"{text} ({refused} of {report['overall']['samples']} refused)" if refused else text
 
 
+def _markdown(head: list[str], rows: list[list[str]]) -> str:
+    """A markdown table of a header row and rows of cells."""
+    lines = ["| " + " | ".join(head) + " |", "| --- " * len(head) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
 def grid_table(columns: list[str], rows: list[tuple[str, list[dict]]], method: str, metric: str) -> str:
     """A table of sets: a row per label, a cell per saved report (cell)."""
-    lines = ["| set | " + " | ".join(columns) + " |", "| --- " * (len(columns) + 1) + "|"]
-    lines += [
-        f"| {label} | " + " | ".join(cell(r, method, metric) for r in reports) + " |"
-        for label, reports in rows
-    ]
-    return "\n".join(lines)
+    return _markdown(
+        ["set", *columns], [[label, *(cell(r, method, metric) for r in rs)] for label, rs in rows]
+    )
 
 
 def methods_table(methods: list[str], rows: list[tuple[str, dict]], metric: str) -> str:
     """A table of sets: a row per set, a cell per method (cell)."""
-    lines = ["| set | " + " | ".join(methods) + " |", "| --- " * (len(methods) + 1) + "|"]
-    for label, r in rows:
-        lines.append(f"| {label} | " + " | ".join(cell(r, m, metric) for m in methods) + " |")
-    return "\n".join(lines)
+    return _markdown(
+        ["set", *methods], [[label, *(cell(r, m, metric) for m in methods)] for label, r in rows]
+    )
 
 
 def objects_table(columns: list[tuple[str, dict]], method: str) -> str:
     """One row per object of the first report, a cell per report: the method's moving-part EPE over
     the identity's and, in brackets, its median part IoU; the last row over every object."""
-    lines = ["| object | " + " | ".join(c for c, _ in columns) + " |", "| --- " * (len(columns) + 1) + "|"]
 
     def one(r: dict) -> str:
         iou = r.get("iou_median", {}).get(method)
         ratio = r.get(method, {}).get("ratio")
         return "-" if ratio is None else f"{ratio:.2f}" + ("" if iou is None else f" ({iou:.2f})")
 
-    objects = list(columns[0][1]["per_object"])
-    for obj in objects:
-        cells = [one(r["per_object"][obj]) if obj in r.get("per_object", {}) else "-" for _, r in columns]
-        lines.append(f"| {obj} | " + " | ".join(cells) + " |")
-    overall = [one(r["overall"]) for _, r in columns]
-    lines.append("| every object | " + " | ".join(overall) + " |")
-    return "\n".join(lines)
+    rows = [
+        [obj, *(one(r["per_object"][obj]) if obj in r.get("per_object", {}) else "-" for _, r in columns)]
+        for obj in columns[0][1]["per_object"]
+    ]
+    rows.append(["every object", *(one(r["overall"]) for _, r in columns)])
+    return _markdown(["object", *(c for c, _ in columns)], rows)
 
 
 def camera_table(rows: list[tuple[str, dict]], method: str) -> str:
     """The camera motion a method found on each set's moved pairs against the truth."""
-    lines = [
-        "| set | said moved | rotation ° median / p90 | translation mm median / p90 |",
-        "| --- | --- | --- | --- |",
-    ]
+    head = ["set", "said moved", "rotation ° median / p90", "translation mm median / p90"]
+    cells = []
     for label, r in rows:
         m = r.get("camera", {}).get(method, {})
         answered = r["overall"]["samples"] - r["overall"].get(method, {}).get("refused", 0)
@@ -188,7 +186,5 @@ def camera_table(rows: list[tuple[str, dict]], method: str) -> str:
             a, b = m.get(f"{k}_median"), m.get(f"{k}_p90")
             return "-" if a is None else f"{a:.2g} / {b:.2g}"
 
-        lines.append(
-            f"| {label} | {m.get('moved', 0)} of {answered} | {pair('camera_deg')} | {pair('camera_mm')} |"
-        )
-    return "\n".join(lines)
+        cells.append([label, f"{m.get('moved', 0)} of {answered}", pair("camera_deg"), pair("camera_mm")])
+    return _markdown(head, cells)

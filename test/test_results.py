@@ -36,23 +36,15 @@ def test_a_block_is_written_from_its_sets_and_a_missing_set_is_named(tmp_path):
 
 
 def test_every_set_of_the_plan_is_a_valid_pair_of_commands():
-    import tomllib
-
     from partmotion_core.apps.evaluate import _check
     from partmotion_core.apps.evaluate import _parser as eval_parser
-    from partmotion_core.apps.results import RESULTS, ROOT
+    from partmotion_core.apps.results import ROOT, planned_sets
     from partmotion_core.data.cli import _check_generate
     from partmotion_core.data.cli import _parser as data_parser
 
-    plan = tomllib.loads((RESULTS / "sets.toml").read_text())
-    objects = ROOT.parent / "shared" / "real_objects"
-    groups = {k: " ".join(str(objects / o / "mobility.urdf") for o in v) for k, v in plan["objects"].items()}
-    for name, s in plan["sets"].items():
-        made = plan["sets"][s.get("data", name)]
-        _check_generate(
-            data_parser().parse_args(["generate", "--out", "x", *made["generate"].format(**groups).split()])
-        )
-        _check(eval_parser().parse_args(["--data", "x", *s["evaluate"].split()]))
+    for s in planned_sets(ROOT.parent / "shared" / "real_objects").values():
+        _check_generate(data_parser().parse_args(["generate", "--out", "x", *s.generate]))
+        _check(eval_parser().parse_args(["--data", "x", *s.evaluate]))
 
 
 def test_a_methods_block_gives_a_cell_per_method(tmp_path):

@@ -28,15 +28,16 @@ import json
 import re
 import sys
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 
+from partmotion_core.provenance import ROOT
 from partmotion_core.report import camera_table, grid_table, methods_table, objects_table
 
-ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results"
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-BLOCK = re.compile(r"<!-- results: (?P<spec>.*?)-->\n(?P<body>.*?)<!-- end results -->", re.S)
 END = "<!-- end results -->"
+BLOCK = re.compile(r"<!-- results: (?P<spec>.*?)-->\n(?P<body>.*?)" + re.escape(END), re.S)
 
 
 def _lines(spec: str) -> tuple[list[str], dict[str, str], list[tuple[str, str]]]:
@@ -123,26 +124,45 @@ def tables(check: bool, evaluations: Path = RESULTS / "evaluations") -> int:
     return 0
 
 
+@dataclass(frozen=True)
+class PlannedSet:
+    """One set of docs/results/sets.toml as commands: the set whose data it evaluates, that data's
+    `partmotion-data generate` arguments and its `partmotion-eval` arguments."""
+
+    data: str
+    generate: list[str]
+    evaluate: list[str]
+
+
+def planned_sets(objects: Path) -> dict[str, PlannedSet]:
+    """Every set of docs/results/sets.toml, its object groups as URDFs under objects."""
+    plan = tomllib.loads((RESULTS / "sets.toml").read_text())
+    groups = {k: " ".join(str(objects / o / "mobility.urdf") for o in v) for k, v in plan["objects"].items()}
+    out = {}
+    for name, s in plan["sets"].items():
+        data = s.get("data", name)
+        generate = plan["sets"][data]["generate"].format(**groups).split()
+        out[name] = PlannedSet(data, generate, s["evaluate"].split())
+    return out
+
+
 def measure(names: list[str], work: Path, objects: Path) -> int:
     """Each named set (every set if none): its data made under work (once), then evaluated."""
     from partmotion_core.apps.evaluate import main as evaluate
     from partmotion_core.data.cli import main as generate
 
-    plan = tomllib.loads((RESULTS / "sets.toml").read_text())
-    groups = {k: " ".join(str(objects / o / "mobility.urdf") for o in v) for k, v in plan["objects"].items()}
-    unknown = sorted(set(names) - set(plan["sets"]))
+    plan = planned_sets(objects)
+    unknown = sorted(set(names) - set(plan))
     if unknown:
         raise ValueError(f"no set named {', '.join(unknown)} in docs/results/sets.toml")
-    for name in names or list(plan["sets"]):
-        s = plan["sets"][name]
-        maker = s.get("data", name)
-        data = work / maker
+    for name in names or list(plan):
+        s = plan[name]
+        data = work / s.data
         if not (data / "manifest.json").is_file():
-            args = plan["sets"][maker]["generate"].format(**groups).split()
-            if generate(["generate", "--out", str(data), *args]) != 0:
-                raise ValueError(f"making the data of {maker} failed")
+            if generate(["generate", "--out", str(data), *s.generate]) != 0:
+                raise ValueError(f"making the data of {s.data} failed")
         out = RESULTS / "evaluations" / f"{name}.json"
-        if evaluate(["--data", str(data), "--out", str(out), *s["evaluate"].split()]) != 0:
+        if evaluate(["--data", str(data), "--out", str(out), *s.evaluate]) != 0:
             raise ValueError(f"evaluating {name} failed")
     return 0
 
