@@ -5,6 +5,7 @@ the metrics of each sample gathered per category, overall, per object and per jo
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from tqdm import tqdm
@@ -16,12 +17,20 @@ from partmotion_core.report import METRICS, camera_summary, summary
 from partmotion_core.rigid import move, rotation_angle_deg
 
 MAX_OBJECT_ROWS = 24  # a per-object table for sets of at most this many objects (the real ones)
-# (data, sample index) -> (predicted I1 at φ3, the joints the method found or None, the camera
-# motion it found or None); a method that refuses the sample (more joints than it takes, say)
-# raises ValueError and is counted
-EvalMethod = Callable[
-    [dict[str, np.ndarray], int], tuple[np.ndarray, list[EstimatedJoint] | None, CameraMotion | None]
-]
+
+
+class Answer(NamedTuple):
+    """A method's answer on one sample: I1 predicted at φ3, the joints it found and the camera
+    motion it found (None where the method gives none)."""
+
+    points: np.ndarray
+    joints: list[EstimatedJoint] | None = None
+    camera: CameraMotion | None = None
+
+
+# (data, sample index) -> its Answer; a method that refuses the sample (more joints than it takes,
+# say) raises ValueError and is counted
+EvalMethod = Callable[[dict[str, np.ndarray], int], Answer]
 
 
 def select(data: dict[str, np.ndarray], per_category: int | None, seed: int = 0) -> dict[str, np.ndarray]:
@@ -39,7 +48,8 @@ def select(data: dict[str, np.ndarray], per_category: int | None, seed: int = 0)
 
 def first_per_category(data: dict[str, np.ndarray]) -> list[int]:
     """The index of the first sample of each category, in sample order (one row per category in figures)."""
-    return sorted(np.unique(data["category"], return_index=True)[1].tolist())
+    _, first = np.unique(data["category"], return_index=True)
+    return sorted(first.tolist())
 
 
 def moving_joints(data: dict[str, np.ndarray]) -> np.ndarray:
@@ -59,11 +69,11 @@ def most_joints_per_category(data: dict[str, np.ndarray]) -> list[int]:
     return sorted(rows)
 
 
-def identity_method(data, i) -> tuple[np.ndarray, None, None]:
-    return data["points1"][i], None, None
+def identity_method(data, i) -> Answer:
+    return Answer(data["points1"][i])
 
 
-def told_pose_floor(data, i) -> tuple[np.ndarray, None, None]:
+def told_pose_floor(data, i) -> Answer:
     """The true motion to φ3 from the told φ1, less the share of its error the frames show: what a
     perfect fit told noisy poses still gets wrong. Of the readings' errors e1, e2 the frames show
     e2 - e1 (they show the true Δφ), never (e1 + e2) / 2, by which each part stays off at φ3."""
@@ -80,7 +90,7 @@ def told_pose_floor(data, i) -> tuple[np.ndarray, None, None]:
             scale=float(data["joint_rate"][i][j]),
         )
         out[part] = move(x3[part], true.transform(off))
-    return out, None, None
+    return Answer(out)
 
 
 def encode_sample(predictor, data: dict[str, np.ndarray], i: int, types_given: bool = True):
@@ -125,10 +135,10 @@ def with_told_poses(data: dict[str, np.ndarray], sigma: float, seed: int = 0) ->
 def predictor_method(predictor, types_given: bool = True) -> EvalMethod:
     """Any method of load_predictor on the sample's two frames, through its encode/predict calls."""
 
-    def predict(data, i):
+    def predict(data, i) -> Answer:
         state = encode_sample(predictor, data, i, types_given)
-        pose3 = data["pose3"][i][None, : state.n_joints]
-        return predictor.predict(state, pose3)[0], predictor.articulation(state), state.camera
+        (points,) = predictor.predict(state, data["pose3"][i][None, : state.n_joints])
+        return Answer(points, predictor.articulation(state), state.camera)
 
     return predict
 

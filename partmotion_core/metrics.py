@@ -24,20 +24,25 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from partmotion_core.rigid import kabsch, rotation_about, rotation_angle_deg
+from partmotion_core.rigid import kabsch, nearest_distance, rotation_about, rotation_angle_deg
 
 
 # ---------------------------------------------------------------------------------------------
 # metrics (numpy)
 # ---------------------------------------------------------------------------------------------
+def assignment(cost: np.ndarray) -> np.ndarray:
+    """perm such that row i <-> column perm[i] is the cheapest one-to-one matching (square cost)."""
+    rows, cols = linear_sum_assignment(cost)
+    perm = np.empty(len(rows), dtype=np.int64)
+    perm[rows] = cols
+    return perm
+
+
 def emd_assignment(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """perm such that a[i] <-> b[perm[i]] is the optimal bijection (equal sizes)."""
     if len(a) != len(b):
         raise ValueError(f"EMD needs clouds of equal size, got {len(a)} and {len(b)}")
-    rows, cols = linear_sum_assignment(cdist(a, b))
-    perm = np.empty(len(a), dtype=np.int64)
-    perm[rows] = cols
-    return perm
+    return assignment(cdist(a, b))
 
 
 def emd(a: np.ndarray, b: np.ndarray) -> float:
@@ -46,8 +51,8 @@ def emd(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def chamfer(a: np.ndarray, b: np.ndarray) -> float:
-    ab = cKDTree(b).query(a)[0].mean()
-    ba = cKDTree(a).query(b)[0].mean()
+    ab = nearest_distance(cKDTree(b), a).mean()
+    ba = nearest_distance(cKDTree(a), b).mean()
     return float((ab + ba) / 2)
 
 
@@ -224,7 +229,7 @@ def emd_loss(
     b = pred.shape[0]
     with torch.no_grad():
         cost = torch.cdist(pred.detach().float(), target.float()).cpu().numpy()
-        perms = np.stack([linear_sum_assignment(cost[i])[1] for i in range(b)])
+        perms = np.stack([assignment(cost[i]) for i in range(b)])
     perm = torch.from_numpy(perms).to(pred.device)
     matched = torch.gather(target, 1, perm.unsqueeze(-1).expand(-1, -1, 3))
     w = torch.maximum(weight_pred, torch.gather(weight_target, 1, perm))

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import torch
 import torch.nn as nn
@@ -238,6 +239,15 @@ def cue_dim(cfg: ModelConfig) -> int:
     return 10 + 6 * cfg.n_joints
 
 
+class Levels(NamedTuple):
+    """The encoder's two set-abstraction levels: each level's centres and their features."""
+
+    l1_xyz: torch.Tensor
+    l1_f: torch.Tensor
+    l2_xyz: torch.Tensor
+    l2_f: torch.Tensor
+
+
 class GeometryEncoder(nn.Module):
     """Two set-abstraction levels; the same weights encode I1 and I2."""
 
@@ -246,10 +256,10 @@ class GeometryEncoder(nn.Module):
         self.sa1 = SetAbstraction(cfg.sa1_points, cfg.sa1_radius, cfg.sa1_k, cue_dim(cfg), cfg.sa1_mlp)
         self.sa2 = SetAbstraction(cfg.sa2_points, cfg.sa2_radius, cfg.sa2_k, cfg.sa1_mlp[-1], cfg.sa2_mlp)
 
-    def forward(self, xyz: torch.Tensor, cues: torch.Tensor | None = None):
+    def forward(self, xyz: torch.Tensor, cues: torch.Tensor | None = None) -> Levels:
         l1_xyz, l1_f = self.sa1(xyz, cues)
         l2_xyz, l2_f = self.sa2(l1_xyz, l1_f)
-        return l1_xyz, l1_f, l2_xyz, l2_f
+        return Levels(l1_xyz, l1_f, l2_xyz, l2_f)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -492,11 +502,11 @@ class PartMotionModel(nn.Module):
             cues = motion_cues(torch.cat([points1, points2]), torch.cat([d12, d21]), torch.cat([sign, -sign]))
             cues1 = cues[:b]
             levels = self.encoder(torch.cat([points1, points2]), cues)
-            (l1_xyz, l1_f, c1, h1), h2 = (t[:b] for t in levels), levels[3][b:]
+            (l1_xyz, l1_f, c1, h1), h2 = (t[:b] for t in levels), levels.l2_f[b:]
         else:
             cues1, cues2 = motion_cues(points1, d12, sign), motion_cues(points2, d21, -sign)
             l1_xyz, l1_f, c1, h1 = self.encoder(points1, cues1)
-            h2 = self.encoder(points2, cues2)[3]
+            h2 = self.encoder(points2, cues2).l2_f
         h = cross_attention(h1, h2)
         z_art = torch.cat([self.pose(pose1, mask), self.pose(pose2, mask)], dim=-1)
         enc = Encoding(None, l1_xyz, l1_f, c1, h, z_art, mask, pose1, pose2, points1, cues1)

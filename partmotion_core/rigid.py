@@ -3,25 +3,39 @@ motions as (R, t), rotations, Kabsch, a pair's canonical frame and its point spa
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy.spatial import cKDTree
 
-Motion = tuple[np.ndarray, np.ndarray]  # (R, t): x -> R x + t
+
+class Motion(NamedTuple):
+    """x -> R x + t (a plain (R, t) pair reads as one too)."""
+
+    rotation: np.ndarray
+    translation: np.ndarray
+
 
 MOVED_SPACINGS = 3.0  # a point farther than this many point spacings from the other frame has moved
 
 
+IDENTITY = Motion(np.eye(3), np.zeros(3))
+
+
 def move(x: np.ndarray, rt: Motion) -> np.ndarray:
-    return x @ rt[0].T + rt[1]
+    rot, t = rt
+    return x @ rot.T + t
 
 
 def inverse(rt: Motion) -> Motion:
-    return rt[0].T, -rt[0].T @ rt[1]
+    rot, t = rt
+    return Motion(rot.T, -rot.T @ t)
 
 
 def compose(outer: Motion, inner: Motion) -> Motion:
     """x -> outer(inner(x))."""
-    return outer[0] @ inner[0], outer[0] @ inner[1] + outer[1]
+    (r1, t1), (r2, t2) = outer, inner
+    return Motion(r1 @ r2, r1 @ t2 + t1)
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -57,7 +71,7 @@ def kabsch(src: np.ndarray, dst: np.ndarray) -> Motion:
     u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
     d = np.sign(np.linalg.det(vt.T @ u.T))
     r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return r, cd - r @ cs
+    return Motion(r, cd - r @ cs)
 
 
 def canonical_frame(points1: np.ndarray, points2: np.ndarray) -> tuple[np.ndarray, float]:
@@ -68,6 +82,13 @@ def canonical_frame(points1: np.ndarray, points2: np.ndarray) -> tuple[np.ndarra
     return (lo + hi) / 2, float((hi - lo).max())
 
 
+def nearest_distance(tree: cKDTree, x: np.ndarray) -> np.ndarray:
+    """Each point of x's distance to the nearest point of the tree's."""
+    d, _ = tree.query(x)
+    return d
+
+
 def spacing(points: np.ndarray) -> float:
     """Median distance from a point to its nearest neighbour."""
-    return float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+    dist, _ = cKDTree(points).query(points, k=2)
+    return float(np.median(dist[:, 1]))

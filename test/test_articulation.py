@@ -351,19 +351,20 @@ def test_a_hinge_off_its_part_counts_as_a_failed_fit(observed_pair):
     flung across the room at other poses."""
     from dataclasses import replace
 
-    from partmotion_core.fit.articulation import _hinge_off_part
     from partmotion_core.fit.geometry import Cloud
-    from partmotion_core.fit.joint_fit import Frames, fit_joint
+    from partmotion_core.fit.joint_fit import JointFit, Params, fit_joint
+    from partmotion_core.fit.judge import hinge_off_part
 
     pair = observed_pair("door", 3, 0.2, 1.1)
-    frames = Frames(Cloud(pair.o1.points), Cloud(pair.o2.points), False)
+    c1, c2 = Cloud(pair.o1.points), Cloud(pair.o2.points)
     everything = np.ones(len(pair.o1.points), bool), np.ones(len(pair.o2.points), bool)
-    start = InitialGuess(0, REVOLUTE, pair.axis, pair.point, pair.moving)
-    fitted = fit_joint(frames, *everything, start, float(pair.q2[0] - pair.q1[0]))
-    assert not _hinge_off_part(fitted)
+    fit = JointFit(c1, c2, *everything, float(pair.q2[0] - pair.q1[0]), False)
+    start = Params(REVOLUTE, pair.axis, pair.point, 1.0)
+    fitted = fit_joint(fit, [start], pair.moving)
+    assert not hinge_off_part(fitted)
     away = np.cross(pair.axis, [1.0, 0.0, 0.0] if abs(pair.axis[0]) < 0.9 else [0.0, 1.0, 0.0])
     far = replace(fitted.params, pivot=fitted.params.pivot + 3 * pair.extent * away / np.linalg.norm(away))
-    assert _hinge_off_part(replace(fitted, params=far))
+    assert hinge_off_part(replace(fitted, params=far))
 
 
 def _grid(x0, x1, y0, y1, z, step=0.05):

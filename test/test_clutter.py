@@ -7,7 +7,7 @@ import torch
 from partmotion_core.data.observe import ObservationConfig
 from partmotion_core.data.procedural import make_object
 from partmotion_core.data.samples import SampleConfig, make_sample
-from partmotion_core.fit.articulation import worse_than_staying
+from partmotion_core.fit.judge import worse_than_staying
 from partmotion_core.metrics import axis_error_deg
 from partmotion_core.model import PartMotionModel
 from partmotion_core.predictor import HybridPredictor, Predictor, load_predictor

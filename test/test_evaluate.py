@@ -82,12 +82,12 @@ def test_the_told_pose_floor_keeps_only_the_error_the_frames_cannot_show(tiny_da
     moving = data["labels1"][i] >= 0
     e = 0.05
     opposite = {**data, "told1": data["pose1"] + e, "told2": data["pose2"] - e}
-    assert epe(told_pose_floor(opposite, i)[0], data["target1"][i], moving) < 1e-6
+    assert epe(told_pose_floor(opposite, i).points, data["target1"][i], moving) < 1e-6
     common = {**data, "told1": data["pose1"] + e, "told2": data["pose2"] + e}
     x = data["target1"][i][moving]
     axis, point = data["joint_axis"][i][0], data["joint_point"][i][0]
     radius = np.linalg.norm(np.cross(x - point, axis), axis=1)  # a turn by e moves each point 2r sin(e/2)
-    floor = told_pose_floor(common, i)[0][moving]
+    floor = told_pose_floor(common, i).points[moving]
     assert np.allclose(np.linalg.norm(floor - x, axis=1), 2 * radius * np.sin(e / 2), atol=1e-5)
 
 

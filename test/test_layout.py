@@ -89,3 +89,25 @@ def test_the_tree_reads_in_short_functions():
     (node_class,) = [c for c in tree.body if isinstance(c, ast.ClassDef) and c.name == "PartMotionNode"]
     (init,) = [f for f in node_class.body if isinstance(f, ast.FunctionDef) and f.name == "__init__"]
     assert init.end_lineno - init.lineno + 1 <= 40
+
+
+# calls whose results are lists or arrays: reading one item of those is no tuple read by position
+LISTS = {"splitlines", "split", "rsplit", "predict", "get_last_lr", "flatnonzero", "sorted", "loads"}
+
+
+def test_no_result_is_read_by_position():
+    """A function's several results are unpacked or named, never read by position (`f(...)[0]`),
+    in either package."""
+    found = []
+    for package in ("partmotion_core", "partmotion_ros"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if not (isinstance(node, ast.Subscript) and isinstance(node.value, ast.Call)):
+                    continue
+                if not (isinstance(node.slice, ast.Constant) and isinstance(node.slice.value, int)):
+                    continue
+                func = node.value.func
+                name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+                if name not in LISTS:
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno} {ast.unparse(node)[:80]}")
+    assert not found, found

@@ -7,9 +7,9 @@ import pytest
 from partmotion_core.data.articulated import REVOLUTE, ArticulatedObject, Joint, Link
 from partmotion_core.data.observe import moved_positions
 from partmotion_core.data.procedural import at, box, make_object, merge
-from partmotion_core.fit.articulation import renamed_by_magnitude
 from partmotion_core.fit.association import associate
 from partmotion_core.fit.geometry import Cloud
+from partmotion_core.fit.hypotheses import renamed_by_magnitude
 from partmotion_core.fit.joint_fit import Frames
 from partmotion_core.fit.joints import Articulation, InitialGuess, JointMotion
 from partmotion_core.metrics import axis_error_deg
@@ -87,9 +87,10 @@ def test_the_association_finds_the_handle_riding_on_the_door_leaf(observed_objec
     pair = observed_object(door_with_a_handle(), 0, [0.2, 0.0], [0.9, 0.6])
     c1, c2 = (Cloud(c) for c in pair.clouds)
     neutral = {j: [InitialGuess(j, REVOLUTE, np.array([0, 0, 1.0]), np.zeros(3))] for j in (0, 1)}
-    starts, parents = associate(c1, c2, {j: float(pair.q2[j] - pair.q1[j]) for j in (0, 1)}, neutral)
-    assert parents == {0: -1, 1: 0}
-    assert (pair.labels[starts[0][0].mask] == 0).mean() >= 0.95
+    together = associate(c1, c2, {j: float(pair.q2[j] - pair.q1[j]) for j in (0, 1)}, neutral)
+    assert together.parent == {0: -1, 1: 0}
+    (leaf,) = together.starts[0]
+    assert (pair.labels[leaf.mask] == 0).mean() >= 0.95
 
 
 def test_the_screw_fit_predicts_a_handle_turned_on_a_turning_leaf(observed_object):

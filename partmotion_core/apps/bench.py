@@ -176,8 +176,8 @@ def bench_camera(repeats: int = 7) -> None:
         ("free, still pair", free, c2),
         ("free, moved", free, moved),
     ):
-        enc = time_calls(p, c1, 0.3, second, 1.0, repeats + 1, np.linspace(0, 1.4, 2))[0][1:]
-        p50[name] = float(np.median(enc))
+        enc, _, _ = time_calls(p, c1, 0.3, second, 1.0, repeats + 1, np.linspace(0, 1.4, 2))
+        p50[name] = float(np.median(enc[1:]))
     base = p50["still"]
     rows = [
         (
@@ -282,7 +282,7 @@ def bench_joints(repeats: int = 3) -> None:
 STAGES = (
     ("network: encoder (PointNet++, cross-attention, grid U-Net)", "model.py", "encode"),
     ("network: query of I1's features", "model.py", "query"),
-    ("the learned start judged (its motion against staying put)", "articulation.py", "worse_than_staying"),
+    ("the learned start judged (its motion against staying put)", "judge.py", "worse_than_staying"),
     ("fit: classical axis search (screw_fit)", "screw_fit.py", "fit_screws"),
     ("fit: the articulation fit in all", "articulation.py", "fit_articulation"),
     ("fit: EM labels", "joint_fit.py", "label"),

@@ -163,7 +163,7 @@ def _figures(args: argparse.Namespace, data: dict, methods: dict[str, EvalMethod
         preds = {}
         for name, m in methods.items():
             try:
-                preds[name] = np.stack([m(data, i)[0] for i in rows])
+                preds[name] = np.stack([m(data, i).points for i in rows])
             except ValueError:  # a method that refuses a row (too many joints) is left out of the figure
                 continue
         prediction_sheet(data, {k: v for k, v in preds.items() if k != "identity"}, args.figure, rows)

@@ -442,7 +442,7 @@ def make_figures(out: Path, models: dict, conditions) -> list[Path]:
             "model": predictor_method(model),
             "screw-fit": baseline,
         }
-        preds = {name: np.stack([m(data, i)[0] for i in rows]) for name, m in methods.items()}
+        preds = {name: np.stack([m(data, i).points for i in rows]) for name, m in methods.items()}
         paths.append(prediction_sheet(data, preds, out / f"before_after_{c}.png", rows))
     if "clean" in loaded:
         data, model = loaded["clean"]

@@ -249,8 +249,9 @@ def initial_model(
 ) -> PartMotionModel:
     """A fresh model of mcfg, or for fine-tuning init_from's architecture and weights; ValueError
     if the data has more joints than the model takes."""
-    init = load_checkpoint(init_from, device)[0] if init_from is not None else None
-    if init is not None:
+    init = None
+    if init_from is not None:
+        init, _ = load_checkpoint(init_from, device)
         mcfg = init.cfg
     if n_joints > mcfg.n_joints:
         takes = "the model" if init is None else str(init_from)

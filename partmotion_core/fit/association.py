@@ -74,24 +74,32 @@ def _ride(
             picks[j] = carried[int(np.argmin(scores))]
 
 
+@dataclass
+class Together:
+    """Starts for every moving joint chosen together, and each joint's parent (-1: the static body)."""
+
+    starts: dict[int, list[InitialGuess]]
+    parent: dict[int, int]
+
+
 def associate(
     c1: Cloud, c2: Cloud, dphi: dict[int, float], starts: dict[int, list[InitialGuess]]
-) -> tuple[dict[int, list[InitialGuess]], dict[int, int]]:
-    """Starts for every moving joint chosen together (the module docstring), and each joint's
-    parent (-1: the static body). starts: per joint the caller's guesses, one per type it may be;
-    a joint no candidate supports keeps the caller's."""
+) -> Together:
+    """Starts for every moving joint chosen together (the module docstring). starts: per joint the
+    caller's guesses, one per type it may be; a joint no candidate supports keeps the caller's."""
     gap = max(c1.gap, c2.gap)
     # the distances themselves, hidden points too: every joint moving from one camera measured
     # 0.525x on the kitchen objects and 0.154x on the doors, against 0.534x and 0.164x with the
     # staying costs capped as the joints' fits take them (the cabinet of four doors: 0.86x, 0.58x)
-    stay1, stay2 = c2.tree.query(c1.points)[0], c1.tree.query(c2.points)[0]
+    stay1, _ = c2.tree.query(c1.points)
+    stay2, _ = c1.tree.query(c2.points)
     seeds1, seeds2 = stay1 > SEED_SPACINGS * gap, stay2 > SEED_SPACINGS * gap
     if seeds1.sum() < MIN_SUPPORT or seeds2.sum() < MIN_SUPPORT:
-        return starts, {j: -1 for j in starts}
+        return Together(starts, {j: -1 for j in starts})
     # where a moved part can land: the other cloud's points off this one (a part moved onto the
     # static body, which both clouds show, explains nothing)
     off1, off2 = stay1 > LAND_SPACINGS * gap, stay2 > LAND_SPACINGS * gap
-    seeds = _Seeds(c1, c2, seeds1, seeds2, (_Land(c1, off1), _Land(c2, off2)), gap, _claims(starts, seeds1))
+    seeds = _Seeds(c1, c2, seeds1, seeds2, off1, off2, gap, _claims(starts, seeds1))
     n_chunks = min(4 * len(starts) + 2, 24)
     chunks1 = _chunks(c1.points, seeds1, n_chunks)
     landing = [c2.points[k].mean(0) for k in _chunks(c2.points, seeds2, n_chunks)]
@@ -104,7 +112,7 @@ def associate(
                     c1.points[chunk],
                     c1.normals[chunk],
                     c1.flat[chunk],
-                    seeds.lands[1],
+                    seeds.land2,
                     landing,
                     g,
                     dphi[j],
@@ -124,7 +132,7 @@ def associate(
         mask[np.flatnonzero(seeds1)[owner[: seeds1.sum()] == j]] = True
         # a joint of a type not given is still fitted both ways: the caller's other-type start stays
         out[j] = [replace(c.guess, mask=mask)] + [g for g in gs if g.type != c.guess.type]
-    return out, {j: picks[j].parent if picks.get(j) is not None else -1 for j in starts}
+    return Together(out, {j: picks[j].parent if picks.get(j) is not None else -1 for j in starts})
 
 
 class _Seeds:
@@ -132,9 +140,10 @@ class _Seeds:
     seed a cost in 0 (it lands on the other cloud's landing points) to 1 (it does not)."""
 
     def __init__(
-        self, c1: Cloud, c2: Cloud, seeds1, seeds2, lands, gap: float, claims: dict[int, np.ndarray]
+        self, c1: Cloud, c2: Cloud, seeds1, seeds2, off1, off2, gap: float, claims: dict[int, np.ndarray]
     ):
-        self.c1, self.c2, self.lands, self.gap = c1, c2, lands, gap
+        self.c1, self.c2, self.gap = c1, c2, gap
+        self.land1, self.land2 = _Land(c1, off1), _Land(c2, off2)  # where I2's, I1's seeds land
         # per joint, I1's seeds its start's part claims for another joint and not for it: a seed
         # this joint explains costs CLAIM_COST there (two joints turned by nearly the same angle
         # explain each other's parts about equally; the learned model's parts then decide)
@@ -153,12 +162,11 @@ class _Seeds:
     def cost(self, c: Candidate) -> np.ndarray:
         # keyed by identity: the candidate is kept beside its cost, so no id is reused
         if id(c) not in self._costs:
-            rot, _ = c.motion
             back = inverse(c.motion)
             d = np.concatenate(
                 [
-                    self.lands[1].distance(move(self.p1, c.motion), self.n1 @ rot.T, self.f1),
-                    self.lands[0].distance(move(self.p2, back), self.n2 @ back[0].T, self.f2),
+                    self.land2.distance(move(self.p1, c.motion), self.n1 @ c.motion.rotation.T, self.f1),
+                    self.land1.distance(move(self.p2, back), self.n2 @ back.rotation.T, self.f2),
                 ]
             )
             cost = np.minimum(1.0, 0.5 * (d / (LAND_SPACINGS * self.gap)) ** 2)  # 0.5 at the landing distance
@@ -167,8 +175,9 @@ class _Seeds:
                 cost[: len(self.p1)] = np.where(
                     other, np.maximum(cost[: len(self.p1)], CLAIM_COST), cost[: len(self.p1)]
                 )
-            self._costs[id(c)] = (c, cost)
-        return self._costs[id(c)][1]
+            self._costs[id(c)] = (c, cost)  # c kept alive: its id names it
+        _, cost = self._costs[id(c)]
+        return cost
 
     def fit(self, type: str, dphi: float) -> JointFit:
         """One joint's fit machinery for a type and a motion (its Gauss–Newton refines candidates)."""
@@ -303,23 +312,32 @@ def _hinge_on_part(c: Candidate, seeds: _Seeds, dphi: float) -> bool:
     return bool(r <= (SEED_SPACINGS + 3.0) * seeds.gap / max(abs(dphi * c.guess.scale), 1e-3))
 
 
+@dataclass
+class _Choice:
+    """A partial choice of the beam search: its picks and what they leave unexplained."""
+
+    score: float
+    picks: dict[int, Candidate | None]
+
+
 def _select(
     options: dict[int, list[Candidate]], seeds: _Seeds, order: list[int]
 ) -> dict[int, Candidate | None]:
     """One candidate per joint (or none) that together explain the seeds best (_Seeds.score): a
     beam search over the joints in `order`, BEAM partial choices kept at each step."""
-    beam: list[tuple[float, dict]] = [(seeds.score({}), {})]
+    beam = [_Choice(seeds.score({}), {})]
     for j in order:
         grown = []
-        for before, picks in beam:
-            grown.append((before, picks | {j: None}))
+        for b in beam:
+            grown.append(_Choice(b.score, b.picks | {j: None}))
             for c in options[j]:
-                after = seeds.score(picks | {j: c})
-                if before - after >= MIN_SUPPORT / 2:  # a part must explain seeds of its own
-                    grown.append((after, picks | {j: c}))
-        grown.sort(key=lambda b: b[0])
+                after = seeds.score(b.picks | {j: c})
+                if b.score - after >= MIN_SUPPORT / 2:  # a part must explain seeds of its own
+                    grown.append(_Choice(after, b.picks | {j: c}))
+        grown.sort(key=lambda b: b.score)
         beam = grown[:BEAM]
-    return beam[0][1]
+    best, *_ = beam
+    return best.picks
 
 
 def _chunks(points: np.ndarray, mask: np.ndarray, n: int) -> list[np.ndarray]:
@@ -334,7 +352,7 @@ def _chunks(points: np.ndarray, mask: np.ndarray, n: int) -> list[np.ndarray]:
     for _ in range(n - 1):
         centres.append(idx[int(np.argmax(d))])
         d = np.minimum(d, np.linalg.norm(points[idx] - points[centres[-1]], axis=1))
-    owner = cKDTree(points[centres]).query(points[idx])[1]
+    _, owner = cKDTree(points[centres]).query(points[idx])
     return [idx[owner == k] for k in range(len(centres)) if (owner == k).sum() >= CHUNK_POINTS // 2]
 
 
@@ -380,7 +398,7 @@ def _search(
     for k in np.argsort(score)[:KEPT]:
         axis, rot, t = _polish(chunk, land.tree, g.type, amount, axes[k], rots[k], ts[k], gap)
         pivot = m1 if g.type == PRISMATIC else hinge_pivot(rot, t, axis)
-        out.append(Candidate(InitialGuess(g.joint, g.type, axis, pivot, None, g.scale), (rot, t)))
+        out.append(Candidate(InitialGuess(g.joint, g.type, axis, pivot, None, g.scale), Motion(rot, t)))
     return out
 
 
@@ -419,7 +437,7 @@ class _Land:
     def __init__(self, cloud: Cloud, off: np.ndarray, carried: Motion | None = None):
         points, normals = cloud.points[off], cloud.normals[off]
         if carried is not None:  # the landing points taken back by a parent part's motion
-            points, normals = move(points, carried), normals @ carried[0].T
+            points, normals = move(points, carried), normals @ carried.rotation.T
         self.points, self.normals, self.flat, self.tree = points, normals, cloud.flat[off], cKDTree(points)
 
     def distance(self, x: np.ndarray, normals: np.ndarray, flat: np.ndarray) -> np.ndarray:
@@ -435,7 +453,7 @@ def _carried(pick: Candidate, seeds: _Seeds, unexplained, gs, dphi: float, off2)
     """Candidates for a joint (its starts gs) as a child of the part `pick`: its own motion searched
     against I2's landing points taken back by the part's motion, on the seeds still unexplained."""
     c1, c2 = seeds.c1, seeds.c2
-    free1 = seeds.in_cloud(unexplained)[0]
+    free1, _ = seeds.in_cloud(unexplained)
     if free1.sum() < MIN_SUPPORT:
         return []
     land = _Land(c2, off2, inverse(pick.motion))

@@ -38,12 +38,14 @@ def tangent_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def hinge_pivot(rot: np.ndarray, t: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """The pivot c of x -> R (x - c) + c = R x + t: (I - R) c = t by least squares (the component
     along the axis is free), taken on the plane through the origin perpendicular to the axis."""
-    return hinge_pivots(rot, t[None], axis)[0]
+    (pivot,) = hinge_pivots(rot, t[None], axis)
+    return pivot
 
 
 def hinge_pivots(rot: np.ndarray, t: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """hinge_pivot for several t (L, 3) with one rotation: one least-squares solve for them all."""
-    c = np.linalg.lstsq(np.eye(3) - rot, t.T, rcond=None)[0].T
+    c, *_ = np.linalg.lstsq(np.eye(3) - rot, t.T, rcond=None)
+    c = c.T
     return c - np.outer(c @ axis, axis)
 
 
@@ -72,7 +74,8 @@ def flood(points: np.ndarray, seeds: np.ndarray, candidates: np.ndarray, radius:
     cand = np.flatnonzero(candidates & ~seeds)
     front = np.flatnonzero(seeds)
     while cand.size and front.size:
-        near = cKDTree(points[front]).query(points[cand], distance_upper_bound=radius)[0] < np.inf
+        d, _ = cKDTree(points[front]).query(points[cand], distance_upper_bound=radius)
+        near = d < np.inf
         front = cand[near]
         grown[front] = True
         cand = cand[~near]
@@ -109,13 +112,12 @@ class Cloud:
         """Which points of the other frame's cloud this cloud's sensor could not see (they lie
         behind its surface); none where this cloud has no view."""
         with self._lock:
-            found = self._hidden.get(id(other))
-        if found is None or found[0] is not other:
+            seen, mask = self._hidden.get(id(other), (None, None))
+        if seen is not other:  # keyed by identity: the cloud is kept beside its mask
             mask = np.zeros(len(other.points), bool) if self.view is None else self.view.hidden(other.points)
-            found = (other, mask)
             with self._lock:
-                self._hidden[id(other)] = found
-        return found[1]
+                self._hidden[id(other)] = (other, mask)
+        return mask
 
     def subset_tree(self, subset: np.ndarray) -> tuple[np.ndarray, cKDTree]:
         """(indices, tree) of a subset; the few subsets one EM round asks for again are cached."""
@@ -145,14 +147,14 @@ class Cloud:
 
     def surface_distance(
         self, x: np.ndarray, subset: np.ndarray | None = None, cap: np.ndarray | None = None
-    ):
+    ) -> np.ndarray:
         """Distance of x to this cloud's surface (or a subset of it): point-to-plane near the
-        surface, growing with the point distance beyond the local spacing. Returns (d, index).
-        With cap (per point of x), a distance above its cap may come back as inf (index of no
-        meaning): the tree search is then bounded, which is cheaper where many points land far
-        from the surface (a wrong motion's static points)."""
+        surface, growing with the point distance beyond the local spacing.
+        With cap (per point of x), a distance above its cap may come back as inf: the tree search
+        is then bounded, which is cheaper where many points land far from the surface (a wrong
+        motion's static points)."""
         if subset is not None and not subset.any():
-            return np.full(len(x), np.inf), np.zeros(len(x), int)
+            return np.full(len(x), np.inf)
         if cap is None:
             d, j = self.nearest(x, subset)
             far = None
@@ -170,7 +172,7 @@ class Cloud:
         out = np.sqrt(plane**2 + np.maximum(0.0, d - self.local[j]) ** 2)
         if far is not None:
             out[far] = np.inf
-        return out, j
+        return out
 
 
 def staying_cost(cloud: Cloud, other: Cloud, distance: np.ndarray) -> np.ndarray:
@@ -179,3 +181,8 @@ def staying_cost(cloud: Cloud, other: Cloud, distance: np.ndarray) -> np.ndarray
     distance says nothing of motion, and the cost is at most UNKNOWN_SPACINGS spacings."""
     cap = UNKNOWN_SPACINGS * max(cloud.gap, other.gap)
     return np.where(other.hidden(cloud), np.minimum(distance, cap), distance)
+
+
+def as_cloud(points: np.ndarray | Cloud) -> Cloud:
+    """The Cloud of points (built once where a caller judges the pair too), or the Cloud itself."""
+    return points if isinstance(points, Cloud) else Cloud(np.asarray(points, float))

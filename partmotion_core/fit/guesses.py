@@ -1,6 +1,7 @@
 """Where a joint's fit starts: the learned model's decoded screws (`guesses_from_decoded_screws`),
 the classical axis search's rigid motions (`guess_from_rigid`), and the few alternatives beside a
-guess that a wrong learned axis, sign or pivot needs (`alternatives`, `from_seeds`)."""
+guess that a wrong learned axis, sign or pivot needs (`alternatives`, `from_seeds`), of which the
+best by a one-shot score is refined beside the guess (`joint_starts`)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from partmotion_core.fit.geometry import hinge_pivot
+from partmotion_core.fit.joint_fit import STARTS_REFINED, Frames, JointFit, Other, Params
 from partmotion_core.fit.joints import MIN_PART_POINTS, PRISMATIC, REVOLUTE, InitialGuess
-from partmotion_core.rigid import rotation_about
+from partmotion_core.rigid import Motion, rotation_about
 
 
 def guesses_from_decoded_screws(
@@ -118,3 +120,35 @@ def from_seeds(g: InitialGuess, seeds1: np.ndarray, seeds2: np.ndarray, dphi: fl
         rot = rotation_about(axis, g.scale * dphi)
         out.append(InitialGuess(g.joint, g.type, axis, hinge_pivot(rot, m2 - rot @ m1, axis), scale=g.scale))
     return out
+
+
+def joint_starts(
+    frames: Frames,
+    fit: JointFit,
+    g: InitialGuess,
+    others: list[Other] = (),
+    rate_sigma: float | None = None,
+    carrier: Motion | None = None,
+) -> list[Params]:
+    """The starts one joint's fit refines: its guess and the best of the alternatives beside it
+    (alternatives, from_seeds) by a one-shot loss on the pair's subsampled clouds, on the points
+    still active in each cloud (fit's)."""
+    k1, k2 = frames.k1, frames.k2
+    seeds = (
+        frames.c1.points[fit.active1 & (fit.static1 > 3 * fit.gap)],
+        frames.c2.points[fit.active2 & (fit.static2 > 3 * fit.gap)],
+    )
+    quick = JointFit(
+        frames.q1,
+        frames.q2,
+        fit.active1[k1],
+        fit.active2[k2],
+        fit.dphi,
+        frames.free_scale,
+        [o.subset(k1, k2) for o in others],
+        rate_sigma=rate_sigma,
+        carrier=carrier,
+    )
+    options = [Params.of(a) for a in alternatives(g, frames.c1.points) + from_seeds(g, *seeds, fit.dphi)]
+    scores = quick.losses(options) if options else []
+    return [Params.of(g)] + [options[i] for i in np.argsort(scores)[: STARTS_REFINED - 1]]

@@ -1,5 +1,6 @@
 """The EM fit of one joint between two frames: labels of both clouds and Gauss–Newton on the
-joint's parameters, alternated until the motion stops changing (see fit/articulation.py).
+joint's parameters, alternated until the motion stops changing (one step of the pipeline of
+fit/articulation.py).
 
 A joint whose part rides on another's (a handle on a door) is fitted with its parent's motion
 between the frames as a carrier: the part moves by carrier ∘ own, and only its own is free.
@@ -14,17 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from partmotion_core.fit.geometry import Cloud, at_most, cauchy, flood, staying_cost, tangent_basis
-from partmotion_core.fit.guesses import alternatives, from_seeds
 from partmotion_core.fit.joints import REVOLUTE, InitialGuess, JointMotion
 from partmotion_core.rigid import Motion, compose, inverse, move
 
 POINT_WEIGHT = 0.1  # share of the point-to-point term beside the point-to-plane one
 OUTER_ITERS, INNER_ITERS = 12, 6  # EM rounds; Gauss–Newton steps per round
 GN_POINTS = 400  # steering points per direction a Gauss–Newton step uses (4 or 2 unknowns)
-HYPOTHESES_REFINED = 2  # starts refined in full: the guess and the best other by a one-shot score
+SCORE_POINTS = 512  # points per cloud the one-shot scores of the starts use
+STARTS_REFINED = 2  # starts refined in full: the guess and the best other by a one-shot score
 # The starts' EMs are independent and spend most of their time in tree queries and numpy, which
 # release the GIL: they run side by side on the cores (one pool for the process, its threads kept).
-_STARTS = ThreadPoolExecutor(HYPOTHESES_REFINED, thread_name_prefix="partmotion-fit")
+_STARTS = ThreadPoolExecutor(STARTS_REFINED, thread_name_prefix="partmotion-fit")
 # With the rate free, a Gauss–Newton step on a nearly flat rate direction can be huge and exp() of
 # it overflow: a step changes the log-rate by at most RATE_STEP, and the rate stays in RATE_LIMITS.
 RATE_STEP = 1.0
@@ -56,7 +57,7 @@ class Params:
     def dof(self, free_scale: bool) -> int:
         return (4 if self.type == REVOLUTE else 2) + int(free_scale)
 
-    def motion(self, dphi: float) -> tuple[np.ndarray, np.ndarray]:
+    def motion(self, dphi: float) -> Motion:
         return JointMotion(0, self.type, self.axis, self.pivot, self.scale).transform(dphi)
 
     @classmethod
@@ -68,6 +69,52 @@ def finite(params: Params) -> bool:
     return bool(
         np.isfinite(params.axis).all() and np.isfinite(params.pivot).all() and np.isfinite(params.scale)
     )
+
+
+@dataclass
+class Costs:
+    """Every point's cost of each explanation: static (staying, or another joint's motion) and
+    moving by this joint, for I1 (stat1, move1) and I2 (stat2, move2)."""
+
+    stat1: np.ndarray
+    move1: np.ndarray
+    stat2: np.ndarray
+    move2: np.ndarray
+
+
+@dataclass
+class Labels:
+    """One EM round's labels: the moving part in each cloud, and of it the points that steer the
+    motion (the clear movers and what only moving can explain)."""
+
+    mov1: np.ndarray
+    mov2: np.ndarray
+    steer1: np.ndarray
+    steer2: np.ndarray
+
+
+@dataclass
+class Pairs:
+    """Nearest-neighbour pairs of a Gauss–Newton step: I1's steering points (src1) with their
+    matches on I2's part (tgt1, normals n1), and I2's with theirs on I1's."""
+
+    src1: np.ndarray
+    tgt1: np.ndarray
+    n1: np.ndarray
+    src2: np.ndarray
+    tgt2: np.ndarray
+    n2: np.ndarray
+
+
+@dataclass
+class Step:
+    """A Gauss–Newton iterate: its parameters, its robust loss, the pairs found again for it and
+    their residuals (the rate's prior included), from which the next step starts."""
+
+    params: Params
+    loss: float
+    pairs: Pairs
+    residuals: np.ndarray
 
 
 class JointFit:
@@ -104,8 +151,8 @@ class JointFit:
         # post next to a door leaf); it does not depend on the motion, so it is measured once.
         # the distance itself for the count of what only moving explains (a drawer's front hidden
         # behind itself pulled out is still explained by its motion alone); the cost for the rest
-        self.off1 = c2.surface_distance(c1.points, active2)[0]
-        self.off2 = c1.surface_distance(c2.points, active1)[0]
+        self.off1 = c2.surface_distance(c1.points, active2)
+        self.off2 = c1.surface_distance(c2.points, active1)
         self.stay1, self.stay2 = staying_cost(c1, c2, self.off1), staying_cost(c2, c1, self.off2)
         other1, other2 = np.full(len(c1.points), np.inf), np.full(len(c2.points), np.inf)
         for o in others:  # what staying explains better needs no exact other distance (cap)
@@ -113,11 +160,11 @@ class JointFit:
             p2 = np.ones(len(c2.points), bool) if o.part2 is None else o.part2
             other1[p1] = np.minimum(
                 other1[p1],
-                c2.surface_distance(move(c1.points[p1], o.motion), active2, self.stay1[p1])[0],
+                c2.surface_distance(move(c1.points[p1], o.motion), active2, self.stay1[p1]),
             )
             other2[p2] = np.minimum(
                 other2[p2],
-                c1.surface_distance(move(c2.points[p2], inverse(o.motion)), active1, self.stay2[p2])[0],
+                c1.surface_distance(move(c2.points[p2], inverse(o.motion)), active1, self.stay2[p2]),
             )
         self.static1, self.static2 = np.minimum(self.stay1, other1), np.minimum(self.stay2, other2)
 
@@ -127,7 +174,9 @@ class JointFit:
         return own if self.carrier is None else compose(self.carrier, own)
 
     # --- labels ------------------------------------------------------------------------------
-    def explain(self, params: Params, mov1: np.ndarray | None, mov2: np.ndarray | None, others: bool = True):
+    def explain(
+        self, params: Params, mov1: np.ndarray | None, mov2: np.ndarray | None, others: bool = True
+    ) -> Costs:
         """Static and moving costs of every point of both clouds, against the other cloud's parts
         (the whole other cloud where no labels are known yet); "static" includes being explained
         by a joint still to fit (others=False: staying alone, by the distance, hidden points too).
@@ -138,27 +187,27 @@ class JointFit:
         stat1, stat2 = (self.static1, self.static2) if others else (self.off1, self.off2)
         # a moving cost two spacings above the static one decides nothing (_resolve, clear_movers
         # and articulation._start_holds compare them a spacing or two apart): it may come back inf
-        move1 = self.c2.surface_distance(move(self.c1.points, fwd), m2, stat1 + 2 * self.gap)[0]
-        move2 = self.c1.surface_distance(move(self.c2.points, inverse(fwd)), m1, stat2 + 2 * self.gap)[0]
-        return stat1, move1, stat2, move2
+        move1 = self.c2.surface_distance(move(self.c1.points, fwd), m2, stat1 + 2 * self.gap)
+        move2 = self.c1.surface_distance(move(self.c2.points, inverse(fwd)), m1, stat2 + 2 * self.gap)
+        return Costs(stat1, move1, stat2, move2)
 
-    def label(self, params: Params, mov1, mov2, to_axis: bool = False):
-        """(moving I1, moving I2, clearly moving I1, clearly moving I2). Only the clear movers
+    def label(self, params: Params, mov1, mov2, to_axis: bool = False) -> Labels:
+        """The moving part in each cloud and its steering points. Only the clear movers
         steer the motion: the ambiguous ones are explained as well by staying, so they say little
         about it, and a hinge post taken in by the extent rule would pull the axis towards it.
         to_axis: a hinged part's extent reaches its axis (for the final labels only: during EM it
         let the static posts beside a door's hinge steer, 1.1° -> 2.8° off on a test door)."""
-        stat1, move1, stat2, move2 = self.explain(params, mov1, mov2)
+        c = self.explain(params, mov1, mov2)
         fwd = self.forward(params)
         x2_in_1 = move(self.c2.points, inverse(fwd))  # I2 in the part's frame at φ1
         hinge = params if to_axis and params.type == REVOLUTE else None
         new1, clear1 = self._resolve(
-            stat1, move1, self.c1.points, self.active1, self.c1.points, x2_in_1, stat2, move2, hinge
+            c.stat1, c.move1, self.c1.points, self.active1, self.c1.points, x2_in_1, c.stat2, c.move2, hinge
         )
         new2, clear2 = self._resolve(
-            stat2, move2, x2_in_1, self.active2, self.c2.points, self.c1.points, stat1, move1, hinge
+            c.stat2, c.move2, x2_in_1, self.active2, self.c2.points, self.c1.points, c.stat1, c.move1, hinge
         )
-        return new1, new2, clear1, clear2
+        return Labels(new1, new2, clear1, clear2)
 
     def _resolve(
         self, stat, move, x_part_frame, active, x_own, x_other_part_frame, stat_o, move_o, hinge=None
@@ -197,7 +246,8 @@ class JointFit:
     def loss(self, params: Params) -> float:
         """Robust cost per point of both clouds, each point taking its better explanation against
         the whole other cloud: free of the labels, so hypotheses with different parts compare."""
-        return self.losses([params])[0]
+        (loss,) = self.losses([params])
+        return loss
 
     def losses(self, options: list[Params]) -> list[float]:
         """loss of each of several params, their tree queries made as one per cloud."""
@@ -206,10 +256,10 @@ class JointFit:
         # each point takes the lesser of its costs: a moving one above the static decides nothing
         move1 = self.c2.surface_distance(
             np.concatenate([move(x1, f) for f in fwd]), self.active2, np.tile(self.static1, len(fwd))
-        )[0]
+        )
         move2 = self.c1.surface_distance(
             np.concatenate([move(x2, inverse(f)) for f in fwd]), self.active1, np.tile(self.static2, len(fwd))
-        )[0]
+        )
         a1, a2 = self.active1, self.active2
         out = []
         for m1, m2 in zip(move1.reshape(len(options), -1), move2.reshape(len(options), -1)):
@@ -223,20 +273,19 @@ class JointFit:
         of two explanations is never worse than staying). Counted in the cloud that shows more of
         them where the other shows a few (ONE_SIDED_SHARE of as many): a drawer nested in its
         cabinet at φ1 lies near the cabinet's surfaces, and only pulled out does it show its motion."""
-        stat1, move1, stat2, move2 = self.explain(params, None, None, others=False)
-        a1, a2 = self.active1, self.active2
-        n1 = int((a1 & (move1 < stat1 - 2 * self.gap)).sum())
-        n2 = int((a2 & (move2 < stat2 - 2 * self.gap)).sum())
+        c = self.explain(params, None, None, others=False)
+        n1 = int((self.active1 & (c.move1 < c.stat1 - 2 * self.gap)).sum())
+        n2 = int((self.active2 & (c.move2 < c.stat2 - 2 * self.gap)).sum())
         return max(n1, n2) if min(n1, n2) >= ONE_SIDED_SHARE * max(n1, n2) else min(n1, n2)
 
     # --- motion -----------------------------------------------------------------------------
-    def _residuals(self, params: Params, src1, tgt1, n1, src2, tgt2, n2):
+    def _residuals(self, params: Params, pairs: Pairs) -> np.ndarray:
         """Per pair of both directions: the point-to-plane distance, the point distance beyond one
         spacing (a part slid within its own plane overhangs its match's surface at its edges,
         which the plane distance does not see) and a small point-to-point term."""
-        fwd = self.forward(params)
-        a = np.concatenate([move(src1, fwd) - tgt1, move(src2, inverse(fwd)) - tgt2])
-        n = np.concatenate([n1, n2])
+        fwd, q = self.forward(params), pairs
+        a = np.concatenate([move(q.src1, fwd) - q.tgt1, move(q.src2, inverse(fwd)) - q.tgt2])
+        n = np.concatenate([q.n1, q.n2])
         over = np.maximum(0.0, np.linalg.norm(a, axis=1) - self.gap)
         return np.concatenate([np.einsum("ij,ij->i", a, n), over, np.sqrt(POINT_WEIGHT) * a.ravel()])
 
@@ -247,7 +296,7 @@ class JointFit:
             return np.empty(0)
         return np.array([self.sigma * (params.scale - 1.0) / (np.sqrt(2.0) * self.rate_sigma)])
 
-    def _pairs(self, params: Params, steer1, steer2, part1, part2):
+    def _pairs(self, params: Params, steer1, steer2, part1, part2) -> Pairs:
         """Nearest-neighbour pairs: I1's steering points moved forward onto I2's part,
         I2's moved back onto I1's part. The targets are the whole parts, ambiguous points
         included: targets cut off where the steering set ends would pull the sources away from
@@ -258,7 +307,9 @@ class JointFit:
         # axis moves most, which say most about it; the Cauchy weights tame the outliers.
         _, t1 = self.c2.nearest(move(src1, fwd), part2)
         _, t2 = self.c1.nearest(move(src2, inverse(fwd)), part1)
-        return src1, self.c2.points[t1], self.c2.normals[t1], src2, self.c1.points[t2], self.c1.normals[t2]
+        return Pairs(
+            src1, self.c2.points[t1], self.c2.normals[t1], src2, self.c1.points[t2], self.c1.normals[t2]
+        )
 
     def _off_hinge(self, params: Params, steer1, steer2):
         """The steering points that the motion carries three spacings or more (at most half the
@@ -273,19 +324,16 @@ class JointFit:
             out.append(keep if keep.sum() >= 3 else steer)
         return out
 
-    def _cost(self, params: Params, sets, free_scale: bool) -> tuple[float, tuple, np.ndarray]:
-        """The robust loss Gauss–Newton lowers (with the rate's prior, if any), with the pairs
-        found again for params and their residuals, prior included (the next step starts from them)."""
+    def _step(self, params: Params, sets, free_scale: bool) -> Step:
+        """params as a Gauss–Newton iterate: the robust loss Gauss–Newton lowers (with the rate's
+        prior, if any), the pairs found again for params and their residuals, prior included."""
         pairs = self._pairs(params, *sets)
-        data, prior = self._residuals(params, *pairs), self._prior(params, free_scale)
+        data, prior = self._residuals(params, pairs), self._prior(params, free_scale)
         loss = cauchy(data, self.sigma)
         if not prior.size:
-            return float(loss.mean()), pairs, data
-        return (
-            float((loss.sum() + (prior**2).sum() / self.sigma**2) / len(loss)),
-            pairs,
-            np.concatenate([data, prior]),
-        )
+            return Step(params, float(loss.mean()), pairs, data)
+        total = (loss.sum() + (prior**2).sum() / self.sigma**2) / len(loss)
+        return Step(params, float(total), pairs, np.concatenate([data, prior]))
 
     def gauss_newton(
         self,
@@ -311,11 +359,12 @@ class JointFit:
             self.active2 if part2 is None else part2,
         )
         dof = params.dof(free_scale)
-        _, pairs, r0 = self._cost(params, sets, free_scale)
+        at = self._step(params, sets, free_scale)
         for _ in range(iters):
+            params, pairs, r0 = at.params, at.pairs, at.residuals
 
             def residuals(p: Params) -> np.ndarray:
-                return np.concatenate([self._residuals(p, *pairs), self._prior(p, free_scale)])
+                return np.concatenate([self._residuals(p, pairs), self._prior(p, free_scale)])
 
             jac = np.empty((len(r0), dof))
             eps = 1e-6
@@ -332,43 +381,40 @@ class JointFit:
                 break  # a degenerate system: keep the last finite motion
             # Nearest-neighbour pairs make each step short of the optimum (a surface sliding within
             # itself is held only by its edges), so the step is also tried doubled, re-paired.
-            before = move(pairs[0], self.forward(params))
+            before = move(pairs.src1, self.forward(params))
             tried = [params.perturbed(k * delta, free_scale) for k in (1, 2)]  # ties keep the single step
-            costs = [(*self._cost(p, sets, free_scale), p) for p in tried if finite(p)]
-            costs = [c for c in costs if np.isfinite(c[0])]
-            if not costs:
+            steps = [self._step(p, sets, free_scale) for p in tried if finite(p)]
+            steps = [s for s in steps if np.isfinite(s.loss)]
+            if not steps:
                 break
-            _, pairs, r0, params = min(costs, key=lambda c: c[0])
-            if np.abs(move(pairs[0], self.forward(params)) - before).max() < 0.01 * self.gap:
+            at = min(steps, key=lambda s: s.loss)
+            if np.abs(move(at.pairs.src1, self.forward(at.params)) - before).max() < 0.01 * self.gap:
                 break  # converged: no point moves by a hundredth of a spacing
-        return params
+        return at.params
 
-    def run(self, params: Params, mov1: np.ndarray | None = None):
-        """EM from params (and I1's movers, if known): (params, mov1, mov2, loss), the loss
-        labels-free so that different starts compare."""
+    def run(self, params: Params, mov1: np.ndarray | None = None) -> FittedJoint:
+        """EM from params (and I1's movers, if known); the loss labels-free so that different
+        starts compare."""
         if mov1 is None:
-            mov1, mov2, steer1, steer2 = self.label(params, None, None)
+            lab = self.label(params, None, None)
         else:
-            mov1 = steer1 = mov1 & self.active1
-            mov2 = steer2 = self.label(params, mov1, None)[3]
+            mov1 = mov1 & self.active1
+            steer2 = self.label(params, mov1, None).steer2
+            lab = Labels(mov1, steer2, mov1, steer2)
         for _ in range(OUTER_ITERS):  # until the motion stops changing
             if time.monotonic() > self.deadline:
                 break
-            new = self.gauss_newton(params, steer1, steer2, mov1, mov2)
-            mov1, mov2, steer1, steer2 = self.label(new, mov1, mov2)
+            new = self.gauss_newton(params, lab.steer1, lab.steer2, lab.mov1, lab.mov2)
+            lab = self.label(new, lab.mov1, lab.mov2)
             change = np.abs(
-                move(self.c1.points[mov1], self.forward(new))
-                - move(self.c1.points[mov1], self.forward(params))
+                move(self.c1.points[lab.mov1], self.forward(new))
+                - move(self.c1.points[lab.mov1], self.forward(params))
             )
             params = new
             if change.size == 0 or change.max() < 0.05 * self.gap:
                 break
-        mov1, mov2 = self.label(params, mov1, mov2, to_axis=True)[:2]
-        loss = self.loss(params)
-        return params, mov1, mov2, loss
-
-
-SCORE_POINTS = 512  # points per cloud the one-shot scores of the starts use
+        final = self.label(params, lab.mov1, lab.mov2, to_axis=True)
+        return FittedJoint(params, final.mov1, final.mov2, self.loss(params), self)
 
 
 @dataclass
@@ -424,56 +470,12 @@ class FittedJoint:
         return self.fit.forward(self.params)
 
 
-def fit_joint(
-    frames: Frames,
-    active1: np.ndarray,
-    active2: np.ndarray,
-    g: InitialGuess,
-    dphi: float,
-    others: list[Other] = (),
-    rate_sigma: float | None = None,
-    carrier: Motion | None = None,
-    explore: bool = True,
-) -> FittedJoint:
-    """One joint's EM from its guess and (explore) the best alternative start by a one-shot score
-    on the subsampled clouds, on the points still active in each cloud; the lower final loss wins."""
-    fit = JointFit(
-        frames.c1,
-        frames.c2,
-        active1,
-        active2,
-        dphi,
-        frames.free_scale,
-        others,
-        frames.deadline,
-        rate_sigma,
-        carrier,
-    )
-    seeds = (
-        frames.c1.points[active1 & (fit.static1 > 3 * fit.gap)],
-        frames.c2.points[active2 & (fit.static2 > 3 * fit.gap)],
-    )
-    mask = None if g.mask is None else g.mask & active1
-    starts = [Params.of(g)]
-    if explore:
-        quick = JointFit(
-            frames.q1,
-            frames.q2,
-            active1[frames.k1],
-            active2[frames.k2],
-            dphi,
-            frames.free_scale,
-            [o.subset(frames.k1, frames.k2) for o in others],
-            rate_sigma=rate_sigma,
-            carrier=carrier,
-        )
-        options = [Params.of(a) for a in alternatives(g, frames.c1.points) + from_seeds(g, *seeds, dphi)]
-        scores = quick.losses(options) if options else []
-        starts += [options[i] for i in np.argsort(scores)[: HYPOTHESES_REFINED - 1]]
-    results = list(_STARTS.map(fit.run, starts, [mask] + [None] * (len(starts) - 1)))
-    # a start whose loss is not finite is dropped (the guess's is kept when every one fails)
-    best = min(results, key=lambda r: r[3] if np.isfinite(r[3]) else np.inf)
-    return FittedJoint(*best, fit)
+def fit_joint(fit: JointFit, starts: list[Params], mask1: np.ndarray | None = None) -> FittedJoint:
+    """EM from each start (the first with I1's movers mask1, where known), side by side; the lowest
+    final loss wins (a start whose loss is not finite is dropped; the first is kept when every one
+    fails)."""
+    results = list(_STARTS.map(fit.run, starts, [mask1] + [None] * (len(starts) - 1)))
+    return min(results, key=lambda r: r.loss if np.isfinite(r.loss) else np.inf)
 
 
 def free_rate(fitted: FittedJoint) -> float:

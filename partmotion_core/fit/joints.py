@@ -59,9 +59,9 @@ class JointMotion:
         composed with this (Articulation.motions)."""
         amount = self.scale * (dphi - self.shift)
         if self.type == PRISMATIC:
-            return np.eye(3), amount * self.axis
+            return Motion(np.eye(3), amount * self.axis)
         rot = rotation_about(self.axis, amount)
-        return rot, self.pivot - rot @ self.pivot
+        return Motion(rot, self.pivot - rot @ self.pivot)
 
 
 @dataclass

@@ -63,7 +63,7 @@ def refine_decoder(
             opt.zero_grad()
             y = decoder.screw(f1)
             rot, t = decoder.apply_screw(y, delta2)
-            moved = move(rot, t, x1)[0]
+            moved = move(rot, t, x1).squeeze(0)
             loss = chamfer_loss(moved, x2) + cfg.anchor * (y - y0).pow(2).mean()
             loss.backward()
             opt.step()

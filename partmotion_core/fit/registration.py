@@ -21,7 +21,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from partmotion_core.fit.geometry import Cloud
-from partmotion_core.rigid import Motion, compose, inverse, move, rotation_angle_deg, rotations, skew
+from partmotion_core.rigid import (
+    IDENTITY,
+    Motion,
+    compose,
+    inverse,
+    move,
+    rotation_angle_deg,
+    rotations,
+    skew,
+)
 
 # a point lies on the other cloud within this many spacings of its surface: tight, so that a
 # plane slid along itself (a wrong optimum) agrees less than the static body laid on itself
@@ -83,12 +92,30 @@ class CameraMotion:
 STILL = CameraMotion(np.eye(3), np.zeros(3), "still", float("nan"))
 
 
+@dataclass(frozen=True)
+class Agreement:
+    """How two clouds agree under a motion of c2: which points of each lie on the other's surface,
+    and the share of both that do."""
+
+    on1: np.ndarray
+    on2: np.ndarray
+
+    @property
+    def share(self) -> float:
+        return float((self.on1.mean() + self.on2.mean()) / 2)
+
+
+def agreeing(c1: Cloud, c2: Cloud, rt: Motion) -> Agreement:
+    """Which points of both clouds lie on the other cloud's surface with c2 moved by rt."""
+    near = AGREE_SPACINGS * max(c1.gap, c2.gap)
+    d2 = c1.surface_distance(move(c2.points, rt), cap=np.full(len(c2.points), near))
+    d1 = c2.surface_distance(move(c1.points, inverse(rt)), cap=np.full(len(c1.points), near))
+    return Agreement(d1 < near, d2 < near)
+
+
 def agreement(c1: Cloud, c2: Cloud, rt: Motion) -> float:
     """The share of both clouds' points lying on the other cloud's surface with c2 moved by rt."""
-    near = AGREE_SPACINGS * max(c1.gap, c2.gap)
-    d2 = c1.surface_distance(move(c2.points, rt), cap=np.full(len(c2.points), near))[0]
-    d1 = c2.surface_distance(move(c1.points, inverse(rt)), cap=np.full(len(c1.points), near))[0]
-    return float(((d1 < near).mean() + (d2 < near).mean()) / 2)
+    return agreeing(c1, c2, rt).share
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -136,12 +163,13 @@ def icp_starts(c1: Cloud, x: np.ndarray, starts: list[Motion], sigmas: np.ndarra
         step = -np.linalg.solve(h + 1e-9 * np.eye(6), g[..., None])[..., 0] * live[:, None]
         turn = rotations(step[:, :3])
         rot, t = turn @ rot, np.einsum("sij,sj->si", turn, t) + step[:, 3:]
-    return list(zip(rot, t))
+    return [Motion(r, v) for r, v in zip(rot, t)]
 
 
 def icp(c1: Cloud, x: np.ndarray, rt: Motion, sigmas: np.ndarray) -> Motion:
     """icp_starts from one start."""
-    return icp_starts(c1, x, [rt], sigmas)[0]
+    (found,) = icp_starts(c1, x, [rt], sigmas)
+    return found
 
 
 def _turned_starts(x: np.ndarray, onto: np.ndarray, turned: bool = True) -> list[Motion]:
@@ -150,12 +178,26 @@ def _turned_starts(x: np.ndarray, onto: np.ndarray, turned: bool = True) -> list
     turns = [np.zeros(3)]
     if turned:
         turns += [s * np.radians(TURNS_DEG) * e for e in np.eye(3) for s in (1, -1)]
-    return [(rot, m1 - rot @ m2) for rot in rotations(np.array(turns))]
+    return [Motion(rot, m1 - rot @ m2) for rot in rotations(np.array(turns))]
 
 
 def _angle(rot: np.ndarray) -> float:
     """The turn of a rotation, degrees."""
     return rotation_angle_deg(rot, np.eye(3))
+
+
+@dataclass(frozen=True)
+class Optimum:
+    """One of the ICP's local optima: the motion, where it came from ("still": the identity;
+    "registered") and which points agree under it."""
+
+    motion: Motion
+    source: str
+    agreed: Agreement
+
+    @property
+    def agreement(self) -> float:
+        return self.agreed.share
 
 
 class _Search:
@@ -169,25 +211,26 @@ class _Search:
         self.near = AGREE_SPACINGS * self.floor
         self.fine = np.geomspace(2 * self.floor, 0.5 * self.floor, FINE_STEPS)
         self.coarse = np.geomspace(max(START_SIGMA * self.extent, self.floor), self.floor, COARSE_STEPS)
-        self.found: list[tuple[Motion, str, float]] = []
+        self.found: list[Optimum] = []
 
     def add(self, rt: Motion, source: str, x: np.ndarray | None = None, onto: Cloud | None = None) -> None:
         """rt refined (on x onto a cloud: the whole of c2 onto c1 unless given) and kept, unless an
         optimum found before is the same."""
         rt = icp(onto or self.c1, self.c2.points if x is None else x, rt, self.fine)
-        for o, _, _ in self.found:
-            if rotation_angle_deg(rt[0], o[0]) < 1.0 and self.size(compose(rt, inverse(o))) < 2 * self.floor:
+        for o in self.found:
+            same = rotation_angle_deg(rt.rotation, o.motion.rotation) < 1.0
+            if same and self.size(compose(rt, inverse(o.motion))) < 2 * self.floor:
                 return
-        self.found.append((rt, source, agreement(self.c1, self.c2, rt)))
+        self.found.append(Optimum(rt, source, agreeing(self.c1, self.c2, rt)))
 
-    def distinct(self, bound: tuple[float, float] | None = None) -> list[tuple[Motion, str, float]]:
+    def distinct(self, bound: tuple[float, float] | None = None) -> list[Optimum]:
         """The optima (within bound, where given) that are rigid sets of their own, best first: one
         whose agreeing points mostly agree under a better one too is that set slid along its planes
         (a wrong optimum), not another set."""
         out, covered = [], np.zeros(len(self.c2.points), bool)
-        within = [f for f in self.found if bound is None or _within(self.c1, self.c2, f[0], bound)]
-        for f in sorted(within, key=lambda f: -f[2]):
-            on = self.c1.surface_distance(move(self.c2.points, f[0]))[0] < self.near
+        within = [f for f in self.found if bound is None or _within(self.c1, self.c2, f.motion, bound)]
+        for f in sorted(within, key=lambda f: -f.agreement):
+            on = f.agreed.on2
             if not out or (on & ~covered).sum() >= OWN_FRACTION * on.sum():
                 out.append(f)
             covered |= on
@@ -197,7 +240,8 @@ class _Search:
         """How far a motion moves the scene: c2's centroid's displacement plus its turn at half the
         object's extent."""
         m = self.c2.points.mean(0)
-        return float(np.linalg.norm(move(m[None], rt)[0] - m) + np.radians(_angle(rt[0])) * self.extent / 2)
+        (moved,) = move(m[None], rt)
+        return float(np.linalg.norm(moved - m) + np.radians(_angle(rt.rotation)) * self.extent / 2)
 
     def search(
         self, x: np.ndarray, onto: Cloud, keep: int, fine: np.ndarray | None = None, turned: bool = True
@@ -205,16 +249,16 @@ class _Search:
         """The (turned) starts of x onto a cloud, coarse; the `keep` whose points lie best on it
         refined (on fine onto the cloud where given, else on the whole of c2 onto c1)."""
         starts = icp_starts(onto, x, _turned_starts(x, onto.points, turned), self.coarse)
-        share = [float((onto.surface_distance(move(x, rt))[0] < self.near).mean()) for rt in starts]
+        share = [float((onto.surface_distance(move(x, rt)) < self.near).mean()) for rt in starts]
         for k in np.argsort(share)[::-1][:keep]:
             self.add(starts[k], "registered", fine, None if fine is None else onto)
 
     def peel(self, turned: bool = True) -> None:
         """The best optimum's points taken away and the rest searched (from turned starts too): the
         second rigid set (the static body, where a part is the larger)."""
-        best = max(self.found, key=lambda f: f[2])[0]
-        rest2 = self.c1.surface_distance(move(self.c2.points, best))[0] >= self.near
-        rest1 = self.c2.surface_distance(move(self.c1.points, inverse(best)))[0] >= self.near
+        best = max(self.found, key=lambda f: f.agreement).motion
+        rest2 = self.c1.surface_distance(move(self.c2.points, best)) >= self.near
+        rest1 = self.c2.surface_distance(move(self.c1.points, inverse(best))) >= self.near
         if min(rest1.sum(), rest2.sum()) < MIN_REST_SHARE * len(self.c2.points):
             return
         # refined on the rest alone: the whole clouds' best set, a few spacings off, pulls it along
@@ -227,14 +271,16 @@ def sensor_shift(c1: Cloud, c2: Cloud, rt: Motion) -> float:
     both clouds have one, else how far the second frame's origin lies from the first's (its
     sensor, for a cloud in the camera's frame)."""
     if c1.view is None or c2.view is None:
-        return float(np.linalg.norm(rt[1]))
-    return float(np.linalg.norm(move(c2.view.viewpoint[None], rt)[0] - c1.view.viewpoint))
+        return float(np.linalg.norm(rt.translation))
+    (seen_from,) = move(c2.view.viewpoint[None], rt)
+    return float(np.linalg.norm(seen_from - c1.view.viewpoint))
 
 
 def _within(c1: Cloud, c2: Cloud, rt: Motion, bound: tuple[float, float]) -> bool:
     """Whether a motion moves the sensor by at most bound[0] and turns it by at most bound[1]
     degrees."""
-    return bool(sensor_shift(c1, c2, rt) <= bound[0] and _angle(rt[0]) <= bound[1])
+    shift, turn = bound
+    return bool(sensor_shift(c1, c2, rt) <= shift and _angle(rt.rotation) <= turn)
 
 
 def register(
@@ -251,14 +297,15 @@ def register(
     body's (a door may be larger than its frame, but a camera turns less than a door opens);
     where none is, the one within the bound that agrees best."""
     sr = _Search(c1, c2)
-    at_rest = agreement(c1, c2, (np.eye(3), np.zeros(3)))
-    sr.found.append(((np.eye(3), np.zeros(3)), "still", at_rest))
+    rest = Optimum(IDENTITY, "still", agreeing(c1, c2, IDENTITY))
+    at_rest = rest.agreement
+    sr.found.append(rest)
     # a few tight steps from the identity: a still camera leaves the static body exactly in place,
     # so the identity is an optimum; a camera that moved a little leaves it sliding onto more
     # agreement (a still one's large moving part may pull it along, gaining little)
     # (on what the first frame's sensor could see: a side only the second saw slides it too)
     seen = slice(None) if c1.view is None else ~c1.hidden(c2)
-    local = icp(c1, c2.points[seen], (np.eye(3), np.zeros(3)), np.full(LOCAL_STEPS, 0.5 * sr.floor))
+    local = icp(c1, c2.points[seen], IDENTITY, np.full(LOCAL_STEPS, 0.5 * sr.floor))
     optimum = sr.size(local) < LOCAL_SPACINGS * sr.floor or agreement(c1, c2, local) <= LOCAL_GAIN * at_rest
     if guess is None and at_rest >= STILL_SHARE and optimum:
         return _still(sr, at_rest, local, bound)
@@ -267,23 +314,24 @@ def register(
         rt = icp(c1, x, guess, np.geomspace(GUESS_SPACINGS * sr.floor, sr.floor, COARSE_STEPS))
         (rot, t), source = icp(c1, c2.points, rt, sr.fine), "given"
     else:
-        sr.add((np.eye(3), np.zeros(3)), "registered")
+        sr.add(IDENTITY, "registered")
         sr.search(x, c1, 2)
         sr.peel()
         if not optimum:  # the camera moved
-            sr.found = [f for f in sr.found if f[1] != "still"]
+            sr.found = [f for f in sr.found if f.source != "still"]
         # a motion beyond the bound is no camera's (a large part laid on itself); all beyond: the
         # refusal says so
         sets = sr.distinct()
-        within = [f for f in sets if bound is None or _within(c1, c2, f[0], bound)] or sets
+        within = [f for f in sets if bound is None or _within(c1, c2, f.motion, bound)] or sets
         best = sets[0]
         # where every set agreeing nearly as well as the best is beyond the bound, the best within
         # it, if it agrees at all (else the best: refused as beyond the bound)
-        fallback = max(within, key=lambda f: f[2])
-        pool = [f for f in within if f[2] >= KEEP_SHARE * best[2]] or [
-            fallback if fallback[2] >= MIN_AGREEMENT else best
+        fallback = max(within, key=lambda f: f.agreement)
+        pool = [f for f in within if f.agreement >= KEEP_SHARE * best.agreement] or [
+            fallback if fallback.agreement >= MIN_AGREEMENT else best
         ]
-        (rot, t), source, _ = min(pool, key=lambda f: sr.size(f[0]))
+        chosen = min(pool, key=lambda f: sr.size(f.motion))
+        (rot, t), source = chosen.motion, chosen.source
     if source == "still":
         return CameraMotion(np.eye(3), np.zeros(3), "still", at_rest)
     return _refined(sr, (rot, t), source)
@@ -300,10 +348,10 @@ def _still(sr: _Search, at_rest: float, local: Motion, bound: tuple[float, float
     rest of a scene the camera moved, lies within the coarse steps' reach of it.)"""
     sr.peel(turned=False)
     sets = sr.distinct(bound)
-    covered = not any(f[1] == "still" for f in sets)
-    rivals = [f for f in sets if f[1] != "still" and (covered or f[2] >= RIVAL_GAIN * at_rest)]
+    covered = not any(f.source == "still" for f in sets)
+    rivals = [f for f in sets if f.source != "still" and (covered or f.agreement >= RIVAL_GAIN * at_rest)]
     if rivals:
-        rival = _refined(sr, rivals[0][0], "registered")
+        rival = _refined(sr, rivals[0].motion, "registered")
     elif sr.size(local) >= RIVAL_SPACINGS * sr.floor:
         rival = _refined(sr, local, "registered", trim=False)
     else:
@@ -319,12 +367,12 @@ def _refined(sr: _Search, rt: Motion, source: str, trim: bool = True) -> CameraM
     c1, c2 = sr.c1, sr.c2
     for _ in range(FINAL_ROUNDS if trim else 1):
         seen = np.ones(len(c2.points), bool) if c1.view is None else ~c1.view.hidden(move(c2.points, rt))
-        on = seen & (c1.surface_distance(move(c2.points, rt))[0] < TRIM_SPACINGS * sr.floor) if trim else seen
+        on = seen & (c1.surface_distance(move(c2.points, rt)) < TRIM_SPACINGS * sr.floor) if trim else seen
         if on.sum() < 6:
             break
         steps = FINAL_STEPS // FINAL_ROUNDS if trim else FINAL_STEPS
         rt = icp(c1, c2.points[on], rt, np.geomspace(sr.floor, 0.5 * sr.floor, steps))
-    return CameraMotion(rt[0], rt[1], source, agreement(c1, c2, rt))
+    return CameraMotion(rt.rotation, rt.translation, source, agreement(c1, c2, rt))
 
 
 CAMERA_MODES = ("auto", "still")
@@ -370,7 +418,7 @@ def check_camera_motion(matrix) -> Motion | None:
         )
     if np.linalg.det(rot) < 0:
         raise ValueError("camera_motion is a reflection, not a rotation")
-    return rot, m[:3, 3]
+    return Motion(rot, m[:3, 3])
 
 
 def register_pair(c1: Cloud, c2: Cloud, cfg: CameraConfig, guess: Motion | None = None) -> CameraMotion:
@@ -383,7 +431,7 @@ def register_pair(c1: Cloud, c2: Cloud, cfg: CameraConfig, guess: Motion | None 
             f"the two frames share no static body: at most {100 * found.agreement:.0f} % of their points "
             "agree under any camera motion; they do not show one object"
         )
-    rt = (found.rotation, found.translation)
+    rt = Motion(found.rotation, found.translation)
     if not _within(c1, c2, rt, bound):
         moved = f"{sensor_shift(c1, c2, rt):.3g} m and {found.angle_deg:.3g} degrees"
         raise ValueError(

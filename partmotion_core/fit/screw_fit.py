@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from partmotion_core.fit.geometry import at_most
 from partmotion_core.fit.joints import moved_joints
-from partmotion_core.rigid import MOVED_SPACINGS, kabsch, spacing
+from partmotion_core.rigid import MOVED_SPACINGS, kabsch, nearest_distance, spacing
 
 
 def fibonacci_directions(n: int) -> np.ndarray:
@@ -55,7 +55,8 @@ def _fit_translations(
     t = target.mean(0) - moved.mean(1)
     for _ in range(iters):
         x = moved + t[:, None]
-        j = tree.query(x.reshape(-1, 3))[1].reshape(x.shape[:2])
+        _, j = tree.query(x.reshape(-1, 3))
+        j = j.reshape(x.shape[:2])
         t = t + (target[j] - x).mean(1)
     return t, _trimmed_scores(moved, tree, t, keep)
 
@@ -64,7 +65,7 @@ def _trimmed_scores(src: np.ndarray, tree: cKDTree, shifts: np.ndarray, keep: fl
     """For each shift (C, 3) of src ((S, 3), or (C, S, 3): one set per shift), the mean of the
     closest `keep` share of the distances to the tree's points."""
     x = src + shifts[:, None]
-    d = np.sort(tree.query(x.reshape(-1, 3))[0].reshape(len(shifts), -1), axis=1)
+    d = np.sort(nearest_distance(tree, x.reshape(-1, 3)).reshape(len(shifts), -1), axis=1)
     return d[:, : max(1, int(keep * x.shape[1]))].mean(1)
 
 
@@ -149,7 +150,7 @@ def screw_power(rot: np.ndarray, t: np.ndarray, s: float) -> tuple[np.ndarray, n
 
 def moving_mask(points1: np.ndarray, points2: np.ndarray, factor: float = MOVED_SPACINGS) -> np.ndarray:
     """Points of I1 farther from I2 than `factor` times I1's own median point spacing."""
-    return cKDTree(points2).query(points1)[0] > factor * spacing(points1)
+    return nearest_distance(cKDTree(points2), points1) > factor * spacing(points1)
 
 
 @dataclass
@@ -183,7 +184,7 @@ def fit_screws(
     prismatic = np.zeros(len(pose1), bool) if prismatic is None else np.asarray(prismatic, bool)
     joints = moved_joints(pose1, pose2)
     tree2, gap = cKDTree(points2), spacing(points1)
-    stay = tree2.query(points1)[0]  # each point's distance to I2 if it did not move
+    stay = nearest_distance(tree2, points1)  # each point's distance to I2 if it did not move
     seeds, targets = points1[stay > MOVED_SPACINGS * gap], points2[moving_mask(points2, points1)]
     if len(joints) == 0 or len(seeds) < 10 or len(targets) < 10:
         return ScrewFit(pose1, pose2, [], np.full(len(points1), -1))
@@ -202,7 +203,7 @@ def fit_screws(
         else:
             rot, t = fit_rigid(remaining, targets, [delta, -delta] if angles_known else search, keep=share)
         fits.append((rot, t))
-        remaining = remaining[tree_t.query(remaining @ rot.T + t)[0] > 2 * gap]
+        remaining = remaining[nearest_distance(tree_t, remaining @ rot.T + t) > 2 * gap]
     # each fit takes the joint whose Δφ best explains its motion (free search: fits may swap)
     cost = np.zeros((len(fits), len(joints)))
     for f, (rot, t) in enumerate(fits):
@@ -211,8 +212,8 @@ def fit_screws(
             delta = abs(pose2[j] - pose1[j])
             cost[f, i] = abs(np.linalg.norm(t) - delta) if prismatic[j] else abs(angle - delta)
     rows, cols = linear_sum_assignment(cost)
-    motions = [(int(joints[c]), fits[r][0], fits[r][1]) for r, c in zip(rows, cols)]
-    moved = np.stack([tree2.query(points1 @ rot.T + t)[0] for _, rot, t in motions])
+    motions = [(int(joints[c]), *fits[r]) for r, c in zip(rows, cols)]
+    moved = np.stack([nearest_distance(tree2, points1 @ rot.T + t) for _, rot, t in motions])
     best = moved.argmin(0)
     part = np.where(moved[best, np.arange(len(points1))] < stay - gap, best, -1)
     return ScrewFit(pose1, pose2, motions, part)

@@ -9,12 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from partmotion_core.fit.articulation import (
-    clearly_lower,
-    fallback_articulation,
-    fit_articulation,
-    worse_than_staying,
-)
+from partmotion_core.fit.articulation import fallback_articulation, fit_articulation
 from partmotion_core.fit.guesses import guess_from_rigid, guesses_from_decoded_screws, with_known_units
 from partmotion_core.fit.joints import (
     PRISMATIC,
@@ -25,6 +20,7 @@ from partmotion_core.fit.joints import (
     estimated_joint,
     moved_joints,
 )
+from partmotion_core.fit.judge import clearly_lower, worse_than_staying
 from partmotion_core.fit.registration import FREE_CAMERA, STILL, CameraConfig, CameraMotion
 from partmotion_core.fit.screw_fit import fit_screws
 from partmotion_core.predictor.checks import (
@@ -126,10 +122,11 @@ class _FitPredictor:
             guesses = guesses_of(i1, i2)
             if self.units_known:
                 guesses = with_known_units(guesses)
+            fit1, fit2 = pts.clouds
             art = fit_articulation(
-                pts.clouds[0],
+                fit1,
                 p1,
-                pts.clouds[1],
+                fit2,
                 p2,
                 guesses,
                 free_scale=not self.units_known,
@@ -139,7 +136,10 @@ class _FitPredictor:
         # the pair passed check_pair: a failure inside the fit is ours, not the caller's
         except Exception as e:
             art = fallback_articulation(p1, p2, guesses, len(i1), type(e).__name__)
-        labels = art.labels if len(i1) == len(c1) else art.labels[cKDTree(c1[i1]).query(c1)[1]]
+        labels = art.labels
+        if len(i1) < len(c1):  # the fit's thinned cloud: each point takes its nearest fitted one's label
+            _, nearest = cKDTree(c1[i1]).query(c1)
+            labels = art.labels[nearest]
         return FitState(art, c1, labels, p1, p2)
 
     def _classical_guesses(self, pair: CheckedPair, i1, i2, joints) -> list[InitialGuess]:
@@ -239,10 +239,11 @@ class HybridPredictor(_FitPredictor):
         """The decoded motion carries I1 onto I2 (the fit's points of each) not clearly worse than
         staying put does."""
         try:
-            moved1 = self.model.predict(state, state.pose2[None])[0][pts.i1]
+            (moved1,) = self.model.predict(state, state.pose2[None])
         except ValueError:  # it throws points beyond any joint's reach
             return False
-        return not worse_than_staying(pts.clouds[0], moved1, pts.clouds[1])
+        fit1, fit2 = pts.clouds
+        return not worse_than_staying(fit1, moved1[pts.i1], fit2)
 
 
 class ScrewFitPredictor(_FitPredictor):

@@ -51,7 +51,8 @@ class FitPoints:
             self.viewpoint1,
             None if self.viewpoint2 is None else rot @ self.viewpoint2 + t,
         )
-        out.clouds = (self.clouds[0], Cloud(out.cloud2[out.i2], out.viewpoint2))  # cloud1's stays
+        first, _ = self.clouds
+        out.clouds = (first, Cloud(out.cloud2[out.i2], out.viewpoint2))  # cloud1's stays
         return out
 
 
