@@ -381,14 +381,69 @@ def bench_scaling(sizes: tuple[int, ...] = (1024, 2048, 4096, 8192, 16384), repe
     markdown_table("Encode by resolution (the door pair, 2 threads)", rows)
 
 
+def bench_nearest(
+    points: int = 2048, queries: tuple[int, ...] = (400, 2048, 4096), repeats: int = 50
+) -> None:
+    """The fit's inner query, each point's nearest neighbour in a cloud, as the fit makes it (a
+    kd-tree, one or two threads) beside a batched brute force in torch (all distances, then the
+    least), on the CPU and, where there is one, a GPU: the question whether the fit's work is
+    better done as batched tensor operations on a device."""
+    from scipy.spatial import cKDTree
+
+    torch.set_num_threads(2)
+    rng = np.random.default_rng(0)
+    cloud = _door_pair(points)[0]
+    tree = cKDTree(cloud)
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    rows = []
+    for n in queries:
+        x = cloud[rng.integers(0, len(cloud), n)] + rng.normal(0, 0.005, (n, 3))
+        for workers in (1, 2):
+            t = time.perf_counter()
+            for _ in range(repeats):
+                tree.query(x, workers=workers)
+            rows.append(
+                (
+                    f"{n} queries: kd-tree, {workers} thread(s)",
+                    f"{(time.perf_counter() - t) / repeats * 1e3:.2f} ms",
+                    "-",
+                )
+            )
+        for device in devices:
+            a, b = torch.from_numpy(x).to(device), torch.from_numpy(cloud).to(device)
+            torch.cdist(a, b).min(1)  # warm-up (a GPU's first call compiles its kernels)
+            t = time.perf_counter()
+            for _ in range(repeats):
+                torch.cdist(a, b).min(1)
+            if device == "cuda":
+                torch.cuda.synchronize()
+            rows.append(
+                (
+                    f"{n} queries: torch brute force, float64, {device}",
+                    f"{(time.perf_counter() - t) / repeats * 1e3:.2f} ms",
+                    "-",
+                )
+            )
+    markdown_table(f"Nearest neighbours in a {points}-point door cloud (the fit's inner query)", rows)
+
+
+# every table `make bench` prints, by the name --only takes
+BENCHES = {
+    "data": bench_data,
+    "model": bench_model,
+    "methods": bench_methods,
+    "camera": bench_camera,
+    "profile": bench_profile,
+    "nearest": bench_nearest,
+    "scaling": bench_scaling,
+    "joints": bench_joints,
+    "training": bench_training,
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="partmotion-bench", description=__doc__)
-    p.add_argument(
-        "--only",
-        choices=["data", "model", "methods", "camera", "profile", "scaling", "joints", "training"],
-        nargs="*",
-        default=None,
-    )
+    p.add_argument("--only", choices=list(BENCHES), nargs="*", default=None)
     p.add_argument(
         "--checkpoint", default=None, help="checkpoint for the latency table (default: the shipped one)"
     )
@@ -397,25 +452,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.latency_child:
         _latency_child(args.checkpoint)
         return 0
-    only = set(
-        args.only or ["data", "model", "methods", "camera", "profile", "scaling", "joints", "training"]
-    )
-    if "data" in only:
-        bench_data()
-    if "model" in only:
-        bench_model(args.checkpoint)
-    if "methods" in only:
-        bench_methods()
-    if "camera" in only:
-        bench_camera()
-    if "profile" in only:
-        bench_profile()
-    if "scaling" in only:
-        bench_scaling()
-    if "joints" in only:
-        bench_joints()
-    if "training" in only:
-        bench_training()
+    for name, bench in BENCHES.items():
+        if name not in (args.only or BENCHES):
+            continue
+        if name == "model":
+            bench_model(args.checkpoint)
+        else:
+            bench()
     return 0
 
 
