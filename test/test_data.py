@@ -245,9 +245,7 @@ def test_partial_views_contain_only_visible_points():
         obj = make_object(category, 2)
         q = obj.limits.mean(axis=1)
         placement = random_placement(rng)
-        b = obj.bounds(q)
-        center = placement[:3, :3] @ b.mean(0) + placement[:3, 3]
-        cam = random_camera(rng, placement, center, float((b[1] - b[0]).max()))
+        cam = random_camera(rng, obj, q, placement)
         obs = observe(obj, q, placement, ObservationConfig(points=400, partial=True), rng, cam)
         mesh = obj.mesh_at(q)
         mesh.apply_transform(placement)

@@ -48,9 +48,7 @@ def single_view(cfg: ObservationConfig, seed: int = 0):
     rng = np.random.default_rng(seed)
     q = obj.limits.mean(axis=1)
     placement = random_placement(rng)
-    b = obj.bounds(q)
-    center = placement[:3, :3] @ b.mean(0) + placement[:3, 3]
-    cam = random_camera(rng, placement, center, float((b[1] - b[0]).max()))
+    cam = random_camera(rng, obj, q, placement)
     clean = observe(
         obj, q, placement, ObservationConfig(points=cfg.points, partial=True), np.random.default_rng(1), cam
     )

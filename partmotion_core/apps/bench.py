@@ -392,7 +392,7 @@ def bench_nearest(
 
     torch.set_num_threads(2)
     rng = np.random.default_rng(0)
-    cloud = _door_pair(points)[0]
+    cloud, _ = _door_pair(points)
     tree = cKDTree(cloud)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     rows = []

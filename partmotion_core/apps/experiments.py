@@ -97,26 +97,9 @@ class Budget:
     fewshot_objects: int = 20  # of the new category (6 or more): half to test, 2 to validate, rest to tune
 
 
-QUICK = Budget(
-    objects=10,
-    samples=2,
-    points=512,
-    test_objects=2,
-    test_per_category=2,
-    finetune_steps=20,
-    pretrain_steps=40,
-    batch_size=4,
-)
-FULL = Budget(
-    objects=30,
-    samples=6,
-    points=1024,
-    test_objects=4,
-    test_per_category=6,
-    finetune_steps=150,
-    pretrain_steps=200,
-    batch_size=8,
-)
+# objects, samples, points, test objects, test per category, fine-tune and pretrain steps, batch
+QUICK = Budget(10, 2, 512, 2, 2, 20, 40, 4)
+FULL = Budget(30, 6, 1024, 4, 6, 150, 200, 8)
 
 
 # ---------------------------------------------------------------------------------------------

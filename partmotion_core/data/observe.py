@@ -53,15 +53,14 @@ def random_placement(rng: np.random.Generator, max_tilt_deg: float = 5.0) -> np.
 
 
 def random_camera(
-    rng: np.random.Generator,
-    placement: np.ndarray,
-    center: np.ndarray,
-    extent: float,
-    front: tuple[int, float] = (1, -1.0),
+    rng: np.random.Generator, obj: ArticulatedObject, q: np.ndarray, placement: np.ndarray
 ) -> np.ndarray:
-    """A camera position looking at the object's front hemisphere (front: axis and sign, object
-    frame)."""
-    axis, sign = front
+    """A camera position looking at the centre of the placed object at joint positions q, from its
+    front hemisphere (obj.front: axis and sign, object frame), 1.5 to 3 extents away."""
+    b = obj.bounds(q)
+    center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
+    extent = float((b[1] - b[0]).max())
+    axis, sign = obj.front
     azimuth = np.arctan2(sign if axis == 1 else 0.0, sign if axis == 0 else 0.0) + rng.uniform(-1.2, 1.2)
     elevation = rng.uniform(0.15, 0.8)
     r = extent * rng.uniform(1.5, 3.0)

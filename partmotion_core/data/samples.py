@@ -147,12 +147,7 @@ def _cameras(obj, ocfg: ObservationConfig, placement, q1, rng) -> list:
     fixed_camera, else one each, all looking at the object's centre at q1."""
     if not ocfg.partial:
         return [None] * 3
-    b = obj.bounds(q1)
-    center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
-    cams = [
-        random_camera(rng, placement, center, float((b[1] - b[0]).max()), obj.front)
-        for _ in range(1 if ocfg.fixed_camera else 3)
-    ]
+    cams = [random_camera(rng, obj, q1, placement) for _ in range(1 if ocfg.fixed_camera else 3)]
     return cams * 3 if ocfg.fixed_camera else cams
 
 

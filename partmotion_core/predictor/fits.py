@@ -3,7 +3,6 @@ model's decoded screws (hybrid, the default) or from the classical axis search (
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,10 +27,9 @@ from partmotion_core.predictor.checks import (
     check_pair,
     check_poses,
     check_reach,
-    check_viewpoint,
 )
 from partmotion_core.predictor.learned import PairState, Predictor
-from partmotion_core.predictor.points import FitPoints, registered
+from partmotion_core.predictor.points import FitPoints, PairEncoder
 
 MAX_JOINTS = 6  # joints a pair may have for the fits, by default (load_predictor's max_joints)
 JOINT_BOUND = (1, 16)  # the range max_joints may be set in
@@ -54,7 +52,7 @@ class FitState:
         return len(self.pose1)
 
 
-class _FitPredictor:
+class _FitPredictor(PairEncoder):
     """What the two fit methods share: the articulation fit of a pair from their initial guesses,
     and predictions as the fitted rigid motion of each part. time_budget: seconds the fit may take
     (past it, it stops with the best motion so far and says so in its notes); None: no bound.
@@ -75,34 +73,17 @@ class _FitPredictor:
         self.max_joints = max_joints
         self.camera = camera
 
-    def encode(
-        self,
-        cloud1,
-        pose1,
-        cloud2,
-        pose2,
-        prismatic: Sequence[bool | None] | None = None,
-        seed: int = 0,
-        viewpoint1=None,
-        viewpoint2=None,
-        camera_motion=None,
-    ) -> FitState:
-        """The joints fitted between the two frames (FitState). prismatic[j]: True for metres,
-        False for radians, None where the type is not given (the fit finds it). viewpoint1,
-        viewpoint2: each frame's sensor position in its cloud's frame (the origin for a cloud in
-        its camera's frame); with them a single view's hidden surfaces are unknown to the fit, not
-        moved. None: unknown, every surface taken as seen. camera_motion: a guess (4, 4, frame 2 ->
-        frame 1) of how the sensor moved (from tf or odometry), refined by the registration. With
-        the camera "auto" the frames are registered in any case; the joints and predictions are in
-        cloud1's frame, and state.camera says how the sensor moved and how well the static body
-        agrees with it."""
-        pair = check_pair(
+    def _check(self, cloud1, pose1, cloud2, pose2, prismatic) -> CheckedPair:
+        return check_pair(
             cloud1, pose1, cloud2, pose2, prismatic, self.max_joints, overlap=self.camera.mode == "still"
         )
-        views = check_viewpoint(viewpoint1, "viewpoint1"), check_viewpoint(viewpoint2, "viewpoint2")
-        pts, camera = registered(
-            FitPoints(pair.cloud1, pair.cloud2, seed, *views), self.camera, camera_motion
-        )
+
+    def _encode_registered(
+        self, pair: CheckedPair, pts: FitPoints, camera: CameraMotion, seed: int
+    ) -> FitState:
+        """The joints fitted between the two frames; where the registration could not rule out a
+        rival camera motion (still, or moved by about a spacing), both are fitted and the pair
+        loss judges."""
         state = self._encode(pair.with_cloud2(pts.cloud2), pts, seed)
         state.camera = camera
         if camera.rival is not None:  # still or moved by about a spacing: the pair loss judges

@@ -3,7 +3,6 @@ predict cloud1 at any poses by the decoded motion, read the joints off the decod
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,9 +21,8 @@ from partmotion_core.predictor.checks import (
     check_pair,
     check_poses,
     check_reach,
-    check_viewpoint,
 )
-from partmotion_core.predictor.points import FitPoints, registered
+from partmotion_core.predictor.points import FitPoints, PairEncoder
 from partmotion_core.rigid import canonical_frame
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.pt"
@@ -53,7 +51,7 @@ class PairState:
         return len(self.pose1)
 
 
-class Predictor:
+class Predictor(PairEncoder):
     def __init__(
         self,
         model: PartMotionModel,
@@ -102,25 +100,9 @@ class Predictor:
         idx = rng.permutation(len(cloud))[:n] if len(cloud) >= n else rng.integers(0, len(cloud), n)
         return cloud[idx]
 
-    @torch.no_grad()
-    def encode(
-        self,
-        cloud1,
-        pose1,
-        cloud2,
-        pose2,
-        prismatic: Sequence[bool] | None = None,
-        seed: int = 0,
-        viewpoint1=None,
-        viewpoint2=None,
-        camera_motion=None,
-    ) -> PairState:
-        """Encode the two observed frames once. prismatic[j] marks joints measured in metres.
-        viewpoint1, viewpoint2: each frame's sensor position, checked; the grid encoder sees the
-        clouds alone (the fits use them: HybridPredictor). camera_motion: a guess (4, 4, frame 2 ->
-        frame 1) of how the sensor moved, refined; with the camera "auto" the frames are registered
-        in any case, and the encoder sees cloud2 in cloud1's frame (state.camera says how)."""
-        views = check_viewpoint(viewpoint1, "viewpoint1"), check_viewpoint(viewpoint2, "viewpoint2")
+    def _check(self, cloud1, pose1, cloud2, pose2, prismatic) -> CheckedPair:
+        """The model takes every joint's type; the grid encoder sees the clouds alone (the
+        viewpoints are checked, and used by the fits: HybridPredictor)."""
         pair = check_pair(
             cloud1,
             pose1,
@@ -137,9 +119,11 @@ class Predictor:
                 "the model method needs every joint's type (prismatic True or False); the fits "
                 "(hybrid, screw-fit) find a type not given"
             )
-        pts, camera = registered(
-            FitPoints(pair.cloud1, pair.cloud2, seed, *views), self.camera, camera_motion
-        )
+        return pair
+
+    def _encode_registered(
+        self, pair: CheckedPair, pts: FitPoints, camera: CameraMotion, seed: int
+    ) -> PairState:
         state = self.encode_checked(pair.with_cloud2(pts.cloud2), seed)
         state.camera = camera
         return state

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import fields
 from pathlib import Path
 
 from partmotion_core.data.cli import camera_motion_argument
@@ -21,21 +22,9 @@ from partmotion_ros.tools.bag.record import Recording, record_synthetic
 
 
 def _record(args) -> int:
-    rec = Recording(
-        category=args.category,
-        seed=args.seed,
-        joints=args.joints,
-        frames=args.frames,
-        rate_hz=args.rate,
-        joint_rate_hz=args.joint_rate,
-        points=args.points,
-        partial=args.partial,
-        noise=args.noise,
-        outliers=args.outliers,
-        open_joint=args.open_joint,
-        publish_all=args.publish_all,
-        camera_motion=tuple(args.camera_motion),
-    )
+    # the record command's options are named for the Recording's fields
+    given = {f.name: getattr(args, f.name) for f in fields(Recording) if hasattr(args, f.name)}
+    rec = Recording(**given | {"camera_motion": tuple(args.camera_motion)})
     d = record_synthetic(args.out, rec, overwrite=args.overwrite)
     print(
         f"wrote {args.out}: {d['category']} instance {d['instance']}, joints {', '.join(d['joint_names'])}, "
@@ -115,9 +104,13 @@ def _record_parser(sub) -> None:
         help="take the first instance from --seed on with this many joints",
     )
     r.add_argument("--frames", type=int, default=8)
-    r.add_argument("--rate", type=float, default=5.0, help="clouds per second")
+    r.add_argument("--rate", dest="rate_hz", type=float, default=5.0, help="clouds per second")
     r.add_argument(
-        "--joint-rate", type=float, default=None, help="joint states per second (default: one per cloud)"
+        "--joint-rate",
+        dest="joint_rate_hz",
+        type=float,
+        default=None,
+        help="joint states per second (default: one per cloud)",
     )
     r.add_argument("--points", type=int, default=2048)
     r.add_argument("--partial", action="store_true", help="single-view clouds from one camera")

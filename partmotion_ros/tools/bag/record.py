@@ -226,9 +226,7 @@ def record_synthetic(out: str | Path, rec: Recording, overwrite: bool = False) -
     ocfg = ObservationConfig(points=rec.points, partial=rec.partial, noise=rec.noise, outliers=rec.outliers)
     camera = None
     if rec.partial:
-        b = obj.bounds(opening.pose_at(OPEN_FROM))
-        center = placement[:3, :3] @ b.mean(axis=0) + placement[:3, 3]
-        camera = random_camera(rng, placement, center, float((b[1] - b[0]).max()), obj.front)
+        camera = random_camera(rng, obj, opening.pose_at(OPEN_FROM), placement)
     frame_t = np.arange(rec.frames) * period
     sensor = _sensor_poses(rec, rng, np.zeros(3) if camera is None else camera)
     frames = []
