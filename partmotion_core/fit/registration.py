@@ -57,6 +57,7 @@ MIN_REST_SHARE = 0.1  # the best set's points taken away, this much of both clou
 FINAL_STEPS, FINAL_ROUNDS = 30, 3
 TRIM_SPACINGS = 2.0  # the final steps work on the points lying this near c1's surface
 GUESS_SPACINGS = 4.0
+STATIC_SPACINGS = 0.5  # a correction on the fit's static body that moves the scene less changes nothing
 
 
 @dataclass(frozen=True)
@@ -373,6 +374,16 @@ def _refined(sr: _Search, rt: Motion, source: str, trim: bool = True) -> CameraM
         steps = FINAL_STEPS // FINAL_ROUNDS if trim else FINAL_STEPS
         rt = icp(c1, c2.points[on], rt, np.geomspace(sr.floor, 0.5 * sr.floor, steps))
     return CameraMotion(rt.rotation, rt.translation, source, agreement(c1, c2, rt))
+
+
+def on_static_body(static1: Cloud, c2: Cloud) -> Motion | None:
+    """A last correction of a camera motion already applied to c2: the registration's final steps
+    on the static body a fit found in the first cloud (its moving parts taken away, they no longer
+    pull the motion). None where it moves the scene by less than STATIC_SPACINGS spacings."""
+    sr = _Search(static1, c2)
+    found = _refined(sr, IDENTITY, "registered")
+    delta = Motion(found.rotation, found.translation)
+    return delta if sr.size(delta) >= STATIC_SPACINGS * sr.floor else None
 
 
 CAMERA_MODES = ("auto", "still")

@@ -9,6 +9,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from partmotion_core.fit.articulation import fallback_articulation, fit_articulation
+from partmotion_core.fit.geometry import Cloud
 from partmotion_core.fit.guesses import guess_from_rigid, guesses_from_decoded_screws, with_known_units
 from partmotion_core.fit.joints import (
     PRISMATIC,
@@ -20,7 +21,14 @@ from partmotion_core.fit.joints import (
     moved_joints,
 )
 from partmotion_core.fit.judge import clearly_lower, worse_than_staying
-from partmotion_core.fit.registration import FREE_CAMERA, STILL, CameraConfig, CameraMotion
+from partmotion_core.fit.registration import (
+    FREE_CAMERA,
+    STILL,
+    CameraConfig,
+    CameraMotion,
+    agreement,
+    on_static_body,
+)
 from partmotion_core.fit.screw_fit import fit_screws
 from partmotion_core.predictor.checks import (
     CheckedPair,
@@ -30,8 +38,10 @@ from partmotion_core.predictor.checks import (
 )
 from partmotion_core.predictor.learned import PairState, Predictor
 from partmotion_core.predictor.points import FitPoints, PairEncoder
+from partmotion_core.rigid import IDENTITY, Motion, compose
 
 MAX_JOINTS = 6  # joints a pair may have for the fits, by default (load_predictor's max_joints)
+MIN_STATIC_POINTS = 200  # of the fit's points of cloud1, the static body a moved camera is corrected on
 JOINT_BOUND = (1, 16)  # the range max_joints may be set in
 
 
@@ -86,6 +96,8 @@ class _FitPredictor(PairEncoder):
         loss judges."""
         state = self._encode(pair.with_cloud2(pts.cloud2), pts, seed)
         state.camera = camera
+        if camera.moved:
+            return self._refit_on_static_body(pair, pts, state, seed)
         if camera.rival is not None:  # still or moved by about a spacing: the pair loss judges
             moved = pts.moved(camera.rival)
             rival = self._encode(pair.with_cloud2(moved.cloud2), moved, seed)
@@ -93,6 +105,27 @@ class _FitPredictor(PairEncoder):
             if clearly_lower(rival.articulation.loss, state.articulation.loss):
                 return rival
         return state
+
+    def _refit_on_static_body(
+        self, pair: CheckedPair, pts: FitPoints, state: FitState, seed: int
+    ) -> FitState:
+        """A moved camera's motion corrected on the static body the fit found (registration
+        .on_static_body) and the pair fitted again there, where the correction moves the scene;
+        the lower pair loss wins. The registration lays the whole scene on itself, and a part that
+        moved a little (a door near its hinge, a drawer pulled a few centimetres) pulls it along."""
+        fit1, fit2 = pts.clouds
+        static = state.labels[pts.i1] == 0
+        if static.sum() < MIN_STATIC_POINTS:
+            return state
+        delta = on_static_body(Cloud(fit1.points[static], fit1.viewpoint), fit2)
+        if delta is None:
+            return state
+        moved = pts.moved(CameraMotion(*delta, "registered", float("nan")))
+        again = self._encode(pair.with_cloud2(moved.cloud2), moved, seed)
+        rot, t = compose(delta, Motion(state.camera.rotation, state.camera.translation))
+        first, second = moved.clouds
+        again.camera = CameraMotion(rot, t, state.camera.source, agreement(first, second, IDENTITY))
+        return again if clearly_lower(again.articulation.loss, state.articulation.loss) else state
 
     def _fit(self, pts: FitPoints, p1: np.ndarray, p2: np.ndarray, guesses_of) -> FitState:
         """The articulation fit on pts, started from guesses_of(indices into cloud1, into cloud2),
