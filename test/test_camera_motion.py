@@ -57,3 +57,30 @@ def test_frames_of_two_objects_from_two_places_are_refused(observed_pair):
     with pytest.raises(ValueError, match="do not show one object") as refused:
         load_predictor("screw-fit").encode(door, 0.2, microwave, 1.1)
     assert str(refused.value).count(". ") == 0  # one sentence
+
+
+def _corner(step: float = 0.02) -> np.ndarray:
+    """A floor and two walls meeting at the origin, 0.6 m each way: every motion shows on them."""
+    u, v = np.meshgrid(np.arange(0.0, 0.6, step), np.arange(0.0, 0.6, step))
+    u, v, o = u.ravel(), v.ravel(), np.zeros(u.size)
+    return np.concatenate([np.stack(a, 1) for a in ((u, v, o), (u, o, v), (o, u, v))])
+
+
+def test_a_camera_motion_is_corrected_on_the_static_body_alone():
+    """The second frame registered 1° and 5 mm off: corrected on the first frame's static body
+    (a corner) while a large leaf that moved lies in the second frame; where the registration is
+    right, nothing to correct."""
+    from partmotion_core.fit.geometry import Cloud
+    from partmotion_core.fit.registration import on_static_body
+
+    body = _corner()
+    u, v = np.meshgrid(np.arange(0.1, 0.5, 0.02), np.arange(0.1, 0.5, 0.02))
+    leaf = np.stack([u.ravel(), 0.3 + 0.2 * u.ravel(), v.ravel()], 1)  # opened, away from the walls
+    off = rotation_about(np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0), np.radians(1.0))
+    second = np.concatenate([body, leaf]) @ off.T + np.array([0.005, 0.0, -0.003])
+    delta = on_static_body(Cloud(body), Cloud(second))
+    assert delta is not None
+    rot, t = delta
+    assert rotation_angle_deg(rot @ off, np.eye(3)) < 0.1  # the correction undoes the offset
+    assert np.abs(second @ rot.T + t - np.concatenate([body, leaf])).max() < 0.004
+    assert on_static_body(Cloud(body), Cloud(np.concatenate([body, leaf]))) is None
