@@ -70,7 +70,9 @@ class Rig:
         self.predict = self.node.create_client(PredictCloud, f"/{name}/predict")
         if not self.predict.wait_for_service(timeout_sec=60):
             raise RuntimeError("the node did not come up")
-        while self.cloud_pub.get_subscription_count() == 0:
+        # both inputs matched before the first frame: a cloud whose joint state the node missed
+        # makes no pair, and the bench would wait for an encode that never comes
+        while self.cloud_pub.get_subscription_count() == 0 or self.joint_pub.get_subscription_count() == 0:
             time.sleep(0.05)
 
     def send(self, cloud: PointCloud2, q: float) -> None:
@@ -79,6 +81,18 @@ class Rig:
         js.header.stamp = cloud.header.stamp = stamp
         self.joint_pub.publish(js)
         self.cloud_pub.publish(cloud)
+
+    def first_frame(self, cloud: PointCloud2, q: float, timeout: float = 60.0) -> None:
+        """The first frame sent until the node's status shows it took it (a cloud counted, the
+        joint named): one sent before discovery has matched both ways is lost, and no pair follows."""
+        start = time.perf_counter()
+        while time.perf_counter() - start < timeout:
+            self.send(cloud, q)
+            if wait_for(
+                lambda: int(self.status.get("clouds", "0")) >= 1 and self.status.get("joint names"), 2.0
+            ):
+                return
+        raise RuntimeError("the node took none of the first frames sent")
 
     def call(self, poses: list[float], timeout: float = 120.0) -> tuple[PredictCloud.Response | None, float]:
         t = time.perf_counter()
@@ -202,8 +216,7 @@ def round_trips(method: str, calls: int = 30) -> None:
     name = f"partmotion_bench_{os.getpid()}"
     with installed_node(name, {"method": method}), spinning() as ros:
         rig = Rig(ros, name)
-        rig.send(clouds[0], angles[0])
-        time.sleep(0.5)
+        rig.first_frame(clouds[0], angles[0])
         ready = []
         for k in range(1, len(angles)):
             t = time.perf_counter()
@@ -214,9 +227,12 @@ def round_trips(method: str, calls: int = 30) -> None:
         p = load_predictor(method)
         points = [read_xyz(c).points for c in clouds]
         api = []
-        for k in range(1, len(angles)):
+        origin = np.zeros(3)  # the node's default viewpoint: the cloud frame's origin is the sensor
+        for k in range(1, len(angles)):  # the node's pairs: each frame with the one before
             t = time.perf_counter()
-            state = p.encode(points[0], angles[0], points[k], angles[k])
+            state = p.encode(
+                points[k - 1], angles[k - 1], points[k], angles[k], viewpoint1=origin, viewpoint2=origin
+            )
             api.append(time.perf_counter() - t)
         node_ms, api_ms = np.median(ready[1:]) * 1000, np.median(api[1:]) * 1000  # the first pays warm-up
         rows = [
