@@ -148,7 +148,8 @@ def _check_generate(args: argparse.Namespace) -> None:
         )
     if not 0 <= args.flying_pixels < 0.5:
         raise ValueError("--flying-pixels is a fraction of the points, from 0 to 0.5")
-    if not (0 <= args.camera_motion[0] <= 2 and 0 <= args.camera_motion[1] <= 90):
+    metres, degrees = args.camera_motion
+    if not (0 <= metres <= 2 and 0 <= degrees <= 90):
         raise ValueError("--camera-motion is a distance of 0 to 2 m and an angle of 0 to 90 degrees")
     if not args.categories and not args.holdout_categories and not args.urdf:
         raise ValueError("give procedural --categories (or --holdout-categories) or --urdf objects")
@@ -177,7 +178,7 @@ def _generate(args: argparse.Namespace) -> None:
             pose_mode=args.pose_mode,
             move=args.move,
             pose_units=args.pose_units,
-            camera_motion=(args.camera_motion[0], args.camera_motion[1]),
+            camera_motion=tuple(args.camera_motion),
         ),
         holdout_categories=args.holdout_categories,
         urdf=[str(p) for p in args.urdf],

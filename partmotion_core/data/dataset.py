@@ -91,8 +91,9 @@ def split_objects(spec: DatasetSpec) -> list[ObjectEntry]:
             entries += [ObjectEntry(category, str(s), "test") for s in seeds]
             continue
         order = np.random.default_rng([spec.seed, ALL_CATEGORIES.index(category)]).permutation(n)
-        n_val = int(round(spec.fractions[1] * n)) if n >= 3 else 0
-        n_test = int(round(spec.fractions[2] * n)) if n >= 3 else 0
+        _, val_share, test_share = spec.fractions
+        n_val = int(round(val_share * n)) if n >= 3 else 0
+        n_test = int(round(test_share * n)) if n >= 3 else 0
         n_val, n_test = max(n_val, int(n >= 3)), max(n_test, int(n >= 3))
         split_of = np.array(["train"] * n, dtype=object)
         split_of[order[:n_val]] = "val"

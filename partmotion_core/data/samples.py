@@ -164,13 +164,14 @@ def random_camera_motion(
     rng: np.random.Generator, bound: tuple[float, float], pivot: np.ndarray
 ) -> np.ndarray:
     """frame 2 -> frame 1 (4, 4): the sensor turned about `pivot` (the camera, or the sensor
-    origin for whole clouds) by half to all of bound[1] degrees about a random axis and moved by
-    up to bound[0] metres in a random direction; the identity where bound is (0, 0)."""
-    if bound[0] <= 0 and bound[1] <= 0:
+    origin for whole clouds) by half to all of bound's degrees about a random axis and moved by
+    up to its metres in a random direction; the identity where bound is (0, 0)."""
+    metres, most_degrees = bound
+    if metres <= 0 and most_degrees <= 0:
         return np.eye(4)
     axis, direction = rng.normal(size=3), rng.normal(size=3)
-    degrees = bound[1] * rng.uniform(0.5, 1.0)
-    shift = direction / np.linalg.norm(direction) * bound[0] * rng.uniform(0, 1)
+    degrees = most_degrees * rng.uniform(0.5, 1.0)
+    shift = direction / np.linalg.norm(direction) * metres * rng.uniform(0, 1)
     return sensor_motion(axis / np.linalg.norm(axis), degrees, shift, pivot)
 
 

@@ -278,7 +278,7 @@ def sensor_shift(c1: Cloud, c2: Cloud, rt: Motion) -> float:
 
 
 def _within(c1: Cloud, c2: Cloud, rt: Motion, bound: tuple[float, float]) -> bool:
-    """Whether a motion moves the sensor by at most bound[0] and turns it by at most bound[1]
+    """Whether a motion moves the sensor by at most bound's metres and turns it by at most its
     degrees."""
     shift, turn = bound
     return bool(sensor_shift(c1, c2, rt) <= shift and _angle(rt.rotation) <= turn)

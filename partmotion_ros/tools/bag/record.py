@@ -130,7 +130,8 @@ def _check_recording(rec: Recording, obj: ArticulatedObject) -> None:
         raise ValueError(f"open joint {rec.open_joint} is not one of the {n} movable joints of {obj.name}")
     if rec.publish_all and rec.open_joint is None:
         raise ValueError("publish_all needs open_joint (without it every joint is published already)")
-    if not (0 <= rec.camera_motion[0] <= 2 and 0 <= rec.camera_motion[1] <= 90):
+    metres, degrees = rec.camera_motion
+    if not (0 <= metres <= 2 and 0 <= degrees <= 90):
         raise ValueError("the camera motion is a distance of 0 to 2 m and an angle of 0 to 90 degrees")
 
 
