@@ -41,6 +41,7 @@ from partmotion_core.predictor.points import FitPoints, PairEncoder
 from partmotion_core.rigid import IDENTITY, Motion, compose
 
 MAX_JOINTS = 6  # joints a pair may have for the fits, by default (load_predictor's max_joints)
+STATIC_ROUNDS = 3  # corrections on the fit's static body, each from the fit the last one won
 MIN_STATIC_POINTS = 200  # of the fit's points of cloud1, the static body a moved camera is corrected on
 JOINT_BOUND = (1, 16)  # the range max_joints may be set in
 
@@ -113,19 +114,23 @@ class _FitPredictor(PairEncoder):
         .on_static_body) and the pair fitted again there, where the correction moves the scene;
         the lower pair loss wins. The registration lays the whole scene on itself, and a part that
         moved a little (a door near its hinge, a drawer pulled a few centimetres) pulls it along."""
-        fit1, fit2 = pts.clouds
-        static = state.labels[pts.i1] == 0
-        if static.sum() < MIN_STATIC_POINTS:
-            return state
-        delta = on_static_body(Cloud(fit1.points[static], fit1.viewpoint), fit2)
-        if delta is None:
-            return state
-        moved = pts.moved(CameraMotion(*delta, "registered", float("nan")))
-        again = self._encode(pair.with_cloud2(moved.cloud2), moved, seed)
-        rot, t = compose(delta, Motion(state.camera.rotation, state.camera.translation))
-        first, second = moved.clouds
-        again.camera = CameraMotion(rot, t, state.camera.source, agreement(first, second, IDENTITY))
-        return again if clearly_lower(again.articulation.loss, state.articulation.loss) else state
+        for _ in range(STATIC_ROUNDS):
+            fit1, fit2 = pts.clouds
+            static = state.labels[pts.i1] == 0
+            if static.sum() < MIN_STATIC_POINTS:
+                return state
+            delta = on_static_body(Cloud(fit1.points[static], fit1.viewpoint), fit2)
+            if delta is None:
+                return state
+            moved = pts.moved(CameraMotion(*delta, "registered", float("nan")))
+            again = self._encode(pair.with_cloud2(moved.cloud2), moved, seed)
+            rot, t = compose(delta, Motion(state.camera.rotation, state.camera.translation))
+            first, second = moved.clouds
+            again.camera = CameraMotion(rot, t, state.camera.source, agreement(first, second, IDENTITY))
+            if not clearly_lower(again.articulation.loss, state.articulation.loss):
+                return state
+            state, pts = again, moved
+        return state
 
     def _fit(self, pts: FitPoints, p1: np.ndarray, p2: np.ndarray, guesses_of) -> FitState:
         """The articulation fit on pts, started from guesses_of(indices into cloud1, into cloud2),
