@@ -112,8 +112,9 @@ class _FitPredictor(PairEncoder):
     ) -> FitState:
         """A moved camera's motion corrected on the static body the fit found (registration
         .on_static_body) and the pair fitted again there, where the correction moves the scene;
-        the lower pair loss wins. The registration lays the whole scene on itself, and a part that
-        moved a little (a door near its hinge, a drawer pulled a few centimetres) pulls it along."""
+        the lower pair loss wins, and while a refit wins the next round corrects on its static
+        body (STATIC_ROUNDS at most). The registration lays the whole scene on itself, and a part
+        that moved a little (a door near its hinge, a drawer pulled a few centimetres) pulls it."""
         for _ in range(STATIC_ROUNDS):
             fit1, fit2 = pts.clouds
             static = state.labels[pts.i1] == 0
