@@ -361,6 +361,12 @@ def _still(sr: _Search, at_rest: float, local: Motion, bound: tuple[float, float
 
 
 def _refined(sr: _Search, rt: Motion, source: str, trim: bool = True) -> CameraMotion:
+    """rt after the final steps (_final_steps), with its agreement."""
+    rt = _final_steps(sr, rt, trim)
+    return CameraMotion(rt.rotation, rt.translation, source, agreement(sr.c1, sr.c2, rt))
+
+
+def _final_steps(sr: _Search, rt: Motion, trim: bool = True) -> Motion:
     """The final steps, on what the first frame's sensor could see of the second's points (a side
     only the moved camera saw has nothing to lie on); trimmed to the rigid set rt lays on c1 (a
     large part a few spacings off pulls it), or on all of them for a still pair's slide of about a
@@ -373,7 +379,7 @@ def _refined(sr: _Search, rt: Motion, source: str, trim: bool = True) -> CameraM
             break
         steps = FINAL_STEPS // FINAL_ROUNDS if trim else FINAL_STEPS
         rt = icp(c1, c2.points[on], rt, np.geomspace(sr.floor, 0.5 * sr.floor, steps))
-    return CameraMotion(rt.rotation, rt.translation, source, agreement(c1, c2, rt))
+    return rt
 
 
 def on_static_body(static1: Cloud, c2: Cloud) -> Motion | None:
@@ -381,8 +387,7 @@ def on_static_body(static1: Cloud, c2: Cloud) -> Motion | None:
     on the static body a fit found in the first cloud (its moving parts taken away, they no longer
     pull the motion). None where it moves the scene by less than STATIC_SPACINGS spacings."""
     sr = _Search(static1, c2)
-    found = _refined(sr, IDENTITY, "registered")
-    delta = Motion(found.rotation, found.translation)
+    delta = _final_steps(sr, IDENTITY)
     return delta if sr.size(delta) >= STATIC_SPACINGS * sr.floor else None
 
 

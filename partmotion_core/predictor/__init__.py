@@ -1,7 +1,7 @@
 """The public Predictor API: encode a frame pair once, predict the object at any poses.
 The package by job: checks.py (every input checked), points.py (the pair in one frame),
-learned.py (the model), fits.py (hybrid and screw-fit); here the Method every one of them is
-and load_predictor.
+method.py (the Method every predictor is, and the encode they share), learned.py (the model),
+fits.py (hybrid and screw-fit); here load_predictor.
 
     from partmotion_core import Predictor
     p = Predictor.load()                              # the shipped default checkpoint
@@ -18,13 +18,10 @@ for the classical baseline (no learning). Every method also gives the joints it 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
-from partmotion_core.fit.joints import EstimatedJoint
 from partmotion_core.fit.refine import RefineConfig
 from partmotion_core.fit.registration import FREE_CAMERA, CameraConfig
 from partmotion_core.predictor.checks import (
@@ -47,6 +44,7 @@ from partmotion_core.predictor.fits import (
     ScrewFitPredictor,
 )
 from partmotion_core.predictor.learned import DEFAULT_CHECKPOINT, PairState, Predictor
+from partmotion_core.predictor.method import Method
 from partmotion_core.predictor.points import FIT_POINTS, FitPoints, registered
 
 __all__ = [
@@ -84,33 +82,6 @@ METHODS = ("hybrid", "screw-fit", "model")
 # fraction of the screw fit's time (docs/results.md, "Why the default is hybrid").
 DEFAULT_METHOD = "hybrid"
 MAX_POSE_SIGMA = 1.0  # rad or m: noisier readings than this say nothing of the motion
-
-
-class Method(Protocol):
-    """What every method load_predictor gives offers: encode a pair once, predict cloud1 at any
-    poses, the joints it found."""
-
-    camera: CameraConfig
-
-    @property
-    def max_joints(self) -> int: ...
-
-    def encode(
-        self,
-        cloud1,
-        pose1,
-        cloud2,
-        pose2,
-        prismatic: Sequence[bool | None] | None = None,
-        seed: int = 0,
-        viewpoint1=None,
-        viewpoint2=None,
-        camera_motion=None,
-    ) -> PairState | FitState: ...
-
-    def predict(self, state, poses) -> np.ndarray: ...
-
-    def articulation(self, state) -> list[EstimatedJoint]: ...
 
 
 def load_predictor(

@@ -37,7 +37,8 @@ from partmotion_core.predictor.checks import (
     check_reach,
 )
 from partmotion_core.predictor.learned import PairState, Predictor
-from partmotion_core.predictor.points import FitPoints, PairEncoder
+from partmotion_core.predictor.method import Method
+from partmotion_core.predictor.points import FitPoints
 from partmotion_core.rigid import IDENTITY, Motion, compose
 
 MAX_JOINTS = 6  # joints a pair may have for the fits, by default (load_predictor's max_joints)
@@ -63,7 +64,7 @@ class FitState:
         return len(self.pose1)
 
 
-class _FitPredictor(PairEncoder):
+class _FitPredictor(Method):
     """What the two fit methods share: the articulation fit of a pair from their initial guesses,
     and predictions as the fitted rigid motion of each part. time_budget: seconds the fit may take
     (past it, it stops with the best motion so far and says so in its notes); None: no bound.
@@ -125,11 +126,11 @@ class _FitPredictor(PairEncoder):
                 return state
             moved = pts.moved(CameraMotion(*delta, "registered", float("nan")))
             again = self._encode(pair.with_cloud2(moved.cloud2), moved, seed)
+            if not clearly_lower(again.articulation.loss, state.articulation.loss):
+                return state
             rot, t = compose(delta, Motion(state.camera.rotation, state.camera.translation))
             first, second = moved.clouds
             again.camera = CameraMotion(rot, t, state.camera.source, agreement(first, second, IDENTITY))
-            if not clearly_lower(again.articulation.loss, state.articulation.loss):
-                return state
             state, pts = again, moved
         return state
 

@@ -22,7 +22,8 @@ from partmotion_core.predictor.checks import (
     check_poses,
     check_reach,
 )
-from partmotion_core.predictor.points import FitPoints, PairEncoder
+from partmotion_core.predictor.method import Method
+from partmotion_core.predictor.points import FitPoints
 from partmotion_core.rigid import canonical_frame
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.pt"
@@ -51,7 +52,7 @@ class PairState:
         return len(self.pose1)
 
 
-class Predictor(PairEncoder):
+class Predictor(Method):
     def __init__(
         self,
         model: PartMotionModel,
