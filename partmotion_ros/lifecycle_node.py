@@ -13,7 +13,7 @@ from __future__ import annotations
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.task import Future
 
-from partmotion_ros.node import NODE_NAME, PartMotion, spin, start
+from partmotion_ros.node import NODE_NAME, PartMotion, run
 
 EXECUTABLE = "partmotion_lifecycle_node"
 
@@ -80,6 +80,4 @@ class ManagedPartMotionNode(PartMotion, LifecycleNode):
 
 
 def main(args=None) -> None:
-    node = start(ManagedPartMotionNode, EXECUTABLE, args)
-    if node is not None:
-        spin(node, node.finalized)
+    run(ManagedPartMotionNode, EXECUTABLE, args, until=lambda node: node.finalized)

@@ -28,9 +28,10 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from sensor_msgs.msg import JointState, PointCloud2
 from std_srvs.srv import Trigger
@@ -48,6 +49,7 @@ from partmotion_ros.memory import release_freed
 from partmotion_ros.pairing import Frame, check_queries
 from partmotion_ros.parameters import Settings, declarations
 from partmotion_ros.pointcloud2 import create_cloud
+from partmotion_ros.signals import catch, stopped
 
 NODE_NAME = "partmotion_node"
 NO_PAIR = "no frame pair is ready: two frames at poses at least min_pose_delta apart are needed"
@@ -455,48 +457,34 @@ class PartMotionNode(PartMotion, Node):
         self._serve()
 
 
-def spin(node: Node, done: Future | None = None) -> None:
-    """Spin the node until a signal (or `done` completes), then shut down cleanly.
+def run(
+    make: Callable[[], Node], program: str, args=None, until: Callable[[Node], Future] | None = None
+) -> None:
+    """Start rclpy, build the node and spin it until SIGINT or SIGTERM (or until the future
+    `until(node)` is done), then shut down cleanly. A StartupError exits with status 1 and its sentence.
 
     One thread: rclpy's MultiThreadedExecutor spent a core re-polling callbacks it could not yet
     run, which starved the intake on two cores (docs/design.md)."""
+    catch()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = make()
+    except StartupError as e:
+        print(f"{program}: error: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        sys.exit(1)
+    stop = stopped(node)
+    done = until(node) if until else stop
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        if done is None:
-            executor.spin()
-        else:
-            executor.spin_until_future_complete(done)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        # a signal can shut the context down between the executor's check of it and its next wait
-        # set, which rclpy then refuses with an RCLError: that is a clean stop too
-        if node.context.ok():
-            raise
+        while not (stop.done() or done.done()):
+            executor.spin_once()
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 
 
-def start(make: Callable[[], Node], program: str, args=None) -> Node | None:
-    """rclpy initialised and the node made; None after a clean stop during construction. A
-    StartupError exits with status 1 and its sentence."""
-    rclpy.init(args=args)
-    try:
-        return make()
-    except StartupError as e:
-        print(f"{program}: error: {e}", file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(1)
-    except Exception:
-        if rclpy.ok():
-            raise
-        return None  # SIGINT or SIGTERM came while the node was being built: a clean stop
-
-
 def main(args=None) -> None:
-    node = start(PartMotionNode, NODE_NAME, args)
-    if node is not None:
-        spin(node)
+    run(PartMotionNode, NODE_NAME, args)

@@ -447,32 +447,70 @@ def test_target_frame_and_crop_box(ros, namespace, scene):
     assert len(rig.node.pair.first.points) == len(c1)
 
 
-@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
-def test_installed_executable_shuts_down_cleanly(ros, sig):
-    """The executable `ros2 run partmotion partmotion_node` starts comes up and exits 0 on a signal."""
-    import os
+def _stops_cleanly(proc, sig: str) -> None:
+    """Send `sig`: the process exits 0 within 30 s, without a traceback (its output if not)."""
     import signal
     import subprocess
 
-    exe = INSTALLED_NODE
-    name = f"partmotion_shutdown_{sig.lower()}_{os.getpid()}"  # not a name earlier tests' nodes used
-    proc = subprocess.Popen(
-        [str(exe), "--ros-args", "-r", f"__node:={name}"],
+    proc.send_signal(getattr(signal, sig))
+    try:
+        out, _ = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail(f"still running 30 s after {sig}:\n{proc.communicate()[0][-3000:]}")
+    assert proc.returncode == 0, out[-2000:]
+    assert "Traceback" not in out
+
+
+def _node_process(name: str):
+    import os
+    import subprocess
+
+    return subprocess.Popen(
+        [str(INSTALLED_NODE), "--ros-args", "-r", f"__node:={name}"],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
         env=dict(os.environ),
     )
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_installed_executable_shuts_down_cleanly(ros, sig):
+    """The executable `ros2 run partmotion partmotion_node` starts comes up and exits 0 on a signal."""
+    import os
+
+    name = f"partmotion_shutdown_{sig.lower()}_{os.getpid()}"  # not a name earlier tests' nodes used
+    proc = _node_process(name)
     try:
         context, executor = ros
         client_node = Node("shutdown_probe", context=context)
         executor.add_node(client_node)
         client = client_node.create_client(Trigger, f"/{name}/reset")
         assert client.wait_for_service(timeout_sec=60), "the node did not come up"
-        proc.send_signal(getattr(signal, sig))
-        out, _ = proc.communicate(timeout=30)
-        assert proc.returncode == 0, out[-2000:]
-        assert "Traceback" not in out
+        _stops_cleanly(proc, sig)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_a_signal_while_the_node_is_built_stops_it_once_built():
+    """SIGTERM sent as soon as the executable catches it (before torch is imported): the node is
+    built, and it exits 0."""
+    import os
+    import time
+
+    proc = _node_process(f"partmotion_early_stop_{os.getpid()}")
+    try:
+        status = f"/proc/{proc.pid}/status"
+        deadline = time.monotonic() + 30
+        caught = 0
+        while not caught >> 14 & 1 and proc.poll() is None and time.monotonic() < deadline:
+            with open(status) as f:  # SigCgt: the signals the process has handlers for, bit n-1 for n
+                caught = int(next(line for line in f if line.startswith("SigCgt:")).split()[1], 16)
+            time.sleep(0.005)
+        assert caught >> 14 & 1, "the executable never caught SIGTERM"
+        _stops_cleanly(proc, "SIGTERM")
     finally:
         if proc.poll() is None:
             proc.kill()
