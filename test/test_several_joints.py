@@ -193,3 +193,30 @@ def test_starts_that_name_the_wrong_joint_go_to_the_joint_whose_magnitude_moved_
     assert renamed is not None
     assert all((renamed[j][0].mask == (pair.labels == j)).all() for j in (0, 1))
     assert renamed_by_magnitude(frames, starts([0, 1]), dphi) is None
+
+
+def test_a_door_swung_far_beside_another_gets_its_hinge_from_the_seeds_vote():
+    """Two leaves on one hinge line (a refrigerator's doors), a small one turned by 3 rad and a
+    large one by 1.6: the seeds' centroids mix the two parts and put the small one's pivot a
+    decimetre off; the pairs of seeds voting for its turn put it within three spacings."""
+    from partmotion_core.fit.geometry import hinge_pivot, voted_pivots
+    from partmotion_core.rigid import rotation_about
+
+    def leaf(width: float, z0: float, z1: float) -> np.ndarray:  # both faces, 1 cm apart points
+        x, z = np.meshgrid(np.arange(0.02, width, 0.01), np.arange(z0, z1, 0.01))
+        face = np.column_stack([x.ravel(), np.zeros(x.size), z.ravel()])
+        return np.concatenate([face, face + [0, -0.03, 0]])
+
+    up, pivot = np.array([0, 0, 1.0]), np.array([0.3, -0.2, 0.0])
+    small, large = leaf(0.4, 0.8, 1.0) + pivot, leaf(0.6, 0.0, 0.75) + pivot
+    turn_small, turn_large = rotation_about(up, -3.0), rotation_about(up, -1.6)
+    seeds1 = np.concatenate([small, large])
+    seeds2 = np.concatenate([(small - pivot) @ turn_small.T, (large - pivot) @ turn_large.T]) + pivot
+
+    def off_line(c: np.ndarray) -> float:
+        d = c - pivot
+        return float(np.linalg.norm(d - (d @ up) * up))
+
+    (voted,) = voted_pivots(turn_small, up, seeds1, seeds2, 0.01, 1)
+    assert off_line(voted) <= 0.03
+    assert off_line(hinge_pivot(turn_small, seeds2.mean(0) - turn_small @ seeds1.mean(0), up)) >= 0.1

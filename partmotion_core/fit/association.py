@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from partmotion_core.fit.geometry import Cloud, flood, hinge_pivot, hinge_pivots
+from partmotion_core.fit.geometry import Cloud, flood, hinge_pivot, hinge_pivots, voted_pivots
 from partmotion_core.fit.joint_fit import JointFit, Params, finite
 from partmotion_core.fit.joints import PRISMATIC, InitialGuess
 from partmotion_core.fit.screw_fit import fibonacci_directions
@@ -38,6 +38,8 @@ TIE_COST = 0.1  # costs this close explain a seed equally well (_Seeds._owners)
 BOUNDARY_COST = 0.5  # per pair of neighbouring seeds two picks split (_Seeds.score)
 CLAIM_COST = 0.3  # what a seed costs a joint where the learned model gives it to another
 PER_JOINT = 8  # candidates per joint the joint choice weighs
+VOTED = 4  # per axis sign of a hinge's start, the pivots voted for most (_voted)
+VOTED_KEPT = 2  # of those, the candidates the joint choice weighs beside the search's
 BEAM = 64  # partial choices the joint choice keeps
 NORMAL_AGREEMENT = np.cos(np.radians(20.0))  # |cos| of the angle between a moved normal and its match
 
@@ -106,6 +108,7 @@ def associate(
     options: dict[int, list[Candidate]] = {}
     for j, gs in starts.items():
         found = [Candidate(g, Params.of(g).motion(dphi[j])) for g in gs]
+        voted = [c for g in gs for c in _voted(g, c1.points[seeds1], c2.points[seeds2], dphi[j], gap)]
         for g in gs:
             for chunk in chunks1:
                 found += _search(
@@ -118,7 +121,8 @@ def associate(
                     dphi[j],
                     gap,
                 )
-        options[j] = _best(found, seeds, dphi[j], PER_JOINT)
+        # the votes' best beside the search's, not in place of them
+        options[j] = _best(found, seeds, dphi[j], PER_JOINT) + _best(voted, seeds, dphi[j], VOTED_KEPT)
     picks = _select(options, seeds, sorted(starts, key=lambda j: -abs(dphi[j])))
     _ride(picks, seeds, starts, dphi, off2)
     owner = seeds.owner(picks)
@@ -245,6 +249,22 @@ class _Seeds:
             return np.full(len(self.p1) + len(self.p2), -1)
         best, owner, _ = self._owners([picks[j] for j in joints])
         return np.where(best < 0.5, np.array(joints)[owner], -1)
+
+
+def _voted(
+    g: InitialGuess, seeds1: np.ndarray, seeds2: np.ndarray, dphi: float, gap: float
+) -> list[Candidate]:
+    """A hinge's candidates with the start's axis (both signs) and the pivots the seeds vote for
+    most (geometry.voted_pivots): a part turned far (a door swung past 90°) lands nowhere near
+    where a chunk's search from a pivot a decimetre off puts it."""
+    if g.type == PRISMATIC:
+        return []
+    out = []
+    for axis in (g.axis, -g.axis):
+        for pivot in voted_pivots(rotation_about(axis, g.scale * dphi), axis, seeds1, seeds2, gap, VOTED):
+            v = InitialGuess(g.joint, g.type, axis, pivot, scale=g.scale)
+            out.append(Candidate(v, Params.of(v).motion(dphi)))
+    return out
 
 
 def _claims(starts: dict[int, list[InitialGuess]], seeds1: np.ndarray) -> dict[int, np.ndarray]:

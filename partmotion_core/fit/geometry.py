@@ -49,6 +49,43 @@ def hinge_pivots(rot: np.ndarray, t: np.ndarray, axis: np.ndarray) -> np.ndarray
     return c - np.outer(c @ axis, axis)
 
 
+VOTE_MIN_ANGLE = 0.35  # rad: below it (I - R) amplifies a pair's spacing error past a pivot's use
+VOTE_SEEDS = 1000  # the first cloud's seeds that vote, each paired with the second's at its height
+
+
+def voted_pivots(
+    rot: np.ndarray, axis: np.ndarray, seeds1: np.ndarray, seeds2: np.ndarray, gap: float, n: int
+) -> np.ndarray:
+    """Up to n pivots (n, 3) of a hinge of known axis and rotation that the most seeds (points of
+    each cloud that staying cannot explain) vote for: each pair at one height along the axis (a
+    turn keeps it) votes for the c with (I - R) c = x2 - R x1 in the plane, and a bin of one
+    spacing counts the first cloud's seeds voting in it, not their pairs (a large part turned
+    wrong piles up pairs along its own lines). None (0, 3) below VOTE_MIN_ANGLE."""
+    angle = np.arccos(np.clip((np.trace(rot) - 1.0) / 2.0, -1.0, 1.0))
+    if angle < VOTE_MIN_ANGLE or len(seeds1) < 2 or len(seeds2) < 2:
+        return np.zeros((0, 3))
+    # the first cloud's seeds thinned, the second's whole: a seed's own image lies within a
+    # spacing of one of them only where they are dense
+    s1 = seeds1[np.random.default_rng(0).permutation(len(seeds1))[:VOTE_SEEDS]]
+    plane = np.stack(tangent_basis(axis))
+    # the pairs at one height: each seed of the first with the second's in its band, by sorting
+    h2 = seeds2 @ axis
+    order = np.argsort(h2)
+    lo, hi = np.searchsorted(h2[order], s1 @ axis - 2 * gap), np.searchsorted(h2[order], s1 @ axis + 2 * gap)
+    i = np.repeat(np.arange(len(s1)), hi - lo)
+    j = order[lo[i] + np.arange(len(i)) - np.repeat(np.cumsum(hi - lo) - (hi - lo), hi - lo)]
+    turn = plane @ rot @ plane.T
+    c = np.linalg.solve(np.eye(2) - turn, (seeds2[j] @ plane.T - s1[i] @ plane.T @ turn.T).T).T
+    if len(c) == 0:
+        return np.zeros((0, 3))
+    cell = np.floor((c - c.min(0)) / gap).astype(np.int64)
+    width = cell[:, 1].max() + 1
+    bins = cell[:, 0] * width + cell[:, 1]
+    keys, counts = np.unique(np.unique(bins * len(s1) + i) // len(s1), return_counts=True)
+    peaks = keys[np.argsort(-counts, kind="stable")[:n]]
+    return (c.min(0) + (np.column_stack([peaks // width, peaks % width]) + 0.5) * gap) @ plane
+
+
 def axis_point(pivot: np.ndarray, axis: np.ndarray, near: np.ndarray) -> np.ndarray:
     """The point of the line (pivot, axis) closest to `near`."""
     return pivot + axis * float((near - pivot) @ axis)
