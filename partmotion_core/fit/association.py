@@ -105,10 +105,11 @@ def associate(
     n_chunks = min(4 * len(starts) + 2, 24)
     chunks1 = _chunks(c1.points, seeds1, n_chunks)
     landing = [c2.points[k].mean(0) for k in _chunks(c2.points, seeds2, n_chunks)]
+    voters = c1.points[seeds1], c2.points[seeds2]
     options: dict[int, list[Candidate]] = {}
     for j, gs in starts.items():
         found = [Candidate(g, Params.of(g).motion(dphi[j])) for g in gs]
-        voted = [c for g in gs for c in _voted(g, c1.points[seeds1], c2.points[seeds2], dphi[j], gap)]
+        voted = [c for g in gs for c in _voted(g, *voters, dphi[j], gap)]
         for g in gs:
             for chunk in chunks1:
                 found += _search(

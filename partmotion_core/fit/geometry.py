@@ -9,6 +9,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from partmotion_core.fit.visibility import UNKNOWN_SPACINGS, View
+from partmotion_core.rigid import rotation_angle_deg
 
 NORMAL_NEIGHBOURS = 12
 
@@ -61,8 +62,7 @@ def voted_pivots(
     turn keeps it) votes for the c with (I - R) c = x2 - R x1 in the plane, and a bin of one
     spacing counts the first cloud's seeds voting in it, not their pairs (a large part turned
     wrong piles up pairs along its own lines). None (0, 3) below VOTE_MIN_ANGLE."""
-    angle = np.arccos(np.clip((np.trace(rot) - 1.0) / 2.0, -1.0, 1.0))
-    if angle < VOTE_MIN_ANGLE or len(seeds1) < 2 or len(seeds2) < 2:
+    if np.radians(rotation_angle_deg(rot, np.eye(3))) < VOTE_MIN_ANGLE or len(seeds1) < 2 or len(seeds2) < 2:
         return np.zeros((0, 3))
     # the first cloud's seeds thinned, the second's whole: a seed's own image lies within a
     # spacing of one of them only where they are dense
