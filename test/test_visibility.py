@@ -15,9 +15,25 @@ def _plane(z: float, half: float = 0.5, n: int = 40) -> np.ndarray:
 
 def test_a_view_hides_what_lies_behind_its_surface_and_nothing_else():
     wall = _plane(1.0)
-    view = View(wall, np.zeros(3), gap=1.0 / 39)
+    view = View(wall, np.zeros(3), gap=1.0 / 39, local=np.full(len(wall), 1.0 / 39))
     behind, before, beside = [0.1, 0.0, 1.5], [0.1, 0.0, 0.5], [2.0, 0.0, 1.5]
     assert view.hidden(np.array([behind, before, beside])).tolist() == [True, False, False]
+
+
+def test_a_sparsely_sampled_surface_hides_what_lies_behind_it_between_its_points():
+    # a wall seen densely on one half and at three times the spacing on the other (farther, or
+    # at a slant): behind the sparse half, rays between its points are still the wall's
+    plane = _plane(1.0, n=40)
+    dense = plane[plane[:, 0] < 0]
+    g = np.linspace(0.0, 0.5, 14)
+    x, y = np.meshgrid(g, np.linspace(-0.5, 0.5, 27))
+    sparse = np.stack([x.ravel(), y.ravel(), np.ones(x.size)], 1)
+    wall = Cloud(np.concatenate([dense, sparse]), np.zeros(3))
+    cell = g[1] - g[0]  # the same along y
+    between = np.array([[g[5] + cell / 2, -0.5 + 13.5 * cell, 1.0]])  # a cell's centre
+    behind = 1.4 * between
+    assert wall.view.hidden(behind).tolist() == [True]
+    assert wall.view.hidden(0.6 * between).tolist() == [False]
 
 
 def test_without_a_view_every_surface_counts_as_seen():

@@ -140,7 +140,7 @@ class Cloud:
         self.local = np.maximum(dist[:, min(4, len(points)) - 1], self.gap)
         self.local_max = float(self.local.max())
         # None: no viewpoint given (a whole cloud, or views merged): every surface taken as seen
-        self.view = None if viewpoint is None else View(points, viewpoint, self.gap)
+        self.view = None if viewpoint is None else View(points, viewpoint, self.gap, self.local)
         self._hidden: dict[int, tuple[Cloud, np.ndarray]] = {}
         self._subsets: dict[bytes, tuple[np.ndarray, cKDTree]] = {}
         self._lock = threading.Lock()  # the starts of one joint are fitted in parallel
