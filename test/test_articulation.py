@@ -392,3 +392,40 @@ def test_a_slide_seen_moving_in_one_frame_only_counts_that_frames_evidence(lip):
     # with the lip: most of the slid-out plate (its edge lies near the table's), not the lip's
     # count at φ1; without: no evidence at φ1, no joint
     assert (0.8 * len(plate) <= clear <= len(plate)) if lip else clear == 0
+
+
+def test_a_panels_box_edges_are_its_edges_where_its_principal_directions_are_not():
+    from partmotion_core.fit.geometry import box_axes
+
+    # a square panel turned 30° in its plane: its principal directions are any two in the plane
+    g = np.linspace(0.0, 0.5, 21)
+    x, y = np.meshgrid(g, g)
+    panel = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], 1)
+    turn = rotation_about(np.array([0.0, 0, 1]), np.radians(30.0))
+    edges = box_axes(panel @ turn.T)
+    want = turn.T  # its rows: the turned x, y and z
+    found = [min(axis_error_deg(e, w) for e in edges) for w in want]
+    assert max(found) <= 1.0
+
+
+@pytest.mark.parametrize("off, held", [(6.0, True), (40.0, False)])
+def test_a_hinge_fitted_near_its_doors_edge_is_held_on_the_edge(observed_pair, off, held):
+    """A door's hinge fitted some degrees off the door's edge is fitted again with its axis on
+    the edge, which explains the pair better here; one far from every edge is left as it is."""
+    from dataclasses import replace
+
+    from partmotion_core.fit.geometry import Cloud
+    from partmotion_core.fit.joint_fit import JointFit, Params, on_box_edge
+
+    pair = observed_pair("door", 3, 0.2, 0.6)
+    c1, c2 = Cloud(pair.o1.points), Cloud(pair.o2.points)
+    everything = np.ones(len(pair.o1.points), bool), np.ones(len(pair.o2.points), bool)
+    fit = JointFit(c1, c2, *everything, float(pair.q2[0] - pair.q1[0]), False)
+    true = fit.run(Params(REVOLUTE, pair.axis, pair.point, 1.0), pair.moving)
+    start = replace(true.params, axis=tilted(pair.axis, off, np.random.default_rng(2)))
+    fitted = replace(true, params=start, loss=fit.loss(start))
+    out = on_box_edge(fit, fitted)
+    if held:
+        assert axis_error_deg(out.params.axis, pair.axis) <= 1.0 and out.loss < fitted.loss
+    else:
+        assert out is fitted

@@ -42,7 +42,16 @@ import numpy as np
 from partmotion_core.fit.geometry import Cloud, as_cloud, axis_point
 from partmotion_core.fit.guesses import joint_starts
 from partmotion_core.fit.hypotheses import Hypothesis, hypotheses
-from partmotion_core.fit.joint_fit import FittedJoint, Frames, JointFit, Other, Params, fit_joint, free_rate
+from partmotion_core.fit.joint_fit import (
+    FittedJoint,
+    Frames,
+    JointFit,
+    Other,
+    Params,
+    fit_joint,
+    free_rate,
+    on_box_edge,
+)
 from partmotion_core.fit.joints import MIN_PART_POINTS, REVOLUTE, Articulation, InitialGuess, JointMotion
 from partmotion_core.fit.judge import (
     MIN_CLEAR_POINTS,
@@ -111,6 +120,10 @@ def fit_articulation(
     for k in range(1, len(fits)):
         best = k if clearly_lower(losses[k], losses[best]) else best
     won, parent = fits[best], tried[best].parent
+    for j, f in won.fitted.items():  # the answer's hinges on their parts' edges, where they fit there
+        held = on_box_edge(f.fit, f)
+        won.fitted[j] = f if failed(held) else held
+    loss = pair_loss(frames, won.fitted)
     notes = []
     if time.monotonic() > deadline:
         notes.append(f"stopped at the time budget ({time_budget:g} s): the motion is the best found by then")
@@ -123,7 +136,7 @@ def fit_articulation(
         if pose_sigma > 0 and units_known and not jm.fallback:  # moves in its units from φ1 as seen
             jm = replace(jm, scale=1.0, shift=dphi[j] * (1.0 - jm.scale) / 2)
         joints.append(jm)
-    return Articulation(pose1, pose2, joints, labels, notes, losses[best])
+    return Articulation(pose1, pose2, joints, labels, notes, loss)
 
 
 def _fit_one(

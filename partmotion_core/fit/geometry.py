@@ -24,6 +24,20 @@ def estimate_normals(points: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, n
     return vecs[:, :, 0], vals[:, 0] <= 0.1 * vals[:, 1]
 
 
+def box_axes(points: np.ndarray, step_deg: float = 1.0) -> np.ndarray:
+    """The edge directions of a part's box (3, 3): its least-variance direction (a panel's normal)
+    and, in the plane across it, the two that make the smallest bounding rectangle (a panel's
+    edges, which a rectangle's principal directions miss where it is nearly square)."""
+    centred = points - points.mean(0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    t = np.radians(np.arange(0.0, 90.0, step_deg))
+    u = np.cos(t)[:, None] * vt[0] + np.sin(t)[:, None] * vt[1]  # candidate first edges
+    v = np.cos(t)[:, None] * vt[1] - np.sin(t)[:, None] * vt[0]
+    area = np.ptp(centred @ u.T, axis=0) * np.ptp(centred @ v.T, axis=0)
+    k = int(np.argmin(area))
+    return np.stack([u[k], v[k], vt[2]])
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The cross product of two 3-vectors (np.cross costs more than the fit's small steps)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from partmotion_core.fit.geometry import Cloud, at_most, cauchy, flood, staying_cost, tangent_basis
+from partmotion_core.fit.geometry import Cloud, at_most, box_axes, cauchy, flood, staying_cost, tangent_basis
 from partmotion_core.fit.joints import REVOLUTE, InitialGuess, JointMotion
 from partmotion_core.rigid import Motion, compose, inverse, move
 
@@ -30,6 +30,9 @@ _STARTS = ThreadPoolExecutor(STARTS_REFINED, thread_name_prefix="partmotion-fit"
 # it overflow: a step changes the log-rate by at most RATE_STEP, and the rate stays in RATE_LIMITS.
 RATE_STEP = 1.0
 RATE_LIMITS = (1e-4, 1e4)
+EDGE_MAX_DEG = 30.0  # on_box_edge: a hinge this near one of its part's box edges is tried on it
+EDGE_MARGIN = 0.03  # and held there where its loss is at most this much higher
+MIN_BOX_POINTS = 24  # a part's box needs this many points
 ONE_SIDED_SHARE = 0.1  # clear_movers: the least share of one cloud's count the other must show
 
 
@@ -39,23 +42,27 @@ class Params:
     axis: np.ndarray
     pivot: np.ndarray
     scale: float
+    axis_held: bool = False  # the axis stays where it is (a hinge on its part's edge): pivot only
 
     def perturbed(self, p: np.ndarray, free_scale: bool) -> Params:
-        """A step p in the tangent space: 2 for the axis, 2 for the pivot (hinge), 1 for the scale."""
+        """A step p in the tangent space: 2 for the axis (unless held), 2 for the pivot (hinge), 1
+        for the scale."""
         e1, e2 = tangent_basis(self.axis)
-        axis = self.axis + p[0] * e1 + p[1] * e2
-        axis = axis / np.linalg.norm(axis)
-        pivot, k = self.pivot, 2
+        axis, k = self.axis, 0
+        if not self.axis_held:
+            axis = self.axis + p[0] * e1 + p[1] * e2
+            axis, k = axis / np.linalg.norm(axis), 2
+        pivot = self.pivot
         if self.type == REVOLUTE:
-            pivot = self.pivot + p[2] * e1 + p[3] * e2
-            k = 4
+            pivot = self.pivot + p[k] * e1 + p[k + 1] * e2
+            k += 2
         scale = self.scale
         if free_scale:
             scale = float(np.clip(scale * np.exp(np.clip(p[k], -RATE_STEP, RATE_STEP)), *RATE_LIMITS))
-        return Params(self.type, axis, pivot, scale)
+        return Params(self.type, axis, pivot, scale, self.axis_held)
 
     def dof(self, free_scale: bool) -> int:
-        return (4 if self.type == REVOLUTE else 2) + int(free_scale)
+        return (0 if self.axis_held else 2) + (2 if self.type == REVOLUTE else 0) + int(free_scale)
 
     def motion(self, dphi: float) -> Motion:
         return JointMotion(0, self.type, self.axis, self.pivot, self.scale).transform(dphi)
@@ -476,6 +483,25 @@ def fit_joint(fit: JointFit, starts: list[Params], mask1: np.ndarray | None = No
     fails)."""
     results = list(_STARTS.map(fit.run, starts, [mask1] + [None] * (len(starts) - 1)))
     return min(results, key=lambda r: r.loss if np.isfinite(r.loss) else np.inf)
+
+
+def on_box_edge(fit: JointFit, fitted: FittedJoint) -> FittedJoint:
+    """A hinge fitted near one of its part's box edges (box_axes), fitted again with its axis held
+    there, wins where it explains the pair about as well (EDGE_MARGIN): furniture hinges run along
+    their panels' edges (within 0.5° on the real objects' true parts), and a small part turned a
+    little explains the pair about as well with its axis some degrees off, which extrapolated
+    to other poses is centimetres."""
+    f = fitted
+    if f.params.type != REVOLUTE or f.mov1.sum() < MIN_BOX_POINTS or not np.isfinite(f.loss):
+        return f
+    edges = box_axes(fit.c1.points[f.mov1])
+    cos = edges @ f.params.axis
+    k = int(np.argmax(np.abs(cos)))
+    if abs(cos[k]) < np.cos(np.radians(EDGE_MAX_DEG)) or abs(cos[k]) > np.cos(np.radians(0.1)):
+        return f
+    held = Params(REVOLUTE, np.sign(cos[k]) * edges[k], f.params.pivot, f.params.scale, axis_held=True)
+    again = fit.run(held, f.mov1)
+    return again if np.isfinite(again.loss) and again.loss <= (1.0 + EDGE_MARGIN) * f.loss else f
 
 
 def free_rate(fitted: FittedJoint) -> float:
