@@ -120,10 +120,7 @@ def fit_articulation(
     for k in range(1, len(fits)):
         best = k if clearly_lower(losses[k], losses[best]) else best
     won, parent = fits[best], tried[best].parent
-    for j, f in won.fitted.items():  # the answer's hinges on their parts' edges, where they fit there
-        held = on_box_edge(f.fit, f)
-        won.fitted[j] = f if failed(held) else held
-    loss = pair_loss(frames, won.fitted)
+    loss = _on_edges(frames, won)
     notes = []
     if time.monotonic() > deadline:
         notes.append(f"stopped at the time budget ({time_budget:g} s): the motion is the best found by then")
@@ -137,6 +134,15 @@ def fit_articulation(
             jm = replace(jm, scale=1.0, shift=dphi[j] * (1.0 - jm.scale) / 2)
         joints.append(jm)
     return Articulation(pose1, pose2, joints, labels, notes, loss)
+
+
+def _on_edges(frames: Frames, won: JointsFit) -> float:
+    """The answer's hinges held on their parts' edges where they fit there (joint_fit.on_box_edge),
+    in place; the pair loss after."""
+    for j, f in won.fitted.items():
+        held = on_box_edge(f.fit, f)
+        won.fitted[j] = f if failed(held) else held
+    return pair_loss(frames, won.fitted)
 
 
 def _fit_one(
