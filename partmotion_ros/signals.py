@@ -27,10 +27,12 @@ def catch() -> None:
         return
     read, write = os.pipe()
     os.set_blocking(write, False)
+    # the pipe first: a signal that arrives once its handler is in place must find it (the
+    # handlers first left a SIGTERM sent at that moment caught and lost, the node running on)
+    signal.set_wakeup_fd(write)
     for sig in (signal.SIGINT, signal.SIGTERM):
         # a handler that does nothing: the wakeup fd is written from whichever thread it hit
         signal.signal(sig, lambda *_: None)
-    signal.set_wakeup_fd(write)
     _pipe.append(read)
 
 
