@@ -120,7 +120,7 @@ def fit_articulation(
     for k in range(1, len(fits)):
         best = k if clearly_lower(losses[k], losses[best]) else best
     won, parent = fits[best], tried[best].parent
-    loss = _on_edges(frames, won)
+    loss = losses[best] if not _on_edges(won) else pair_loss(frames, won.fitted)
     notes = []
     if time.monotonic() > deadline:
         notes.append(f"stopped at the time budget ({time_budget:g} s): the motion is the best found by then")
@@ -136,13 +136,15 @@ def fit_articulation(
     return Articulation(pose1, pose2, joints, labels, notes, loss)
 
 
-def _on_edges(frames: Frames, won: JointsFit) -> float:
+def _on_edges(won: JointsFit) -> bool:
     """The answer's hinges held on their parts' edges where they fit there (joint_fit.on_box_edge),
-    in place; the pair loss after."""
+    in place; whether any was."""
+    changed = False
     for j, f in won.fitted.items():
         held = on_box_edge(f.fit, f)
-        won.fitted[j] = f if failed(held) else held
-    return pair_loss(frames, won.fitted)
+        if held is not f and not failed(held):
+            won.fitted[j], changed = held, True
+    return changed
 
 
 def _fit_one(
