@@ -188,3 +188,53 @@ def camera_table(rows: list[tuple[str, dict]], method: str) -> str:
 
         cells.append([label, f"{m.get('moved', 0)} of {answered}", pair("camera_deg"), pair("camera_mm")])
     return _markdown(head, cells)
+
+
+def _epe(m: dict | None) -> str:
+    """A method's moving-part EPE ×100 and its multiple of the identity's, and its refusals."""
+    if m is None or m.get("epe_moving") is None:
+        return "-"
+    refused = m.get("refused", 0)
+    text = f"{m['epe_moving']:.2f} ({m['ratio']:.3f}×)"
+    return text + (f", {refused} refused" if refused else "")
+
+
+def categories_tables(report: dict, methods: list[str]) -> str:
+    """Two tables of one set, a row per category and one over every sample: each method's
+    moving-part EPE (its multiple of the identity's) beside the identity's; then its joints
+    (median axis °, median pivot ×100, median slide °, mean part IoU, static EPE ×100, and the
+    static clutter's EPE where the set has clutter)."""
+    groups = [*report["per_category"].items(), ("**all**", report["overall"])]
+    clutter = report["overall"]["identity"].get("epe_clutter") is not None
+    keys = ("axis", "pivot", "slide", "iou", "epe_static") + (("epe_clutter",) if clutter else ())
+    epe_rows, joint_rows = [], []
+    for name, r in groups:
+        label = f"{name} ({r['samples']})"
+        epe_rows.append([label, *(_epe(r.get(m)) for m in methods)])
+        epe_rows[-1].append(f"{r['identity']['epe_moving']:.2f}")
+        joint_rows.append(
+            [label, *(_cells(r[m], keys).replace(" | ", " / ") if m in r else "-" for m in methods)]
+        )
+    names = " / ".join(HEADERS[k] for k in keys)
+    return "\n\n".join(
+        [
+            _markdown(["category", *methods, "identity"], epe_rows),
+            _markdown(
+                ["category", *(f"{m}: {names}" if i == 0 else m for i, m in enumerate(methods))], joint_rows
+            ),
+        ]
+    )
+
+
+def joints_table(report: dict, methods: list[str]) -> str:
+    """A row per method and joint (every sample that moves it): median axis °, median pivot ×100,
+    median slide °, mean and median part IoU, the share typed right."""
+    keys = ("axis", "pivot", "slide", "iou", "iou_median", "type")
+    rows = [
+        [m, k, str(j["samples"]), *_cells(j, keys).split(" | ")]
+        for m in methods
+        for k, j in report.get("per_joint", {}).get(m, {}).items()
+    ]
+    return _markdown(
+        ["method", "joint", "samples", "axis °", "pivot", "slide °", "IoU", "IoU median", "type right"], rows
+    )

@@ -53,3 +53,22 @@ def test_a_methods_block_gives_a_cell_per_method(tmp_path):
     (tmp_path / "a.json").write_text(json.dumps(r))
     out = render("<!-- results: methods ratio hybrid model\ndoors: a -->\n<!-- end results -->\n", tmp_path)
     assert "| set | hybrid | model |" in out and "| doors | 0.200 | 0.900 |" in out
+
+
+def test_a_categories_block_gives_a_row_per_category_and_one_over_all(tmp_path):
+    m = {
+        "epe_moving": 1.0,
+        "ratio": 0.1,
+        "refused": 0,
+        "axis": 0.5,
+        "pivot": 0.2,
+        "iou": 0.9,
+        "epe_static": 0.1,
+    }
+    ident = {"epe_moving": 10.0, "ratio": 1.0, "epe_clutter": None}
+    group = {"hybrid": m, "identity": ident, "samples": 3}
+    r = {"per_category": {"door": group}, "overall": group | {"samples": 3}, "provenance": {}}
+    (tmp_path / "a.json").write_text(json.dumps(r))
+    out = render("<!-- results: categories hybrid model\nsets: a -->\n<!-- end results -->\n", tmp_path)
+    assert "| door (3) | 1.00 (0.100×) | - | 10.00 |" in out and "| **all** (3) |" in out
+    assert "| door (3) | 0.50 / 0.20 / - / 0.90 / 0.10 | - |" in out

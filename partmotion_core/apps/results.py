@@ -18,6 +18,10 @@ asks for a table in a comment, and `tables` writes it below, up to `<!-- end res
   doors, whole: doors_one_whole_moved -->
   <!-- results: methods ratio hybrid model   a row per set, a cell per method
   doors, whole: doors_one_whole_still -->
+  <!-- results: categories hybrid model      a row per category of one set: EPE, then the joints
+  sets: real_one -->
+  <!-- results: joints hybrid model          a row per method and joint of one set
+  sets: real_all -->
   <!-- results: provenance -->             the code and checkpoint of the page's tables, once
 """
 
@@ -32,7 +36,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from partmotion_core.provenance import ROOT
-from partmotion_core.report import camera_table, grid_table, methods_table, objects_table
+from partmotion_core.report import (
+    camera_table,
+    categories_tables,
+    grid_table,
+    joints_table,
+    methods_table,
+    objects_table,
+)
 
 RESULTS = ROOT / "docs" / "results"
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -74,7 +85,14 @@ def _table(spec: str, load) -> str:
         return camera_table([(label, load(s)) for label, s in rows], method)
     if kind == "methods":  # methods METRIC METHOD...
         return methods_table(words[2:], [(label, load(s)) for label, s in rows], words[1])
-    raise ValueError(f"unknown table kind '{kind}' (grid, objects, camera, methods, provenance)")
+    if kind in ("categories", "joints"):  # categories METHOD... / sets: SET
+        sets = keys.get("sets", "").split()
+        if len(sets) != 1:
+            raise ValueError(f"'{spec.splitlines()[0]}' needs one set")
+        return (categories_tables if kind == "categories" else joints_table)(load(sets[0]), words[1:])
+    raise ValueError(
+        f"unknown table kind '{kind}' (grid, objects, camera, methods, categories, joints, provenance)"
+    )
 
 
 def render(text: str, evaluations: Path) -> str:
