@@ -53,6 +53,11 @@ def test_a_methods_block_gives_a_cell_per_method(tmp_path):
     (tmp_path / "a.json").write_text(json.dumps(r))
     out = render("<!-- results: methods ratio hybrid model\ndoors: a -->\n<!-- end results -->\n", tmp_path)
     assert "| set | hybrid | model |" in out and "| doors | 0.200 | 0.900 |" in out
+    spaced = render(
+        "<!-- results: methods ratio\nmethods: hybrid | a floor\ndoors: a -->\n<!-- end results -->\n",
+        tmp_path,
+    )
+    assert "| set | hybrid | a floor |" in spaced and "| doors | 0.200 | - |" in spaced
 
 
 def test_a_categories_block_gives_a_row_per_category_and_one_over_all(tmp_path):

@@ -17,7 +17,7 @@ asks for a table in a comment, and `tables` writes it below, up to `<!-- end res
   <!-- results: camera hybrid              the camera motion found, a row per set
   doors, whole: doors_one_whole_moved -->
   <!-- results: methods ratio hybrid model   a row per set, a cell per method
-  doors, whole: doors_one_whole_still -->
+  doors, whole: doors_one_whole_still -->   (or `methods: hybrid | told-pose floor` for names with spaces)
   <!-- results: categories hybrid model      a row per category of one set: EPE, then the joints
   sets: real_one -->
   <!-- results: joints hybrid model          a row per method and joint of one set
@@ -57,7 +57,7 @@ def _lines(spec: str) -> tuple[list[str], dict[str, str], list[tuple[str, str]]]
     keys, rows = {}, []
     for line in rest:
         label, _, value = line.rpartition(":")
-        if label in ("columns", "sets"):
+        if label in ("columns", "sets", "methods"):
             keys[label] = value.strip()
         else:
             rows.append((label.strip(), value.strip()))
@@ -83,8 +83,9 @@ def _table(spec: str, load) -> str:
         return objects_table([(c, load(s)) for c, s in zip(columns, sets)], method)
     if kind == "camera":
         return camera_table([(label, load(s)) for label, s in rows], method)
-    if kind == "methods":  # methods METRIC METHOD...
-        return methods_table(words[2:], [(label, load(s)) for label, s in rows], words[1])
+    if kind == "methods":  # methods METRIC METHOD... (or a `methods:` line, for names with spaces)
+        methods = [m.strip() for m in keys["methods"].split("|")] if "methods" in keys else words[2:]
+        return methods_table(methods, [(label, load(s)) for label, s in rows], words[1])
     if kind in ("categories", "joints"):  # categories METHOD... / sets: SET
         sets = keys.get("sets", "").split()
         if len(sets) != 1:
