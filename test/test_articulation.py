@@ -429,3 +429,26 @@ def test_a_hinge_fitted_near_its_doors_edge_is_held_on_the_edge(observed_pair, o
         assert axis_error_deg(out.params.axis, pair.axis) <= 1.0 and out.loss < fitted.loss
     else:
         assert out is fitted
+
+
+@pytest.mark.parametrize("ratio, hinge_wins", [(0.97, False), (0.90, True)])
+def test_a_hinge_beats_a_slide_that_holds_only_by_a_clear_margin(observed_pair, ratio, hinge_wins):
+    """A joint fitted both ways where both fits hold: the hinge, with two more degrees of freedom,
+    must explain the pair 5 % better than the slide to be taken; within that the slide wins, by a
+    margin below 0 (unsure)."""
+    from dataclasses import replace
+
+    from partmotion_core.fit.geometry import Cloud
+    from partmotion_core.fit.joint_fit import JointFit, Params
+    from partmotion_core.fit.judge import failed, pick_type
+
+    pair = observed_pair("door", 3, 0.2, 0.35)
+    c1, c2 = Cloud(pair.o1.points), Cloud(pair.o2.points)
+    everything = np.ones(len(pair.o1.points), bool), np.ones(len(pair.o2.points), bool)
+    fit = JointFit(c1, c2, *everything, float(pair.q2[0] - pair.q1[0]), False)
+    hinge = fit.run(Params(REVOLUTE, pair.axis, pair.point, 1.0), pair.moving)
+    across = np.cross(pair.axis, c1.points[pair.moving].mean(0) - pair.point)
+    slide = fit.run(Params(PRISMATIC, across / np.linalg.norm(across), pair.point, 1.0), pair.moving)
+    assert not failed(hinge) and not failed(slide)
+    pick = pick_type([replace(hinge, loss=ratio * slide.loss), slide])
+    assert (pick.best == 0) == hinge_wins and (pick.margin > 0) == hinge_wins

@@ -22,6 +22,9 @@ TIE_MARGIN = 0.03  # a rival fit wins when its pair loss is this much lower
 MIN_CLEAR_POINTS = 12  # a motion that explains fewer points than this that staying put cannot is no joint
 # a smooth learned field moves static points a little: only clearly worse than staying is doubted
 DOUBT_MARGIN = 1.25
+# a hinge has two more degrees of freedom than a slide: it is taken over a slide that holds only
+# where its loss is this much lower (a rack sliding along its tub's walls ties both ways)
+HINGE_MARGIN = 0.05
 
 
 def pair_loss(frames: Frames, fitted: dict[int, FittedJoint]) -> float:
@@ -89,7 +92,8 @@ def hinge_off_part(f: FittedJoint) -> bool:
 class TypePick:
     """Which of a joint's fits as each type it may be won (its index), and the margin it won by:
     the log of the other's loss over its own (NaN with one fit; below 0 where the better
-    explaining fit failed; below TYPE_SURE the type is unsure)."""
+    explaining fit failed or was a hinge within HINGE_MARGIN of a slide; below TYPE_SURE the type
+    is unsure)."""
 
     best: int
     margin: float
@@ -98,11 +102,16 @@ class TypePick:
 def pick_type(tries: list[FittedJoint]) -> TypePick:
     """Of one joint's fits as each type it may be (one where the type was given), the one that
     explains the pair best: a fit that failed loses to one that did not; where all failed, a hinge
-    off its part comes last and the lower loss names the type, not the order they came in."""
+    off its part comes last and the lower loss names the type, not the order they came in; a hinge
+    beats a slide that holds only by HINGE_MARGIN (the slide then wins by a negative margin)."""
     # a hinge off its part is a slide's motion passing as a far-off hinge: where every fit
     # failed, the others come first
     score = [(failed(f), hinge_off_part(f), f.loss if np.isfinite(f.loss) else np.inf) for f in tries]
     best = min(range(len(tries)), key=score.__getitem__)
+    slides = [k for k, f in enumerate(tries) if f.params.type != REVOLUTE and not score[k][0]]
+    if tries[best].params.type == REVOLUTE and slides:
+        slide = min(slides, key=score.__getitem__)
+        best = slide if score[slide][2] <= (1.0 + HINGE_MARGIN) * score[best][2] else best
     if len(tries) == 1:
         return TypePick(best, float("nan"))
     _, _, own = score[best]
