@@ -136,7 +136,8 @@ class EstimatedJoint:
     pair's joints). parent: the joint whose part carries this one (-1: the static body; the axis
     and pivot are as they lay at φ1). type_margin: where the type was not given, the margin it was
     found by: the log of the other type's fit's loss over this one's; below TYPE_SURE the type is
-    unsure, below 0 the other explained it better but its fit failed; NaN where given."""
+    unsure, below 0 the other explained it better but its fit failed or it was a hinge less than
+    judge.HINGE_MARGIN better than a slide; NaN where given."""
 
     joint: int
     type: str
