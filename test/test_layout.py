@@ -111,3 +111,57 @@ def test_no_result_is_read_by_position():
                 if name not in LISTS:
                     found.append(f"{path.relative_to(ROOT)}:{node.lineno} {ast.unparse(node)[:80]}")
     assert not found, found
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Each module of both packages and the modules of both packages it imports when it runs (a
+    package's `__init__` as the package's name; `from a import b` as a.b where b is a module)."""
+    paths = {}
+    for pkg in ("partmotion_core", "partmotion_ros"):
+        for path in (ROOT / pkg).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            paths[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    graph = {}
+    for name, path in paths.items():
+        tree, found = ast.parse(path.read_text()), set()
+        # names for type hints only (`if TYPE_CHECKING:`) are not imported when the module runs
+        hints = {
+            id(n)
+            for block in ast.walk(tree)
+            if isinstance(block, ast.If) and getattr(block.test, "id", None) == "TYPE_CHECKING"
+            for n in ast.walk(block)
+        }
+        for node in ast.walk(tree):
+            if id(node) in hints:
+                continue
+            if isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                found |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+        graph[name] = {m for m in found if m in paths and m != name}
+    return graph
+
+
+def test_no_module_imports_itself_through_others():
+    """Imports run one way: no circle of modules (a package importing its own modules is no circle,
+    its modules importing the package's names from it would be)."""
+    graph = _module_graph()
+
+    def reaches(start: str, goal: str) -> bool:
+        seen, todo = set(), [start]
+        while todo:
+            m = todo.pop()
+            if m == goal:
+                return True
+            if m not in seen:
+                seen.add(m)
+                todo += graph[m]
+        return False
+
+    circles = sorted(
+        f"{a} -> {b}"
+        for a, deps in graph.items()
+        for b in deps
+        if not b.startswith(a + ".") and reaches(b, a)
+    )
+    assert not circles, circles
