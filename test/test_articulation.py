@@ -431,6 +431,32 @@ def test_a_hinge_fitted_near_its_doors_edge_is_held_on_the_edge(observed_pair, o
         assert out is fitted
 
 
+@pytest.mark.parametrize("off", [0.0, 0.06])
+def test_a_hinge_fitted_in_front_of_its_door_is_tried_on_the_doors_corners(observed_pair, off):
+    """A door's hinge whose pivot the fit left 6 % of the door's size in front of the leaf is moved
+    onto the leaf's corner, the true hinge line, which explains the pair better; one on its line
+    stays there."""
+    from dataclasses import replace
+
+    from partmotion_core.fit.geometry import Cloud, box_axes
+    from partmotion_core.fit.joint_fit import JointFit, Params, on_box_edge
+
+    pair = observed_pair("door", 3, 0.05, 0.7)
+    c1, c2 = Cloud(pair.o1.points), Cloud(pair.o2.points)
+    everything = np.ones(len(pair.o1.points), bool), np.ones(len(pair.o2.points), bool)
+    fit = JointFit(c1, c2, *everything, float(pair.q2[0] - pair.q1[0]), False)
+    true = fit.run(Params(REVOLUTE, pair.axis, pair.point, 1.0), pair.moving)
+    normal = box_axes(pair.o1.points[true.mov1])[2]
+    start = replace(true.params, axis=pair.axis, pivot=pair.point + off * normal)
+    fitted = replace(true, params=start, loss=fit.loss(start))
+    out = on_box_edge(fit, fitted)
+    miss = out.params.pivot - pair.point
+    miss -= pair.axis * (miss @ pair.axis)
+    assert np.linalg.norm(miss) <= 0.015
+    if off:
+        assert out.loss < fitted.loss
+
+
 @pytest.mark.parametrize("ratio, hinge_wins", [(0.97, False), (0.90, True)])
 def test_a_hinge_beats_a_slide_that_holds_only_by_a_clear_margin(observed_pair, ratio, hinge_wins):
     """A joint fitted both ways where both fits hold: the hinge, with two more degrees of freedom,

@@ -490,18 +490,47 @@ def on_box_edge(fit: JointFit, fitted: FittedJoint) -> FittedJoint:
     there, wins where it explains the pair about as well (EDGE_MARGIN): furniture hinges run along
     their panels' edges (within 0.5° on the real objects' true parts), and a small part turned a
     little explains the pair about as well with its axis some degrees off, which extrapolated
-    to other poses is centimetres."""
+    to other poses is centimetres. Then the hinge on one of the box's corners (on_box_outline)."""
     f = fitted
     if f.params.type != REVOLUTE or f.mov1.sum() < MIN_BOX_POINTS or not np.isfinite(f.loss):
         return f
-    edges = box_axes(fit.c1.points[f.mov1])
+    part = fit.c1.points[f.mov1]
+    edges = box_axes(part)
     cos = edges @ f.params.axis
     k = int(np.argmax(np.abs(cos)))
-    if abs(cos[k]) < np.cos(np.radians(EDGE_MAX_DEG)) or abs(cos[k]) > np.cos(np.radians(0.1)):
+    if abs(cos[k]) < np.cos(np.radians(EDGE_MAX_DEG)):
         return f
-    held = Params(REVOLUTE, np.sign(cos[k]) * edges[k], f.params.pivot, f.params.scale, axis_held=True)
-    again = fit.run(held, f.mov1)
-    return again if np.isfinite(again.loss) and again.loss <= (1.0 + EDGE_MARGIN) * f.loss else f
+    axis = np.sign(cos[k]) * edges[k]
+    if abs(cos[k]) <= np.cos(np.radians(0.1)):
+        again = fit.run(Params(REVOLUTE, axis, f.params.pivot, f.params.scale, axis_held=True), f.mov1)
+        f = again if np.isfinite(again.loss) and again.loss <= (1.0 + EDGE_MARGIN) * f.loss else f
+    return on_box_outline(fit, f, part, axis, np.delete(edges, k, axis=0))
+
+
+def on_box_outline(
+    fit: JointFit, f: FittedJoint, part: np.ndarray, axis: np.ndarray, across: np.ndarray
+) -> FittedJoint:
+    """The hinge along axis through one of the corners or side midpoints of its part's box (the
+    box's other two edges, across), where that explains the pair better than the fit: a door's
+    hinge lies on its leaf's edge, and EM, steered by the clear movers only, can carry the pivot
+    centimetres in front of the leaf to a loss higher than the edge's."""
+    c = part.mean(0)
+    span = (part - c) @ across.T
+    at = [(s.min(), (s.min() + s.max()) / 2, s.max()) for s in span.T]
+    corners = [
+        Params(
+            REVOLUTE, axis, c + at[0][a] * across[0] + at[1][b] * across[1], f.params.scale, axis_held=True
+        )
+        for a in range(3)
+        for b in range(3)
+        if (a, b) != (1, 1)  # the box's middle is no edge
+    ]
+    losses = fit.losses(corners)
+    k = int(np.argmin(losses))
+    final = fit.label(corners[k], f.mov1, f.mov2, to_axis=True)
+    on_edge = FittedJoint(corners[k], final.mov1, final.mov2, float(losses[k]), fit)
+    again = fit.run(corners[k], f.mov1)  # from the edge, the pivot free: the true line may lie near it
+    return min((f, on_edge, again), key=lambda x: x.loss if np.isfinite(x.loss) else np.inf)
 
 
 def free_rate(fitted: FittedJoint) -> float:
