@@ -33,6 +33,7 @@ RATE_LIMITS = (1e-4, 1e4)
 EDGE_MAX_DEG = 30.0  # on_box_edge: a hinge this near one of its part's box edges is tried on it
 EDGE_MARGIN = 0.03  # and held there where its loss is at most this much higher
 MIN_BOX_POINTS = 24  # a part's box needs this many points
+NEAR_OUTLINE = 0.25  # on_box_outline: outline points within this share of the box's width of the hinge
 ONE_SIDED_SHARE = 0.1  # clear_movers: the least share of one cloud's count the other must show
 
 
@@ -510,26 +511,28 @@ def on_box_edge(fit: JointFit, fitted: FittedJoint) -> FittedJoint:
 def on_box_outline(
     fit: JointFit, f: FittedJoint, part: np.ndarray, axis: np.ndarray, across: np.ndarray
 ) -> FittedJoint:
-    """The hinge along axis through one of the corners or side midpoints of its part's box (the
-    box's other two edges, across), where that explains the pair better than the fit: a door's
-    hinge lies on its leaf's edge, and EM, steered by the clear movers only, can carry the pivot
-    centimetres in front of the leaf to a loss higher than the edge's."""
+    """The hinge along axis through a corner or side midpoint of its part's box (the box's other
+    two edges, across) near the fit's hinge (NEAR_OUTLINE), the best as it stands or refitted from
+    there with the pivot free, where that explains the pair better than the fit: a door's hinge
+    lies on its leaf's edge, and EM, steered by the clear movers only, can carry the pivot
+    centimetres in front of the leaf to a loss higher than the edge's. Only near: a door turned a
+    little can explain the pair better turned about its far edge."""
     c = part.mean(0)
     span = (part - c) @ across.T
     at = [(s.min(), (s.min() + s.max()) / 2, s.max()) for s in span.T]
-    corners = [
-        Params(
-            REVOLUTE, axis, c + at[0][a] * across[0] + at[1][b] * across[1], f.params.scale, axis_held=True
-        )
-        for a in range(3)
-        for b in range(3)
-        if (a, b) != (1, 1)  # the box's middle is no edge
+    outline = np.array([(at[0][i], at[1][j]) for i in range(3) for j in range(3) if (i, j) != (1, 1)])
+    line = f.params.pivot + f.params.axis * ((c - f.params.pivot) @ f.params.axis)  # the fit's, by c
+    off = np.linalg.norm(outline - (line - c) @ across.T, axis=1)
+    near = outline[off <= max(NEAR_OUTLINE * np.ptp(span, axis=0).max(), off.min())]
+    edges = [
+        Params(REVOLUTE, axis, c + u * across[0] + v * across[1], f.params.scale, axis_held=True)
+        for u, v in near
     ]
-    losses = fit.losses(corners)
+    losses = fit.losses(edges)
     k = int(np.argmin(losses))
-    final = fit.label(corners[k], f.mov1, f.mov2, to_axis=True)
-    on_edge = FittedJoint(corners[k], final.mov1, final.mov2, float(losses[k]), fit)
-    again = fit.run(corners[k], f.mov1)  # from the edge, the pivot free: the true line may lie near it
+    final = fit.label(edges[k], f.mov1, f.mov2, to_axis=True)
+    on_edge = FittedJoint(edges[k], final.mov1, final.mov2, float(losses[k]), fit)
+    again = fit.run(edges[k], f.mov1)  # from the edge, the pivot free: the true line may lie near it
     return min((f, on_edge, again), key=lambda x: x.loss if np.isfinite(x.loss) else np.inf)
 
 
