@@ -491,7 +491,7 @@ def on_box_edge(fit: JointFit, fitted: FittedJoint) -> FittedJoint:
     there, wins where it explains the pair about as well (EDGE_MARGIN): furniture hinges run along
     their panels' edges (within 0.5° on the real objects' true parts), and a small part turned a
     little explains the pair about as well with its axis some degrees off, which extrapolated
-    to other poses is centimetres. Then the hinge on one of the box's corners (on_box_outline)."""
+    to other poses is centimetres. Then the hinge through the box's outline near it (on_box_outline)."""
     f = fitted
     if f.params.type != REVOLUTE or f.mov1.sum() < MIN_BOX_POINTS or not np.isfinite(f.loss):
         return f
@@ -530,10 +530,14 @@ def on_box_outline(
     ]
     losses = fit.losses(edges)
     k = int(np.argmin(losses))
-    final = fit.label(edges[k], f.mov1, f.mov2, to_axis=True)
-    on_edge = FittedJoint(edges[k], final.mov1, final.mov2, float(losses[k]), fit)
     again = fit.run(edges[k], f.mov1)  # from the edge, the pivot free: the true line may lie near it
-    return min((f, on_edge, again), key=lambda x: x.loss if np.isfinite(x.loss) else np.inf)
+    own, on_edge, refit = (x if np.isfinite(x) else np.inf for x in (f.loss, losses[k], again.loss))
+    if own <= min(on_edge, refit):  # ties keep the fit, then the edge as it stands
+        return f
+    if refit < on_edge:
+        return again
+    final = fit.label(edges[k], f.mov1, f.mov2, to_axis=True)  # labelled only where it wins
+    return FittedJoint(edges[k], final.mov1, final.mov2, float(losses[k]), fit)
 
 
 def free_rate(fitted: FittedJoint) -> float:
